@@ -1,0 +1,28 @@
+# `make demo` and `make test` each do the whole set-up on a fresh machine (see scripts/setup.sh).
+VENV  := .venv
+PY    := $(VENV)/bin/python
+STAMP := $(VENV)/.setup-stamp
+DEMO  ?= demo_out
+
+.PHONY: setup demo test test-fast bench clean
+
+$(STAMP): scripts/setup.sh requirements.txt pyproject.toml
+	bash scripts/setup.sh
+	touch $(STAMP)
+
+setup: $(STAMP)
+
+demo: $(STAMP)
+	bash scripts/demo.sh $(DEMO)
+
+test: $(STAMP)
+	$(PY) -m pytest -q
+
+test-fast: $(STAMP)
+	$(PY) -m pytest -q -m "not slow"
+
+bench: $(STAMP)
+	$(PY) benchmarks/bench_representations.py
+
+clean:
+	rm -rf $(DEMO) .pytest_cache .hypothesis

@@ -1,0 +1,70 @@
+"""The ``rfwm`` command-line entry point."""
+from __future__ import annotations
+
+import os
+
+# Small per-window numeric work: keep BLAS/OpenMP pools from spinning on extra threads.
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+from pathlib import Path  # noqa: E402
+
+import click  # noqa: E402
+
+from rfwm import __version__  # noqa: E402
+
+from .common import seed_option, user_errors  # noqa: E402
+from .representations import persistence_image_cmd, spectrogram_cmd  # noqa: E402
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, prog_name="rfwm")
+def main():
+    """rfwm: structured RF representations and wireless world models.
+
+    \b
+    Examples:
+      rfwm example-csi -o csi.npz
+      rfwm spectrogram csi.npz -o spec.npy --plot spec.png
+      rfwm persistence-image csi.npz -o pi.npy --plot pi.png
+    """
+
+
+@main.command("example-csi")
+@click.option("-o", "--output", type=click.Path(path_type=Path), required=True, help="Output .npz (csi, positions, dt).")
+@click.option("--steps", type=int, default=600, show_default=True, help="Control steps (35 ms each).")
+@click.option("--speed", type=float, default=0.4, show_default=True, help="Receiver speed in m/s.")
+@seed_option
+@user_errors
+def example_csi_cmd(output, steps, speed, seed):
+    """Write a synthetic multipath CSI series (T, 3, 8, 16) for trying the representations.
+
+    A closed-form geometric model (line of sight plus point scatterers, 3 AP sites with 4x2
+    arrays, 16 subcarriers over 20 MHz at 2.14 GHz) of a receiver driving a circle; the
+    physics-based channel comes from Sionna RT instead.
+
+    \b
+    Example:
+      rfwm example-csi -o csi.npz --steps 600 --seed 1
+    """
+    from rfwm.errors import InputError
+    from rfwm.io import save_npz
+    from rfwm.synthetic import example_csi
+
+    from .common import write_sidecar
+
+    if output.suffix != ".npz":
+        raise InputError(f"{output}: output must end in .npz")
+    if steps < 1 or not speed > 0:
+        raise InputError(f"--steps must be >= 1 and --speed > 0, got {steps}, {speed}")
+    csi, pos = example_csi(n_steps=steps, speed=speed, seed=seed)
+    save_npz(output, csi=csi, positions=pos, dt=0.035)
+    write_sidecar(output, "example-csi", dict(steps=steps, speed=speed, seed=seed, dt=0.035), dict(shape=list(csi.shape)))
+    click.echo(f"wrote {output} csi {csi.shape}")
+
+
+main.add_command(spectrogram_cmd)
+main.add_command(persistence_image_cmd)
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,362 @@
+"""Numba kernels for Vietoris-Rips persistent homology in dimensions 0 and 1 (Z/2).
+
+Semantics follow ripser: distances are rounded to float32, the default threshold is the
+enclosing radius ``min_i max_j d(i, j)`` (beyond it the complex is a cone, so nothing is
+lost), edges with ``d <= threshold`` are in the complex, and pairs of zero persistence are
+dropped.
+
+Algorithm
+---------
+Edges are sorted by (float32 length, lexicographic index) with a stable radix sort and
+the rank in that order is the filtration value used internally (a valid refinement of the
+Rips filtration; the diagram, read back in lengths, is that of the Rips filtration).
+
+* H0: Kruskal/union-find over the sorted edges; an edge joining two components kills a
+  bar born at 0.
+* H1: cohomology with clearing, as in ripser. Non-tree edges are reduced in decreasing
+  order; the coboundary of edge ``e`` holds the triangles ``e + {v}``, and a triangle is
+  keyed ``rank(max edge) * N + (vertex opposite that edge)``, so the pivot (the earliest
+  triangle) is the smallest key. Most columns are *apparent pairs*: the smallest ``v``
+  with both other edges earlier than ``e`` gives a triangle whose max edge is ``e``; if
+  no column owns that pivot yet the column is already reduced (zero persistence) and is
+  not stored. Other columns are reduced in a binary heap holding the working coboundary
+  with repeated keys cancelling (Z/2): while the pivot is owned by an earlier column, the
+  coboundaries of that column's reduction-matrix entries are pushed. Only the reduction
+  matrix columns (lists of edges) are kept, never the reduced coboundaries, which can fill
+  in to thousands of triangles.
+"""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+INF_RANK = np.int64(2**62)
+
+
+@njit(cache=True, nogil=True)
+def pairwise_distances_f32(points):
+    """(N, d) float64 points -> (N, N) float32 Euclidean distances (float64 sums, then rounded)."""
+    n, d = points.shape
+    out = np.zeros((n, n), dtype=np.float32)
+    for i in range(n):
+        for j in range(i + 1, n):
+            acc = 0.0
+            for k in range(d):
+                t = points[i, k] - points[j, k]
+                acc += t * t
+            v = np.float32(np.sqrt(acc))
+            out[i, j] = v
+            out[j, i] = v
+    return out
+
+
+@njit(cache=True, nogil=True)
+def embedding_distances_f32(series, start, n_points, dim, delay):
+    """Distances of the delay embedding of ``series[start:]`` without materialising it.
+
+    Point ``i`` is ``(series[start+i], series[start+i+delay], ..., series[start+i+(dim-1)*delay])``.
+    """
+    out = np.zeros((n_points, n_points), dtype=np.float32)
+    for i in range(n_points):
+        for j in range(i + 1, n_points):
+            acc = 0.0
+            for k in range(dim):
+                t = series[start + i + k * delay] - series[start + j + k * delay]
+                acc += t * t
+            v = np.float32(np.sqrt(acc))
+            out[i, j] = v
+            out[j, i] = v
+    return out
+
+
+@njit(cache=True, nogil=True)
+def enclosing_radius(dist):
+    n = dist.shape[0]
+    r = np.float32(np.inf)
+    for i in range(n):
+        m = np.float32(0.0)
+        for j in range(n):
+            if dist[i, j] > m:
+                m = dist[i, j]
+        if m < r:
+            r = m
+    if n == 0:
+        r = np.float32(0.0)
+    return r
+
+
+@njit(cache=True, nogil=True)
+def _radix_argsort_u32(keys):
+    """Stable argsort of uint32 keys (three LSD passes of 11 bits)."""
+    n = keys.shape[0]
+    idx = np.arange(n, dtype=np.int64)
+    tmp = np.empty(n, dtype=np.int64)
+    counts = np.empty(2049, dtype=np.int64)
+    for shift in (0, 11, 22):
+        counts[:] = 0
+        for i in range(n):
+            counts[((keys[idx[i]] >> shift) & 2047) + 1] += 1
+        for b in range(2048):
+            counts[b + 1] += counts[b]
+        for i in range(n):
+            bkt = (keys[idx[i]] >> shift) & 2047
+            tmp[counts[bkt]] = idx[i]
+            counts[bkt] += 1
+        idx, tmp = tmp, idx
+    return idx
+
+
+@njit(cache=True, nogil=True)
+def _find(parent, x):
+    root = x
+    while parent[root] != root:
+        root = parent[root]
+    while parent[x] != root:
+        nxt = parent[x]
+        parent[x] = root
+        x = nxt
+    return root
+
+
+@njit(cache=True, nogil=True)
+def _hash_slot(keys, key, mask, shift):
+    """Linear-probing slot of ``key`` (Fibonacci hashing: the product's high bits)."""
+    h = np.int64((np.uint64(key) * np.uint64(11400714819323198485)) >> np.uint64(shift))
+    while keys[h] != -1 and keys[h] != key:
+        h = (h + 1) & mask
+    return h
+
+
+@njit(cache=True, nogil=True)
+def _heap_push(heap, size, key):
+    """Push ``key`` on the min-heap ``heap[:size]`` (grown by doubling); returns (heap, size)."""
+    if size == heap.shape[0]:
+        grown = np.empty(2 * size, dtype=np.int64)
+        grown[:size] = heap[:size]
+        heap = grown
+    i = size
+    while i > 0:
+        parent = (i - 1) >> 1
+        if heap[parent] <= key:
+            break
+        heap[i] = heap[parent]
+        i = parent
+    heap[i] = key
+    return heap, size + 1
+
+
+@njit(cache=True, nogil=True)
+def _heap_pop(heap, size):
+    """Remove the minimum of ``heap[:size]``; returns the new size."""
+    size -= 1
+    if size == 0:
+        return 0
+    last = heap[size]
+    i = 0
+    while True:
+        c = 2 * i + 1
+        if c >= size:
+            break
+        if c + 1 < size and heap[c + 1] < heap[c]:
+            c += 1
+        if heap[c] >= last:
+            break
+        heap[i] = heap[c]
+        i = c
+    heap[i] = last
+    return size
+
+
+@njit(cache=True, nogil=True)
+def _push_coboundary(heap, size, a, b, r, rank, n):
+    """Push the keys of the triangles {a, b, v} in the complex (edge (a, b) has rank r)."""
+    ra_row = rank[a]
+    rb_row = rank[b]
+    for v in range(n):
+        ra = ra_row[v]
+        rb = rb_row[v]
+        if ra == INF_RANK or rb == INF_RANK or v == a or v == b:
+            continue
+        if ra < r and rb < r:
+            key = r * n + v
+        elif ra > rb:
+            key = ra * n + b
+        else:
+            key = rb * n + a
+        heap, size = _heap_push(heap, size, key)
+    return heap, size
+
+
+@njit(cache=True, nogil=True)
+def _heap_pivot(heap, size):
+    """Cancel repeated minima (Z/2); return (pivot or -1 if the column is zero, size)."""
+    while size > 0:
+        top = heap[0]
+        size = _heap_pop(heap, size)
+        count = 1
+        while size > 0 and heap[0] == top:
+            size = _heap_pop(heap, size)
+            count += 1
+        if count & 1:
+            heap, size = _heap_push(heap, size, top)
+            return top, heap, size
+    return -1, heap, size
+
+
+@njit(cache=True, nogil=True)
+def _append(arr, used, value):
+    if used == arr.shape[0]:
+        grown = np.empty(2 * used + 16, dtype=np.int64)
+        grown[:used] = arr[:used]
+        arr = grown
+    arr[used] = value
+    return arr, used + 1
+
+
+@njit(cache=True, nogil=True)
+def rips_diagrams(dist, threshold, maxdim):
+    """H0 and H1 diagrams of the Rips filtration of a float32 distance matrix.
+
+    ``threshold`` < 0 means "ripser's default": the enclosing radius. Returns
+    ``(h0, h1)``, float64 arrays of shape (k, 2) with ``inf`` deaths for essential bars.
+    """
+    n = dist.shape[0]
+    thr = enclosing_radius(dist) if threshold < 0 else np.float32(threshold)
+    # --- edges in the complex, sorted by (length, lexicographic index)
+    n_all = n * (n - 1) // 2
+    ea = np.empty(n_all, dtype=np.int64)
+    eb = np.empty(n_all, dtype=np.int64)
+    keys = np.empty(n_all, dtype=np.uint32)
+    n_edges = 0
+    for i in range(n):
+        for j in range(i + 1, n):
+            d = dist[i, j]
+            if d <= thr:
+                ea[n_edges] = i
+                eb[n_edges] = j
+                keys[n_edges] = np.float32(d).view(np.uint32)
+                n_edges += 1
+    order = _radix_argsort_u32(keys[:n_edges])
+    sa = np.empty(n_edges, dtype=np.int64)
+    sb = np.empty(n_edges, dtype=np.int64)
+    sd = np.empty(n_edges, dtype=np.float64)
+    rank = np.full((n, n), INF_RANK, dtype=np.int64)
+    for r in range(n_edges):
+        e = order[r]
+        a = ea[e]
+        b = eb[e]
+        sa[r] = a
+        sb[r] = b
+        sd[r] = np.float64(dist[a, b])
+        rank[a, b] = r
+        rank[b, a] = r
+    # --- H0 by union-find
+    parent = np.arange(n, dtype=np.int64)
+    is_tree = np.zeros(n_edges, dtype=np.bool_)
+    h0 = np.empty((n, 2), dtype=np.float64)
+    n0 = 0
+    merges = 0
+    for r in range(n_edges):
+        if merges == n - 1:
+            break
+        ra = _find(parent, sa[r])
+        rb = _find(parent, sb[r])
+        if ra != rb:
+            parent[max(ra, rb)] = min(ra, rb)
+            is_tree[r] = True
+            merges += 1
+            if sd[r] > 0.0:
+                h0[n0, 0] = 0.0
+                h0[n0, 1] = sd[r]
+                n0 += 1
+    for v in range(n):
+        if _find(parent, v) == v:
+            h0[n0, 0] = 0.0
+            h0[n0, 1] = np.inf
+            n0 += 1
+    h0 = h0[:n0].copy()
+    if maxdim < 1:
+        return h0, np.empty((0, 2), dtype=np.float64)
+    # --- H1 by reduction of the coboundary matrix, columns in decreasing rank
+    size = 16
+    bits = 4
+    while size < 2 * n_edges + 2:
+        size *= 2
+        bits += 1
+    mask = np.int64(size - 1)
+    shift = 64 - bits
+    tkeys = np.full(size, -1, dtype=np.int64)
+    towner = np.empty(size, dtype=np.int64)
+    v_start = np.full(n_edges, -1, dtype=np.int64)  # -1: apparent column, V = {itself}
+    v_len = np.zeros(n_edges, dtype=np.int64)
+    v_pool = np.empty(256, dtype=np.int64)
+    v_used = 0
+    heap = np.empty(max(256, 4 * n), dtype=np.int64)
+    work_v = np.empty(64, dtype=np.int64)
+    h1 = np.empty((16, 2), dtype=np.float64)
+    n1 = 0
+    for r in range(n_edges - 1, -1, -1):
+        if is_tree[r]:
+            continue
+        a = sa[r]
+        b = sb[r]
+        # apparent pair: the smallest v with both other edges earlier than e gives the
+        # column's pivot, a triangle whose max edge is e. Its key cannot be owned yet
+        # (owners so far are later edges, whose pivots have larger max-edge ranks).
+        ra_row = rank[a]
+        rb_row = rank[b]
+        found = -1
+        for v in range(n):
+            if ra_row[v] < r and rb_row[v] < r:
+                found = v
+                break
+        if found >= 0:
+            key = r * n + found
+            slot = _hash_slot(tkeys, key, mask, shift)
+            tkeys[slot] = key
+            towner[slot] = r
+            continue
+        size_h = 0
+        heap, size_h = _push_coboundary(heap, size_h, a, b, r, rank, n)
+        n_v = 0
+        work_v, n_v = _append(work_v, n_v, r)
+        while True:
+            piv, heap, size_h = _heap_pivot(heap, size_h)
+            if piv < 0:
+                if n1 == h1.shape[0]:
+                    g = np.empty((2 * n1, 2), dtype=np.float64)
+                    g[:n1] = h1[:n1]
+                    h1 = g
+                h1[n1, 0] = sd[r]
+                h1[n1, 1] = np.inf
+                n1 += 1
+                break
+            slot = _hash_slot(tkeys, piv, mask, shift)
+            if tkeys[slot] == -1:
+                tkeys[slot] = piv
+                towner[slot] = r
+                v_start[r] = v_used
+                v_len[r] = n_v
+                for k in range(n_v):
+                    v_pool, v_used = _append(v_pool, v_used, work_v[k])
+                birth = sd[r]
+                death = sd[piv // n]
+                if death > birth:
+                    if n1 == h1.shape[0]:
+                        g = np.empty((2 * n1, 2), dtype=np.float64)
+                        g[:n1] = h1[:n1]
+                        h1 = g
+                    h1[n1, 0] = birth
+                    h1[n1, 1] = death
+                    n1 += 1
+                break
+            owner = towner[slot]
+            if v_start[owner] < 0:
+                heap, size_h = _push_coboundary(heap, size_h, sa[owner], sb[owner], owner, rank, n)
+                work_v, n_v = _append(work_v, n_v, owner)
+            else:
+                for k in range(v_start[owner], v_start[owner] + v_len[owner]):
+                    u = v_pool[k]
+                    heap, size_h = _push_coboundary(heap, size_h, sa[u], sb[u], u, rank, n)
+                    work_v, n_v = _append(work_v, n_v, u)
+    return h0, h1[:n1].copy()

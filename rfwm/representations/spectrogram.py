@@ -1,0 +1,185 @@
+"""Spectrogram images of CSI windows (paper Sec. III-B): batch and streaming.
+
+``spectrogram(x, L, hop)`` equals ``scipy.signal.spectrogram(x, window=window, nperseg=L,
+noverlap=L-hop, detrend=False, return_onesided=numpy.isrealobj(x), axis=-1)[2]`` with
+scipy's other defaults (``fs=1``, ``scaling="density"``, ``mode="psd"``): power
+``|FFT(w * segment)|^2 / sum(w^2)``, one-sided bins doubled for real input, frequencies in
+FFT order (two-sided) for complex input. Internally every transform runs in float64; the
+result is float32 for float32/complex64 input and float64 otherwise.
+"""
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+
+from ..errors import InputError
+from . import _fft_kernels as K
+from .fft_plan import fft_plan
+
+
+def _plan_args(n: int):
+    p = fft_plan(n)
+    return (p.radix, p.sub_len, p.tw_off, p.tw_re, p.tw_im, p.dft_off, p.dft_re, p.dft_im)
+
+
+@lru_cache(maxsize=128)
+def _window_cached(window, n: int) -> np.ndarray:
+    from scipy.signal import get_window
+
+    w = np.ascontiguousarray(get_window(window, n), dtype=np.float64)
+    w.setflags(write=False)
+    return w
+
+
+def resolve_window(window, n: int) -> np.ndarray:
+    """The length-``n`` window scipy would use for ``window`` (name, tuple or array)."""
+    if isinstance(window, (str, tuple)):
+        try:
+            return _window_cached(window, n)
+        except (ValueError, TypeError) as exc:
+            raise InputError(f"unknown window {window!r}: {exc}") from None
+    w = np.asarray(window, dtype=np.float64)
+    if w.shape != (n,):
+        raise InputError(f"window array must have shape ({n},), got {w.shape}")
+    return np.ascontiguousarray(w)
+
+
+def _check_params(n_time: int, segment_length, hop) -> tuple[int, int]:
+    if isinstance(segment_length, bool) or not isinstance(segment_length, (int, np.integer)):
+        raise InputError(f"segment_length must be an integer, got {segment_length!r}")
+    seg = int(segment_length)
+    if seg < 1:
+        raise InputError(f"segment_length must be >= 1, got {seg}")
+    h = seg // 2 if hop is None else hop
+    if isinstance(h, bool) or not isinstance(h, (int, np.integer)):
+        raise InputError(f"hop must be an integer, got {hop!r}")
+    h = max(int(h), 1) if hop is None else int(h)
+    if h < 1 or h > seg:
+        raise InputError(f"hop must be in 1..segment_length={seg}, got {h}")
+    if n_time < seg:
+        raise InputError(f"too few samples: segment_length={seg} needs at least {seg} samples on the last axis, got {n_time}")
+    return seg, h
+
+
+def _out_dtype(dt: np.dtype) -> np.dtype:
+    return np.dtype(np.float32) if dt in (np.float32, np.complex64, np.float16) else np.dtype(np.float64)
+
+
+def spectrogram(x, segment_length: int, hop: int | None = None, window="hann") -> np.ndarray:
+    """PSD spectrogram of ``x`` along its last axis.
+
+    Parameters
+    ----------
+    x : array (..., T), real or complex
+    segment_length : L, the FFT segment length in samples
+    hop : step between segments (default ``L // 2``), 1 <= hop <= L
+    window : scipy window name/tuple, or an array of length L
+
+    Returns
+    -------
+    (..., n_freq, n_segments) power (per unit sample rate), with ``n_freq = L//2 + 1`` for
+    real input, ``L`` (FFT order) for complex input, and ``n_segments = (T - L)//hop + 1``.
+    """
+    x = np.asarray(x)
+    if x.ndim == 0:
+        raise InputError("spectrogram input must have at least one (time) axis, got a scalar")
+    if not (np.issubdtype(x.dtype, np.number)) or x.dtype.hasobject:
+        raise InputError(f"spectrogram input must be numeric, got dtype {x.dtype}")
+    seg, h = _check_params(x.shape[-1], segment_length, hop)
+    if np.issubdtype(x.dtype, np.integer) or x.dtype == np.float16:
+        x = x.astype(np.float64)
+    out_dtype = _out_dtype(x.dtype)
+    onesided = bool(np.isrealobj(x))
+    win = resolve_window(window, seg)
+    n_freq = seg // 2 + 1 if onesided else seg
+    n_seg = (x.shape[-1] - seg) // h + 1
+    lead = x.shape[:-1]
+    x2 = np.ascontiguousarray(x.reshape(-1, x.shape[-1]))
+    out = np.empty((x2.shape[0], n_freq, n_seg), dtype=out_dtype)
+    scale = 1.0 / float(np.dot(win, win))
+    K.spectrogram_kernel(x2, win, h, n_freq, onesided, scale, out, *_plan_args(seg))
+    return out.reshape(lead + (n_freq, n_seg))
+
+
+class StreamingSpectrogram:
+    """Spectrogram of the last ``window_length`` samples, updated one sample at a time.
+
+    Each :meth:`push` of one sample (a vector of channels, any shape) transforms only the
+    newest segment and keeps the power of every segment that can still appear in a window
+    in a ring buffer, so a step costs one FFT per channel instead of ``n_segments``. The
+    returned array equals ``spectrogram(last_window, segment_length, hop, window)``
+    exactly (same kernel, same arithmetic) and has shape ``channel_shape + (n_freq, n_seg)``.
+
+    Parameters
+    ----------
+    channel_shape : shape of one sample, e.g. ``(3, 8, 16)`` or ``()`` for a scalar series
+    window_length : tau, samples per window
+    segment_length, hop, window : as in :func:`spectrogram`
+    complex_input : complex samples (two-sided spectra) or real (one-sided)
+    dtype : sample dtype (float32/complex64 give float32 output)
+    """
+
+    def __init__(self, channel_shape, window_length: int, segment_length: int, hop: int | None = None,
+                 window="hann", complex_input: bool = True, dtype=None):
+        shape = channel_shape if isinstance(channel_shape, (tuple, list)) else (channel_shape,)
+        self.channel_shape = tuple(int(v) for v in shape)
+        if isinstance(window_length, bool) or not isinstance(window_length, (int, np.integer)) or window_length < 1:
+            raise InputError(f"window_length must be a positive integer, got {window_length!r}")
+        self.window_length = int(window_length)
+        self.segment_length, self.hop = _check_params(self.window_length, segment_length, hop)
+        dtype = np.dtype(dtype if dtype is not None else (np.complex128 if complex_input else np.float64))
+        if np.iscomplexobj(np.empty(0, dtype)) != bool(complex_input):
+            raise InputError(f"dtype {dtype} does not match complex_input={complex_input}")
+        self.dtype = dtype
+        self.out_dtype = _out_dtype(dtype)
+        self.onesided = not complex_input
+        self.win = resolve_window(window, self.segment_length)
+        self.scale = 1.0 / float(np.dot(self.win, self.win))
+        self.n_freq = self.segment_length // 2 + 1 if self.onesided else self.segment_length
+        self.n_segments = (self.window_length - self.segment_length) // self.hop + 1
+        self.n_channels = int(np.prod(self.channel_shape)) if self.channel_shape else 1
+        self._plan = _plan_args(self.segment_length)
+        n_ring = self.window_length - self.segment_length + 1
+        self._raw = np.zeros((self.n_channels, 2 * self.segment_length), dtype=dtype)
+        self._seg_ring = np.zeros((n_ring, self.n_channels, self.n_freq), dtype=np.float64)
+        self.n_pushed = 0
+
+    @property
+    def ready(self) -> bool:
+        """True once ``window_length`` samples have been pushed."""
+        return self.n_pushed >= self.window_length
+
+    @property
+    def output_shape(self) -> tuple[int, ...]:
+        return self.channel_shape + (self.n_freq, self.n_segments)
+
+    def reset(self) -> None:
+        self._raw[:] = 0
+        self._seg_ring[:] = 0
+        self.n_pushed = 0
+
+    def push(self, sample) -> np.ndarray | None:
+        """Add one sample; return the window's spectrogram, or ``None`` until :attr:`ready`."""
+        s = np.asarray(sample)
+        if s.shape != self.channel_shape:
+            raise InputError(f"sample must have shape {self.channel_shape}, got {s.shape}")
+        if not np.all(np.isfinite(s)):
+            raise InputError("sample contains NaN/Inf")
+        if np.iscomplexobj(s) and self.onesided:
+            raise InputError("complex sample pushed into a real-input StreamingSpectrogram")
+        flat = np.ascontiguousarray(s.reshape(-1), dtype=self.dtype)
+        L = self.segment_length
+        t = self.n_pushed  # absolute index of this sample
+        pos = t % L
+        n_ring = self._seg_ring.shape[0]
+        slot = ((t - L + 1) % n_ring) if t >= L - 1 else -1
+        K.streaming_push_kernel(flat, self._raw, pos, self.win, self.n_freq, self.onesided, self.scale,
+                                self._seg_ring, slot, *self._plan)
+        self.n_pushed += 1
+        if not self.ready:
+            return None
+        out = np.empty((self.n_channels, self.n_freq, self.n_segments), dtype=self.out_dtype)
+        first_start = self.n_pushed - self.window_length
+        K.gather_window_kernel(self._seg_ring, first_start, self.hop, out)
+        return out.reshape(self.output_shape)
