@@ -1,0 +1,142 @@
+import json
+import zipfile
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+import rfwm
+from cli.main import main
+
+
+@pytest.fixture(scope="module")
+def csi_file(tmp_path_factory):
+    d = tmp_path_factory.mktemp("csi")
+    res = CliRunner().invoke(main, ["example-csi", "-o", str(d / "csi.npz"), "--steps", "200", "--seed", "3"])
+    assert res.exit_code == 0, res.output
+    return d / "csi.npz"
+
+
+def run(*args):
+    return CliRunner().invoke(main, [str(a) for a in args])
+
+
+def test_help_has_examples():
+    for cmd in ([], ["spectrogram"], ["persistence-image"], ["example-csi"]):
+        res = run(*cmd, "--help")
+        assert res.exit_code == 0 and "Example" in res.output
+
+
+def test_example_csi(csi_file):
+    with np.load(csi_file, allow_pickle=False) as z:
+        assert z["csi"].shape == (200, 3, 8, 16) and z["csi"].dtype == np.complex64
+    assert json.loads(csi_file.with_suffix(".json").read_text())["params"]["seed"] == 3
+
+
+def test_spectrogram_round_trip(csi_file, tmp_path):
+    out = tmp_path / "spec.npy"
+    res = run("spectrogram", csi_file, "-o", out, "--window-length", 64, "--segment-length", 32, "--stride", 10,
+              "--reduce", "none", "--plot", tmp_path / "spec.png")
+    assert res.exit_code == 0, res.output
+    spec = np.load(out)
+    csi = np.load(csi_file)["csi"]
+    n_win = (200 - 64) // 10 + 1
+    assert spec.shape == (n_win, 3, 8, 16, 32, 3)
+    ref = rfwm.spectrogram(np.moveaxis(csi[20:84], 0, -1), 32)
+    np.testing.assert_array_equal(spec[2], ref)
+    meta = json.loads((tmp_path / "spec.json").read_text())
+    assert meta["params"]["hop"] == 16 and meta["results"]["n_windows"] == n_win
+    assert (tmp_path / "spec.png").read_bytes()[:4] == b"\x89PNG"
+    res = run("spectrogram", csi_file, "-o", tmp_path / "ap.npy", "--window-length", 64, "--segment-length", 32,
+              "--reduce", "ap", "--stride", 50)
+    assert res.exit_code == 0 and np.load(tmp_path / "ap.npy").shape == (3, 3, 32, 3)
+    ref0 = rfwm.spectrogram(np.moveaxis(csi[0:64], 0, -1), 32)
+    np.testing.assert_allclose(np.load(tmp_path / "ap.npy")[0], ref0.reshape(3, -1, 32, 3).mean(axis=1), rtol=1e-5)
+
+
+def test_persistence_image_round_trip(csi_file, tmp_path):
+    out = tmp_path / "pi.npy"
+    res = run("persistence-image", csi_file, "-o", out, "--window-length", 64, "--dim", 5, "--stride", 20,
+              "--homology", "0,1", "--pixels", 12, "--plot", tmp_path / "pi.png")
+    assert res.exit_code == 0, res.output
+    pi = np.load(out)
+    assert pi.shape == ((200 - 64) // 20 + 1, 2, 12, 12) and np.all(np.isfinite(pi)) and pi.sum() > 0
+    p = json.loads((tmp_path / "pi.json").read_text())["params"]
+    csi = np.load(csi_file)["csi"].astype(np.complex128)
+    gain = 10 * np.log10((np.abs(csi) ** 2).reshape(200, -1).mean(axis=1))
+    dg = rfwm.persistence_diagrams(rfwm.delay_embedding(gain[40:104], 5))
+    ref = rfwm.persistence_image(dg[1], p["birth_range"], p["pers_range"], p["pixel_size"], sigma=p["sigma"])
+    np.testing.assert_allclose(pi[2, 1], ref, rtol=1e-12, atol=1e-15)
+    res = run("persistence-image", csi_file, "-o", tmp_path / "ap.npy", "--window-length", 64, "--dim", 5,
+              "--stride", 50, "--series", "gain-db-ap")
+    assert res.exit_code == 0 and np.load(tmp_path / "ap.npy").shape == (3, 3, 1, 20, 20)
+
+
+def _bad_inputs(tmp):
+    good = np.ones((100, 4), dtype=np.complex64)
+    cases = {}
+    cases["missing"] = (tmp / "nope.npy", "no such file")
+    (tmp / "text.npy").write_text("hello world")
+    cases["not_npy"] = (tmp / "text.npy", "not a .npy or .npz")
+    np.save(tmp / "obj.npy", np.array([{"a": 1}, None], dtype=object), allow_pickle=True)
+    cases["pickled"] = (tmp / "obj.npy", "pickled")
+    np.save(tmp / "str.npy", np.array(["a", "b"]))
+    cases["non_numeric"] = (tmp / "str.npy", "numeric")
+    np.save(tmp / "empty.npy", np.zeros((0, 4)))
+    cases["empty"] = (tmp / "empty.npy", "empty")
+    nan = good.copy()
+    nan[7, 2] = np.nan
+    np.save(tmp / "nan.npy", nan)
+    cases["nan"] = (tmp / "nan.npy", "NaN/Inf")
+    inf = good.real.copy()
+    inf[3, 0] = np.inf
+    np.save(tmp / "inf.npy", inf)
+    cases["inf"] = (tmp / "inf.npy", "NaN/Inf")
+    np.save(tmp / "short.npy", good[:20])
+    cases["too_short"] = (tmp / "short.npy", "fewer than one window")
+    raw = (tmp / "good.npy")
+    np.save(raw, good)
+    (tmp / "trunc.npy").write_bytes(raw.read_bytes()[:150])
+    cases["corrupt"] = (tmp / "trunc.npy", "corrupt")
+    with zipfile.ZipFile(tmp / "bad.npz", "w") as z:
+        z.writestr("other.npy", b"garbage")
+        z.writestr("more.npy", b"garbage")
+    cases["npz_no_key"] = (tmp / "bad.npz", "expected an array named")
+    np.save(tmp / "scalar.npy", np.float64(3.0))
+    cases["scalar"] = (tmp / "scalar.npy", "scalar")
+    return cases
+
+
+@pytest.mark.parametrize("command", ["spectrogram", "persistence-image"])
+def test_bad_input_files(command, tmp_path):
+    for name, (path, message) in _bad_inputs(tmp_path).items():
+        out = tmp_path / f"out_{name}.npy"
+        res = run(command, path, "-o", out, "--window-length", 64)
+        assert res.exit_code == 2, (name, res.output)
+        err = res.output.strip().splitlines()
+        assert err[-1].startswith("error: ") and message in err[-1] and "Traceback" not in res.output, (name, res.output)
+        assert not out.exists(), name
+        assert not list(tmp_path.glob(".out_*")), "temporary file left behind"
+
+
+@pytest.mark.parametrize("args, message", [
+    (["spectrogram", "--window-length", 32, "--segment-length", 64], "must not exceed"),
+    (["spectrogram", "--hop", 0], "hop must be in"),
+    (["spectrogram", "--stride", 0], "must be >= 1"),
+    (["persistence-image", "--dim", 0], "must be >= 1"),
+    (["persistence-image", "--homology", "2"], "0 or 1"),
+    (["persistence-image", "--homology", "x"], "comma-separated"),
+    (["persistence-image", "--window-length", 8, "--dim", 10], "too short"),
+    (["persistence-image", "--sigma", -1], "sigma"),
+    (["persistence-image", "--series", "raw"], "raw needs a real"),
+])
+def test_bad_parameters(args, message, csi_file, tmp_path):
+    out = tmp_path / "o.npy"
+    res = run(args[0], csi_file, "-o", out, *args[1:])
+    assert res.exit_code == 2 and message in res.output and "Traceback" not in res.output, res.output
+    assert not out.exists()
+
+
+def test_output_suffix_checked(csi_file, tmp_path):
+    res = run("spectrogram", csi_file, "-o", tmp_path / "spec.txt")
+    assert res.exit_code == 2 and "must end in .npy" in res.output

@@ -1,0 +1,131 @@
+import numpy as np
+import pytest
+import scipy.signal as ss
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import rfwm
+from rfwm.representations.fft_plan import factorize
+
+
+def scipy_ref(x, L, hop, window="hann"):
+    return ss.spectrogram(x, window=window, nperseg=L, noverlap=L - hop, detrend=False,
+                          return_onesided=np.isrealobj(x), axis=-1)[2]
+
+
+def _signal(rng, shape, dtype):
+    x = rng.standard_normal(shape)
+    if np.iscomplexobj(np.empty(0, dtype)):
+        x = x + 1j * rng.standard_normal(shape)
+    return x.astype(dtype)
+
+
+def _check(got, x, L, hop, window="hann", noise_floor=0.0):
+    """rtol 1e-10 (float64) against scipy. ``noise_floor`` (relative to each segment's peak)
+    is only for structured signals whose empty bins are pure float64 rounding noise
+    (~1e-16 of the peak) in both implementations, where no relative tolerance can hold."""
+    ref = scipy_ref(x, L, hop, window)
+    assert got.shape == ref.shape and got.dtype == ref.dtype
+    if x.dtype in (np.float64, np.complex128):
+        atol = noise_floor * ref.max(axis=-2, keepdims=True)
+        assert np.all(np.abs(got - ref) <= 1e-10 * np.abs(ref) + atol), np.max(np.abs(got - ref) / np.abs(ref))
+    else:
+        # scipy's own float32 FFT is off by up to ~1e-4 relative in near-zero bins; compare
+        # against the exact (float64) reference at rtol 1e-5, and against scipy's float32
+        # result at rtol 1e-5 plus that float32 noise floor (1e-6 of the segment's peak).
+        exact = scipy_ref(x.astype(np.complex128 if np.iscomplexobj(x) else np.float64), L, hop, window)
+        np.testing.assert_allclose(got, exact, rtol=1e-5, atol=0)
+        floor = 1e-6 * ref.max(axis=-2, keepdims=True)
+        assert np.all(np.abs(got - ref) <= 1e-5 * np.abs(ref) + floor)
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.complex128, np.float32, np.complex64])
+def test_every_segment_length_and_hop(dtype, rng):
+    for L in range(4, 257):
+        hops = {1, 2, L // 2, L // 3 or 1, L - 1, L, int(rng.integers(1, L + 1))}
+        for hop in sorted(hops):
+            T = L + int(rng.integers(0, 2 * hop + 3))
+            x = _signal(rng, (2, T), dtype)
+            _check(rfwm.spectrogram(x, L, hop), x, L, hop)
+
+
+@settings(max_examples=60, deadline=None)
+@given(L=st.integers(4, 256), data=st.data(), complex_=st.booleans(), lead=st.sampled_from([(), (3,), (2, 2)]))
+def test_property_matches_scipy(L, data, complex_, lead):
+    hop = data.draw(st.integers(1, L))
+    T = data.draw(st.integers(L, L + 3 * hop))
+    rng = np.random.default_rng(data.draw(st.integers(0, 2**31)))
+    x = _signal(rng, lead + (T,), np.complex128 if complex_ else np.float64)
+    _check(rfwm.spectrogram(x, L, hop), x, L, hop)
+
+
+def test_default_hop_windows_and_structured_inputs(rng):
+    t = np.arange(300)
+    tone = np.exp(2j * np.pi * 0.1 * t)
+    for x in (tone, np.ones(300), np.zeros(300), np.cos(0.3 * t), (t % 7).astype(np.float64)):
+        _check(rfwm.spectrogram(x, 64), x, 64, 32, noise_floor=1e-13)
+    x = rng.standard_normal((4, 200))
+    for w in ("hamming", "boxcar", ("tukey", 0.3), "blackman"):
+        _check(rfwm.spectrogram(x, 50, 10, window=w), x, 50, 10, w)
+    # a tone lands in its bin
+    s = rfwm.spectrogram(tone, 100, 50)
+    assert np.argmax(s[:, 0]) == 10
+
+
+def test_integer_input_and_csi_shape(rng):
+    x = rng.integers(-5, 5, size=(3, 8, 16, 128))
+    got = rfwm.spectrogram(x, 64)
+    assert got.shape == (3, 8, 16, 33, 3)
+    np.testing.assert_allclose(got, scipy_ref(x.astype(float), 64, 32), rtol=1e-10)
+
+
+def test_factorization_covers_lengths():
+    for n in range(1, 300):
+        f = factorize(n)
+        assert int(np.prod(f)) == n
+
+
+@pytest.mark.parametrize("args, match", [
+    ((np.zeros(10), 16), "too few samples"),
+    ((np.zeros(100), 16, 0), "hop must be in"),
+    ((np.zeros(100), 16, 17), "hop must be in"),
+    ((np.zeros(100), 0), "segment_length must be >= 1"),
+    ((np.zeros(100), 2.5), "segment_length must be an integer"),
+    ((np.array(["a", "b"]), 1), "numeric"),
+    ((np.float64(1.0), 1), "at least one"),
+])
+def test_bad_arguments(args, match):
+    with pytest.raises(rfwm.InputError, match=match):
+        rfwm.spectrogram(*args)
+
+
+@pytest.mark.parametrize("complex_input, dtype, tau, L, hop", [
+    (True, np.complex64, 128, 64, None), (True, np.complex128, 40, 12, 5),
+    (False, np.float64, 50, 16, 3), (False, np.float32, 33, 33, 1), (True, np.complex128, 20, 7, 7),
+])
+def test_streaming_equals_batch(complex_input, dtype, tau, L, hop, rng):
+    shape = (3, 4)
+    T = tau + 60
+    x = _signal(rng, shape + (T,), dtype if complex_input else dtype)
+    st_ = rfwm.StreamingSpectrogram(shape, tau, L, hop, complex_input=complex_input, dtype=dtype)
+    for t in range(T):
+        out = st_.push(x[..., t])
+        if t < tau - 1:
+            assert out is None and not st_.ready
+        else:
+            ref = rfwm.spectrogram(x[..., t - tau + 1:t + 1], L, hop)
+            assert out.shape == st_.output_shape
+            np.testing.assert_array_equal(out, ref)
+
+
+def test_streaming_rejects_bad_samples():
+    st_ = rfwm.StreamingSpectrogram((2,), 16, 8)
+    with pytest.raises(rfwm.InputError, match="shape"):
+        st_.push(np.zeros(3))
+    with pytest.raises(rfwm.InputError, match="NaN"):
+        st_.push(np.array([np.nan, 0]))
+    with pytest.raises(rfwm.InputError, match="segment_length"):
+        rfwm.StreamingSpectrogram((2,), 8, 16)
+    real = rfwm.StreamingSpectrogram((), 16, 8, complex_input=False)
+    with pytest.raises(rfwm.InputError, match="complex sample"):
+        real.push(np.complex128(1j))
