@@ -1,0 +1,152 @@
+"""Representation generation cost: rfwm kernels against scipy / torch / ripser / persim / giotto-ph.
+
+Every row is measured in this one run, single-threaded (OMP/OpenBLAS/MKL/torch pinned to 1
+thread), as the median of repeated calls after a warm-up (numba compiled beforehand), and
+carries a correctness check of that very case. Run: ``make bench`` or
+``.venv/bin/python benchmarks/bench_representations.py [--quick]``.
+"""
+from __future__ import annotations
+
+import os
+
+for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ[_v] = "1"
+
+import argparse  # noqa: E402
+import platform  # noqa: E402
+import time  # noqa: E402
+import warnings  # noqa: E402
+
+import numpy as np  # noqa: E402
+import scipy.signal as ss  # noqa: E402
+
+import rfwm  # noqa: E402
+
+warnings.filterwarnings("ignore")
+
+
+def median_ms(fn, min_time=0.3, max_reps=400):
+    fn()
+    ts = []
+    start = time.perf_counter()
+    while len(ts) < 5 or (time.perf_counter() - start < min_time and len(ts) < max_reps):
+        t = time.perf_counter()
+        fn()
+        ts.append(time.perf_counter() - t)
+    return 1e3 * float(np.median(ts))
+
+
+def row(case, anchor_name, t_anchor, t_ours, ok):
+    print(f"| {case} | {anchor_name} | {t_anchor:.3f} | {t_ours:.3f} | {t_anchor / t_ours:.1f}x | {'ok' if ok else 'MISMATCH'} |", flush=True)
+
+
+def same_dgm(a, b, tol=1e-6):
+    import sys
+    sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "tests"))
+    from conftest import assert_same_diagram
+    try:
+        assert_same_diagram(a, b, tol)
+        return True
+    except AssertionError:
+        return False
+
+
+def bench_spectrogram(rng, quick):
+    import torch
+    torch.set_num_threads(1)
+    print("\n### Spectrogram: 384-channel complex64 CSI window (3x8x16), hann, hop = L/2\n")
+    print("| case | anchor | anchor ms | rfwm ms | ratio | check |\n|---|---|---|---|---|---|")
+    taus = (128,) if quick else (64, 128, 200)
+    for tau in taus:
+        for L in (64, 96, 128, 160, 200):
+            if L > tau:
+                continue
+            x = (rng.standard_normal((384, tau)) + 1j * rng.standard_normal((384, tau))).astype(np.complex64)
+            hop = L // 2
+            ours = lambda: rfwm.spectrogram(x, L, hop)  # noqa: E731
+            got = ours()
+            ref = ss.spectrogram(x, nperseg=L, noverlap=L - hop, detrend=False, return_onesided=False)[2]
+            exact = ss.spectrogram(x.astype(np.complex128), nperseg=L, noverlap=L - hop, detrend=False, return_onesided=False)[2]
+            ok = np.allclose(got, exact, rtol=1e-5, atol=0) and np.all(np.abs(got - ref) <= 1e-5 * ref + 1e-6 * ref.max(axis=-2, keepdims=True))
+            t_ours = median_ms(ours)
+            case = f"tau={tau} L={L}"
+            row(case, "scipy.signal.stft (defaults)", median_ms(lambda: ss.stft(x, nperseg=L, noverlap=L - hop, return_onesided=False)), t_ours, ok)
+            row(case, "scipy.signal.stft (same segments)", median_ms(lambda: ss.stft(x, nperseg=L, noverlap=L - hop, return_onesided=False, boundary=None, padded=False)), t_ours, ok)
+            row(case, "scipy.signal.spectrogram", median_ms(lambda: ss.spectrogram(x, nperseg=L, noverlap=L - hop, detrend=False, return_onesided=False)), t_ours, ok)
+            xt = torch.from_numpy(x)
+            w = torch.hann_window(L)
+            row(case, "torch.stft (1 thread) + abs^2", median_ms(lambda: torch.stft(xt, L, hop, window=w, center=False, return_complex=True).abs() ** 2), t_ours, ok)
+    # streaming vs recompute
+    tau, L = 128, 64
+    x = (rng.standard_normal((3, 8, 16, tau + 400)) + 1j * rng.standard_normal((3, 8, 16, tau + 400))).astype(np.complex64)
+    st = rfwm.StreamingSpectrogram((3, 8, 16), tau, L, dtype=np.complex64)
+    for t in range(tau):
+        st.push(x[..., t])
+    k = [tau]
+
+    def push():
+        st.push(x[..., k[0] % x.shape[-1]])
+        k[0] += 1
+    ok = np.array_equal(st.push(x[..., tau]), rfwm.spectrogram(x[..., 1:tau + 1], L))
+    k[0] = tau + 1
+    row("streaming push tau=128 L=64", "recompute window (rfwm.spectrogram)", median_ms(lambda: rfwm.spectrogram(x[..., :tau], L)), median_ms(push), ok)
+
+
+def bench_persistence(rng, quick):
+    import persim
+    import ripser
+    try:
+        from gph import ripser_parallel
+    except ImportError:  # giotto-ph is optional
+        ripser_parallel = None
+    print("\n### Persistence: window of a CSI gain series (dB), delay 1, H0+H1\n")
+    print("| case | anchor | anchor ms | rfwm ms | ratio | check |\n|---|---|---|---|---|---|")
+    from rfwm.synthetic import example_csi
+    csi, _ = example_csi(n_steps=400, seed=7)
+    gain = 10 * np.log10((np.abs(csi.astype(np.complex128)) ** 2).reshape(400, -1).mean(axis=1))
+    taus = (128,) if quick else (64, 128, 200)
+    for tau in taus:
+        for m in (5, 10, 20, 25):
+            if tau - (m - 1) < 3:
+                continue
+            win = gain[100:100 + tau]
+            pts = rfwm.delay_embedding(win, m)
+            got = rfwm.persistence_diagrams(pts)
+            ref = ripser.ripser(pts, maxdim=1)["dgms"]
+            ok = same_dgm(got[0], ref[0]) and same_dgm(got[1], ref[1])
+            t_ours = median_ms(lambda: rfwm.persistence_diagrams(pts))
+            case = f"diagrams tau={tau} m={m} (N={pts.shape[0]})"
+            row(case, "ripser.ripser", median_ms(lambda: ripser.ripser(pts, maxdim=1)), t_ours, ok)
+            if ripser_parallel is not None:
+                g = ripser_parallel(pts, maxdim=1, n_threads=1)["dgms"]
+                okg = ok and same_dgm(got[1], g[1], 1e-5)
+                row(case, "giotto-ph ripser_parallel (1 thread)", median_ms(lambda: ripser_parallel(pts, maxdim=1, n_threads=1)), t_ours, okg)
+            # persistence image of H1, 20x20
+            h1 = got[1]
+            hi = float(max((h1[:, 1] - h1[:, 0]).max(initial=0), h1[:, 0].max(initial=0))) + 1e-3
+            br, pr, ps, sg = (0.0, hi), (0.0, hi), hi / 20, (hi / 20) ** 2
+            pim = persim.PersistenceImager(birth_range=br, pers_range=pr, pixel_size=ps, kernel_params={"sigma": sg})
+            ref_img = pim.transform(h1)
+            got_img = rfwm.persistence_image(h1, br, pr, ps, sigma=sg)
+            row(f"PI 20x20 tau={tau} m={m} ({h1.shape[0]} pts)", "persim.PersistenceImager.transform",
+                median_ms(lambda: pim.transform(h1)), median_ms(lambda: rfwm.persistence_image(h1, br, pr, ps, sigma=sg)),
+                got_img.shape == ref_img.shape and np.allclose(got_img, ref_img, rtol=1e-9, atol=0))
+            full_ref = lambda: pim.transform(ripser.ripser(rfwm.delay_embedding(win, m), maxdim=1)["dgms"][1])  # noqa: E731
+            full = lambda: rfwm.persistence_images(win, tau, m, 1, birth_range=br, pers_range=pr, pixel_size=ps, sigma=sg)  # noqa: E731
+            row(f"window -> PI tau={tau} m={m}", "ripser + persim", median_ms(full_ref), median_ms(full),
+                np.allclose(full()[0, 0], ref_img, rtol=1e-9, atol=1e-12))
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--quick", action="store_true", help="only tau=128")
+    args = ap.parse_args()
+    rng = np.random.default_rng(0)
+    print(f"# rfwm representation benchmark\n\n{time.strftime('%Y-%m-%d')}, {platform.processor() or platform.machine()}, "
+          f"{os.cpu_count()} vCPU, Python {platform.python_version()}, numpy {np.__version__}; 1 thread; medians.")
+    bench_spectrogram(rng, args.quick)
+    bench_persistence(rng, args.quick)
+
+
+if __name__ == "__main__":
+    main()
