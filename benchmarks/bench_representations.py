@@ -65,14 +65,14 @@ def bench_spectrogram(rng, quick):
             hop = L // 2
             ours = lambda: rfwm.spectrogram(x, L, hop)  # noqa: E731
             got = ours()
-            ref = ss.spectrogram(x, nperseg=L, noverlap=L - hop, detrend=False, return_onesided=False)[2]
-            exact = ss.spectrogram(x.astype(np.complex128), nperseg=L, noverlap=L - hop, detrend=False, return_onesided=False)[2]
+            ref = ss.spectrogram(x, window="hann", nperseg=L, noverlap=L - hop, detrend=False, return_onesided=False)[2]
+            exact = ss.spectrogram(x.astype(np.complex128), window="hann", nperseg=L, noverlap=L - hop, detrend=False, return_onesided=False)[2]
             ok = np.allclose(got, exact, rtol=1e-5, atol=0) and np.all(np.abs(got - ref) <= 1e-5 * ref + 1e-6 * ref.max(axis=-2, keepdims=True))
             t_ours = median_ms(ours)
             case = f"tau={tau} L={L}"
             row(case, "scipy.signal.stft (defaults)", median_ms(lambda: ss.stft(x, nperseg=L, noverlap=L - hop, return_onesided=False)), t_ours, ok)
             row(case, "scipy.signal.stft (same segments)", median_ms(lambda: ss.stft(x, nperseg=L, noverlap=L - hop, return_onesided=False, boundary=None, padded=False)), t_ours, ok)
-            row(case, "scipy.signal.spectrogram", median_ms(lambda: ss.spectrogram(x, nperseg=L, noverlap=L - hop, detrend=False, return_onesided=False)), t_ours, ok)
+            row(case, "scipy.signal.spectrogram", median_ms(lambda: ss.spectrogram(x, window="hann", nperseg=L, noverlap=L - hop, detrend=False, return_onesided=False)), t_ours, ok)
             xt = torch.from_numpy(x)
             w = torch.hann_window(L)
             row(case, "torch.stft (1 thread) + abs^2", median_ms(lambda: torch.stft(xt, L, hop, window=w, center=False, return_complex=True).abs() ** 2), t_ours, ok)

@@ -129,3 +129,12 @@ def test_streaming_rejects_bad_samples():
     real = rfwm.StreamingSpectrogram((), 16, 8, complex_input=False)
     with pytest.raises(rfwm.InputError, match="complex sample"):
         real.push(np.complex128(1j))
+
+
+def test_many_lane_blocks(rng):
+    """384 CSI channels x several segments: many 16-lane blocks, partial last block."""
+    for shape, L, hop in (((384, 128), 64, 32), ((3, 8, 16, 200), 96, 48), ((7, 130), 10, 3)):
+        x = _signal(rng, shape, np.complex128)
+        _check(rfwm.spectrogram(x, L, hop), x, L, hop)
+        xr = _signal(rng, shape, np.float64)
+        _check(rfwm.spectrogram(xr, L, hop), xr, L, hop)
