@@ -23,6 +23,7 @@ test-fast: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) benchmarks/bench_representations.py
+	$(PY) benchmarks/bench_channel.py
 
 clean:
 	rm -rf $(DEMO) .pytest_cache .hypothesis

@@ -14,6 +14,7 @@ import click  # noqa: E402
 from rfwm import __version__  # noqa: E402
 
 from .common import seed_option, user_errors  # noqa: E402
+from .radio import atlas_group, channel_cmd, scene_cmd  # noqa: E402
 from .representations import persistence_image_cmd, spectrogram_cmd  # noqa: E402
 
 
@@ -27,6 +28,9 @@ def main():
       rfwm example-csi -o csi.npz
       rfwm spectrogram csi.npz -o spec.npy --plot spec.png
       rfwm persistence-image csi.npz -o pi.npy --plot pi.png
+      rfwm scene --plot scene.png
+      rfwm channel --scenario E1 -o csi.npz --plot channel.png
+      rfwm atlas info
     """
 
 
@@ -65,6 +69,9 @@ def example_csi_cmd(output, steps, speed, seed):
 
 main.add_command(spectrogram_cmd)
 main.add_command(persistence_image_cmd)
+main.add_command(scene_cmd)
+main.add_command(channel_cmd)
+main.add_command(atlas_group)
 
 if __name__ == "__main__":
     main()

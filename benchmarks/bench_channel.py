@@ -1,0 +1,109 @@
+"""Channel cost and accuracy: direct Sionna RT solves vs the batched atlas build vs atlas queries.
+
+One run measures, on the default E1 scene at 2.14 GHz (depth 3, 200k samples per AP):
+* direct: one PathSolver call per robot pose (the anchor), median of several poses;
+* atlas build: the batched solve of every grid node, per node;
+* atlas query: CSI (3, 8, 16) at one pose (median of many single queries) and batched;
+* accuracy: NMSE of atlas CSI against direct solves at random off-grid road poses.
+
+The atlas is built fresh (in a temporary cache) so its cost is measured. Dr.Jit uses its
+own thread pool for ray tracing; the query is single-threaded numba.
+Run: ``.venv/bin/python benchmarks/bench_channel.py [--quick]``.
+"""
+from __future__ import annotations
+
+import os
+
+for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ[_v] = "1"
+
+import argparse  # noqa: E402
+import platform  # noqa: E402
+import tempfile  # noqa: E402
+import time  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--quick", action="store_true", help="coarser grid (0.3 m) and fewer poses")
+    ap.add_argument("--spacing", type=float, default=None, help="atlas grid spacing in m [default 0.15, quick 0.3]")
+    ap.add_argument("--poses", type=int, default=None, help="random road poses for the NMSE [default 200, quick 40]")
+    args = ap.parse_args()
+    spacing = args.spacing or (0.3 if args.quick else 0.15)
+    n_poses = args.poses or (40 if args.quick else 200)
+    os.environ["RFWM_CACHE_DIR"] = tempfile.mkdtemp(prefix="rfwm-bench-cache-")
+
+    from sim_bridge.atlas import GridConfig, build_atlas
+    from sim_bridge.radio_config import SolverConfig
+    from sim_bridge.scenarios import get_scenario
+    from sim_bridge.sionna_channel import RayTracer, csi_from_paths
+
+    sc = get_scenario("E1")
+    solver = SolverConfig()
+    grid = GridConfig(spacing=spacing)
+    road = sc.scene.road
+    rng = np.random.default_rng(0)
+    s = rng.uniform(0, road.length, n_poses)
+    lateral = rng.uniform(-road.half_width, road.half_width, n_poses)
+    xy, heading = road.point_at(s)
+    xy = xy + lateral[:, None] * np.column_stack([-np.sin(heading), np.cos(heading)])
+    pos3 = np.column_stack([xy, np.full(n_poses, sc.scene.robot_antenna_height)])
+
+    print(f"{time.strftime('%Y-%m-%d')}, {platform.machine()}, {os.cpu_count()} vCPU, Python {platform.python_version()}; "
+          f"scene {sc.scene.name}, {sc.radio.carrier_hz / 1e9:g} GHz, depth {solver.max_depth}, "
+          f"{solver.samples_per_src} samples/AP, grid {spacing} m\n")
+
+    tracer = RayTracer(sc.scene, sc.radio, solver)
+    tracer.solve(pos3[:1])                                  # JIT warm-up
+    direct = []
+    for i in range(5 if args.quick else 10):
+        t = time.perf_counter()
+        tracer.solve(pos3[i:i + 1])
+        direct.append(time.perf_counter() - t)
+    t_direct = float(np.median(direct)) * 1e3
+
+    t = time.perf_counter()
+    ref_table = tracer.solve(pos3)
+    t_batch_direct = (time.perf_counter() - t) * 1e3 / n_poses
+    ref = csi_from_paths(ref_table, sc.radio)
+
+    t = time.perf_counter()
+    atlas = build_atlas(sc.scene, sc.radio, solver, grid)
+    t_build = (time.perf_counter() - t) * 1e3 / atlas.n_nodes
+
+    atlas.csi(xy[0])                                        # numba compile
+    qs = []
+    for i in range(2000):
+        t = time.perf_counter()
+        atlas.csi(xy[i % n_poses])
+        qs.append(time.perf_counter() - t)
+    t_query = float(np.median(qs)) * 1e3
+    t = time.perf_counter()
+    for _ in range(20):
+        got = atlas.csi(xy)
+    t_query_batch = (time.perf_counter() - t) * 1e3 / (20 * n_poses)
+
+    err = np.sum(np.abs(got - ref) ** 2, axis=(2, 3)) / np.sum(np.abs(ref) ** 2, axis=(2, 3))
+    err_db = 10 * np.log10(err)
+    nearest = atlas.csi(atlas.node_pos[atlas.nearest_node(xy), :2])
+    raw_db = 10 * np.log10(np.sum(np.abs(nearest - ref) ** 2, axis=(2, 3)) / np.sum(np.abs(ref) ** 2, axis=(2, 3)))
+
+    print("| case | ms per pose | ratio vs direct solve |\n|---|---|---|")
+    for name, v in [("direct solve, one pose per PathSolver call (anchor)", t_direct),
+                    (f"direct solve, {n_poses} poses in one call", t_batch_direct),
+                    (f"atlas build, {atlas.n_nodes} nodes batched", t_build),
+                    ("atlas query, one pose", t_query),
+                    (f"atlas query, {n_poses} poses batched", t_query_batch)]:
+        print(f"| {name} | {v:.4f} | {t_direct / v:.0f}x |")
+    print(f"\nAtlas vs direct solve at {n_poses} random off-grid road poses (x 3 AP sites): "
+          f"median NMSE {np.median(err_db):.1f} dB, 75th pct {np.percentile(err_db, 75):.1f} dB, "
+          f"90th pct {np.percentile(err_db, 90):.1f} dB; "
+          f"uncorrected nearest node: median {np.median(raw_db):.1f} dB.")
+    print(f"Query goal <= 0.1 ms: {'met' if t_query <= 0.1 else 'NOT met'}; "
+          f"NMSE goal median <= -25 dB: {'met' if np.median(err_db) <= -25 else 'NOT met'}.")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,75 @@
+"""Closed road centre lines: construction, arc length and projection of a position onto them.
+
+All lengths are metres, angles radians, positions ``(x, y)`` in the world frame (z up).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+
+def rounded_rectangle(length: float, width: float, corner_radius: float, spacing: float = 0.05,
+                      center: tuple[float, float] = (0.0, 0.0)) -> np.ndarray:
+    """Counter-clockwise centre line of a rounded rectangle, ``(N, 2)`` float64, not closed
+    (the last point does not repeat the first). ``spacing`` is the target point spacing."""
+    if not (0 < corner_radius <= min(length, width) / 2):
+        raise ValueError(f"corner_radius must be in (0, {min(length, width) / 2}], got {corner_radius}")
+    hx, hy, r = length / 2 - corner_radius, width / 2 - corner_radius, corner_radius
+    pieces = []
+    # Walk: bottom edge (left->right), bottom-right arc, right edge, ... counter-clockwise.
+    corners = [(hx, -hy, -np.pi / 2), (hx, hy, 0.0), (-hx, hy, np.pi / 2), (-hx, -hy, np.pi)]
+    starts = [(-hx, -hy - r), (hx + r, -hy), (hx, hy + r), (-hx - r, hy)]
+    ends = [(hx, -hy - r), (hx + r, hy), (-hx, hy + r), (-hx - r, -hy)]
+    for (cx, cy, a0), p0, p1 in zip(corners, starts, ends):
+        seg = np.asarray(p1) - np.asarray(p0)
+        n = max(int(np.ceil(np.linalg.norm(seg) / spacing)), 1)
+        t = np.arange(n) / n
+        pieces.append(np.asarray(p0) + t[:, None] * seg)
+        m = max(int(np.ceil(r * np.pi / 2 / spacing)), 1)
+        a = a0 + np.arange(m) / m * (np.pi / 2)
+        pieces.append(np.stack([cx + r * np.cos(a), cy + r * np.sin(a)], axis=1))
+    return np.concatenate(pieces) + np.asarray(center, dtype=float)
+
+
+class Road:
+    """A closed polyline centre line with arc-length lookups.
+
+    ``points``: ``(N, 2)`` vertices, counter-clockwise, not repeating the first point.
+    """
+
+    def __init__(self, points: np.ndarray, half_width: float):
+        pts = np.asarray(points, dtype=np.float64)
+        if pts.ndim != 2 or pts.shape[1] != 2 or pts.shape[0] < 3:
+            raise ValueError(f"road centre line must be (N>=3, 2), got {pts.shape}")
+        self.points = pts
+        self.half_width = float(half_width)
+        self._seg = np.roll(pts, -1, axis=0) - pts          # (N, 2) segment vectors
+        self._seg_len = np.linalg.norm(self._seg, axis=1)
+        self.cum_length = np.concatenate([[0.0], np.cumsum(self._seg_len)])  # (N+1,)
+        self.length = float(self.cum_length[-1])
+
+    def point_at(self, s: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
+        """Position ``(..., 2)`` and unit tangent heading ``(...)`` [rad] at arc length ``s`` (mod lap)."""
+        s = np.mod(np.asarray(s, dtype=np.float64), self.length)
+        i = np.clip(np.searchsorted(self.cum_length, s, side="right") - 1, 0, len(self.points) - 1)
+        frac = (s - self.cum_length[i]) / self._seg_len[i]
+        pos = self.points[i] + frac[..., None] * self._seg[i]
+        heading = np.arctan2(self._seg[i, 1], self._seg[i, 0])
+        return pos, heading
+
+    def project(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Arc length ``(...)`` of the closest centre-line point and the signed lateral offset
+        ``(...)`` [m] (positive to the left of the driving direction) for positions ``(..., 2)``."""
+        xy = np.asarray(xy, dtype=np.float64)
+        flat = xy.reshape(-1, 2)
+        d = flat[:, None, :] - self.points[None, :, :]                      # (M, N, 2)
+        t = np.clip(np.einsum("mnk,nk->mn", d, self._seg) / self._seg_len ** 2, 0.0, 1.0)
+        closest = self.points[None] + t[..., None] * self._seg[None]
+        dist2 = np.sum((flat[:, None, :] - closest) ** 2, axis=2)
+        j = np.argmin(dist2, axis=1)
+        rows = np.arange(flat.shape[0])
+        s = self.cum_length[j] + t[rows, j] * self._seg_len[j]
+        rel = flat - closest[rows, j]
+        seg = self._seg[j]
+        cross = seg[:, 0] * rel[:, 1] - seg[:, 1] * rel[:, 0]
+        lateral = np.sign(cross) * np.sqrt(dist2[rows, j])
+        return s.reshape(xy.shape[:-1]), lateral.reshape(xy.shape[:-1])

@@ -1,0 +1,191 @@
+"""Scene description, road geometry, Mitsuba export, LLVM discovery and the target-power formula
+(no ray tracing here; see test_channel.py)."""
+import dataclasses
+import json
+import os
+import xml.etree.ElementTree as ET
+
+import numpy as np
+import pytest
+
+from rfwm.errors import InputError
+from rfwm.uplink_power import (PowerConfig, required_power, select_serving, site_gains_db, target_power,
+                               uplink_rate)
+from sim_bridge import drjit_setup
+from sim_bridge.mitsuba_export import box_mesh, export_mitsuba
+from sim_bridge.road import Road, rounded_rectangle
+from sim_bridge.scenarios import SCENARIO_NAMES, get_scenario
+from sim_bridge.scene import Box, SceneDescription, default_scene
+
+
+def test_default_scene_matches_the_brief():
+    sc = default_scene()
+    assert 20.0 <= sc.road.length <= 30.0
+    assert len(sc.ap_sites) == 3 and all(abs(ap.position[2] - 6.8) < 1e-9 for ap in sc.ap_sites)
+    assert sc.robot_antenna_height == pytest.approx(0.12)
+    assert {"concrete", "brick", "wood", "metal", "glass"} <= {b.material for b in sc.boxes}
+
+
+def test_objects_keep_clear_of_the_drivable_band():
+    for name in SCENARIO_NAMES:
+        sc = get_scenario(name).scene
+        road = sc.road
+        for b in sc.boxes:
+            # sample the footprint densely and require > 0.55 m from the centre line
+            c = b.corners_xy()
+            edges = [c[i] + t * (c[(i + 1) % 4] - c[i]) for i in range(4) for t in np.linspace(0, 1, 30)]
+            _, lat = road.project(np.asarray(edges))
+            assert np.min(np.abs(lat)) > 0.55, (name, b.name)
+
+
+def test_scene_json_round_trip_and_hash(tmp_path):
+    sc = default_scene()
+    p = tmp_path / "scene.json"
+    sc.save(p)
+    back = SceneDescription.load(p)
+    assert back == sc and back.hash() == sc.hash()
+    changed = dataclasses.replace(sc, boxes=(dataclasses.replace(sc.boxes[0], material="concrete"),) + sc.boxes[1:])
+    assert changed.hash() != sc.hash()
+    assert get_scenario("E2").scene.hash() != sc.hash()
+
+
+def test_scene_rejects_bad_descriptions(tmp_path):
+    with pytest.raises(InputError, match="material"):
+        dataclasses.replace(default_scene(), boxes=(Box("x", (0, 0, 1), (1, 1, 1), "cheese"),))
+    bad = tmp_path / "bad.json"
+    bad.write_text("{not json")
+    with pytest.raises(InputError, match="bad.json"):
+        SceneDescription.load(bad)
+    d = default_scene().to_dict()
+    d["format"] = "other/9"
+    bad.write_text(json.dumps(d))
+    with pytest.raises(InputError, match="format"):
+        SceneDescription.load(bad)
+    del d["boxes"]
+    d["format"] = "rfwm-scene/1"
+    bad.write_text(json.dumps(d))
+    with pytest.raises(InputError, match="malformed"):
+        SceneDescription.load(bad)
+
+
+def test_road_projection_and_arc_length():
+    road = Road(rounded_rectangle(9.0, 5.0, 1.5, spacing=0.02), 0.25)
+    assert road.length == pytest.approx(2 * 6 + 2 * 2 + 2 * np.pi * 1.5, rel=1e-3)
+    s = np.linspace(0, road.length, 50, endpoint=False)
+    xy, heading = road.point_at(s)
+    s_back, lat = road.project(xy)
+    np.testing.assert_allclose(lat, 0, atol=1e-9)
+    np.testing.assert_allclose(np.mod(s_back - s + 1, road.length) - 1, 0, atol=1e-6)
+    left = xy + 0.3 * np.column_stack([-np.sin(heading), np.cos(heading)])
+    np.testing.assert_allclose(road.project(left)[1], 0.3, atol=2e-3)
+
+
+def test_box_mesh_is_closed_and_outward():
+    b = Box("b", (1.0, 2.0, 0.5), (2.0, 1.0, 1.0), "wood", yaw=0.4)
+    v, f = box_mesh(b)
+    tri = v[f].astype(np.float64)
+    normals = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    outward = np.einsum("ij,ij->i", normals, tri.mean(axis=1) - np.asarray(b.center))
+    assert np.all(outward > 0)
+    # signed volume of a closed outward mesh equals the box volume
+    vol = np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])).sum() / 6
+    assert vol == pytest.approx(2.0, rel=1e-5)
+
+
+def test_mitsuba_export_writes_every_object(tmp_path):
+    sc = get_scenario("E2").scene
+    xml = export_mitsuba(sc, tmp_path)
+    root = ET.parse(xml).getroot()
+    shapes = root.findall("shape")
+    assert len(shapes) == len(sc.boxes) + 1
+    for s in shapes:
+        fn = s.find("string").get("value")
+        data = (tmp_path / fn).read_bytes()
+        assert data.startswith(b"ply\nformat binary_little_endian")
+    assert {b.get("id") for b in root.findall("bsdf")} >= {"mat-metal", "mat-brick", "mat-medium_dry_ground"}
+
+
+def test_libllvm_is_found_and_exported(monkeypatch):
+    path = drjit_setup.find_libllvm()
+    assert path is not None and drjit_setup._major(path) >= 17
+    monkeypatch.delenv("DRJIT_LIBLLVM_PATH", raising=False)
+    assert drjit_setup.ensure_drjit_llvm() == path
+    assert os.environ["DRJIT_LIBLLVM_PATH"] == path
+
+
+def test_missing_llvm_names_the_package(monkeypatch):
+    monkeypatch.delenv("DRJIT_LIBLLVM_PATH", raising=False)
+    monkeypatch.setattr(drjit_setup, "find_libllvm", lambda: None)
+    monkeypatch.setattr(drjit_setup, "has_cuda_gpu", lambda: False)
+    with pytest.raises(drjit_setup.MissingLLVMError, match="libllvm19"):
+        drjit_setup.ensure_drjit_llvm()
+
+
+def test_llvm_version_parsing():
+    assert drjit_setup._major("/usr/lib/x86_64-linux-gnu/libLLVM-19.so") == 19
+    assert drjit_setup._major("/usr/lib/x86_64-linux-gnu/libLLVM.so.19.1") == 19
+    assert drjit_setup._major("/usr/lib/llvm-17/lib/libLLVM.so") == 17
+    assert drjit_setup._major("/usr/lib/x86_64-linux-gnu/libLLVM-14.so.1") == 14
+
+
+# ---------------------------------------------------------------- target power
+
+def test_flat_channel_power_has_the_closed_form():
+    cfg = PowerConfig(p_min_w=0.0, p_max_w=np.inf)
+    m, k = 8, 16
+    for gain in (1e-8, 1e-6, 3e-5):
+        csi = np.full((m, k), np.sqrt(gain / m), dtype=np.complex128)   # ||g_k||^2 = gain
+        beta = gain / (cfg.noise_power_w * 10 ** (cfg.link_margin_db / 10))
+        expect = (2 ** (cfg.target_rate_bps / cfg.bandwidth_hz) - 1) / beta
+        assert required_power(csi, cfg) == pytest.approx(expect, rel=1e-9)
+
+
+def test_power_meets_the_target_rate_on_random_channels(rng):
+    cfg = PowerConfig(p_min_w=0.0, p_max_w=np.inf)
+    csi = (rng.normal(size=(50, 8, 16)) + 1j * rng.normal(size=(50, 8, 16))) * 10 ** rng.uniform(-4, -2, (50, 1, 1))
+    p = required_power(csi, cfg)
+    np.testing.assert_allclose(uplink_rate(csi, p, cfg), cfg.target_rate_bps, rtol=1e-9)
+    # stronger channel -> less power, exactly inversely in the flat case, monotone in general
+    assert np.all(required_power(csi * 2, cfg) < p)
+
+
+def test_power_is_clipped_and_dead_channels_get_p_max():
+    cfg = PowerConfig()
+    assert required_power(np.ones((8, 16)), cfg) == cfg.p_min_w            # absurdly strong
+    assert required_power(np.zeros((8, 16)), cfg) == cfg.p_max_w           # no energy at all
+    assert required_power(np.full((8, 16), 1e-9), cfg) == cfg.p_max_w      # far too weak
+    with pytest.raises(InputError):
+        required_power(np.full((8, 16), np.nan), cfg)
+    with pytest.raises(InputError):
+        required_power(np.ones(16), cfg)
+
+
+def test_serving_selection_policies():
+    g = np.array([[-40, -50, -60], [-45, -43, -60], [-50, -44, -60], [-50, -48, -45], [-50, -48, -40.0]])
+    np.testing.assert_array_equal(select_serving(g, "fixed", 2), [2] * 5)
+    np.testing.assert_array_equal(select_serving(g, "strongest", hysteresis_db=3), [0, 0, 1, 1, 2])
+    with pytest.raises(InputError, match="unknown serving policy"):
+        select_serving(g, "best")
+    with pytest.raises(InputError):
+        select_serving(g, "fixed", 5)
+
+
+def test_target_power_picks_the_serving_site(rng):
+    csi = (rng.normal(size=(6, 3, 8, 16)) + 1j * rng.normal(size=(6, 3, 8, 16))) * 1e-3
+    serving = np.array([0, 1, 2, 2, 1, 0])
+    p = target_power(csi, serving)
+    for t in range(6):
+        assert p[t] == required_power(csi[t, serving[t]])
+    assert site_gains_db(csi).shape == (6, 3)
+
+
+def test_scenarios_presets_and_errors():
+    assert get_scenario("e1").radio.carrier_hz == 2.14e9
+    assert get_scenario("E4").radio.carrier_hz == 1.9e9
+    assert get_scenario("E4", 2.6e9).radio.carrier_hz == 2.6e9
+    assert get_scenario("E3").serving_policy == "strongest"
+    assert get_scenario("E4").radio.ap_spacing_m == get_scenario("E1").radio.ap_spacing_m
+    with pytest.raises(InputError, match="E1, E2, E3, E4"):
+        get_scenario("E9")
+    with pytest.raises(InputError, match="1.9 GHz, 2.6 GHz"):
+        get_scenario("E4", 3.5e9)
