@@ -24,6 +24,7 @@ test-fast: $(STAMP)
 bench: $(STAMP)
 	$(PY) benchmarks/bench_representations.py
 	$(PY) benchmarks/bench_channel.py
+	$(PY) benchmarks/bench_env.py
 
 clean:
 	rm -rf $(DEMO) .pytest_cache .hypothesis

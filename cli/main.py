@@ -16,6 +16,7 @@ from rfwm import __version__  # noqa: E402
 from .common import seed_option, user_errors  # noqa: E402
 from .radio import atlas_group, channel_cmd, scene_cmd  # noqa: E402
 from .representations import persistence_image_cmd, spectrogram_cmd  # noqa: E402
+from .world import collect_cmd, drive_cmd  # noqa: E402
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
@@ -31,6 +32,8 @@ def main():
       rfwm scene --plot scene.png
       rfwm channel --scenario E1 -o csi.npz --plot channel.png
       rfwm atlas info
+      rfwm drive --scenario E1 --controller pid --video lap.gif --plot lap.png
+      rfwm collect --scenario E1 --controller pid-eps --episodes 8 -o data/
     """
 
 
@@ -72,6 +75,8 @@ main.add_command(persistence_image_cmd)
 main.add_command(scene_cmd)
 main.add_command(channel_cmd)
 main.add_command(atlas_group)
+main.add_command(collect_cmd)
+main.add_command(drive_cmd)
 
 if __name__ == "__main__":
     main()

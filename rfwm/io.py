@@ -20,6 +20,8 @@ import numpy as np
 from .errors import InputError
 
 NPY_MAGIC = b"\x93NUMPY"
+_UMASK = os.umask(0)
+os.umask(_UMASK)
 ZIP_MAGIC = b"PK\x03\x04"
 
 
@@ -91,6 +93,7 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     tmp_path = Path(tmp)
     try:
         yield tmp_path
+        os.chmod(tmp_path, 0o666 & ~_UMASK)  # mkstemp creates 0600; outputs get the usual mode
         os.replace(tmp_path, dest)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):

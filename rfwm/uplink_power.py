@@ -19,6 +19,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba as nb
 import numpy as np
 
 from .errors import InputError
@@ -66,22 +67,44 @@ def required_power(csi: np.ndarray, config: PowerConfig = PowerConfig(), clip: b
     beta = mrc_gains(c) / (config.noise_power_w * 10 ** (config.link_margin_db / 10))   # SNR per watt
     need = config.target_rate_bps * n_sub / config.bandwidth_hz                         # sum_k log2(1+p b_k)
     lead = beta.shape[:-1]
-    alive = np.any(beta > 0, axis=-1)
-    # Bracket in log p: with every subcarrier as good as the best one the rate is at most
-    # K log2(1 + p b_max), with only the best one it is at least log2(1 + p b_max).
-    log_bmax = np.log(np.where(alive, beta.max(axis=-1, initial=0.0), 1.0))
-    lo = np.log(np.expm1(need / n_sub * np.log(2.0))) - log_bmax - 1e-9
-    hi = need * np.log(2.0) - log_bmax + 1.0
-    for _ in range(iterations):
-        mid = 0.5 * (lo + hi)
-        rate = np.sum(np.log2(1.0 + np.exp(mid)[..., None] * beta), axis=-1)
-        above = rate >= need
-        hi = np.where(above, mid, hi)
-        lo = np.where(above, lo, mid)
-    p = np.where(alive, np.exp(hi), np.inf).reshape(lead)
+    flat = np.ascontiguousarray(beta.reshape(-1, n_sub))
+    p = _solve_power(flat, float(need), int(iterations)).reshape(lead)
     if clip:
         p = np.clip(p, config.p_min_w, config.p_max_w)
     return p
+
+
+@nb.njit(cache=True, nogil=True)
+def _solve_power(beta, need, iterations):
+    """Smallest p with sum_k log2(1 + p beta[n, k]) >= need, per row n (inf if beta == 0).
+
+    Bisection on log p inside a bracket: with every subcarrier as good as the best one the
+    rate is at most K log2(1 + p b_max); with only the best one it is at least log2(1 + p b_max).
+    """
+    n, k = beta.shape
+    out = np.empty(n)
+    ln2 = np.log(2.0)
+    for i in range(n):
+        bmax = 0.0
+        for j in range(k):
+            bmax = max(bmax, beta[i, j])
+        if bmax <= 0.0:
+            out[i] = np.inf
+            continue
+        lo = np.log(np.expm1(need / k * ln2)) - np.log(bmax) - 1e-9
+        hi = need * ln2 - np.log(bmax) + 1.0
+        for _ in range(iterations):
+            mid = 0.5 * (lo + hi)
+            pm = np.exp(mid)
+            rate = 0.0
+            for j in range(k):
+                rate += np.log1p(pm * beta[i, j])
+            if rate / ln2 >= need:
+                hi = mid
+            else:
+                lo = mid
+        out[i] = np.exp(hi)
+    return out
 
 
 def uplink_rate(csi: np.ndarray, power_w: np.ndarray | float, config: PowerConfig = PowerConfig()) -> np.ndarray:
@@ -99,30 +122,44 @@ def site_gains_db(csi: np.ndarray) -> np.ndarray:
         return 10 * np.log10(g)
 
 
-def select_serving(gains_db: np.ndarray, policy: str = "fixed", fixed_site: int = 0,
-                   hysteresis_db: float = 3.0) -> np.ndarray:
-    """Serving AP index per step from site gains ``(T, S)`` [dB] -> ``(T,)`` int.
+class ServingSelector:
+    """Step-by-step serving-AP choice (the state a live link keeps between steps).
 
     ``fixed``: always ``fixed_site`` (training conditions). ``strongest``: start on the
     strongest site and hand over only when another site is ``hysteresis_db`` stronger.
     """
+
+    def __init__(self, n_sites: int, policy: str = "fixed", fixed_site: int = 0, hysteresis_db: float = 3.0):
+        if policy not in ("fixed", "strongest"):
+            raise InputError(f"unknown serving policy {policy!r}; expected 'fixed' or 'strongest'")
+        if policy == "fixed" and not 0 <= fixed_site < n_sites:
+            raise InputError(f"fixed_site must be in [0, {n_sites - 1}], got {fixed_site}")
+        self.policy, self.fixed_site, self.hysteresis_db = policy, fixed_site, hysteresis_db
+        self.current: int | None = None
+
+    def reset(self) -> None:
+        self.current = None
+
+    def update(self, gains_db: np.ndarray) -> int:
+        """Serving site for this step from the site gains ``(S,)`` [dB]."""
+        if self.policy == "fixed":
+            self.current = self.fixed_site
+            return self.current
+        best = int(np.argmax(gains_db))
+        if self.current is None or gains_db[best] > gains_db[self.current] + self.hysteresis_db:
+            self.current = best
+        return self.current
+
+
+def select_serving(gains_db: np.ndarray, policy: str = "fixed", fixed_site: int = 0,
+                   hysteresis_db: float = 3.0) -> np.ndarray:
+    """Serving AP index per step from site gains ``(T, S)`` [dB] -> ``(T,)`` int (see
+    :class:`ServingSelector`)."""
     g = np.asarray(gains_db, dtype=np.float64)
     if g.ndim != 2:
         raise InputError(f"gains_db: expected (T, S), got {g.shape}")
-    if policy == "fixed":
-        if not 0 <= fixed_site < g.shape[1]:
-            raise InputError(f"fixed_site must be in [0, {g.shape[1] - 1}], got {fixed_site}")
-        return np.full(g.shape[0], fixed_site, dtype=np.int64)
-    if policy != "strongest":
-        raise InputError(f"unknown serving policy {policy!r}; expected 'fixed' or 'strongest'")
-    out = np.empty(g.shape[0], dtype=np.int64)
-    cur = int(np.argmax(g[0])) if g.shape[0] else 0
-    for t in range(g.shape[0]):
-        best = int(np.argmax(g[t]))
-        if g[t, best] > g[t, cur] + hysteresis_db:
-            cur = best
-        out[t] = cur
-    return out
+    selector = ServingSelector(g.shape[1], policy, fixed_site, hysteresis_db)
+    return np.array([selector.update(row) for row in g], dtype=np.int64)
 
 
 def target_power(csi: np.ndarray, serving: np.ndarray, config: PowerConfig = PowerConfig()) -> np.ndarray:

@@ -1,0 +1,11 @@
+"""Simulation bridge: one scene description -> Sionna RT channel and PyBullet robot world."""
+
+ENV_ID = "rfwm/RoadLoop-v0"
+
+
+def register_env() -> str:
+    """Register ``rfwm/RoadLoop-v0`` with gymnasium (idempotent); returns the id."""
+    import gymnasium
+    if ENV_ID not in gymnasium.registry:
+        gymnasium.register(id=ENV_ID, entry_point="sim_bridge.env:RoadLoopEnv")
+    return ENV_ID

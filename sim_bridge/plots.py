@@ -20,8 +20,38 @@ def _pyplot():
 def plot_scene(scene: SceneDescription, path: str | Path, title: str | None = None) -> None:
     """Top view: ground, road band and centre line, crossing markers, objects by material, APs."""
     plt = _pyplot()
-    from matplotlib.patches import Polygon
     fig, ax = plt.subplots(figsize=(8, 6.5))
+    draw_scene(ax, scene)
+    ax.set_title(title or f"scene {scene.name}: lap {scene.road.length:.1f} m")
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8)
+    save_figure(fig, path)
+    plt.close(fig)
+
+
+def plot_trajectory(scene: SceneDescription, poses: np.ndarray, path: str | Path, title: str = "",
+                    color_by: np.ndarray | None = None, color_label: str = "") -> None:
+    """The driven path ``poses`` (T, >=2) over the scene's top view, optionally coloured."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(8, 6.5))
+    draw_scene(ax, scene)
+    if color_by is None:
+        ax.plot(poses[:, 0], poses[:, 1], color="tab:red", lw=1.5, zorder=6, label="robot")
+    else:
+        sc = ax.scatter(poses[:, 0], poses[:, 1], c=color_by, s=4, cmap="viridis", zorder=6)
+        fig.colorbar(sc, ax=ax, orientation="horizontal", shrink=0.6, pad=0.12, label=color_label)
+    ax.scatter(poses[:1, 0], poses[:1, 1], color="k", s=30, zorder=7)
+    road = scene.road
+    lo, hi = road.points.min(axis=0) - 1.5, road.points.max(axis=0) + 1.5
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
+    ax.set_title(title)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8)
+    save_figure(fig, path)
+    plt.close(fig)
+
+
+def draw_scene(ax, scene: SceneDescription) -> None:
+    from matplotlib.patches import Polygon
     gx, gy = scene.ground_size
     ax.add_patch(Polygon([[-gx / 2, -gy / 2], [gx / 2, -gy / 2], [gx / 2, gy / 2], [-gx / 2, gy / 2]],
                          color=(0.42, 0.68, 0.35), alpha=0.35, zorder=0))
@@ -53,10 +83,6 @@ def plot_scene(scene: SceneDescription, path: str | Path, title: str | None = No
     ax.set_aspect("equal")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
-    ax.set_title(title or f"scene {scene.name}: lap {road.length:.1f} m")
-    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8)
-    save_figure(fig, path)
-    plt.close(fig)
 
 
 def plot_channel_trace(trace, ap_names: list[str], path: str | Path, title: str = "") -> None:

@@ -1,0 +1,82 @@
+"""The observation transform T_theta: robot camera RGB -> normalized Gym CarRacing-style image.
+
+HSV thresholds extract the drivable road (low saturation, mid-to-high value: gray asphalt
+and its white marking); road pixels become CarRacing's road gray, everything else its
+grass green, and a red car marker is drawn at the bottom centre where CarRacing shows the
+car. ``theta`` also carries a brightness gain and gamma applied before thresholding and an
+optional majority filter: the parameter family the resilience mechanism adapts (E7
+illumination, E8 mud patches).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import InputError
+
+CARRACING_ROAD = (105, 105, 105)
+CARRACING_GRASS = (102, 204, 102)
+CARRACING_CAR = (204, 0, 0)
+
+
+@dataclass(frozen=True)
+class TransformParams:
+    """theta. Saturation/value in [0, 1]; ``gain`` and ``gamma`` act on value first
+    (``v' = min(1, gain * v) ** gamma``); ``majority`` is the odd side of a square majority
+    filter on the mask (0 = off); ``car`` draws the car marker."""
+    road_s_max: float = 0.22
+    road_v_min: float = 0.25
+    road_v_max: float = 1.0
+    gain: float = 1.0
+    gamma: float = 1.0
+    majority: int = 0
+    car: bool = True
+
+
+def rgb_to_sv(rgb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Saturation and value ``(..., H, W)`` in [0, 1] of uint8 RGB ``(..., H, W, 3)``."""
+    r, g, b = rgb[..., 0], rgb[..., 1], rgb[..., 2]
+    vmax = np.maximum(np.maximum(r, g), b)      # channel-wise on uint8: far cheaper than max(axis=-1)
+    vmin = np.minimum(np.minimum(r, g), b)
+    v = vmax.astype(np.float32)
+    s = (v - vmin) / np.maximum(v, 1.0)         # 0 where v == 0 (then vmin == 0 too)
+    return s, v * np.float32(1 / 255)
+
+
+def _majority(mask: np.ndarray, k: int) -> np.ndarray:
+    from scipy.ndimage import uniform_filter
+    return uniform_filter(mask.astype(np.float32), size=(1,) * (mask.ndim - 2) + (k, k), mode="nearest") > 0.5
+
+
+def road_mask(rgb: np.ndarray, theta: TransformParams = TransformParams()) -> np.ndarray:
+    """Boolean road mask ``(..., H, W)`` of uint8 RGB images ``(..., H, W, 3)``."""
+    img = np.asarray(rgb)
+    if img.dtype != np.uint8 or img.ndim < 3 or img.shape[-1] != 3:
+        raise InputError(f"expected uint8 RGB images (..., H, W, 3), got {img.dtype} {img.shape}")
+    s, v = rgb_to_sv(img)
+    v = np.minimum(1.0, theta.gain * v) ** theta.gamma
+    mask = (s <= theta.road_s_max) & (v >= theta.road_v_min) & (v <= theta.road_v_max)
+    if theta.majority and theta.majority > 1:
+        mask = _majority(mask, theta.majority)
+    return mask
+
+
+def transform(rgb: np.ndarray, theta: TransformParams = TransformParams()) -> np.ndarray:
+    """T_theta: uint8 RGB ``(..., H, W, 3)`` -> CarRacing-style uint8 ``(..., H, W, 3)``."""
+    mask = road_mask(rgb, theta)
+    out = np.empty(mask.shape + (3,), dtype=np.uint8)
+    out[...] = CARRACING_GRASS
+    out[mask] = CARRACING_ROAD
+    if theta.car:
+        h, w = mask.shape[-2:]
+        ch, cw = max(h // 10, 2), max(w // 16, 2)
+        r0, c0 = h - ch - max(h // 32, 1), w // 2 - cw // 2
+        out[..., r0:r0 + ch, c0:c0 + cw, :] = CARRACING_CAR
+    return out
+
+
+def normalize(obs: np.ndarray) -> np.ndarray:
+    """uint8 ``(..., H, W, 3)`` -> float32 ``(..., 3, H, W)`` in [-0.5, 0.5] for the networks."""
+    x = np.asarray(obs, dtype=np.float32) / 255.0 - 0.5
+    return np.moveaxis(x, -1, -3)

@@ -1,0 +1,132 @@
+"""``rfwm/RoadLoop-v0``: the robot world as a gymnasium environment, synchronized with the
+Sionna RT channel.
+
+Observation: the 64x64 CarRacing-style image T_theta(camera) (``observation="transformed"``,
+default) or the raw camera RGB (``"raw"``), uint8 (64, 64, 3). Actions: ``Discrete(5)``
+(coast, steer right, steer left, accelerate, brake) or, with ``action_mode="continuous"``,
+``Box([0, -omega_max], [v_max, omega_max])`` = requested (v [m/s], omega [rad/s]). One step
+is 35 ms. ``info`` carries, for the same instant as the observation: ``pose`` (x, y, yaw),
+``velocity`` (forward m/s, yaw rate rad/s), ``csi`` (3, 8, 16) complex64 from the channel
+atlas, ``target_power`` [W], ``serving_ap``, ``camera`` (raw RGB), ``lateral`` [m],
+``lap_completion``, ``markers_crossed`` and, at the end, ``termination``.
+"""
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from rfwm.observation import TransformParams, transform
+from rfwm.uplink_power import PowerConfig, ServingSelector, required_power, site_gains_db
+
+from .atlas import GridConfig, get_atlas
+from .radio_config import SolverConfig
+from .reward import ProgressTracker, RewardConfig
+from .robot import CommandFilter, RobotConfig
+from .scenarios import get_scenario
+from .world import CameraConfig, RobotWorld
+
+CONTROL_STEP_S = 0.035
+
+
+class RoadLoopEnv(gym.Env):
+    metadata = {"render_modes": ["rgb_array"], "render_fps": int(round(1 / CONTROL_STEP_S))}
+
+    def __init__(self, scenario: str = "E1", carrier_hz: float | None = None, action_mode: str = "discrete",
+                 observation: str = "transformed", laps: int = 1, max_steps: int = 4000,
+                 reward: RewardConfig = RewardConfig(), theta: TransformParams = TransformParams(),
+                 camera: CameraConfig = CameraConfig(), robot: RobotConfig = RobotConfig(),
+                 grid: GridConfig | None = None, solver: SolverConfig | None = None,
+                 power: PowerConfig = PowerConfig(), start_noise: bool = True, render_mode: str | None = None,
+                 atlas_progress=None):
+        if action_mode not in ("discrete", "continuous"):
+            raise ValueError(f"action_mode must be 'discrete' or 'continuous', got {action_mode!r}")
+        if observation not in ("transformed", "raw"):
+            raise ValueError(f"observation must be 'transformed' or 'raw', got {observation!r}")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        self.scenario = get_scenario(scenario, carrier_hz)
+        self.scene = self.scenario.scene
+        self.action_mode, self.observation_kind, self.render_mode = action_mode, observation, render_mode
+        self.laps, self.max_steps, self.theta, self.power_cfg = int(laps), int(max_steps), theta, power
+        self.start_noise = start_noise
+        self.robot_cfg = robot
+        self.world = RobotWorld(self.scene, robot, camera, dt=CONTROL_STEP_S)
+        self.filter = CommandFilter(robot, CONTROL_STEP_S)
+        self.road = self.scene.road
+        self.tracker = ProgressTracker(self.road, np.asarray(self.scene.marker_s), self.laps, reward)
+        self.atlas, _ = get_atlas(self.scene, self.scenario.radio, solver, grid, progress=atlas_progress)
+        self.serving = ServingSelector(len(self.scene.ap_sites), self.scenario.serving_policy,
+                                       self.scenario.fixed_site)
+        shape = (camera.height_px, camera.width, 3)
+        self.observation_space = spaces.Box(0, 255, shape, dtype=np.uint8)
+        if action_mode == "discrete":
+            self.action_space = spaces.Discrete(5)
+        else:
+            self.action_space = spaces.Box(np.array([0.0, -robot.omega_max], dtype=np.float32),
+                                           np.array([robot.v_max, robot.omega_max], dtype=np.float32))
+        self._steps = 0
+        self._last_camera = None
+
+    # -- helpers ---------------------------------------------------------------------------
+    def _observe(self) -> tuple[np.ndarray, dict]:
+        camera = self.world.render()
+        self._last_camera = camera
+        obs = transform(camera, self.theta) if self.observation_kind == "transformed" else camera
+        pose = self.world.pose()
+        csi = self.atlas.csi(pose[:2])
+        serving = self.serving.update(site_gains_db(csi))
+        info = {"pose": pose, "velocity": self.world.velocity(), "csi": csi,
+                "target_power": float(required_power(csi[serving], self.power_cfg)), "serving_ap": int(serving),
+                "camera": camera, "lap_completion": self.tracker.lap_completion,
+                "markers_crossed": int(self.tracker.crossed), "time_s": self._steps * CONTROL_STEP_S}
+        return obs, info
+
+    # -- gymnasium API ---------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        options = options or {}
+        s0 = float(options.get("start_s", self.scene.start_s))
+        lateral, dyaw = 0.0, 0.0
+        if self.start_noise and not options.get("exact_start", False):
+            lateral = float(self.np_random.uniform(-0.05, 0.05))
+            dyaw = float(self.np_random.uniform(-0.1, 0.1))
+        xy, heading = self.road.point_at(s0)
+        xy = xy + lateral * np.array([-np.sin(heading), np.cos(heading)])
+        self.world.reset(float(xy[0]), float(xy[1]), float(heading + dyaw))
+        self.filter.reset()
+        self.serving.reset()
+        self.tracker.reset(float(self.road.project(xy)[0]))
+        self._steps = 0
+        obs, info = self._observe()
+        info["lateral"] = lateral
+        return obs, info
+
+    def step(self, action):
+        if self.action_mode == "discrete":
+            a = int(np.asarray(action).item())
+            if not 0 <= a < 5:
+                raise ValueError(f"action must be in 0..4, got {action!r}")
+            v, omega = self.filter.discrete(a)
+        else:
+            a = np.asarray(action, dtype=np.float64).reshape(2)
+            v, omega = self.filter.continuous(float(a[0]), float(a[1]))
+        self.world.step(v, omega)
+        self._steps += 1
+        vel = self.world.velocity()
+        pose = self.world.pose()
+        reward, terminated, reason, lateral = self.tracker.update(pose[:2], float(vel[0]), self.world.tilt())
+        truncated = not terminated and self._steps >= self.max_steps
+        obs, info = self._observe()
+        info.update(lateral=lateral, command=np.array([v, omega]), total_reward=self.tracker.total)
+        if terminated or truncated:
+            info["termination"] = reason or "max_steps"
+        return obs, float(reward), bool(terminated), bool(truncated), info
+
+    def render(self):
+        if self.render_mode == "rgb_array":
+            return self._last_camera.copy() if self._last_camera is not None else self.world.render()
+        return None
+
+    def close(self):
+        self.world.close()
