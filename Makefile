@@ -25,6 +25,7 @@ bench: $(STAMP)
 	$(PY) benchmarks/bench_representations.py
 	$(PY) benchmarks/bench_channel.py
 	$(PY) benchmarks/bench_env.py
+	$(PY) benchmarks/bench_cjepa.py
 
 clean:
 	rm -rf $(DEMO) .pytest_cache .hypothesis

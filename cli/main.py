@@ -13,6 +13,7 @@ import click  # noqa: E402
 
 from rfwm import __version__  # noqa: E402
 
+from .cjepa import eval_cjepa_cmd, latents_cmd, train_cjepa_cmd  # noqa: E402
 from .common import seed_option, user_errors  # noqa: E402
 from .radio import atlas_group, channel_cmd, scene_cmd  # noqa: E402
 from .representations import persistence_image_cmd, spectrogram_cmd  # noqa: E402
@@ -77,6 +78,9 @@ main.add_command(channel_cmd)
 main.add_command(atlas_group)
 main.add_command(collect_cmd)
 main.add_command(drive_cmd)
+main.add_command(train_cjepa_cmd)
+main.add_command(eval_cjepa_cmd)
+main.add_command(latents_cmd)
 
 if __name__ == "__main__":
     main()

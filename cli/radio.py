@@ -15,6 +15,12 @@ from .common import check_output_path, seed_option, user_errors, write_sidecar
 SCENARIO_HELP = "Scenario: E1 nominal, E2 extra scatterers, E3 AP handover, E4 carrier 1.9/2.6 GHz."
 
 
+def scenario_options(fn):
+    """--scenario and --carrier, shared by every command that runs a scenario."""
+    fn = click.option("--carrier", type=float, default=None, help="Carrier in Hz (E4: 1.9e9 or 2.6e9).")(fn)
+    return click.option("--scenario", default="E1", show_default=True, help=SCENARIO_HELP)(fn)
+
+
 def _grid_options(fn):
     fn = click.option("--spacing", type=float, default=None,
                       help="Atlas grid spacing in m [default: 0.15].")(fn)
@@ -160,8 +166,7 @@ def atlas_group():
 
 
 @atlas_group.command("build")
-@click.option("--scenario", default="E1", show_default=True, help=SCENARIO_HELP)
-@click.option("--carrier", type=float, default=None, help="Carrier in Hz (E4: 1.9e9 or 2.6e9).")
+@scenario_options
 @click.option("--rebuild", is_flag=True, help="Ray-trace again even if a cached atlas exists.")
 @_grid_options
 @seed_option

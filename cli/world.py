@@ -12,7 +12,7 @@ import numpy as np
 from rfwm.errors import InputError
 
 from .common import check_output_path, seed_option, user_errors, write_sidecar
-from .radio import SCENARIO_HELP
+from .radio import scenario_options
 
 CONTROLLER_HELP = ("pid: continuous PID lane following; pid-discrete: PID mapped to the 5 CarRacing actions; "
                    "pid-eps: pid-discrete with epsilon-random actions; random: random held actions.")
@@ -45,8 +45,7 @@ def _make_env(scenario, carrier, controller, max_steps, spacing, laps=1):
 
 
 @click.command("collect")
-@click.option("--scenario", default="E1", show_default=True, help=SCENARIO_HELP)
-@click.option("--carrier", type=float, default=None, help="Carrier in Hz (E4: 1.9e9 or 2.6e9).")
+@scenario_options
 @click.option("--controller", default="pid-eps", show_default=True, help=CONTROLLER_HELP)
 @click.option("--episodes", type=int, default=4, show_default=True, help="Number of episodes.")
 @click.option("--max-steps", type=int, default=3000, show_default=True, help="Step limit per episode (35 ms each).")
@@ -131,8 +130,7 @@ def _frame(camera: np.ndarray, obs: np.ndarray, scale: int = 3) -> np.ndarray:
 
 
 @click.command("drive")
-@click.option("--scenario", default="E1", show_default=True, help=SCENARIO_HELP)
-@click.option("--carrier", type=float, default=None, help="Carrier in Hz (E4: 1.9e9 or 2.6e9).")
+@scenario_options
 @click.option("--controller", default="pid", show_default=True, help=CONTROLLER_HELP)
 @click.option("--laps", type=int, default=1, show_default=True, help="Laps before the episode ends.")
 @click.option("--max-steps", type=int, default=4000, show_default=True, help="Step limit (35 ms each).")

@@ -42,6 +42,11 @@ def road_offsets(mask: np.ndarray) -> tuple[float, float, float]:
     return near, far, float(mask.mean())
 
 
+# The discrete teacher drives at full speed (accelerate unless steering): its labels then
+# depend on what the camera shows and the recent actions, not on a hidden speed set-point.
+TEACHER_GAINS = PIDGains(kp=3.0, v_cruise=0.5, slow_down=0.0)
+
+
 class PIDLaneFollower:
     """Continuous (v, omega) from the camera; ``act(rgb)`` -> np.array([v, omega])."""
 
@@ -72,16 +77,17 @@ class PIDLaneFollower:
 
 
 def discretize(command: np.ndarray, current: tuple[float, float], omega_deadband: float = 0.15,
-               v_deadband: float = 0.03) -> int:
+               v_deadband: float = 0.03, v_full: float = np.inf) -> int:
     """Map a desired (v, omega) to the CarRacing action that moves the current command
-    towards it: steering first (it matters more for staying on the road), then speed."""
+    towards it: steering first (it matters more for staying on the road), then speed. A
+    desired speed >= ``v_full`` (the robot's top speed) means: accelerate whenever not steering."""
     v_des, w_des = float(command[0]), float(command[1])
     v, w = current
     if w_des - w > omega_deadband:
         return 2   # steer left
     if w_des - w < -omega_deadband:
         return 1   # steer right
-    if v_des - v > v_deadband:
+    if v_des - v > v_deadband or v_des >= v_full:
         return 3   # accelerate
     if v_des - v < -2 * v_deadband:
         return 4   # brake

@@ -12,5 +12,6 @@ $RFWM channel --scenario E1 -o "$out/csi.npz" --plot "$out/channel.png" --seed 0
 $RFWM spectrogram "$out/csi.npz" -o "$out/spectrogram.npy" --window-length 128 --segment-length 64 --stride 4 --plot "$out/spectrogram.png"
 $RFWM persistence-image "$out/csi.npz" -o "$out/pi.npy" --window-length 128 --dim 10 --homology 0,1 --stride 4 --plot "$out/pi.png"
 $RFWM drive --scenario E1 --controller pid --video "$out/lap.gif" --plot "$out/lap.png" --seed 0
+$RFWM eval-cjepa --episodes 1 --seed 7 -o "$out/cjepa_eval.json"   # the shipped C-JEPA drives a lap
 $RFWM atlas info
-echo "demo: outputs in $out/ (scene.png, channel.png, spectrogram.png, pi.png, lap.gif, lap.png, *.json configs)"
+echo "demo: outputs in $out/ (scene.png, channel.png, spectrogram.png, pi.png, lap.gif, lap.png, cjepa_eval.json, *.json configs)"

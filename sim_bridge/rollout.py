@@ -5,7 +5,8 @@ An episode record holds, per step t = 0..T (observations) and t = 0..T-1 (transi
 ``action`` (T,) int64 (discrete) or (T, 2) float32 (continuous v, omega request),
 ``command`` (T, 2) executed (v, omega), ``reward`` (T,), ``terminated`` / ``truncated`` (T,),
 ``pose`` (T+1, 3), ``velocity`` (T+1, 2), ``csi`` (T+1, 3, 8, 16) complex64,
-``target_power`` (T+1,) [W], ``serving_ap`` (T+1,), ``time_s`` (T+1,).
+``target_power`` (T+1,) [W], ``serving_ap`` (T+1,), ``time_s`` (T+1,), and for discrete actions ``expert_action`` (T,),
+the PID teacher's action in each state.
 """
 from __future__ import annotations
 
@@ -13,10 +14,12 @@ from typing import Callable
 
 import numpy as np
 
-from rfwm.controllers import PIDLaneFollower, RandomController, discretize
+from rfwm.controllers import TEACHER_GAINS, PIDLaneFollower, RandomController, discretize
 from rfwm.errors import InputError
 
 CONTROLLERS = ("pid", "pid-discrete", "pid-eps", "random")
+# pid: the continuous PID baseline (0.33 m/s). pid-discrete / pid-eps: the full-speed PID
+# teacher (TEACHER_GAINS) through the CarRacing actions, pid-eps with epsilon-random actions.
 
 
 def action_mode_for(controller: str) -> str:
@@ -31,7 +34,7 @@ class Policy:
     def __init__(self, name: str, env, rng: np.random.Generator, epsilon: float = 0.2):
         action_mode_for(name)
         self.name, self.env, self.rng, self.epsilon = name, env, rng, float(epsilon)
-        self.pid = PIDLaneFollower(theta=env.theta)
+        self.pid = PIDLaneFollower(theta=env.theta) if name == "pid" else PIDLaneFollower(TEACHER_GAINS, env.theta)
         self.random = RandomController(rng)
 
     def reset(self) -> None:
@@ -44,18 +47,23 @@ class Policy:
         cmd = self.pid.act(info["camera"])
         if self.name == "pid":
             return cmd.astype(np.float32)
-        a = discretize(cmd, (self.env.filter.v, self.env.filter.omega))
+        a = discretize(cmd, (self.env.filter.v, self.env.filter.omega), v_full=self.env.robot_cfg.v_max)
         if self.name == "pid-eps" and self.rng.random() < self.epsilon:
             a = int(self.rng.integers(5))
         return a
 
 
-def run_episode(env, policy: Policy, seed: int, max_steps: int | None = None,
-                on_step: Callable[[int], None] | None = None) -> dict[str, np.ndarray]:
-    """One episode from ``env.reset(seed=seed)``; returns the record (see module docstring)
-    plus scalars ``total_reward``, ``lap_completion``, ``steps`` and ``termination``."""
+def run_episode(env, policy, seed: int, max_steps: int | None = None,
+                on_step: Callable[[int], None] | None = None, teacher: bool = True) -> dict[str, np.ndarray]:
+    """One episode from ``env.reset(seed=seed)`` with ``policy`` (``reset()``, ``act(obs, info)``);
+    returns the record (see module docstring) plus scalars ``total_reward``,
+    ``lap_completion``, ``steps`` and ``termination``. With ``teacher`` (discrete envs) each
+    step also records ``expert_action``: what the PID teacher would have done in that state
+    (labels on the policy's own states, DAgger-style, for bootstrapping C-JEPA's actor)."""
     obs, info = env.reset(seed=seed)
     policy.reset()
+    teach = PIDLaneFollower(TEACHER_GAINS, env.theta) if (teacher and env.action_mode == "discrete") else None
+    experts = []
     keys_obs = ("pose", "velocity", "csi", "target_power", "serving_ap", "time_s", "camera")
     rec = {k: [info[k]] for k in keys_obs}
     rec["obs"] = [obs]
@@ -63,6 +71,9 @@ def run_episode(env, policy: Policy, seed: int, max_steps: int | None = None,
     reason = "max_steps"
     limit = max_steps or env.max_steps
     for t in range(limit):
+        if teach is not None:
+            experts.append(discretize(teach.act(info["camera"]), (env.filter.v, env.filter.omega),
+                                      v_full=env.robot_cfg.v_max))
         a = policy.act(obs, info)
         obs, r, terminated, truncated, info = env.step(a)
         truncated = truncated or (t + 1 == limit and not terminated)
@@ -90,6 +101,8 @@ def run_episode(env, policy: Policy, seed: int, max_steps: int | None = None,
     out["lap_completion"] = np.asarray(float(info["lap_completion"]))
     out["steps"] = np.asarray(len(rewards))
     out["termination"] = np.asarray(reason)
+    if teach is not None:
+        out["expert_action"] = np.asarray(experts, dtype=np.int64)
     return out
 
 

@@ -28,6 +28,16 @@ def assert_same_diagram(got: np.ndarray, ref: np.ndarray, tol: float = 1e-6) -> 
         assert cost[r, c].max() <= tol, f"max matched distance {cost[r, c].max()}"
 
 
+@pytest.fixture(scope="module")
+def cache(tmp_path_factory):
+    """A fresh atlas/world cache directory (RFWM_CACHE_DIR) shared by one test module."""
+    d = tmp_path_factory.mktemp("rfwm_cache")
+    mp = pytest.MonkeyPatch()
+    mp.setenv("RFWM_CACHE_DIR", str(d))
+    yield d
+    mp.undo()
+
+
 @pytest.fixture
 def rng():
     return np.random.default_rng(12345)

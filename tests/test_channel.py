@@ -23,15 +23,6 @@ def nmse(est, ref):
 
 
 @pytest.fixture(scope="module")
-def cache(tmp_path_factory):
-    d = tmp_path_factory.mktemp("rfwm_cache")
-    mp = pytest.MonkeyPatch()
-    mp.setenv("RFWM_CACHE_DIR", str(d))
-    yield d
-    mp.undo()
-
-
-@pytest.fixture(scope="module")
 def e1(cache):
     sc = get_scenario("E1")
     atlas, built = get_atlas(sc.scene, sc.radio, SOLVER, GRID)

@@ -22,15 +22,6 @@ GRID = GridConfig(spacing=0.4)
 
 
 @pytest.fixture(scope="module")
-def cache(tmp_path_factory):
-    d = tmp_path_factory.mktemp("rfwm_cache")
-    mp = pytest.MonkeyPatch()
-    mp.setenv("RFWM_CACHE_DIR", str(d))
-    yield d
-    mp.undo()
-
-
-@pytest.fixture(scope="module")
 def env(cache):
     e = RoadLoopEnv("E1", grid=GRID)
     yield e

@@ -1,0 +1,206 @@
+"""C-JEPA: shapes, KL balancing, lambda-returns, learning on a tiny dataset, imagination,
+checkpoints, the train/latents CLI and the shipped model."""
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from click.testing import CliRunner
+
+from cli.main import main
+from rfwm.cjepa.agent import CJEPAAgent, CJEPAPolicy, episode_latents, imagine
+from rfwm.cjepa.losses import categorical_kl, kl_balanced, lambda_returns, variance_hinge
+from rfwm.cjepa.networks import CJEPA, CJEPAConfig
+from rfwm.cjepa.replay import Replay, align_episode
+from rfwm.cjepa.trainer import Trainer, TrainConfig, load_checkpoint, model_from_checkpoint, save_checkpoint
+from rfwm.errors import InputError
+
+SMALL = CJEPAConfig(depth=4, embed=32, deter=24, hidden=24, groups=4, classes=4)
+SHIPPED = Path(__file__).resolve().parent.parent / "models" / "cjepa_e1.pt"
+
+
+def fake_episode(rng, steps=40):
+    """Images whose bright column moves with the action; reward when the column is centred."""
+    obs = np.zeros((steps + 1, 64, 64, 3), np.uint8)
+    col, actions, rewards = 32, [], []
+    for t in range(steps + 1):
+        obs[t, :, max(col - 3, 0):col + 3] = 200
+        if t < steps:
+            a = int(rng.integers(5))
+            col = int(np.clip(col + {1: 4, 2: -4}.get(a, 0), 4, 60))
+            actions.append(a)
+            rewards.append(1.0 if abs(col - 32) < 6 else -0.1)
+    term = np.zeros(steps, bool)
+    term[-1] = True
+    return {"obs": obs, "action": np.array(actions), "reward": np.array(rewards, np.float32), "terminated": term,
+            "expert_action": np.where(np.array(actions) > 0, 0, 3)}
+
+
+def test_shapes():
+    m = CJEPA(SMALL)
+    obs = torch.zeros(7, 3, 3, 64, 64)
+    x = m.encoder(obs)
+    assert x.shape == (7, 3, 32)
+    acts = torch.zeros(7, 3, 5)
+    first = torch.zeros(7, 3, dtype=torch.bool)
+    first[0] = True
+    h, z, prior, post = m.rssm.observe(x, acts, first)
+    assert h.shape == (7, 3, 24) and z.shape == (7, 3, 16) and prior.shape == post.shape == (7, 3, 4, 4)
+    # z is a concatenation of one-hot samples
+    zz = z.detach().reshape(7, 3, 4, 4)
+    assert torch.allclose(zz.sum(-1), torch.ones(7, 3, 4)) and torch.allclose(zz, zz.round(), atol=1e-6)
+    assert m.reward_head(m.features(h, z)).shape == (7, 3, 1)
+    assert m.policy(m.features(h[0], z[0])).logits.shape == (3, 5)
+    assert CJEPAConfig().stoch == 1024 and CJEPAConfig().feat == 1224
+
+
+def test_kl_balancing_formula():
+    torch.manual_seed(0)
+    p = torch.log_softmax(torch.randn(2, 3, 4), -1)
+    q = torch.log_softmax(torch.randn(2, 3, 4), -1)
+    kl = (q.exp() * (q - p)).sum((-1, -2))
+    torch.testing.assert_close(categorical_kl(q, p), kl)
+    torch.testing.assert_close(kl_balanced(q, p, 0.8), kl)          # same value, different gradients
+    pr = p.clone().requires_grad_(True)
+    po = q.clone().requires_grad_(True)
+    kl_balanced(po, pr, 0.8).sum().backward()
+    pr2 = p.clone().requires_grad_(True)
+    po2 = q.clone().requires_grad_(True)
+    categorical_kl(po2, pr2).sum().backward()
+    torch.testing.assert_close(pr.grad, 0.8 * pr2.grad)
+    torch.testing.assert_close(po.grad, 0.2 * po2.grad)
+    assert float(kl_balanced(q, q, 0.8).sum()) == pytest.approx(0.0, abs=1e-6)
+
+
+def test_lambda_return_by_hand():
+    r = torch.tensor([[1.0], [2.0]])
+    v = torch.tensor([[0.5], [1.0], [3.0]])
+    g = torch.tensor([[0.9], [0.8]])
+    lam = 0.5
+    r1 = 2.0 + 0.8 * 3.0                                     # R_1 = r_1 + g_1 v_2 (R_2 = v_2)
+    r0 = 1.0 + 0.9 * ((1 - lam) * 1.0 + lam * r1)
+    torch.testing.assert_close(lambda_returns(r, v, g, lam), torch.tensor([[r0], [r1]]))
+    # lam = 0: one-step TD targets; lam = 1: discounted Monte Carlo + bootstrap
+    torch.testing.assert_close(lambda_returns(r, v, g, 0.0), torch.tensor([[1 + 0.9 * 1.0], [2 + 0.8 * 3.0]]))
+    torch.testing.assert_close(lambda_returns(r, v, g, 1.0)[0], torch.tensor([1 + 0.9 * (2 + 0.8 * 3.0)]))
+
+
+def test_variance_hinge():
+    assert float(variance_hinge(torch.zeros(10, 4))) == pytest.approx(1.0, abs=1e-2)
+    assert float(variance_hinge(torch.randn(1000, 4) * 3)) == 0.0
+
+
+def test_replay_alignment_and_sampling(rng):
+    ep = align_episode(fake_episode(rng, 30))
+    assert ep["prev_action"][0] == -1 and ep["reward"][0] == 0 and ep["first"][0] and ep["terminal"][-1]
+    assert ep["expert"][-1] == -1 and (ep["expert"][:-1] >= 0).all()
+    rep = Replay()
+    rep.add(ep)
+    b = rep.sample(rng, 5, 10)
+    assert b["obs"].shape == (10, 5, 64, 64, 3) and b["first"][0].all()
+    with pytest.raises(InputError, match="observations"):
+        rep.sample(rng, 2, 100)
+    with pytest.raises(InputError, match="discrete"):
+        align_episode(fake_episode(rng) | {"action": np.zeros((40, 2))})
+
+
+def test_losses_fall_on_a_tiny_dataset(rng):
+    torch.manual_seed(0)
+    rep = Replay()
+    for _ in range(3):
+        rep.add(align_episode(fake_episode(rng)))
+    tr = Trainer(CJEPA(SMALL), TrainConfig(batch=8, seq=12, horizon=5, imag_starts=32, wm_lr=3e-3, actor_lr=3e-3,
+                                           reward_scale=1.0))
+    first = [tr.update(rep.sample(rng, 8, 12)) for _ in range(5)]
+    for _ in range(300):
+        tr.update(rep.sample(rng, 8, 12))
+    last = [tr.update(rep.sample(rng, 8, 12)) for _ in range(10)]
+    mean = lambda rows, k: float(np.mean([r[k] for r in rows]))  # noqa: E731
+    assert mean(last, "reward_nll") < 0.75 * mean(first, "reward_nll")
+    assert mean(last, "bc") < 0.5 * mean(first, "bc") and mean(last, "bc_accuracy") > 0.9
+    assert mean(last, "wm_loss") < mean(first, "wm_loss")
+
+
+def test_imagination_and_agent(rng):
+    m = CJEPA(SMALL)
+    ep = fake_episode(rng, 12)
+    h, z = episode_latents(m, ep["obs"], ep["action"])
+    assert h.shape == (13, 24) and z.shape == (13, 16)
+    hk, zk = imagine(m, h[4], z[4], ep["action"][4:9])
+    assert hk.shape == (5, 24) and zk.shape == (5, 16)
+    # the first imagined deterministic state equals the filter's next h (same h_{t-1}, z_{t-1}, a)
+    np.testing.assert_allclose(hk[0], h[5], rtol=1e-5, atol=1e-6)
+    agent = CJEPAAgent(m)
+    for t in range(5):
+        agent.observe(ep["obs"][t])
+        a = agent.act()
+        assert 0 <= a < 5
+    agent.imagine_step()
+    assert agent.latents[0].shape == (24,)
+    pol = CJEPAPolicy(m)
+    pol.reset()
+    assert 0 <= pol.act(ep["obs"][0], {}) < 5
+
+
+def test_checkpoint_round_trip(tmp_path):
+    m = CJEPA(SMALL)
+    tr = Trainer(m, TrainConfig())
+    rng_np = np.random.default_rng(3)
+    save_checkpoint(tmp_path / "c.pt", tr.state({"numpy_rng": rng_np.bit_generator.state, "history": [{"a": 1.0}]}))
+    st = load_checkpoint(tmp_path / "c.pt")                   # weights_only=True inside
+    m2 = CJEPA(SMALL)
+    tr2 = Trainer(m2, TrainConfig())
+    extra = tr2.load_state(st)
+    for p, q in zip(m.state_dict().values(), m2.state_dict().values()):
+        torch.testing.assert_close(p, q)
+    r2 = np.random.default_rng()
+    r2.bit_generator.state = extra["numpy_rng"]
+    assert r2.integers(1 << 30) == rng_np.integers(1 << 30)
+    model, _ = model_from_checkpoint(tmp_path / "c.pt")
+    assert isinstance(model, CJEPA)
+    (tmp_path / "bad.pt").write_bytes(b"not a checkpoint")
+    with pytest.raises(InputError, match="bad.pt"):
+        load_checkpoint(tmp_path / "bad.pt")
+    with pytest.raises(InputError, match="no such"):
+        load_checkpoint(tmp_path / "missing.pt")
+
+
+@pytest.mark.slow
+def test_cli_train_resume_latents(cache, tmp_path):
+    data = tmp_path / "data"
+    res = CliRunner().invoke(main, ["collect", "--episodes", "2", "--max-steps", "50", "--spacing", "0.4", "-o", str(data)])
+    assert res.exit_code == 0, res.output
+    out = tmp_path / "m.pt"
+    common = ["train-cjepa", "--data", str(data), "-o", str(out), "--collect-every", "4", "--checkpoint-every", "4",
+              "--max-steps", "40", "--batch", "2", "--seq", "8", "--spacing", "0.4", "--threads", "1"]
+    res = CliRunner().invoke(main, common + ["--updates", "4"])
+    assert res.exit_code == 0, res.output
+    for suffix in (".pt", ".ckpt.pt", ".json"):
+        assert out.with_suffix(suffix).exists()
+    assert (tmp_path / "m_curves.png").exists() and (tmp_path / "m_metrics.csv").exists()
+    res = CliRunner().invoke(main, common + ["--updates", "8", "--resume"])
+    assert res.exit_code == 0 and "resumed at update 4" in res.output
+    side = json.loads(out.with_suffix(".json").read_text())
+    assert len(side["results"]["policy_episodes"]) == 2
+    lat = tmp_path / "lat"
+    res = CliRunner().invoke(main, ["latents", "--model", str(out), "--data", str(data), "-o", str(lat)])
+    assert res.exit_code == 0, res.output
+    with np.load(lat / "episode_0000.npz") as z, np.load(data / "episode_0000.npz") as e:
+        assert z["h"].shape == (e["obs"].shape[0], 200) and z["z"].shape == (e["obs"].shape[0], 1024)
+    res = CliRunner().invoke(main, ["latents", "--model", str(tmp_path / "nope.pt"), "--data", str(data), "-o", str(lat)])
+    assert res.exit_code == 2 and "nope.pt" in res.output
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not SHIPPED.exists(), reason="no shipped C-JEPA checkpoint")
+def test_shipped_model_drives_a_stretch_of_road(cache):
+    from sim_bridge.atlas import GridConfig
+    from sim_bridge.env import RoadLoopEnv
+    from sim_bridge.rollout import run_episode
+    model, _ = model_from_checkpoint(SHIPPED)
+    env = RoadLoopEnv("E1", grid=GridConfig(spacing=0.4), max_steps=700)
+    rec = run_episode(env, CJEPAPolicy(model), seed=123, teacher=False)
+    env.close()
+    assert str(rec["termination"]) == "max_steps"           # still on the road after 24.5 s
+    assert float(rec["lap_completion"]) >= 0.2
