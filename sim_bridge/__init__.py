@@ -1,4 +1,8 @@
-"""Simulation bridge: one scene description -> Sionna RT channel and PyBullet robot world."""
+"""Simulation bridge: one scene description -> Sionna RT channel and PyBullet robot world.
+
+Importing the package registers the gymnasium environment ``rfwm/RoadLoop-v0``, so
+``gymnasium.make("sim_bridge:rfwm/RoadLoop-v0")`` works without a separate import.
+"""
 
 ENV_ID = "rfwm/RoadLoop-v0"
 
@@ -9,3 +13,6 @@ def register_env() -> str:
     if ENV_ID not in gymnasium.registry:
         gymnasium.register(id=ENV_ID, entry_point="sim_bridge.env:RoadLoopEnv")
     return ENV_ID
+
+
+register_env()

@@ -190,7 +190,8 @@ def test_env_passes_the_gymnasium_checker(env, env_cont):
 
 def test_registered_id(cache):
     eid = sim_bridge.register_env()
-    e = gym.make(eid, scenario="E1", grid=GRID)
+    assert eid in gym.registry                      # already registered by importing sim_bridge
+    e = gym.make("sim_bridge:" + eid, scenario="E1", grid=GRID)
     obs, info = e.reset(seed=1)
     assert obs.shape == (64, 64, 3) and obs.dtype == np.uint8
     e.close()
