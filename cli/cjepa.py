@@ -148,6 +148,7 @@ def train_cjepa_cmd(scenario, output, data_dirs, prefill, updates, collect_every
             bar.set_postfix(kl=f"{last['kl']:.2f}", bc_acc=f"{last['bc_accuracy']:.2f}")
 
     t0 = time.perf_counter()
+    start_updates = trainer.updates
     st = run(trainer, replay, rng, updates, checkpoint_path=ckpt, online_dir=online_dir, collect=collect,
              collect_every=collect_every, checkpoint_every=checkpoint_every, state=state, progress=progress, seed=seed)
     bar.close()
@@ -169,7 +170,7 @@ def train_cjepa_cmd(scenario, output, data_dirs, prefill, updates, collect_every
         "updates": updates, "collect_every": collect_every, "max_steps": max_steps, "threads": threads, "seed": seed,
         "model_config": dataclasses.asdict(model.cfg), "train_config": dataclasses.asdict(trainer.cfg)},
         {"seconds_this_run": elapsed, "replay_steps": replay.steps, "policy_episodes": st.episodes,
-         "final_episode": summary, "updates_per_s": (len(st.history) and trainer.updates) / max(elapsed, 1e-9)})
+         "final_episode": summary, "updates_per_s": (trainer.updates - start_updates) / max(elapsed, 1e-9)})
     env.close()
     click.echo(f"wrote {output}: {trainer.updates} updates; final episode {json.dumps(summary)}")
 
@@ -197,6 +198,8 @@ def eval_cjepa_cmd(model_path, scenario, episodes, max_steps, spacing, output, s
 
     if output is not None:
         check_output_path(output, (".json",))
+    if episodes < 1 or max_steps < 1:
+        raise InputError(f"--episodes and --max-steps must be >= 1, got {episodes}, {max_steps}")
     model, _ = model_from_checkpoint(model_path)
     env = _env(scenario, spacing, max_steps)
     results = []

@@ -40,8 +40,6 @@ def _configs(spacing, max_depth, diffraction, cache_dir):
     if cache_dir is not None:
         os.environ["RFWM_CACHE_DIR"] = str(cache_dir)
     grid = GridConfig() if spacing is None else GridConfig(spacing=spacing)
-    if not 0.01 <= grid.spacing <= 2.0:
-        raise InputError(f"--spacing must be between 0.01 and 2 m, got {grid.spacing}")
     solver = SolverConfig() if max_depth is None else SolverConfig(max_depth=max_depth)
     if not 0 <= solver.max_depth <= 8:
         raise InputError(f"--max-depth must be between 0 and 8, got {solver.max_depth}")

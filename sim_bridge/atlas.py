@@ -41,6 +41,12 @@ class GridConfig:
     spacing: float = 0.15
     band_half_width: float = 0.65
 
+    def __post_init__(self):
+        if not 0.01 <= self.spacing <= 2.0:
+            raise InputError(f"atlas grid spacing must be between 0.01 and 2 m, got {self.spacing}")
+        if not 0.0 < self.band_half_width <= 5.0:
+            raise InputError(f"atlas band half-width must be in (0, 5] m, got {self.band_half_width}")
+
 
 def cache_dir() -> Path:
     """``$RFWM_CACHE_DIR`` or ``~/.cache/rfwm``, with ``atlas/`` below it."""

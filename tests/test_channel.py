@@ -211,6 +211,10 @@ def test_cli_errors_are_one_line(cache, tmp_path):
     assert res.exit_code == 2 and ".npz" in res.output
     res = run("channel", "--speed", "-1", "-o", tmp_path / "x.npz", "--spacing", GRID.spacing)
     assert res.exit_code == 2 and "speed" in res.output
+    res = run("channel", "-o", tmp_path / "x.npz", "--spacing", "0")
+    assert res.exit_code == 2 and "spacing" in res.output
+    res = run("collect", "-o", tmp_path / "d", "--spacing", "-3")
+    assert res.exit_code == 2 and "spacing" in res.output
     assert not (tmp_path / "x.npz").exists()
 
 

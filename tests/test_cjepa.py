@@ -105,6 +105,21 @@ def test_replay_alignment_and_sampling(rng):
         align_episode(fake_episode(rng) | {"action": np.zeros((40, 2))})
 
 
+def test_replay_files_errors_name_the_file(rng, tmp_path):
+    from rfwm.cjepa.replay import load_episode_file
+    np.savez(tmp_path / "episode_0000.npz", **(fake_episode(rng) | {"action": np.zeros((40, 2))}))
+    with pytest.raises(InputError, match="episode_0000.npz.*discrete"):
+        load_episode_file(tmp_path / "episode_0000.npz")
+    (tmp_path / "episode_0001.npz").write_bytes(b"junk")
+    with pytest.raises(InputError, match="episode_0001.npz"):
+        load_episode_file(tmp_path / "episode_0001.npz")
+    np.savez(tmp_path / "episode_0002.npz", obs=np.zeros((3, 64, 64, 3), np.uint8))
+    with pytest.raises(InputError, match="lacks"):
+        load_episode_file(tmp_path / "episode_0002.npz")
+    with pytest.raises(InputError, match="no episode"):
+        Replay().add_dir(tmp_path / "empty")
+
+
 def test_losses_fall_on_a_tiny_dataset(rng):
     torch.manual_seed(0)
     rep = Replay()

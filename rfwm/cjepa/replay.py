@@ -43,7 +43,10 @@ def load_episode_file(path: str | Path) -> dict[str, np.ndarray]:
     missing = {"obs", "action", "reward", "terminated"} - set(rec)
     if missing:
         raise InputError(f"{p}: episode file lacks {', '.join(sorted(missing))}")
-    return align_episode(rec)
+    try:
+        return align_episode(rec)
+    except InputError as exc:
+        raise InputError(f"{p}: {exc}") from None
 
 
 class Replay:
