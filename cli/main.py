@@ -15,6 +15,7 @@ from rfwm import __version__  # noqa: E402
 
 from .cjepa import eval_cjepa_cmd, latents_cmd, train_cjepa_cmd  # noqa: E402
 from .common import seed_option, user_errors  # noqa: E402
+from .dqn import eval_dqn_cmd, train_dqn_cmd  # noqa: E402
 from .radio import atlas_group, channel_cmd, scene_cmd  # noqa: E402
 from .representations import persistence_image_cmd, spectrogram_cmd  # noqa: E402
 from .world import collect_cmd, drive_cmd  # noqa: E402
@@ -81,6 +82,8 @@ main.add_command(drive_cmd)
 main.add_command(train_cjepa_cmd)
 main.add_command(eval_cjepa_cmd)
 main.add_command(latents_cmd)
+main.add_command(train_dqn_cmd)
+main.add_command(eval_dqn_cmd)
 
 if __name__ == "__main__":
     main()

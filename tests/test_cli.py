@@ -22,7 +22,8 @@ def run(*args):
 
 
 def test_help_has_examples():
-    for cmd in ([], ["spectrogram"], ["persistence-image"], ["example-csi"]):
+    for cmd in ([], ["spectrogram"], ["persistence-image"], ["example-csi"], ["train-cjepa"], ["eval-cjepa"],
+                ["latents"], ["train-dqn"], ["eval-dqn"]):
         res = run(*cmd, "--help")
         assert res.exit_code == 0 and "Example" in res.output
 
