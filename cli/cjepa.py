@@ -18,10 +18,34 @@ DEFAULT_MODEL = Path(__file__).resolve().parent.parent / "models" / "cjepa_e1.pt
 
 
 def _env(scenario, spacing, max_steps):
-    from sim_bridge.atlas import GridConfig
-    from sim_bridge.env import RoadLoopEnv
-    grid = GridConfig() if spacing is None else GridConfig(spacing=spacing)
-    return RoadLoopEnv(scenario, action_mode="discrete", max_steps=max_steps, grid=grid)
+    """The discrete-action environment the learned policies drive (atlas progress bar included)."""
+    from .world import _make_env
+    return _make_env(scenario, None, "pid-discrete", max_steps, spacing)
+
+
+def check_eval_args(output, episodes, max_steps) -> None:
+    if output is not None:
+        check_output_path(output, (".json",))
+    if episodes < 1 or max_steps < 1:
+        raise InputError(f"--episodes and --max-steps must be >= 1, got {episodes}, {max_steps}")
+
+
+def evaluate_policy(make_policy, model_path, scenario, episodes, max_steps, spacing, output, seed) -> list[dict]:
+    """Drive ``episodes`` episodes (seeds SEED+i) with fresh ``make_policy()`` policies;
+    print one JSON line per episode and write them to ``output`` when given."""
+    from rfwm.io import save_json
+    from sim_bridge.rollout import episode_summary, run_episode
+
+    env = _env(scenario, spacing, max_steps)
+    results = []
+    for i in range(episodes):
+        rec = run_episode(env, make_policy(), seed=seed + i, max_steps=max_steps, teacher=False)
+        results.append(episode_summary(rec))
+        click.echo(json.dumps(results[-1]))
+    env.close()
+    if output is not None:
+        save_json(output, {"model": str(model_path), "scenario": scenario, "seed": seed, "episodes": results})
+    return results
 
 
 def _plot_curves(history: list[dict], episodes: list[dict], path: Path) -> None:
@@ -104,7 +128,8 @@ def train_cjepa_cmd(scenario, output, data_dirs, prefill, updates, collect_every
     from rfwm.cjepa.loop import run
     from rfwm.cjepa.networks import CJEPA, CJEPAConfig
     from rfwm.cjepa.replay import Replay, align_episode
-    from rfwm.cjepa.trainer import TrainConfig, Trainer, save_checkpoint
+    from rfwm.cjepa.trainer import TrainConfig, Trainer
+    from rfwm.checkpoints import save_checkpoint
     from rfwm.io import atomic_path
     from sim_bridge.rollout import Policy, run_episode
 
@@ -193,23 +218,10 @@ def eval_cjepa_cmd(model_path, scenario, episodes, max_steps, spacing, output, s
     """
     from rfwm.cjepa.agent import CJEPAPolicy
     from rfwm.cjepa.trainer import model_from_checkpoint
-    from rfwm.io import save_json
-    from sim_bridge.rollout import episode_summary, run_episode
 
-    if output is not None:
-        check_output_path(output, (".json",))
-    if episodes < 1 or max_steps < 1:
-        raise InputError(f"--episodes and --max-steps must be >= 1, got {episodes}, {max_steps}")
+    check_eval_args(output, episodes, max_steps)
     model, _ = model_from_checkpoint(model_path)
-    env = _env(scenario, spacing, max_steps)
-    results = []
-    for i in range(episodes):
-        rec = run_episode(env, CJEPAPolicy(model), seed=seed + i, max_steps=max_steps, teacher=False)
-        results.append(episode_summary(rec))
-        click.echo(json.dumps(results[-1]))
-    env.close()
-    if output is not None:
-        save_json(output, {"model": str(model_path), "scenario": scenario, "seed": seed, "episodes": results})
+    evaluate_policy(lambda: CJEPAPolicy(model), model_path, scenario, episodes, max_steps, spacing, output, seed)
 
 
 @click.command("latents")

@@ -11,7 +11,7 @@ import numpy as np
 
 from rfwm.errors import InputError
 
-from .cjepa import _env
+from .cjepa import _env, check_eval_args
 from .common import check_output_path, seed_option, user_errors, write_sidecar
 from .radio import SCENARIO_HELP
 
@@ -48,7 +48,7 @@ def train_dqn_cmd(scenario, data_dirs, output, updates, collect_every, checkpoin
     from tqdm import tqdm
 
     from rfwm.cjepa.replay import Replay, align_episode
-    from rfwm.cjepa.trainer import save_checkpoint
+    from rfwm.checkpoints import load_checkpoint, save_checkpoint
     from rfwm.dqn import DQN_FORMAT, DQNConfig, DQNPolicy, DQNTrainer, TransitionSampler
     from rfwm.io import save_npz
     from sim_bridge.rollout import run_episode
@@ -71,8 +71,7 @@ def train_dqn_cmd(scenario, data_dirs, output, updates, collect_every, checkpoin
         from rfwm.cjepa.replay import load_episode_file
         if not ckpt.exists():
             raise InputError(f"{ckpt}: no checkpoint to resume from")
-        st = torch.load(ckpt, map_location="cpu", weights_only=True)
-        extra = trainer.load_state(st)
+        extra = trainer.load_state(load_checkpoint(ckpt, DQN_FORMAT))
         rng.bit_generator.state = extra["numpy_rng"]
         episodes, online = list(extra["episodes"]), list(extra["online_files"])
         for f in online:
@@ -139,20 +138,9 @@ def eval_dqn_cmd(model_path, scenario, episodes, max_steps, spacing, output, see
       rfwm eval-dqn --model models/dqn_e1.pt --episodes 3 --seed 7
     """
     from rfwm.dqn import DQNPolicy, load_dqn
-    from rfwm.io import save_json
-    from sim_bridge.rollout import episode_summary, run_episode
 
-    if output is not None:
-        check_output_path(output, (".json",))
-    if episodes < 1 or max_steps < 1:
-        raise InputError(f"--episodes and --max-steps must be >= 1, got {episodes}, {max_steps}")
+    from .cjepa import evaluate_policy
+
+    check_eval_args(output, episodes, max_steps)
     q, cfg = load_dqn(model_path)
-    env = _env(scenario, spacing, max_steps)
-    results = []
-    for i in range(episodes):
-        rec = run_episode(env, DQNPolicy(q, cfg.frames), seed=seed + i, max_steps=max_steps, teacher=False)
-        results.append(episode_summary(rec))
-        click.echo(json.dumps(results[-1]))
-    env.close()
-    if output is not None:
-        save_json(output, {"model": str(model_path), "scenario": scenario, "seed": seed, "episodes": results})
+    evaluate_policy(lambda: DQNPolicy(q, cfg.frames), model_path, scenario, episodes, max_steps, spacing, output, seed)

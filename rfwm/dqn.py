@@ -15,6 +15,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from .cjepa.networks import conv_stack
 from .observation import normalize
 
 DQN_FORMAT = "rfwm-dqn/1"
@@ -41,11 +42,9 @@ class QNetwork(nn.Module):
 
     def __init__(self, cfg: DQNConfig):
         super().__init__()
-        d = cfg.depth
         self.net = nn.Sequential(
-            nn.Conv2d(3 * cfg.frames, d, 4, 2, 1), nn.ELU(), nn.Conv2d(d, 2 * d, 4, 2, 1), nn.ELU(),
-            nn.Conv2d(2 * d, 4 * d, 4, 2, 1), nn.ELU(), nn.Conv2d(4 * d, 8 * d, 4, 2, 1), nn.ELU(),
-            nn.Flatten(), nn.Linear(8 * d * 16, cfg.hidden), nn.ELU(), nn.Linear(cfg.hidden, cfg.actions))
+            *conv_stack(3 * cfg.frames, cfg.depth), nn.Flatten(),   # flat: same state_dict keys as shipped
+            nn.Linear(8 * cfg.depth * 16, cfg.hidden), nn.ELU(), nn.Linear(cfg.hidden, cfg.actions))
 
     def forward(self, x):
         return self.net(x)
@@ -164,18 +163,8 @@ class DQNPolicy:
 
 
 def load_dqn(path) -> tuple[QNetwork, DQNConfig]:
-    from pathlib import Path
-
-    from .errors import InputError
-    p = Path(path)
-    if not p.exists():
-        raise InputError(f"{p}: no such checkpoint")
-    try:
-        st = torch.load(p, map_location="cpu", weights_only=True)
-    except Exception as exc:  # torch raises many types for corrupt files
-        raise InputError(f"{p}: not a readable torch checkpoint ({type(exc).__name__})") from None
-    if not isinstance(st, dict) or st.get("format") != DQN_FORMAT:
-        raise InputError(f"{p}: expected a {DQN_FORMAT} checkpoint")
+    from .checkpoints import load_checkpoint
+    st = load_checkpoint(path, DQN_FORMAT)
     cfg = DQNConfig(**st["config"])
     q = QNetwork(cfg)
     q.load_state_dict(st["q"])

@@ -69,14 +69,17 @@ class RoadLoopEnv(gym.Env):
         self._last_camera = None
 
     # -- helpers ---------------------------------------------------------------------------
-    def _observe(self) -> tuple[np.ndarray, dict]:
+    def _observe(self, pose: np.ndarray | None = None, velocity: np.ndarray | None = None) -> tuple[np.ndarray, dict]:
+        """Camera, transformed observation and the channel at this instant; ``pose`` and
+        ``velocity`` are passed in when the caller already read them this step."""
         camera = self.world.render()
         self._last_camera = camera
         obs = transform(camera, self.theta) if self.observation_kind == "transformed" else camera
-        pose = self.world.pose()
+        pose = self.world.pose() if pose is None else pose
+        velocity = self.world.velocity() if velocity is None else velocity
         csi = self.atlas.csi(pose[:2])
         serving = self.serving.update(site_gains_db(csi))
-        info = {"pose": pose, "velocity": self.world.velocity(), "csi": csi,
+        info = {"pose": pose, "velocity": velocity, "csi": csi,
                 "target_power": float(required_power(csi[serving], self.power_cfg)), "serving_ap": int(serving),
                 "camera": camera, "lap_completion": self.tracker.lap_completion,
                 "markers_crossed": int(self.tracker.crossed), "time_s": self._steps * CONTROL_STEP_S}
@@ -117,7 +120,7 @@ class RoadLoopEnv(gym.Env):
         pose = self.world.pose()
         reward, terminated, reason, lateral = self.tracker.update(pose[:2], float(vel[0]), self.world.tilt())
         truncated = not terminated and self._steps >= self.max_steps
-        obs, info = self._observe()
+        obs, info = self._observe(pose, vel)
         info.update(lateral=lateral, command=np.array([v, omega]), total_reward=self.tracker.total)
         if terminated or truncated:
             info["termination"] = reason or "max_steps"

@@ -24,7 +24,7 @@ import numpy as np
 
 from .drjit_setup import import_sionna_rt
 from .mitsuba_export import export_mitsuba
-from .radio_config import SPEED_OF_LIGHT, RadioConfig, SolverConfig
+from .radio_config import RadioConfig, SolverConfig
 from .scene import SceneDescription
 
 
@@ -42,10 +42,6 @@ class PathTable:
     doa: np.ndarray
     valid: np.ndarray
 
-    @property
-    def n_paths(self) -> np.ndarray:
-        return self.valid.sum(axis=-1)
-
 
 def csi_from_paths(table: PathTable, radio: RadioConfig) -> np.ndarray:
     """CSI ``(N, S, M, K)`` complex64 from a path table (float64 phases)."""
@@ -53,10 +49,6 @@ def csi_from_paths(table: PathTable, radio: RadioConfig) -> np.ndarray:
     phase = np.exp(-2j * np.pi * table.tau[..., None] * f)                     # (N, S, P, K)
     phase = np.where(table.valid[..., None], phase, 0.0)
     return np.einsum("nsmp,nspk->nsmk", table.a.astype(np.complex128), phase).astype(np.complex64)
-
-
-def _to_numpy(x) -> np.ndarray:
-    return np.array(x)
 
 
 class RayTracer:
@@ -126,12 +118,12 @@ class RayTracer:
                              specular_reflection=True, diffuse_reflection=False, refraction=cfg.refraction,
                              diffraction=cfg.diffraction, edge_diffraction=cfg.diffraction, seed=cfg.seed)
         a_re, a_im = paths.a
-        a = (_to_numpy(a_re) + 1j * _to_numpy(a_im))[:, 0]                    # (N, S, M, P)
-        tau = _to_numpy(paths.tau).astype(np.float64)                          # (N, S, P)
-        valid = _to_numpy(paths.valid).astype(bool)
+        a = (np.array(a_re) + 1j * np.array(a_im))[:, 0]                    # (N, S, M, P)
+        tau = np.array(paths.tau).astype(np.float64)                          # (N, S, P)
+        valid = np.array(paths.valid).astype(bool)
         if valid.ndim == 5:
             valid = valid[:, 0, :, 0, :]
-        theta, phi = _to_numpy(paths.theta_r), _to_numpy(paths.phi_r)
+        theta, phi = np.array(paths.theta_r), np.array(paths.phi_r)
         doa = np.stack([np.sin(theta) * np.cos(phi), np.sin(theta) * np.sin(phi), np.cos(theta)], axis=-1)
         a = np.where(valid[:, :, None, :], a, 0).astype(np.complex64)
         tau = np.where(valid, tau, 0.0)
@@ -152,6 +144,3 @@ def _concat_tables(parts: list[PathTable]) -> PathTable:
                      doa=np.concatenate([pad(t.doa, 2) for t in parts]),
                      valid=np.concatenate([pad(t.valid, 2) for t in parts]))
 
-
-def path_length_m(tau: np.ndarray) -> np.ndarray:
-    return tau * SPEED_OF_LIGHT

@@ -13,7 +13,8 @@ from rfwm.cjepa.agent import CJEPAAgent, CJEPAPolicy, episode_latents, imagine
 from rfwm.cjepa.losses import categorical_kl, kl_balanced, lambda_returns, variance_hinge
 from rfwm.cjepa.networks import CJEPA, CJEPAConfig
 from rfwm.cjepa.replay import Replay, align_episode
-from rfwm.cjepa.trainer import Trainer, TrainConfig, load_checkpoint, model_from_checkpoint, save_checkpoint
+from rfwm.checkpoints import save_checkpoint
+from rfwm.cjepa.trainer import Trainer, TrainConfig, load_checkpoint, model_from_checkpoint
 from rfwm.errors import InputError
 
 SMALL = CJEPAConfig(depth=4, embed=32, deter=24, hidden=24, groups=4, classes=4)

@@ -8,7 +8,7 @@ from click.testing import CliRunner
 
 from cli.main import main
 from rfwm.cjepa.replay import align_episode
-from rfwm.cjepa.trainer import save_checkpoint
+from rfwm.checkpoints import save_checkpoint
 from rfwm.dqn import DQNConfig, DQNPolicy, DQNTrainer, QNetwork, TransitionSampler, load_dqn, stack_frames
 from rfwm.errors import InputError
 
@@ -80,5 +80,5 @@ def test_shipped_dqn_drives_a_stretch_of_road(cache):
     res = CliRunner().invoke(main, ["eval-dqn", "--max-steps", "700", "--spacing", "0.4", "--seed", "123"])
     assert res.exit_code == 0, res.output
     import json
-    summary = json.loads(res.output.strip().splitlines()[-1])
+    summary = json.loads(res.stdout.strip().splitlines()[-1])   # the progress bar goes to stderr
     assert summary["termination"] in ("max_steps", "lap_complete") and summary["lap_completion"] >= 0.2

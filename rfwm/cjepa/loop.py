@@ -10,7 +10,9 @@ from typing import Callable
 import numpy as np
 
 from .replay import Replay, align_episode, load_episode_file
-from .trainer import Trainer, load_checkpoint, save_checkpoint
+from rfwm.checkpoints import save_checkpoint
+
+from .trainer import Trainer, load_checkpoint
 
 
 @dataclass

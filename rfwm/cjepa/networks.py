@@ -38,19 +38,24 @@ class CJEPAConfig:
         return self.deter + self.stoch
 
 
+def conv_stack(in_channels: int, depth: int) -> nn.Sequential:
+    """Four stride-2 4x4 convolutions: (B, in, 64, 64) -> (B, 8*depth, 4, 4)."""
+    d = depth
+    return nn.Sequential(
+        nn.Conv2d(in_channels, d, 4, 2, 1), nn.ELU(),  # 32
+        nn.Conv2d(d, 2 * d, 4, 2, 1), nn.ELU(),        # 16
+        nn.Conv2d(2 * d, 4 * d, 4, 2, 1), nn.ELU(),    # 8
+        nn.Conv2d(4 * d, 8 * d, 4, 2, 1), nn.ELU(),    # 4
+    )
+
+
 class Encoder(nn.Module):
     """Conv encoder E(o_t): (B, 3, 64, 64) -> (B, embed)."""
 
     def __init__(self, cfg: CJEPAConfig):
         super().__init__()
-        d = cfg.depth
-        self.convs = nn.Sequential(
-            nn.Conv2d(3, d, 4, 2, 1), nn.ELU(),          # 32
-            nn.Conv2d(d, 2 * d, 4, 2, 1), nn.ELU(),      # 16
-            nn.Conv2d(2 * d, 4 * d, 4, 2, 1), nn.ELU(),  # 8
-            nn.Conv2d(4 * d, 8 * d, 4, 2, 1), nn.ELU(),  # 4
-        )
-        self.out = nn.Linear(8 * d * 16, cfg.embed)
+        self.convs = conv_stack(3, cfg.depth)
+        self.out = nn.Linear(8 * cfg.depth * 16, cfg.embed)
 
     def forward(self, img: torch.Tensor) -> torch.Tensor:
         lead = img.shape[:-3]

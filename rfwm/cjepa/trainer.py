@@ -14,7 +14,6 @@ One update samples (seq, batch) sequences from replay and
 from __future__ import annotations
 
 import dataclasses
-import io
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -22,7 +21,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from rfwm.errors import InputError
+from rfwm.checkpoints import load_checkpoint as _load_checkpoint
 from rfwm.observation import normalize
 
 from .losses import kl_balanced, lambda_returns, variance_hinge
@@ -179,26 +178,8 @@ class Trainer:
         return st.get("extra", {})
 
 
-def save_checkpoint(path: str | Path, obj: dict) -> None:
-    """torch.save through a temporary file and rename (never a partial checkpoint)."""
-    from rfwm.io import atomic_path
-    buf = io.BytesIO()
-    torch.save(obj, buf)
-    with atomic_path(path) as tmp:
-        tmp.write_bytes(buf.getvalue())
-
-
 def load_checkpoint(path: str | Path) -> dict:
-    p = Path(path)
-    if not p.exists():
-        raise InputError(f"{p}: no such checkpoint")
-    try:
-        st = torch.load(p, map_location="cpu", weights_only=True)
-    except Exception as exc:  # torch raises many types for corrupt files
-        raise InputError(f"{p}: not a readable torch checkpoint ({type(exc).__name__})") from None
-    if not isinstance(st, dict) or st.get("format") != CHECKPOINT_FORMAT:
-        raise InputError(f"{p}: expected a {CHECKPOINT_FORMAT} checkpoint")
-    return st
+    return _load_checkpoint(path, CHECKPOINT_FORMAT)
 
 
 def model_from_checkpoint(path: str | Path) -> tuple[CJEPA, dict]:
