@@ -26,6 +26,8 @@ bench: $(STAMP)
 	$(PY) benchmarks/bench_channel.py
 	$(PY) benchmarks/bench_env.py
 	$(PY) benchmarks/bench_cjepa.py
+	$(PY) benchmarks/bench_wjepa.py
+	$(PY) benchmarks/bench_closed_loop.py
 
 clean:
 	rm -rf $(DEMO) .pytest_cache .hypothesis

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import sys
 import time
 from pathlib import Path
 
@@ -10,6 +11,7 @@ import click
 import numpy as np
 
 from rfwm.errors import InputError
+from rfwm.io import file_sha256
 
 from .common import check_output_path, seed_option, user_errors, write_sidecar
 from .radio import SCENARIO_HELP
@@ -101,10 +103,14 @@ def _plot_curves(history: list[dict], episodes: list[dict], path: Path) -> None:
 @click.option("--threads", type=int, default=2, show_default=True, help="torch CPU threads.")
 @click.option("--spacing", type=float, default=None, help="Channel atlas grid spacing in m [default: 0.15].")
 @click.option("--resume", is_flag=True, help="Continue from OUTPUT's checkpoint (OUTPUT with .ckpt.pt).")
+@click.option("--init", "init_path", type=click.Path(path_type=Path), default=None,
+              help="Start from this trained model's weights (fine-tuning).")
+@click.option("--skip-bc", type=int, default=0, show_default=True,
+              help="K > 0: also clone the teacher on prior states imagined 1..K steps ahead (skipped uplinks).")
 @seed_option
 @user_errors
 def train_cjepa_cmd(scenario, output, data_dirs, prefill, updates, collect_every, checkpoint_every, max_steps,
-                    batch, seq, threads, spacing, resume, seed):
+                    batch, seq, threads, spacing, resume, init_path, skip_bc, seed):
     """Train C-JEPA (world model + actor-critic) on replayed episodes and its own driving.
 
     The world model learns eq. (cjepa_loss) (+ the latent-prediction guard); the actor and
@@ -119,6 +125,7 @@ def train_cjepa_cmd(scenario, output, data_dirs, prefill, updates, collect_every
       rfwm collect --scenario E1 --controller pid-eps --episodes 8 -o data/ --seed 100
       rfwm train-cjepa --scenario E1 --data data/ -o models/cjepa_e1.pt --updates 3000 --seed 0
       rfwm train-cjepa --scenario E1 --data data/ -o models/cjepa_e1.pt --updates 4000 --resume
+      rfwm train-cjepa --scenario E1 --data data/ --init base.pt --skip-bc 4 -o tuned.pt --updates 800
     """
     import torch
     from tqdm import tqdm
@@ -150,8 +157,15 @@ def train_cjepa_cmd(scenario, output, data_dirs, prefill, updates, collect_every
             rec = run_episode(env, Policy("pid-eps", env, np.random.default_rng([seed, i])), seed=10_000 + seed * 100 + i,
                               max_steps=max_steps)
             replay.add(align_episode(rec), f"prefill:{i}")
-    model = CJEPA(CJEPAConfig())
-    trainer = Trainer(model, TrainConfig(batch=batch, seq=seq))
+    if skip_bc < 0:
+        raise InputError(f"--skip-bc must be >= 0, got {skip_bc}")
+    if init_path is not None:
+        from rfwm.cjepa.trainer import model_from_checkpoint
+        model = model_from_checkpoint(init_path)[0]
+        model.train()
+    else:
+        model = CJEPA(CJEPAConfig())
+    trainer = Trainer(model, TrainConfig(batch=batch, seq=seq, skip_bc_steps=skip_bc))
     state, rng = None, np.random.default_rng(seed)
     if resume:
         if not ckpt.exists():
@@ -193,6 +207,8 @@ def train_cjepa_cmd(scenario, output, data_dirs, prefill, updates, collect_every
     write_sidecar(output, "train-cjepa", {
         "scenario": scenario, "data": [str(d) for d in data_dirs], "prefill": 0 if data_dirs else prefill,
         "updates": updates, "collect_every": collect_every, "max_steps": max_steps, "threads": threads, "seed": seed,
+        "init": None if init_path is None else str(init_path),
+        "init_sha256": None if init_path is None else file_sha256(init_path),
         "model_config": dataclasses.asdict(model.cfg), "train_config": dataclasses.asdict(trainer.cfg)},
         {"seconds_this_run": elapsed, "replay_steps": replay.steps, "policy_episodes": st.episodes,
          "final_episode": summary, "updates_per_s": (trainer.updates - start_updates) / max(elapsed, 1e-9)})
@@ -228,37 +244,44 @@ def eval_cjepa_cmd(model_path, scenario, episodes, max_steps, spacing, output, s
 @click.option("--model", "model_path", type=click.Path(path_type=Path), default=DEFAULT_MODEL, show_default=True)
 @click.option("--data", "data_dir", type=click.Path(path_type=Path), required=True, help="Episode directory.")
 @click.option("-o", "--output", type=click.Path(path_type=Path), required=True, help="Output directory.")
+@click.option("--horizon", type=int, default=5, show_default=True,
+              help="Imagination steps H stored per step (h_imag, z_imag) for W-JEPA.")
 @seed_option
 @user_errors
-def latents_cmd(model_path, data_dir, output, seed):
+def latents_cmd(model_path, data_dir, output, horizon, seed):
     """Per-step C-JEPA latents (h_t, z_t) for every episode of a collected directory.
 
-    Writes OUTPUT/episode_NNNN.npz with h (T+1, 200) and z (T+1, 1024) float32, one per
-    input episode (deterministic posterior), and OUTPUT/latents.json.
+    Writes OUTPUT/episode_NNNN.npz with h (T+1, 200) and z (T+1, 1024) float32 (deterministic
+    posterior), and the open-loop imagination from every step with the actions taken:
+    h_imag (T+1, H, 200) float16 and z_imag (T+1, H, 32) uint8 class indices of
+    (h, z)_{t+k|t}, k = 1..H -- what W-JEPA is conditioned on. Also OUTPUT/latents.json.
 
     \b
     Example:
       rfwm latents --model models/cjepa_e1.pt --data data/ -o latents/
     """
-    from rfwm.cjepa.agent import episode_latents
+    from rfwm.cjepa.agent import episode_latent_arrays
     from rfwm.cjepa.trainer import model_from_checkpoint
     from rfwm.io import save_json, save_npz
 
+    if horizon < 1:
+        raise InputError(f"--horizon must be >= 1, got {horizon}")
     model, _ = model_from_checkpoint(model_path)
     files = sorted(Path(data_dir).glob("episode_*.npz"))
     if not files:
         raise InputError(f"{data_dir}: no episode_*.npz files")
     output.mkdir(parents=True, exist_ok=True)
-    for f in files:
-        try:
-            with np.load(f, allow_pickle=False) as z:
-                obs, actions = z["obs"], z["action"]
-        except (OSError, ValueError, KeyError) as exc:
-            raise InputError(f"{f}: not a readable episode file ({exc})") from None
-        if actions.ndim != 1:
-            raise InputError(f"{f}: latents need discrete actions (T,), got shape {actions.shape}")
-        h, zz = episode_latents(model, obs, actions)
-        save_npz(output / f.name, h=h.astype(np.float32), z=zz.astype(np.float32))
-    save_json(output / "latents.json", {"model": str(model_path), "data": str(data_dir), "episodes": len(files),
+    with click.progressbar(files, label="latents", file=sys.stderr) as bar:
+        for f in bar:
+            try:
+                with np.load(f, allow_pickle=False) as z:
+                    obs, actions = z["obs"], z["action"]
+            except (OSError, ValueError, KeyError) as exc:
+                raise InputError(f"{f}: not a readable episode file ({exc})") from None
+            if actions.ndim != 1:
+                raise InputError(f"{f}: latents need discrete actions (T,), got shape {actions.shape}")
+            save_npz(output / f.name, **episode_latent_arrays(model, obs, actions, horizon))
+    save_json(output / "latents.json", {"model": str(model_path), "model_sha256": file_sha256(model_path),
+                                        "data": str(data_dir), "episodes": len(files), "horizon": horizon,
                                         "seed": seed})
     click.echo(f"wrote latents of {len(files)} episode(s) to {output}")

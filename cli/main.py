@@ -14,10 +14,12 @@ import click  # noqa: E402
 from rfwm import __version__  # noqa: E402
 
 from .cjepa import eval_cjepa_cmd, latents_cmd, train_cjepa_cmd  # noqa: E402
+from .closed_loop import closed_loop_cmd, report_cmd  # noqa: E402
 from .common import seed_option, user_errors  # noqa: E402
 from .dqn import eval_dqn_cmd, train_dqn_cmd  # noqa: E402
 from .radio import atlas_group, channel_cmd, scene_cmd  # noqa: E402
 from .representations import persistence_image_cmd, spectrogram_cmd  # noqa: E402
+from .wjepa import eval_wjepa_cmd, sweep_wjepa_cmd, train_wjepa_cmd  # noqa: E402
 from .world import collect_cmd, drive_cmd  # noqa: E402
 
 
@@ -84,6 +86,11 @@ main.add_command(eval_cjepa_cmd)
 main.add_command(latents_cmd)
 main.add_command(train_dqn_cmd)
 main.add_command(eval_dqn_cmd)
+main.add_command(train_wjepa_cmd)
+main.add_command(eval_wjepa_cmd)
+main.add_command(sweep_wjepa_cmd)
+main.add_command(closed_loop_cmd)
+main.add_command(report_cmd)
 
 if __name__ == "__main__":
     main()

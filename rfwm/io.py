@@ -115,6 +115,17 @@ def save_npz(path: str | os.PathLike, compressed: bool = True, **arrays: np.ndar
             (np.savez_compressed if compressed else np.savez)(fh, **arrays)
 
 
+def file_sha256(path: str | os.PathLike) -> str:
+    """Hex SHA-256 of a file's bytes (identifies the exact checkpoint a result came from)."""
+    import hashlib
+
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
 def save_json(path: str | os.PathLike, obj) -> None:
     """Write ``obj`` as indented JSON atomically."""
     with atomic_path(path) as tmp:

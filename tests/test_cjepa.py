@@ -121,13 +121,18 @@ def test_replay_files_errors_name_the_file(rng, tmp_path):
         Replay().add_dir(tmp_path / "empty")
 
 
-def test_losses_fall_on_a_tiny_dataset(rng):
+def tiny_trainer(rng, **train_overrides) -> tuple[Trainer, Replay]:
+    """A small C-JEPA and its trainer over three fake episodes."""
     torch.manual_seed(0)
     rep = Replay()
     for _ in range(3):
         rep.add(align_episode(fake_episode(rng)))
-    tr = Trainer(CJEPA(SMALL), TrainConfig(batch=8, seq=12, horizon=5, imag_starts=32, wm_lr=3e-3, actor_lr=3e-3,
-                                           reward_scale=1.0))
+    cfg = TrainConfig(batch=8, seq=12, horizon=5, imag_starts=32, wm_lr=3e-3, actor_lr=3e-3, **train_overrides)
+    return Trainer(CJEPA(SMALL), cfg), rep
+
+
+def test_losses_fall_on_a_tiny_dataset(rng):
+    tr, rep = tiny_trainer(rng, reward_scale=1.0)
     first = [tr.update(rep.sample(rng, 8, 12)) for _ in range(5)]
     for _ in range(300):
         tr.update(rep.sample(rng, 8, 12))
@@ -136,6 +141,58 @@ def test_losses_fall_on_a_tiny_dataset(rng):
     assert mean(last, "reward_nll") < 0.75 * mean(first, "reward_nll")
     assert mean(last, "bc") < 0.5 * mean(first, "bc") and mean(last, "bc_accuracy") > 0.9
     assert mean(last, "wm_loss") < mean(first, "wm_loss")
+
+
+def test_skipped_uplink_cloning(rng):
+    """BC on imagined prior states: finite, accurate after training, and its gradient reaches
+    the RSSM's prior path (what the controller acts on while uplinks are skipped)."""
+    tr, rep = tiny_trainer(rng, skip_bc_steps=3)
+    b = rep.sample(rng, 8, 12)
+    m = tr.update(b)
+    assert np.isfinite(m["skip_bc"]) and 0 <= m["skip_bc_accuracy"] <= 1
+    from rfwm.cjepa.trainer import batch_to_tensors
+    bt = batch_to_tensors(b, 5)
+    embed = tr.model.encoder(bt["obs"])
+    h, z, _, _ = tr.model.rssm.observe(embed, bt["prev_action"], bt["first"])
+    loss, _ = tr.skipped_uplink_bc(h, z, bt)
+    tr.model.zero_grad()
+    loss.backward()
+    assert tr.model.rssm.prior_net[0].weight.grad.abs().sum() > 0
+    for _ in range(150):
+        last = tr.update(rep.sample(rng, 8, 12))
+    assert last["skip_bc"] < m["skip_bc"]
+
+
+def test_imagined_latents_per_step(rng):
+    from rfwm.cjepa.agent import episode_latent_arrays, imagined_latents
+    m = CJEPA(SMALL)
+    ep = fake_episode(rng, 10)
+    h, z = episode_latents(m, ep["obs"], ep["action"])
+    hi, zi = imagined_latents(m, h, z, ep["action"], 3)
+    assert hi.shape == (11, 3, 24) and zi.shape == (11, 3, 4) and zi.dtype == np.uint8
+    for t in (0, 4, 7):
+        hk, zk = imagine(m, h[t], z[t], ep["action"][t:t + 3])
+        np.testing.assert_allclose(hi[t], hk, rtol=1e-5, atol=1e-6)
+        np.testing.assert_array_equal(zi[t], zk.reshape(3, 4, 4).argmax(-1))
+    np.testing.assert_allclose(hi[:-1, 0], h[1:], rtol=1e-5, atol=1e-6)   # one step ahead = the filter's next h
+    arrays = episode_latent_arrays(m, ep["obs"], ep["action"], 3)
+    assert arrays["h_imag"].dtype == np.float16 and set(arrays) == {"h", "z", "h_imag", "z_imag"}
+
+
+def test_imagine_ahead_leaves_the_state(rng):
+    m = CJEPA(SMALL)
+    agent = CJEPAAgent(m)
+    ep = fake_episode(rng, 6)
+    agent.observe(ep["obs"][0])
+    agent.act()
+    before = [t.clone() for t in (agent.h, agent.z, agent.prev_action)]
+    h, zi, ent = agent.imagine_ahead(4)
+    assert h.shape == (4, 24) and zi.shape == (4, 4) and zi.dtype == np.uint8 and ent > 0
+    for a, b in zip(before, (agent.h, agent.z, agent.prev_action)):
+        torch.testing.assert_close(a, b)
+    # the first imagined state is what imagine_step() then reaches
+    agent.imagine_step()
+    np.testing.assert_allclose(agent.h[0].numpy(), h[0], rtol=1e-5, atol=1e-6)
 
 
 def test_imagination_and_agent(rng):
@@ -150,6 +207,7 @@ def test_imagination_and_agent(rng):
     agent = CJEPAAgent(m)
     for t in range(5):
         agent.observe(ep["obs"][t])
+        assert agent.surprise >= -1e-6                   # a KL divergence
         a = agent.act()
         assert 0 <= a < 5
     agent.imagine_step()

@@ -12,8 +12,9 @@ from .networks import CJEPA
 
 class CJEPAAgent:
     """Keeps (h_t, z_t) across steps. ``observe(obs)`` folds in the image seen after the
-    previous action; ``act()`` picks a_t; ``imagine_step()`` advances on the prior when
-    no observation arrives (a skipped uplink)."""
+    previous action (and sets ``surprise`` = KL(posterior || prior) of that image, nats);
+    ``act()`` picks a_t; ``imagine_step()`` advances on the prior when no observation
+    arrives (a skipped uplink)."""
 
     def __init__(self, model: CJEPA, deterministic: bool = True):
         self.model, self.deterministic = model.eval(), deterministic
@@ -23,6 +24,7 @@ class CJEPAAgent:
         self.h, self.z = self.model.rssm.initial(1)
         self.prev_action = torch.zeros(1, self.model.cfg.actions)
         self.first = True
+        self.surprise = 0.0
 
     @torch.no_grad()
     def observe(self, obs: np.ndarray) -> None:
@@ -32,7 +34,10 @@ class CJEPAAgent:
             self.h, self.z = m.rssm.initial(1)
             self.prev_action.zero_()
         self.h = m.rssm.step_deter(self.h, self.z, self.prev_action)
-        self.z = m.rssm.sample(m.rssm.posterior(self.h, x), self.deterministic)
+        post, prior = m.rssm.posterior(self.h, x), m.rssm.prior(self.h)
+        # how wrong the prediction of this observation was: KL(posterior || prior), nats
+        self.surprise = float((post.exp() * (post - prior)).sum())
+        self.z = m.rssm.sample(post, self.deterministic)
         self.first = False
 
     @torch.no_grad()
@@ -52,6 +57,40 @@ class CJEPAAgent:
     @property
     def latents(self) -> tuple[np.ndarray, np.ndarray]:
         return self.h[0].numpy().copy(), self.z[0].numpy().copy()
+
+    @torch.no_grad()
+    def _rollout(self, steps: int):
+        m = self.model
+        h, z, a = self.h, self.z, self.prev_action
+        hs, zs, acts, entropy = [], [], [], 0.0
+        for k in range(steps):
+            h = m.rssm.step_deter(h, z, a)
+            logits = m.rssm.prior(h)
+            if k == 0:
+                entropy = float(-(logits.exp() * logits).sum(-1).mean())
+            z = m.rssm.sample(logits, True)
+            act = m.actor(m.features(h, z)).argmax(-1)                  # the policy's mode
+            a = F.one_hot(act, m.cfg.actions).float()
+            hs.append(h[0])
+            zs.append(z[0])
+            acts.append(int(act))
+        return hs, zs, acts, entropy
+
+    def imagine_ahead(self, steps: int) -> tuple[np.ndarray, np.ndarray, float]:
+        """The controller's own forecast from the current state, without changing it: the
+        next ``steps`` states (h, z)_{t+k}, k = 1..steps, imagined with the previous action
+        first and then the policy's own (deterministic) actions. Returns h (steps, D)
+        float32, z class indices (steps, groups) uint8, and the mean entropy (nats) of the
+        first imagined prior's categoricals."""
+        hs, zs, _, entropy = self._rollout(steps)
+        c = self.model.cfg
+        z_idx = torch.stack(zs).reshape(steps, c.groups, c.classes).argmax(-1)
+        return torch.stack(hs).numpy(), z_idx.numpy().astype(np.uint8), entropy
+
+    def action_plan(self, steps: int) -> list[int]:
+        """After :meth:`act`: the actions the policy would take in the next ``steps`` steps
+        in imagination (a_{t+1}, ..), what the robot runs if the downlink drops."""
+        return self._rollout(steps)[2] if steps > 0 else []
 
 
 class CJEPAPolicy:
@@ -91,3 +130,40 @@ def imagine(model: CJEPA, h: np.ndarray, z: np.ndarray, actions: np.ndarray,
     a = F.one_hot(torch.as_tensor(np.asarray(actions, dtype=np.int64)), model.cfg.actions).float()[:, None]
     hs, zs = model.rssm.imagine(torch.as_tensor(h)[None], torch.as_tensor(z)[None], a, deterministic)
     return hs[:, 0].numpy(), zs[:, 0].numpy()
+
+
+@torch.no_grad()
+def imagined_latents(model: CJEPA, h: np.ndarray, z: np.ndarray, actions: np.ndarray,
+                     horizon: int) -> tuple[np.ndarray, np.ndarray]:
+    """Open-loop imagination from every step of an episode, as the controller sees it at t.
+
+    ``h`` (T+1, D), ``z`` (T+1, S) posterior latents; ``actions`` (T,) the actions taken
+    (a_t follows observation t; past the end the last action is repeated). Returns
+    h_hat (T+1, H, D) float32 and z_hat (T+1, H, groups) uint8 class indices of
+    (h, z)_{t+k|t}, k = 1..H (deterministic prior modes).
+    """
+    model.eval()
+    n = h.shape[0]
+    a = np.asarray(actions, dtype=np.int64)
+    a = np.concatenate([a, np.full(horizon + 1, a[-1] if a.size else 0, dtype=np.int64)])
+    idx = np.arange(n)[:, None] + np.arange(horizon)[None, :]                   # a_{t+k-1}, k = 1..H
+    onehot = F.one_hot(torch.from_numpy(a[idx].T.copy()), model.cfg.actions).float()   # (H, T+1, A)
+    hs, zs = model.rssm.imagine(torch.from_numpy(np.asarray(h, np.float32)),
+                                torch.from_numpy(np.asarray(z, np.float32)), onehot, deterministic=True)
+    c = model.cfg
+    z_idx = zs.reshape(horizon, n, c.groups, c.classes).argmax(-1)
+    return hs.permute(1, 0, 2).numpy(), z_idx.permute(1, 0, 2).numpy().astype(np.uint8)
+
+
+def z_indices(model: CJEPA, z: np.ndarray) -> np.ndarray:
+    """One-hot z (..., groups*classes) -> class indices (..., groups) uint8."""
+    c = model.cfg
+    return np.asarray(z).reshape(z.shape[:-1] + (c.groups, c.classes)).argmax(-1).astype(np.uint8)
+
+
+def episode_latent_arrays(model: CJEPA, obs: np.ndarray, actions: np.ndarray, horizon: int) -> dict[str, np.ndarray]:
+    """What ``rfwm latents`` stores per episode: h, z (posterior, float32) and the
+    imagination h_imag (T+1, H, D) float16, z_imag (T+1, H, groups) uint8."""
+    h, z = episode_latents(model, obs, actions)
+    hi, zi = imagined_latents(model, h, z, actions, horizon)
+    return {"h": h.astype(np.float32), "z": z.astype(np.float32), "h_imag": hi.astype(np.float16), "z_imag": zi}

@@ -47,6 +47,8 @@ class TrainConfig:
     bc_scale: float = 1.0
     pg_scale: float = 1.0
     imag_starts: int = 128          # imagined trajectories per update
+    skip_bc_steps: int = 0          # K > 0: also clone the teacher on prior states imagined 1..K steps
+    skip_bc_scale: float = 1.0      #   ahead with the actions taken (robustness to skipped uplinks)
 
 
 def batch_to_tensors(batch: dict[str, np.ndarray], actions: int) -> dict[str, torch.Tensor]:
@@ -99,9 +101,40 @@ class Trainer:
             bc_acc = float((logits.argmax(-1) == labels[has]).float().mean())
             loss = loss + self.cfg.bc_scale * bc
         metrics = {"kl": kl.item(), "reward_nll": reward_nll.item(), "terminal_nll": term_nll.item(),
-                   "jepa": float(jepa.detach()), "bc": float(bc.detach()), "bc_accuracy": bc_acc,
-                   "wm_loss": loss.item()}
+                   "jepa": float(jepa.detach()), "bc": float(bc.detach()), "bc_accuracy": bc_acc}
+        if self.cfg.skip_bc_steps > 0:
+            skip_bc, skip_acc = self.skipped_uplink_bc(h, z, b)
+            loss = loss + self.cfg.skip_bc_scale * skip_bc
+            metrics.update({"skip_bc": float(skip_bc.detach()), "skip_bc_accuracy": skip_acc})
+        metrics["wm_loss"] = loss.item()
         return loss, (h.detach(), z.detach()), metrics
+
+    def skipped_uplink_bc(self, h: torch.Tensor, z: torch.Tensor, b: dict[str, torch.Tensor]):
+        """Cross-entropy to the teacher on the states the controller has while uplinks are
+        skipped: from every posterior state (h_t, z_t), k = 1..K steps of the prior with the
+        actions taken, labelled with the teacher's action at t+k (pairs that cross an
+        episode start are left out). Gradients reach the actor and the RSSM's prior path."""
+        m, K = self.model, self.cfg.skip_bc_steps
+        T = h.shape[0]
+        labels, first, prev = b["expert"], b["first"], b["prev_action"]
+        hh, zz = h[:-1], z[:-1]                                   # states at t = 0..T-2
+        valid = torch.ones(hh.shape[:2], dtype=torch.bool)
+        losses, correct, count = [], 0.0, 0
+        for k in range(1, min(K, T - 1) + 1):
+            n = T - k                                              # starts t = 0..T-1-k
+            hh, zz, valid = hh[:n], zz[:n], valid[:n]
+            valid = valid & ~first[k:k + n] & (labels[k:k + n] >= 0)
+            hh = m.rssm.step_deter(hh, zz, prev[k:k + n])          # prev_action[t+k] = a_{t+k-1}
+            zz = m.rssm.sample(m.rssm.prior(hh), deterministic=True)
+            if bool(valid.any()):
+                logits = m.actor(m.features(hh, zz)[valid])
+                y = labels[k:k + n][valid]
+                losses.append(F.cross_entropy(logits, y, reduction="sum"))
+                correct += float((logits.argmax(-1) == y).float().sum())
+                count += int(y.numel())
+        if not count:
+            return torch.zeros(()), float("nan")
+        return torch.stack(losses).sum() / count, correct / count
 
     def behaviour_loss(self, h: torch.Tensor, z: torch.Tensor):
         m, cfg = self.model, self.cfg

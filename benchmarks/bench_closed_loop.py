@@ -1,0 +1,117 @@
+"""Closed-loop speed: one E1 run per controller with every model in the loop.
+
+Anchor: real time (35 ms per control step); ratio = simulated time / wall time. Each
+controller drives the first 600 steps of an E1 lap (seed 0, shipped models, 1 thread);
+the per-step parts are medians over the same steps: the environment step (physics,
+camera render, T_theta, atlas CSI, p_t), the controller's planning (W-JEPA representation
+update + C-JEPA imagination + W-JEPA forecast + scheduler) and acting (C-JEPA filter +
+actor, or DQN / PID).
+Run: ``.venv/bin/python benchmarks/bench_closed_loop.py``.
+"""
+from __future__ import annotations
+
+import os
+
+for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ[_v] = "1"
+
+import platform  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+
+ROOT = Path(__file__).resolve().parent.parent
+STEPS = 600
+
+
+class Timed:
+    """Wraps a controller and an env to time plan / act / env.step separately."""
+
+    def __init__(self, inner):
+        self.inner, self.t_plan, self.t_act = inner, [], []
+        self.payload, self.horizon, self.scheduler = inner.payload, inner.horizon, inner.scheduler
+
+    def reset(self):
+        self.inner.reset()
+
+    def plan(self, csi, p):
+        t0 = time.perf_counter()
+        out = self.inner.plan(csi, p)
+        self.t_plan.append(time.perf_counter() - t0)
+        return out
+
+    def act(self, obs, info):
+        t0 = time.perf_counter()
+        out = self.inner.act(obs, info)
+        self.t_act.append(time.perf_counter() - t0)
+        return out
+
+    def delivered(self, ok):
+        self.inner.delivered(ok)
+
+    def executed(self, action):
+        self.inner.executed(action)
+
+    def action_plan(self, steps):
+        return self.inner.action_plan(steps)
+
+
+class TimedEnv:
+    def __init__(self, env):
+        self.env, self.t_step = env, []
+
+    def __getattr__(self, name):
+        return getattr(self.env, name)
+
+    def reset(self, **kw):
+        return self.env.reset(**kw)
+
+    def step(self, a):
+        t0 = time.perf_counter()
+        out = self.env.step(a)
+        self.t_step.append(time.perf_counter() - t0)
+        return out
+
+
+def main():
+    from cli.world import _make_env
+    from rfwm.cjepa.trainer import model_from_checkpoint
+    from rfwm.dqn import load_dqn
+    from rfwm.scheduling import PredictiveScheduler, SchedulerConfig
+    from rfwm.wjepa.model_io import load_wjepa
+    from sim_bridge.closed_loop import HoldingController, LatentController, run_closed_loop
+
+    torch.set_num_threads(1)
+    cj = model_from_checkpoint(ROOT / "models" / "cjepa_e1.pt")[0]
+    rows = []
+    for name in ("proposed", "always", "dqn", "pid"):
+        env = _make_env("E1", None, "pid" if name == "pid" else "pid-discrete", STEPS, None)
+        if name == "proposed":
+            ctrl = LatentController(cj, load_wjepa(ROOT / "models" / "wjepa_csi.pt"), PredictiveScheduler(SchedulerConfig()))
+        elif name == "always":
+            ctrl = LatentController(cj)
+        elif name == "dqn":
+            ctrl = HoldingController("dqn", env, load_dqn(ROOT / "models" / "dqn_e1.pt"))
+        else:
+            ctrl = HoldingController("pid", env)
+        timed, tenv = Timed(ctrl), TimedEnv(env)
+        t0 = time.perf_counter()
+        out = run_closed_loop(tenv, timed, seed=0, max_steps=STEPS)
+        wall = time.perf_counter() - t0
+        steps = out["metrics"]["steps"]
+        med = lambda v: 1e3 * float(np.median(v))  # noqa: E731
+        rows.append((name, 1e3 * wall / steps, med(tenv.t_step), med(timed.t_plan), med(timed.t_act),
+                     steps * 0.035 / wall))
+        env.close()
+    print(f"{time.strftime('%Y-%m-%d')}, {platform.machine()}, Python {platform.python_version()}, "
+          f"torch {torch.__version__}; 1 thread; {STEPS} steps of an E1 lap, seed 0.\n")
+    print("| controller | ms per step (whole loop, mean) | env step (median) | plan (median) | act (median) | ratio vs real time (35 ms) |")
+    print("|---|---|---|---|---|---|")
+    for name, ms, env_ms, plan_ms, act_ms, rt in rows:
+        print(f"| {name} | {ms:.2f} | {env_ms:.2f} | {plan_ms:.2f} | {act_ms:.2f} | {rt:.1f}x |")
+
+
+if __name__ == "__main__":
+    main()

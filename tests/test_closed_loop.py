@@ -1,0 +1,136 @@
+"""Closed loop: link arithmetic by hand, the scheduler's rules, short runs of every
+controller and scenario on a small atlas, metrics keys and units, report building."""
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from cli.main import main
+from rfwm.errors import InputError
+from rfwm.link import IMAGE_BITS, LATENT_BITS, LinkConfig, downlink_latency_s, uplink
+from rfwm.scheduling import AlwaysTransmit, PredictiveScheduler, SchedulerConfig
+from rfwm.uplink_power import BOLTZMANN, PowerConfig
+
+METRICS = ("completion_time_s", "total_reward", "uplink_rounds", "uplink_energy_J", "uplink_latency_ms",
+           "downlink_latency_ms", "lap_completion")
+
+
+def flat_channel(gain: float, m: int = 8, k: int = 16) -> np.ndarray:
+    """CSI (M, K) with |g|^2 = gain on every antenna and subcarrier."""
+    return np.full((m, k), np.sqrt(gain), np.complex128)
+
+
+def test_uplink_energy_and_latency_by_hand():
+    cfg = PowerConfig()
+    noise = BOLTZMANN * 290 * 20e6 * 10 ** 0.9 * 10 ** 3.2          # kTBF x link margin
+    g = 1e-6
+    beta = 8 * g / noise                                             # MRC SNR per watt, same on all subcarriers
+    # every subcarrier equal: (B/K) K log2(1 + p beta) = R  ->  p = (2^(R/B) - 1) / beta
+    p_exact = (2 ** (cfg.target_rate_bps / cfg.bandwidth_hz) - 1) / beta
+    assert cfg.p_min_w < p_exact < cfg.p_max_w
+    tx = uplink(flat_channel(g), LATENT_BITS, cfg)
+    assert tx.power_w == pytest.approx(p_exact, rel=1e-6)
+    assert tx.rate_bps == pytest.approx(cfg.target_rate_bps, rel=1e-6)
+    assert tx.latency_s == pytest.approx(LATENT_BITS / cfg.target_rate_bps, rel=1e-6)
+    assert tx.energy_j == pytest.approx(p_exact * LATENT_BITS / cfg.target_rate_bps, rel=1e-6)
+    assert tx.delivered
+    img = uplink(flat_channel(g), IMAGE_BITS, cfg)
+    assert img.latency_s == pytest.approx(0.5e-3, rel=1e-6)          # the target: one frame per 0.5 ms
+    assert img.energy_j / tx.energy_j == pytest.approx(IMAGE_BITS / LATENT_BITS, rel=1e-9)
+    # a weak channel: power clipped at p_max, rate below the target, latency longer
+    weak = uplink(flat_channel(1e-9), IMAGE_BITS, cfg)
+    rate = 20e6 * np.log2(1 + cfg.p_max_w * 8e-9 / noise)
+    assert weak.power_w == cfg.p_max_w
+    assert weak.rate_bps == pytest.approx(rate, rel=1e-6)
+    assert weak.latency_s == pytest.approx(IMAGE_BITS / rate, rel=1e-6)
+    # no channel at all: never delivered, the radio burns p_max for the whole deadline
+    dead = uplink(np.zeros((8, 16), np.complex128), LATENT_BITS, cfg)
+    assert not dead.delivered and dead.energy_j == pytest.approx(cfg.p_max_w * LinkConfig().deadline_s)
+    dl = downlink_latency_s(flat_channel(g), cfg)
+    assert dl == pytest.approx(64 / (20e6 * np.log2(1 + 0.2 * beta)), rel=1e-6)
+
+
+def test_scheduler_rules():
+    s = PredictiveScheduler(SchedulerConfig(min_skips=1, max_skips=3))
+    assert s.decide(0.5, np.array([0.1, 0.1, 0.1])) == (True, "max_skips")      # first step
+    s.record(True)
+    assert s.decide(0.01, np.array([0.5, 0.5, 0.5])) == (False, "min_skips")
+    s.record(False)
+    assert s.decide(0.3, np.array([0.2, 0.5, 0.5])) == (False, "defer")          # cheaper slot ahead
+    s.record(False)
+    # one skip left before the bound: only p_hat_{t+1} counts
+    assert s.decide(0.3, np.array([0.4, 0.01, 0.01])) == (True, "cheapest")
+    s.record(True)
+    s.record(False)
+    s.record(False)
+    s.record(False)
+    assert s.decide(9.0, np.array([0.0, 0.0, 0.0])) == (True, "max_skips")
+    u = PredictiveScheduler(SchedulerConfig(min_skips=2, max_skips=4, uncertainty_threshold=1.0))
+    u.record(True)
+    assert u.decide(1.0, np.ones(4), uncertainty=1.5) == (True, "uncertainty")
+    assert u.decide(1.0, np.ones(4), uncertainty=0.5) == (False, "min_skips")
+    m = PredictiveScheduler(SchedulerConfig(min_skips=0, max_skips=4, margin=0.1))
+    m.record(True)
+    assert m.decide(1.05, np.array([1.0, 2.0]))[0] and not m.decide(1.2, np.array([1.0, 2.0]))[0]
+    assert AlwaysTransmit().decide(1.0) == (True, "always")
+    with pytest.raises(InputError):
+        SchedulerConfig(min_skips=3, max_skips=2).validate()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scenario,controller,extra", [
+    ("E1", "proposed", []), ("E1", "always", []), ("E1", "dqn", []), ("E1", "pid", []),
+    ("E2", "proposed", []), ("E3", "proposed", []), ("E4", "proposed", ["--carrier", "2.6e9"]),
+    ("E5", "proposed", ["--repr", "pi"]), ("E5", "proposed", ["--repr", "spectrogram"]),
+    ("E6", "proposed", ["--losses", "3", "--loss-start", "5"])])
+def test_short_closed_loop_runs(cache, tmp_path, scenario, controller, extra):
+    out = tmp_path / "run"
+    res = CliRunner().invoke(main, ["closed-loop", "--scenario", scenario, "--controller", controller, *extra,
+                                    "--max-steps", "40", "--spacing", "0.4", "-o", str(out), "--seed", "3"])
+    assert res.exit_code == 0, res.output
+    m = json.loads((out / "metrics.json").read_text())
+    for k in METRICS:
+        assert k in m
+    assert m["steps"] == 40 and m["completion_time_s"] is None and 0 <= m["lap_completion"] < 1
+    assert 1 <= m["uplink_rounds"] <= 40 and m["uplink_energy_J"] > 0
+    trace = np.genfromtxt(out / "trace.csv", delimiter=",", names=True, dtype=None, encoding=None)
+    assert len(trace) == 40 and int(trace["rho"].sum()) == m["uplink_rounds"]
+    assert float(trace["energy_J"].sum()) == pytest.approx(m["uplink_energy_J"], rel=1e-4)
+    bits = LATENT_BITS if controller in ("proposed", "always") else IMAGE_BITS
+    rho = trace["rho"] == 1
+    np.testing.assert_allclose(trace["uplink_latency_ms"][rho], 1e3 * bits / PowerConfig().target_rate_bps, rtol=0.5)
+    if controller == "always" or controller in ("dqn", "pid"):
+        assert m["uplink_rounds"] == 40
+    if scenario == "E6":
+        assert m["delivered_rounds"] <= m["uplink_rounds"] - 3
+    if controller == "proposed":
+        assert np.isfinite(trace["p_hat_1"][1:]).all() and m["power_prediction_L1_W"] is not None
+    for png in ("trajectory.png", "power.png"):
+        assert (out / png).stat().st_size > 1000
+
+
+def test_report_builds_tables(tmp_path):
+    runs = tmp_path / "runs"
+    base = {"total_reward": 800.0, "uplink_rounds": 1000, "uplink_energy_J": 0.002, "uplink_latency_ms": 0.02,
+            "downlink_latency_ms": 0.0003, "lap_completion": 1.0, "repr": None, "losses": 0}
+    cases = [("E1", "proposed", "csi", 0, 50.0), ("E1", "proposed", "csi", 1, 52.0), ("E1", "dqn", None, 0, 55.0),
+             ("E3", "pid", None, 0, None), ("E6", "proposed", "csi", 0, 51.0)]
+    for i, (sc, ctrl, rep, seed, t) in enumerate(cases):
+        d = runs / f"r{i}"
+        d.mkdir(parents=True)
+        m = dict(base, scenario=sc, controller=ctrl, repr=rep, seed=seed, completion_time_s=t,
+                 lap_completion=1.0 if t else 0.5, losses=4 if sc == "E6" else 0)
+        (d / "metrics.json").write_text(json.dumps(m))
+        (d / "config.json").write_text(json.dumps({"carrier": None}))
+    res = CliRunner().invoke(main, ["report", str(runs), "-o", str(tmp_path / "rep")])
+    assert res.exit_code == 0, res.output
+    md = (tmp_path / "rep" / "report.md").read_text()
+    assert "E1 overall performance" in md and "51.00 ± 1.00" in md and "E3 AP handover" in md and "E6" in md
+    summary = json.loads((tmp_path / "rep" / "summary.json").read_text())
+    e1p = next(r for r in summary["rows"] if r["scenario"] == "E1" and r["controller"] == "proposed")
+    assert e1p["runs"] == 2 and e1p["completion_time_s"] == pytest.approx(51.0)
+    assert (tmp_path / "rep" / "energy_time.png").stat().st_size > 1000
+    res = CliRunner().invoke(main, ["report", str(tmp_path / "empty"), "-o", str(tmp_path / "rep2")])
+    assert res.exit_code == 2 and "no metrics.json" in res.output
