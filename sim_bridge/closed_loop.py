@@ -17,7 +17,7 @@ Per 35 ms step t:
 """
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from typing import Callable
 
 import numpy as np
@@ -25,7 +25,7 @@ import numpy as np
 from rfwm.controllers import PIDLaneFollower
 from rfwm.errors import InputError
 from rfwm.link import PAYLOAD_BITS, LinkConfig, downlink_latency_s, uplink
-from rfwm.scheduling import AlwaysTransmit, PredictiveScheduler, SchedulerConfig
+from rfwm.scheduling import AlwaysTransmit
 
 CONTROLLERS = ("proposed", "always", "dqn", "pid")
 LOOP_SCENARIOS = ("E1", "E2", "E3", "E4", "E5", "E6")

@@ -1,7 +1,6 @@
 """Closed loop: link arithmetic by hand, the scheduler's rules, short runs of every
 controller and scenario on a small atlas, metrics keys and units, report building."""
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -100,7 +99,8 @@ def test_short_closed_loop_runs(cache, tmp_path, scenario, controller, extra):
     assert float(trace["energy_J"].sum()) == pytest.approx(m["uplink_energy_J"], rel=1e-4)
     bits = LATENT_BITS if controller in ("proposed", "always") else IMAGE_BITS
     rho = trace["rho"] == 1
-    np.testing.assert_allclose(trace["uplink_latency_ms"][rho], 1e3 * bits / PowerConfig().target_rate_bps, rtol=0.5)
+    lat, slot = trace["uplink_latency_ms"][rho], 1e3 * bits / PowerConfig().target_rate_bps
+    assert np.all(lat >= slot * (1 - 1e-6)) and np.median(lat) == pytest.approx(slot, rel=1e-3)  # slower only if clipped
     if controller == "always" or controller in ("dqn", "pid"):
         assert m["uplink_rounds"] == 40
     if scenario == "E6":
