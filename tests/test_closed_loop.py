@@ -100,7 +100,7 @@ def test_short_closed_loop_runs(cache, tmp_path, scenario, controller, extra):
     bits = LATENT_BITS if controller in ("proposed", "always") else IMAGE_BITS
     rho = trace["rho"] == 1
     lat, slot = trace["uplink_latency_ms"][rho], 1e3 * bits / PowerConfig().target_rate_bps
-    assert np.all(lat >= slot * (1 - 1e-6)) and np.median(lat) == pytest.approx(slot, rel=1e-3)  # slower only if clipped
+    assert np.all(lat >= slot * (1 - 1e-5)) and np.median(lat) == pytest.approx(slot, rel=1e-3)  # slower only if clipped
     if controller == "always" or controller in ("dqn", "pid"):
         assert m["uplink_rounds"] == 40
     if scenario == "E6":

@@ -18,6 +18,7 @@ class CJEPAAgent:
 
     def __init__(self, model: CJEPA, deterministic: bool = True):
         self.model, self.deterministic = model.eval(), deterministic
+        self._traced: dict[int, torch.jit.ScriptModule] = {}
         self.reset()
 
     def reset(self) -> None:
@@ -58,23 +59,21 @@ class CJEPAAgent:
     def latents(self) -> tuple[np.ndarray, np.ndarray]:
         return self.h[0].numpy().copy(), self.z[0].numpy().copy()
 
-    @torch.no_grad()
     def _rollout(self, steps: int):
-        m = self.model
-        h, z, a = self.h, self.z, self.prev_action
-        hs, zs, acts, entropy = [], [], [], 0.0
-        for k in range(steps):
-            h = m.rssm.step_deter(h, z, a)
-            logits = m.rssm.prior(h)
-            if k == 0:
-                entropy = float(-(logits.exp() * logits).sum(-1).mean())
-            z = m.rssm.sample(logits, True)
-            act = m.actor(m.features(h, z)).argmax(-1)                  # the policy's mode
-            a = F.one_hot(act, m.cfg.actions).float()
-            hs.append(h[0])
-            zs.append(z[0])
-            acts.append(int(act))
-        return hs, zs, acts, entropy
+        """(h, z class indices, actions, first prior's entropy) of a ``steps``-step
+        imagination from the current state with the policy's modes, through a frozen
+        TorchScript trace kept per agent (the same arithmetic, half the Python overhead)."""
+        fn = self._traced.get(steps)
+        if fn is None:
+            import warnings
+            with torch.no_grad(), warnings.catch_warnings():
+                warnings.simplefilter("ignore")          # TracerWarning / trace deprecation notice
+                fn = torch.jit.freeze(torch.jit.trace(_Imagination(self.model, steps).eval(),
+                                                      (self.h, self.z, self.prev_action), check_trace=False).eval())
+            self._traced[steps] = fn
+        with torch.inference_mode():
+            hs, zs, acts, entropy = fn(self.h, self.z, self.prev_action)
+        return hs, zs, acts, float(entropy)
 
     def imagine_ahead(self, steps: int) -> tuple[np.ndarray, np.ndarray, float]:
         """The controller's own forecast from the current state, without changing it: the
@@ -83,14 +82,41 @@ class CJEPAAgent:
         float32, z class indices (steps, groups) uint8, and the mean entropy (nats) of the
         first imagined prior's categoricals."""
         hs, zs, _, entropy = self._rollout(steps)
-        c = self.model.cfg
-        z_idx = torch.stack(zs).reshape(steps, c.groups, c.classes).argmax(-1)
-        return torch.stack(hs).numpy(), z_idx.numpy().astype(np.uint8), entropy
+        return hs.numpy().copy(), zs.numpy().astype(np.uint8), entropy
 
     def action_plan(self, steps: int) -> list[int]:
         """After :meth:`act`: the actions the policy would take in the next ``steps`` steps
         in imagination (a_{t+1}, ..), what the robot runs if the downlink drops."""
-        return self._rollout(steps)[2] if steps > 0 else []
+        return [int(a) for a in self._rollout(steps)[2]] if steps > 0 else []
+
+
+class _Imagination(torch.nn.Module):
+    """``steps`` prior steps from (h, z, a) with the actor's modes (deterministic), as one
+    traceable module: h (steps, D), z class indices (steps, G), actions (steps,), and the
+    entropy (nats, mean over groups) of the first prior."""
+
+    def __init__(self, model: CJEPA, steps: int):
+        super().__init__()
+        self.model, self.steps = model, steps
+
+    def forward(self, h, z, a):
+        m = self.model
+        c = m.cfg
+        hs, zs, acts = [], [], []
+        entropy = torch.zeros(())
+        for k in range(self.steps):
+            h = m.rssm.step_deter(h, z, a)
+            logits = m.rssm.prior(h)
+            if k == 0:
+                entropy = -(logits.exp() * logits).sum(-1).mean()
+            idx = logits.argmax(-1)
+            z = F.one_hot(idx, c.classes).to(h.dtype).flatten(-2)
+            act = m.actor(m.features(h, z)).argmax(-1)
+            a = F.one_hot(act, c.actions).to(h.dtype)
+            hs.append(h[0])
+            zs.append(idx[0])
+            acts.append(act[0])
+        return torch.stack(hs), torch.stack(zs), torch.stack(acts), entropy
 
 
 class CJEPAPolicy:
