@@ -275,6 +275,43 @@ def _plot_trace(power: np.ndarray, preds: dict[str, np.ndarray], horizon: int, p
     plt.close(fig)
 
 
+def _load_sweeps(root: Path) -> dict:
+    """sweep_<repr>_<param>.json files of rfwm sweep-wjepa -> {"<repr>_<param>": rows}."""
+    files = sorted(root.glob("sweep_*_*.json"))
+    if not files:
+        raise InputError(f"{root}: no sweep_<repr>_<param>.json files (run rfwm sweep-wjepa -o {root})")
+    out = {}
+    for f in files:
+        try:
+            d = json.loads(f.read_text())
+            out[f"{d['repr']}_{d['param']}"] = [{k: r[k] for k in ("value", "L_P_H", "L_P_H_std", "T_G_ms")}
+                                                for r in d["rows"]]
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            raise InputError(f"{f}: not a sweep-wjepa result ({type(exc).__name__})") from None
+    return out
+
+
+def _plot_sweeps(sweeps: dict, path: Path) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from rfwm.io import save_figure
+    fig, axes = plt.subplots(1, len(sweeps), figsize=(4.2 * len(sweeps), 3.6), squeeze=False)
+    for ax, (name, rows) in zip(axes[0], sweeps.items()):
+        v = [r["value"] for r in rows]
+        ax.plot(v, [r["L_P_H"] for r in rows], "o-", label="L_P at H (W)")
+        ax.set_xlabel(name.split("_", 1)[1])
+        ax.set_ylabel("L_P at H (W)")
+        ax2 = ax.twinx()
+        ax2.plot(v, [r["T_G_ms"] for r in rows], "s:", c="tab:red")
+        ax2.set_ylabel("T_G (ms)", color="tab:red")
+        ax.set_title(name.replace("_", " vs "))
+    fig.tight_layout()
+    save_figure(fig, path)
+    plt.close(fig)
+
+
 @click.command("eval-wjepa")
 @click.option("--model", "model_paths", type=click.Path(path_type=Path), multiple=True,
               help="W-JEPA checkpoint(s) [default: the shipped models/wjepa_*.pt, conditioned and unconditioned].")
@@ -289,11 +326,14 @@ def _plot_trace(power: np.ndarray, preds: dict[str, np.ndarray], horizon: int, p
 @click.option("--spacing", type=float, default=None, help="Channel atlas grid spacing in m [default: 0.15].")
 @click.option("--cjepa", "cjepa_path", type=click.Path(path_type=Path), default=None,
               help="C-JEPA for the held-out latents [default: models/cjepa_e1.pt].")
+@click.option("--sweeps", "sweeps_dir", type=click.Path(path_type=Path), default=None,
+              help="Directory of rfwm sweep-wjepa results to fold into metrics.json and sweeps.png "
+                   "(L_P and T_G vs L, m, tau).")
 @click.option("-o", "--output", type=click.Path(path_type=Path), required=True, help="Output directory.")
 @seed_option
 @user_errors
 def eval_wjepa_cmd(model_paths, data_dir, latents_dir, scenario, controller, episodes, max_steps, spacing, cjepa_path,
-                   output, seed):
+                   sweeps_dir, output, seed):
     """Power-prediction error L_P per horizon on held-out laps, against the baselines.
 
     Evaluates each model and, on the same steps, last value (p_hat_{t+k} = p_t), a linear
@@ -308,6 +348,7 @@ def eval_wjepa_cmd(model_paths, data_dir, latents_dir, scenario, controller, epi
     Examples:
       rfwm eval-wjepa --seed 7 -o eval/
       rfwm eval-wjepa --model wjepa_pi.pt --data data/test --latents data/test_latents -o eval_pi/
+      rfwm eval-wjepa --seed 7 --sweeps sweep/ -o eval/     # + L_P and T_G vs L, m, tau
     """
     import torch
 
@@ -324,6 +365,7 @@ def eval_wjepa_cmd(model_paths, data_dir, latents_dir, scenario, controller, epi
         raise InputError(f"--episodes and --max-steps must be >= 1, got {episodes}, {max_steps}")
     if (data_dir is None) != (latents_dir is None):
         raise InputError("give both --data and --latents, or neither (fresh held-out laps are collected)")
+    sweeps = _load_sweeps(Path(sweeps_dir)) if sweeps_dir is not None else None
     if not model_paths:
         model_paths = [shipped_model(k, c) for k in REPR_NAMES for c in (True, False)
                        if c or shipped_model(k, c).exists()]
@@ -384,6 +426,9 @@ def eval_wjepa_cmd(model_paths, data_dir, latents_dir, scenario, controller, epi
         summary["conditioning_gain_H"] = {n: metrics[f"{n}_unconditioned"]["L_P"][-1] - metrics[n]["L_P"][-1]
                                           for n in cond if f"{n}_unconditioned" in metrics}
     metrics["summary"] = summary
+    if sweeps is not None:
+        metrics["sweeps"] = sweeps
+        _plot_sweeps(sweeps, output / "sweeps.png")
     save_json(output / "metrics.json", metrics)
     names = list(errors)
     with atomic_path(output / "metrics.csv") as tmp:

@@ -291,14 +291,22 @@ def test_cli_train_and_eval_on_a_tiny_split(tmp_path, monkeypatch):
         assert Path(str(out.with_suffix("")) + "_curves.png").exists()
         models += ["--model", str(out)]
     eval_dir = tmp_path / "eval"
+    sweeps = tmp_path / "sweeps"
+    sweeps.mkdir()
+    rows = [{"value": v, "L_P_H": 0.01 * v, "L_P_H_std": 0.001, "T_G_ms": 0.1 * v} for v in (3, 5)]
+    (sweeps / "sweep_pi_m.json").write_text(json.dumps({"repr": "pi", "param": "m", "rows": rows}))
     res = runner.invoke(main, ["eval-wjepa", *models, "--data", str(test_data), "--latents", str(test_lat),
-                               "-o", str(eval_dir)])
+                               "--sweeps", str(tmp_path / "nothing_here"), "-o", str(eval_dir)])
+    assert res.exit_code == 2 and "no sweep_" in res.output
+    res = runner.invoke(main, ["eval-wjepa", *models, "--data", str(test_data), "--latents", str(test_lat),
+                               "--sweeps", str(sweeps), "-o", str(eval_dir)])
     assert res.exit_code == 0, res.output
     m = json.loads((eval_dir / "metrics.json").read_text())
     for name in ("csi", "pi", "pi_unconditioned", "last_value", "linear_ar"):
         assert len(m[name]["L_P"]) == 5 and all(v >= 0 for v in m[name]["L_P"])
     assert m["pi"]["T_G_ms"] > 0 and m["csi"]["step_ms"] > 0
-    for png in ("prediction_error.png", "error_boxes.png", "power_trace.png"):
+    assert [r["value"] for r in m["sweeps"]["pi_m"]] == [3, 5]
+    for png in ("prediction_error.png", "error_boxes.png", "power_trace.png", "sweeps.png"):
         assert (eval_dir / png).stat().st_size > 1000
 
 
