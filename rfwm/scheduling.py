@@ -9,9 +9,11 @@ The rule (all counts in 35 ms control steps; ``s`` = steps skipped since the las
    imagination is not trusted until an observation is predicted well again);
 3. ``s < min_skips``                        -> skip (at most one uplink per
    ``min_skips + 1`` steps: the controller imagines in between);
-4. otherwise transmit now iff the power needed now is within ``margin`` of the lowest
-   power W-JEPA predicts for the steps left before rule 1 forces a transmission,
-   ``p_t <= (1 + margin) * min_{k <= max_skips - s} p_hat_{t+k|t}``; else defer.
+4. otherwise transmit now iff ``p_t <= (1 + margin) * min_{k <= max_skips - s} p_hat_{t+k|t}``
+   (the lowest power W-JEPA predicts for the steps left before rule 1 forces a
+   transmission); else defer. With the default margin of -0.1 the controller transmits
+   early only when now is at least 10 % cheaper than every slot left, so in a flat channel
+   it waits for rule 1.
 
 The always-transmit schedule (rho_t = 1) is ``AlwaysTransmit``.
 """
@@ -28,15 +30,17 @@ from .errors import InputError
 class SchedulerConfig:
     min_skips: int = 0
     max_skips: int = 2
-    margin: float = 0.0
+    # < 0: transmit early only when now is clearly (10 %) cheaper than every predicted slot
+    # left; picked on calibration seeds 10-11 of E1, not on the evaluation seeds
+    margin: float = -0.1
     # 90th percentile of the shipped C-JEPA's surprise on a nominal always-transmit E1 lap
     uncertainty_threshold: float | None = 2.8
 
     def validate(self) -> "SchedulerConfig":
         if not (0 <= self.min_skips <= self.max_skips):
             raise InputError(f"need 0 <= min_skips <= max_skips, got {self.min_skips}, {self.max_skips}")
-        if self.margin < 0:
-            raise InputError(f"margin must be >= 0, got {self.margin}")
+        if not self.margin > -1:
+            raise InputError(f"margin must be > -1, got {self.margin}")
         return self
 
     def to_dict(self) -> dict:

@@ -73,9 +73,15 @@ def test_scheduler_rules():
     m = PredictiveScheduler(SchedulerConfig(min_skips=0, max_skips=4, margin=0.1))
     m.record(True)
     assert m.decide(1.05, np.array([1.0, 2.0]))[0] and not m.decide(1.2, np.array([1.0, 2.0]))[0]
+    n = PredictiveScheduler(SchedulerConfig(min_skips=0, max_skips=4, margin=-0.1))
+    n.record(True)
+    assert n.decide(1.0, np.array([1.05, 2.0])) == (False, "defer")         # cheapest, but not by 10 %
+    assert n.decide(0.9, np.array([1.05, 2.0])) == (True, "cheapest")
     assert AlwaysTransmit().decide(1.0) == (True, "always")
     with pytest.raises(InputError):
         SchedulerConfig(min_skips=3, max_skips=2).validate()
+    with pytest.raises(InputError):
+        SchedulerConfig(margin=-1.0).validate()
 
 
 @pytest.mark.slow
