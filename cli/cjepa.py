@@ -13,7 +13,7 @@ import numpy as np
 from rfwm.errors import InputError
 from rfwm.io import file_sha256
 
-from .common import check_output_path, seed_option, user_errors, write_sidecar
+from .common import check_output_path, seed_option, user_errors, write_history_csv, write_sidecar
 from .radio import SCENARIO_HELP
 
 DEFAULT_MODEL = Path(__file__).resolve().parent.parent / "models" / "cjepa_e1.pt"
@@ -30,6 +30,19 @@ def check_eval_args(output, episodes, max_steps) -> None:
         check_output_path(output, (".json",))
     if episodes < 1 or max_steps < 1:
         raise InputError(f"--episodes and --max-steps must be >= 1, got {episodes}, {max_steps}")
+
+
+def eval_options(fn):
+    """Options shared by the policy-evaluation commands (eval-cjepa, eval-dqn)."""
+    for opt in reversed([
+            click.option("--scenario", default="E1", show_default=True, help=SCENARIO_HELP),
+            click.option("--episodes", type=int, default=1, show_default=True),
+            click.option("--max-steps", type=int, default=3000, show_default=True),
+            click.option("--spacing", type=float, default=None, help="Channel atlas grid spacing in m [default: 0.15]."),
+            click.option("-o", "--output", type=click.Path(path_type=Path), default=None, help="Metrics .json."),
+            seed_option, user_errors]):
+        fn = opt(fn)
+    return fn
 
 
 def evaluate_policy(make_policy, model_path, scenario, episodes, max_steps, spacing, output, seed) -> list[dict]:
@@ -137,7 +150,6 @@ def train_cjepa_cmd(scenario, output, data_dirs, prefill, updates, collect_every
     from rfwm.cjepa.replay import Replay, align_episode
     from rfwm.cjepa.trainer import TrainConfig, Trainer
     from rfwm.checkpoints import save_checkpoint
-    from rfwm.io import atomic_path
     from sim_bridge.rollout import Policy, run_episode
 
     check_output_path(output, (".pt",))
@@ -201,9 +213,7 @@ def train_cjepa_cmd(scenario, output, data_dirs, prefill, updates, collect_every
                                                                    "final_episode": summary}})
     if st.history:
         _plot_curves(st.history, st.episodes, output.parent / f"{output.stem}_curves.png")
-        keys = list(st.history[0].keys())
-        with atomic_path(output.parent / f"{output.stem}_metrics.csv") as tmp:
-            tmp.write_text(",".join(keys) + "\n" + "\n".join(",".join(f"{h[k]:.6g}" for k in keys) for h in st.history) + "\n")
+        write_history_csv(st.history, output.parent / f"{output.stem}_metrics.csv")
     write_sidecar(output, "train-cjepa", {
         "scenario": scenario, "data": [str(d) for d in data_dirs], "prefill": 0 if data_dirs else prefill,
         "updates": updates, "collect_every": collect_every, "max_steps": max_steps, "threads": threads, "seed": seed,
@@ -218,13 +228,7 @@ def train_cjepa_cmd(scenario, output, data_dirs, prefill, updates, collect_every
 
 @click.command("eval-cjepa")
 @click.option("--model", "model_path", type=click.Path(path_type=Path), default=DEFAULT_MODEL, show_default=True)
-@click.option("--scenario", default="E1", show_default=True, help=SCENARIO_HELP)
-@click.option("--episodes", type=int, default=1, show_default=True)
-@click.option("--max-steps", type=int, default=3000, show_default=True)
-@click.option("--spacing", type=float, default=None, help="Channel atlas grid spacing in m [default: 0.15].")
-@click.option("-o", "--output", type=click.Path(path_type=Path), default=None, help="Metrics .json.")
-@seed_option
-@user_errors
+@eval_options
 def eval_cjepa_cmd(model_path, scenario, episodes, max_steps, spacing, output, seed):
     """Drive with a trained C-JEPA policy and report lap completion, time and reward.
 

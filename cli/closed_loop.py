@@ -105,6 +105,7 @@ def closed_loop_cmd(scenario, carrier, controller, kind, laps, max_steps, min_sk
     from rfwm.io import atomic_path, save_json
     from rfwm.link import LinkConfig
     from rfwm.scheduling import PredictiveScheduler, SchedulerConfig
+    from sim_bridge.channel import CONTROL_STEP_S
     from sim_bridge.closed_loop import (HoldingController, LatentController, LossSchedule, env_scenario,
                                         power_prediction_error, run_closed_loop)
 
@@ -157,7 +158,7 @@ def closed_loop_cmd(scenario, carrier, controller, kind, laps, max_steps, min_sk
     wall = time.perf_counter() - t0
     m = out["metrics"]
     m["wall_s"] = wall
-    m["realtime_factor"] = m["steps"] * 0.035 / wall
+    m["realtime_factor"] = m["steps"] * CONTROL_STEP_S / wall
     m["power_prediction_L1_W"] = power_prediction_error(out["trace"])
     m["scenario"], m["controller"], m["repr"], m["seed"] = sc_key, controller, config["repr"], seed
     m["losses"] = losses

@@ -52,6 +52,14 @@ def write_sidecar(output: Path, command: str, params: dict, results: dict) -> No
     })
 
 
+def write_history_csv(rows: list[dict], path: Path) -> None:
+    """Training curves as CSV (one row per log interval, columns from the first row), atomically."""
+    from rfwm.io import atomic_path
+    keys = list(rows[0].keys())
+    with atomic_path(path) as tmp:
+        tmp.write_text(",".join(keys) + "\n" + "\n".join(",".join(f"{h[k]:.6g}" for k in keys) for h in rows) + "\n")
+
+
 def check_output_path(output: Path, suffixes: tuple[str, ...]) -> None:
     if output.suffix not in suffixes:
         raise InputError(f"{output}: output must end in {' or '.join(suffixes)}, got {output.suffix or 'no suffix'!r}")

@@ -11,7 +11,7 @@ import numpy as np
 
 from rfwm.errors import InputError
 
-from .cjepa import _env, check_eval_args
+from .cjepa import _env, check_eval_args, eval_options
 from .common import check_output_path, seed_option, user_errors, write_sidecar
 from .radio import SCENARIO_HELP
 
@@ -123,13 +123,7 @@ def train_dqn_cmd(scenario, data_dirs, output, updates, collect_every, checkpoin
 
 @click.command("eval-dqn")
 @click.option("--model", "model_path", type=click.Path(path_type=Path), default=DEFAULT_DQN, show_default=True)
-@click.option("--scenario", default="E1", show_default=True, help=SCENARIO_HELP)
-@click.option("--episodes", type=int, default=1, show_default=True)
-@click.option("--max-steps", type=int, default=3000, show_default=True)
-@click.option("--spacing", type=float, default=None, help="Channel atlas grid spacing in m [default: 0.15].")
-@click.option("-o", "--output", type=click.Path(path_type=Path), default=None, help="Metrics .json.")
-@seed_option
-@user_errors
+@eval_options
 def eval_dqn_cmd(model_path, scenario, episodes, max_steps, spacing, output, seed):
     """Drive with the DQN baseline and report lap completion, time and reward.
 

@@ -10,7 +10,7 @@ import numpy as np
 
 from rfwm.errors import InputError
 
-from .common import check_output_path, seed_option, user_errors, write_sidecar
+from .common import check_output_path, seed_option, user_errors, write_history_csv, write_sidecar
 
 MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
 REPR_NAMES = ("csi", "spectrogram", "pi")
@@ -67,13 +67,6 @@ def _plot_training(history: list[dict], path: Path, title: str) -> None:
     fig.tight_layout()
     save_figure(fig, path)
     plt.close(fig)
-
-
-def _write_history_csv(history: list[dict], path: Path) -> None:
-    from rfwm.io import atomic_path
-    keys = list(history[0].keys())
-    with atomic_path(path) as tmp:
-        tmp.write_text(",".join(keys) + "\n" + "\n".join(",".join(f"{h[k]:.6g}" for k in keys) for h in history) + "\n")
 
 
 @click.command("train-wjepa")
@@ -163,7 +156,7 @@ def train_wjepa_cmd(kind, data_dir, output, latents_dir, tau, L, hop, dim, delay
     results = {k: meta[k] for k in ("val_L_P", "linear_ar", "best_epoch", "train_seconds", "seconds_per_epoch",
                                     "cjepa", "cjepa_sha256") if k in meta}
     write_sidecar(output, "train-wjepa", params, results)
-    _write_history_csv(meta["history"], Path(f"{stem}_metrics.csv"))
+    write_history_csv(meta["history"], Path(f"{stem}_metrics.csv"))
     _plot_training(meta["history"], Path(f"{stem}_curves.png"),
                    f"W-JEPA ({kind}{'' if condition else ', unconditioned'})")
     if "val_L_P" in meta:

@@ -115,6 +115,11 @@ def save_npz(path: str | os.PathLike, compressed: bool = True, **arrays: np.ndar
             (np.savez_compressed if compressed else np.savez)(fh, **arrays)
 
 
+def cache_root() -> Path:
+    """Where rfwm caches expensive artifacts: ``$RFWM_CACHE_DIR`` or ``~/.cache/rfwm``."""
+    return Path(os.environ.get("RFWM_CACHE_DIR", Path.home() / ".cache" / "rfwm"))
+
+
 def file_sha256(path: str | os.PathLike) -> str:
     """Hex SHA-256 of a file's bytes (identifies the exact checkpoint a result came from)."""
     import hashlib

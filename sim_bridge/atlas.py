@@ -14,7 +14,6 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-import os
 import time
 import zipfile
 from dataclasses import dataclass
@@ -24,7 +23,7 @@ from typing import Callable
 import numpy as np
 
 from rfwm.errors import InputError
-from rfwm.io import save_json, save_npz
+from rfwm.io import cache_root, save_json, save_npz
 
 from ._atlas_kernels import corrected_csi_batch
 from .radio_config import RadioConfig, SolverConfig
@@ -50,8 +49,7 @@ class GridConfig:
 
 def cache_dir() -> Path:
     """``$RFWM_CACHE_DIR`` or ``~/.cache/rfwm``, with ``atlas/`` below it."""
-    root = Path(os.environ.get("RFWM_CACHE_DIR", Path.home() / ".cache" / "rfwm"))
-    return root / "atlas"
+    return cache_root() / "atlas"
 
 
 def sionna_version() -> str:

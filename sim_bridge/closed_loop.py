@@ -27,6 +27,8 @@ from rfwm.errors import InputError
 from rfwm.link import PAYLOAD_BITS, LinkConfig, downlink_latency_s, uplink
 from rfwm.scheduling import AlwaysTransmit
 
+from .channel import CONTROL_STEP_S
+
 CONTROLLERS = ("proposed", "always", "dqn", "pid")
 LOOP_SCENARIOS = ("E1", "E2", "E3", "E4", "E5", "E6")
 
@@ -162,14 +164,12 @@ def run_closed_loop(env, controller, seed: int, max_steps: int | None = None, lo
     H = max(controller.horizon, 1)
     rows = {k: [] for k in TRACE_KEYS}
     preds, reasons = [], []
-    prev_pred = np.full(H, np.nan)
-    history: list[np.ndarray] = []         # p_hat made at each step, for p_hat_{t|t-H}
     attempts = 0
     energy = 0.0
     ul_lat, dl_lat = [], []
     rounds = 0
     handovers = 0
-    outage_steps = int(np.ceil(link.handover_interruption_s / 0.035 - 1e-9))
+    outage_steps = int(np.ceil(link.handover_interruption_s / CONTROL_STEP_S - 1e-9))
     outage_until = -1
     prev_serving = int(info["serving_ap"])
     robot_action = None                    # what the robot executes (last delivered downlink)
@@ -210,9 +210,10 @@ def run_closed_loop(env, controller, seed: int, max_steps: int | None = None, lo
         controller.executed(robot_action)
         dl = downlink_latency_s(csi_s, env.power_cfg, link)
         dl_lat.append(dl)
-        h_pred = history[-H][H - 1] if len(history) >= H else np.nan
+        p_hat_1 = preds[-1][0] if preds else np.nan                 # made at t-1 for t
+        h_pred = preds[-H][H - 1] if len(preds) >= H else np.nan     # made at t-H for t
         for k, v in (("time_s", info["time_s"]), ("x", info["pose"][0]), ("y", info["pose"][1]), ("yaw", info["pose"][2]),
-                     ("rho", int(rho)), ("delivered", int(ok)), ("p", p_now), ("p_hat_1", prev_pred[0]),
+                     ("rho", int(rho)), ("delivered", int(ok)), ("p", p_now), ("p_hat_1", p_hat_1),
                      ("p_hat_H", h_pred), ("serving_ap", serving), ("energy_J", e_t),
                      ("uplink_latency_ms", lat_ms), ("downlink_latency_ms", 1e3 * dl)):
             rows[k].append(v)
@@ -223,12 +224,10 @@ def run_closed_loop(env, controller, seed: int, max_steps: int | None = None, lo
         rows["lap_completion"].append(float(info["lap_completion"]))
         preds.append(p_hat)
         reasons.append(reason)
-        history.append(p_hat)
-        prev_pred = p_hat
         if on_step is not None:
             on_step(t)
         if info["lap_completion"] >= env.laps and completion_time is None:
-            completion_time = (t + 1) * 0.035
+            completion_time = (t + 1) * CONTROL_STEP_S
         if terminated or truncated:
             reason_end = info.get("termination", "max_steps")
             break

@@ -20,13 +20,13 @@ from rfwm.observation import TransformParams, transform
 from rfwm.uplink_power import PowerConfig, ServingSelector, required_power, site_gains_db
 
 from .atlas import GridConfig, get_atlas
+from .channel import CONTROL_STEP_S
 from .radio_config import SolverConfig
 from .reward import ProgressTracker, RewardConfig
 from .robot import CommandFilter, RobotConfig
 from .scenarios import get_scenario
 from .world import CameraConfig, RobotWorld
 
-CONTROL_STEP_S = 0.035
 
 
 class RoadLoopEnv(gym.Env):

@@ -9,13 +9,12 @@ PyBullet client (``DIRECT``), so several can coexist.
 from __future__ import annotations
 
 import hashlib
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from rfwm.io import atomic_path
+from rfwm.io import atomic_path, cache_root
 
 from .ground_texture import layout_for, render_ground
 from .robot import RobotConfig, robot_urdf, wheel_speeds
@@ -33,8 +32,7 @@ class CameraConfig:
 
 
 def world_cache_dir(scene: SceneDescription) -> Path:
-    root = Path(os.environ.get("RFWM_CACHE_DIR", Path.home() / ".cache" / "rfwm"))
-    return root / "world" / scene.hash()[:16]
+    return cache_root() / "world" / scene.hash()[:16]
 
 
 def _ground_assets(scene: SceneDescription) -> tuple[Path, Path, object]:

@@ -3,14 +3,13 @@ imagined C-JEPA latents, and minibatches of (t, t+1, .., t+H) windows."""
 from __future__ import annotations
 
 import hashlib
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from rfwm.errors import InputError
-from rfwm.io import save_npz
+from rfwm.io import cache_root, save_npz
 
 from .features import ReprConfig, check_csi, episode_features, feature_keys
 
@@ -33,8 +32,7 @@ class EpisodeData:
 
 
 def repr_cache_dir() -> Path:
-    root = Path(os.environ.get("RFWM_CACHE_DIR", Path.home() / ".cache" / "rfwm"))
-    return root / "repr"
+    return cache_root() / "repr"
 
 
 def cached_features(csi: np.ndarray, cfg: ReprConfig, use_cache: bool = True) -> dict[str, np.ndarray]:

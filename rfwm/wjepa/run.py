@@ -105,11 +105,12 @@ def train(data_dir: Path, latents_dir: Path, output: Path, repr_cfg: ReprConfig,
             on_epoch(row)
     model.load_state_dict(trainer.best_state)
     meta = _evaluate_split(model, tr_eps, val_eps, horizon)
+    latents_info = _latents_info(latents_dir)
     meta.update({"train": train_cfg.to_dict(), "seed": seed, "conditioned": conditioned, "horizon": horizon,
                  "data": str(data_dir), "latents": str(latents_dir), "episodes": [p[0].name for p in pairs],
                  "train_reset_seeds": reset_seeds(data_dir),
-                 "val_episodes": val_episodes, "cjepa": _latents_info(latents_dir).get("model"),
-                 "cjepa_sha256": _latents_info(latents_dir).get("model_sha256"),
+                 "val_episodes": val_episodes, "cjepa": latents_info.get("model"),
+                 "cjepa_sha256": latents_info.get("model_sha256"),
                  "history": trainer.history, "train_seconds": seconds,
                  "seconds_per_epoch": seconds / max(trainer.epoch, 1),
                  "best_epoch": int(np.argmin([h.get("val_L_P_mean", h["L_P"]) for h in trainer.history]) + 1)})
