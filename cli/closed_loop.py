@@ -58,10 +58,187 @@ def _plot_run(scene, trace: dict, path_map: Path, path_power: Path, title: str) 
     plt.close(fig)
 
 
+@dataclasses.dataclass
+class LoopSpec:
+    """Everything one closed-loop run depends on (what ``config.json`` records)."""
+    scenario: str = "E1"
+    carrier: float | None = None
+    controller: str = "proposed"
+    kind: str = "csi"
+    laps: int = 1
+    max_steps: int = 4000
+    min_skips: int | None = None
+    max_skips: int | None = None
+    losses: int = 0
+    loss_start: int = 380
+    cjepa_path: Path | None = None
+    wjepa_path: Path | None = None
+    dqn_path: Path | None = None
+    spacing: float | None = None
+    seed: int = 0
+    adapt: bool = True
+    mode: str = "auto"
+    ratio: float | None = None
+    epochs: int | None = None
+    onset: int = 250
+    vae_path: Path | None = None
+    detector_path: Path | None = None
+    detector: bool = False              # log Delta_t without adapting, delta = inf (calibration)
+    detector_window: int = 5            # K while calibrating
+
+
+def _load_detector(path: Path | None, calibrating: bool, window: int = 5):
+    from rfwm.resilience.inconsistency import DetectorConfig
+    path = Path(path or MODELS / "detector_e1.json")
+    if calibrating:
+        return DetectorConfig(window=window, threshold=float("inf")), None
+    if not path.exists():
+        raise InputError(f"{path}: no detector calibration (run: rfwm calibrate-detector -o {path})")
+    try:
+        d = json.loads(path.read_text())["detector"]
+        if d.get("alpha") is not None:
+            d["alpha"] = tuple(d["alpha"])
+        cfg = DetectorConfig(**d)
+        cfg.weights()
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise InputError(f"{path}: not a detector calibration ({type(exc).__name__}: {exc})") from None
+    return cfg, str(path)
+
+
+def execute_closed_loop(spec: LoopSpec, output: Path, progress: bool = True) -> dict:
+    """Run one closed loop and write OUTPUT/{config.json, metrics.json, trace.csv,
+    trajectory.png, power.png}; returns the metrics."""
+    import torch
+    from tqdm import tqdm
+
+    from rfwm.io import atomic_path, save_json
+    from rfwm.link import LinkConfig
+    from rfwm.scheduling import PredictiveScheduler, SchedulerConfig
+    from sim_bridge.channel import CONTROL_STEP_S
+    from sim_bridge.closed_loop import (HoldingController, LatentController, LossSchedule, env_scenario,
+                                        power_prediction_error, run_closed_loop, visual_perturbation)
+
+    from .world import _make_env
+
+    torch.set_num_threads(1)
+    s = spec
+    if s.laps < 1 or s.max_steps < 1:
+        raise InputError(f"--laps and --max-steps must be >= 1, got {s.laps}, {s.max_steps}")
+    if s.losses < 0 or s.loss_start < 0:
+        raise InputError(f"--losses and --loss-start must be >= 0, got {s.losses}, {s.loss_start}")
+    sc_key = s.scenario.strip().upper()
+    base = env_scenario(sc_key)
+    losses = 5 if sc_key == "E6" and s.losses == 0 else s.losses
+    perturbation = visual_perturbation(sc_key, s.onset)
+    sched_cfg = SchedulerConfig(**{k: v for k, v in (("min_skips", s.min_skips), ("max_skips", s.max_skips))
+                                   if v is not None}).validate()
+    models = {}
+    resilience_cfg = make_resilience = None
+    if s.controller in ("proposed", "always") and (perturbation.kind != "none" or s.detector):
+        make_resilience, resilience_cfg = _prepare_resilience(s, models)
+    env = _make_env(base, s.carrier, "pid" if s.controller == "pid" else "pid-discrete", s.max_steps, s.spacing,
+                    laps=s.laps)
+    env.perturbation = perturbation
+    if s.controller in ("proposed", "always"):
+        from rfwm.cjepa.trainer import model_from_checkpoint
+        cjepa_path = Path(s.cjepa_path or MODELS / "cjepa_e1.pt")
+        cj = model_from_checkpoint(cjepa_path)[0]
+        models["cjepa"] = str(cjepa_path)
+        if s.controller == "proposed":
+            from rfwm.wjepa.model_io import load_wjepa
+            wjepa_path = Path(s.wjepa_path or MODELS / f"wjepa_{s.kind}.pt")
+            wj = load_wjepa(wjepa_path)
+            models["wjepa"] = str(wjepa_path)
+            ctrl = LatentController(cj, wj, PredictiveScheduler(sched_cfg))
+        else:
+            ctrl = LatentController(cj)
+        if make_resilience is not None:
+            ctrl.attach_resilience(lambda agent: make_resilience(agent, env.theta))
+    elif s.controller == "dqn":
+        from rfwm.dqn import load_dqn
+        dqn_path = Path(s.dqn_path or MODELS / "dqn_e1.pt")
+        ctrl = HoldingController("dqn", env, load_dqn(dqn_path))
+        models["dqn"] = str(dqn_path)
+    else:
+        ctrl = HoldingController("pid", env)
+    output.mkdir(parents=True, exist_ok=True)
+    config = {"scenario": sc_key, "env_scenario": base, "carrier": s.carrier, "controller": s.controller,
+              "repr": s.kind if s.controller == "proposed" else None, "laps": s.laps, "max_steps": s.max_steps,
+              "scheduler": sched_cfg.to_dict() if s.controller == "proposed" else None,
+              "losses": LossSchedule(s.loss_start, losses).to_dict(), "models": models, "seed": s.seed,
+              "spacing": s.spacing, "link": dataclasses.asdict(LinkConfig()),
+              "perturbation": perturbation.to_dict(), "resilience": resilience_cfg}
+    save_json(output / "config.json", config)
+    t0 = time.perf_counter()
+    with tqdm(total=s.max_steps, desc=f"closed loop {sc_key} {s.controller}", unit="step", file=sys.stderr,
+              disable=not progress) as bar:
+        out = run_closed_loop(env, ctrl, s.seed, s.max_steps, LossSchedule(s.loss_start, losses),
+                              on_step=lambda t: bar.update(1))
+    wall = time.perf_counter() - t0
+    m = out["metrics"]
+    m["wall_s"] = wall
+    m["realtime_factor"] = m["steps"] * CONTROL_STEP_S / wall
+    m["power_prediction_L1_W"] = power_prediction_error(out["trace"])
+    m["scenario"], m["controller"], m["repr"], m["seed"] = sc_key, s.controller, config["repr"], s.seed
+    m["losses"] = losses
+    m["loss_start"] = s.loss_start if losses else None
+    m["max_skips"] = sched_cfg.max_skips if s.controller == "proposed" else None
+    m["min_skips"] = sched_cfg.min_skips if s.controller == "proposed" else None
+    if perturbation.kind != "none":
+        m["perturbation_onset_step"] = s.onset
+        m["adapt"] = bool(resilience_cfg and resilience_cfg["adapt"])
+    if getattr(ctrl, "resilience", None) is not None:
+        m["resilience"] = ctrl.resilience.summary()
+        m["resilience"]["events"] = ctrl.resilience.events
+    save_json(output / "metrics.json", m)
+    tr = out["trace"]
+    keys = list(tr.keys())
+    with atomic_path(output / "trace.csv") as tmp:
+        lines = [",".join(keys + ["reason"])]
+        for i in range(len(tr["reward"])):
+            lines.append(",".join(f"{tr[k][i]:.6g}" for k in keys) + f",{out['reasons'][i]}")
+        tmp.write_text("\n".join(lines) + "\n")
+    title = f"{sc_key} {s.controller}" + (f" ({s.kind})" if s.controller == "proposed" else "") + f", seed {s.seed}"
+    if perturbation.kind != "none":
+        title += ", adaptation " + ("on" if m["adapt"] else "off")
+    _plot_run(env.scene, tr, output / "trajectory.png", output / "power.png", title)
+    env.close()
+    m["_title"] = title
+    return m
+
+
+def _prepare_resilience(s: LoopSpec, models: dict):
+    """Validated resilience config, detector and VAE (before the world is built); returns
+    (make(agent, theta), the config record)."""
+    from rfwm.resilience.mechanism import AdaptiveResilience, ResilienceConfig
+    from rfwm.resilience.vae import load_vae
+
+    base = ResilienceConfig()
+    cfg = ResilienceConfig(adapt=s.adapt and not s.detector, mode=s.mode,
+                           ratio=base.ratio if s.ratio is None else s.ratio,
+                           epochs=base.epochs if s.epochs is None else s.epochs, seed=s.seed).validate()
+    det_cfg, det_path = _load_detector(s.detector_path, s.detector, s.detector_window)
+    vae = past = None
+    rate = 0.0
+    if cfg.adapt and cfg.mode in ("auto", "vae"):
+        vae_path = Path(s.vae_path or MODELS / "vae_e1.pt")
+        vae, past, meta = load_vae(vae_path)
+        rate = float(meta.get("seconds_per_sample_epoch", 0.0))
+        models["vae"] = str(vae_path)
+    if det_path:
+        models["detector"] = det_path
+    def make(agent, theta):
+        return AdaptiveResilience(agent, theta, det_cfg, cfg, vae, past, vae_seconds_per_sample_epoch=rate)
+
+    return make, {**cfg.to_dict(), "seconds_per_sample_epoch": cfg.seconds_per_sample_epoch or rate,
+                  "detector": det_cfg.to_dict()}
+
+
 @click.command("closed-loop")
 @click.option("--scenario", default="E1", show_default=True,
               help="E1 nominal, E2 scatterers, E3 AP handover, E4 carrier (--carrier 1.9e9|2.6e9), "
-                   "E5 representations (--repr), E6 forced consecutive uplink losses (--losses).")
+                   "E5 representations (--repr), E6 forced consecutive uplink losses (--losses), "
+                   "E7 illumination change, E8 mud on the camera (from --onset).")
 @click.option("--carrier", type=float, default=None, help="Carrier in Hz (E4: 1.9e9 or 2.6e9).")
 @click.option("--controller", type=click.Choice(("proposed", "always", "dqn", "pid")), default="proposed",
               show_default=True, help="proposed: C-JEPA + W-JEPA + predictive scheduler; always: C-JEPA sending "
@@ -75,6 +252,16 @@ def _plot_run(scene, trace: dict, path_map: Path, path_power: Path, title: str) 
 @click.option("--losses", type=int, default=0, show_default=True, help="E6: consecutive uplink attempts lost.")
 @click.option("--loss-start", type=int, default=380, show_default=True,
               help="E6: step at which the losses start (380: just before the first bend of the E1 lap).")
+@click.option("--adapt/--no-adapt", default=True, show_default=True,
+              help="E7/E8: adaptive resilience on, or detect and log only.")
+@click.option("--mode", type=click.Choice(("auto", "hsv", "vae")), default="auto", show_default=True,
+              help="Adaptation on detection: auto = HSV re-alignment, VAE repair if that does not restore consistency.")
+@click.option("--ratio", type=float, default=None, help="E8: VAE adaptation data ratio r = |D|/|D_past| [default: 0.25].")
+@click.option("--epochs", type=int, default=None, help="E8: VAE adaptation epochs E [default: 3].")
+@click.option("--onset", type=int, default=250, show_default=True, help="E7/E8: step at which the perturbation starts.")
+@click.option("--vae", "vae_path", type=click.Path(path_type=Path), default=None, help="[default: models/vae_e1.pt]")
+@click.option("--detector", "detector_path", type=click.Path(path_type=Path), default=None,
+              help="Detector calibration JSON [default: models/detector_e1.json].")
 @click.option("--cjepa", "cjepa_path", type=click.Path(path_type=Path), default=None, help="[default: shipped]")
 @click.option("--wjepa", "wjepa_path", type=click.Path(path_type=Path), default=None,
               help="[default: models/wjepa_<repr>.pt]")
@@ -84,13 +271,15 @@ def _plot_run(scene, trace: dict, path_map: Path, path_power: Path, title: str) 
 @seed_option
 @user_errors
 def closed_loop_cmd(scenario, carrier, controller, kind, laps, max_steps, min_skips, max_skips, losses, loss_start,
-                    cjepa_path, wjepa_path, dqn_path, spacing, output, seed):
+                    adapt, mode, ratio, epochs, onset, vae_path, detector_path, cjepa_path, wjepa_path, dqn_path,
+                    spacing, output, seed):
     """Run the synchronized closed loop: robot, ray-traced channel, remote controller, link.
 
     Writes OUTPUT/metrics.json (completion_time_s, total_reward, uplink_rounds,
-    uplink_energy_J, uplink_latency_ms, downlink_latency_ms, lap_completion, ...),
-    OUTPUT/trace.csv (per step: pose, rho, p, p_hat, reward, action, energy, latencies),
-    OUTPUT/trajectory.png (path coloured by rho), OUTPUT/power.png and OUTPUT/config.json.
+    uplink_energy_J, uplink_latency_ms, downlink_latency_ms, lap_completion, ...; under
+    E7/E8 also the detections and adaptations), OUTPUT/trace.csv (per step: pose, rho, p,
+    p_hat, reward, action, energy, latencies, Delta_t), OUTPUT/trajectory.png (path
+    coloured by rho), OUTPUT/power.png and OUTPUT/config.json.
 
     \b
     Examples:
@@ -98,88 +287,21 @@ def closed_loop_cmd(scenario, carrier, controller, kind, laps, max_steps, min_sk
       rfwm closed-loop --scenario E3 --controller dqn --seed 1 -o runs/e3/dqn_s1
       rfwm closed-loop --scenario E4 --carrier 2.6e9 --controller pid -o runs/e4_26/pid_s0
       rfwm closed-loop --scenario E6 --losses 10 -o runs/e6/proposed_k10
+      rfwm closed-loop --scenario E7 --adapt -o runs/e7/adapt_s0
+      rfwm closed-loop --scenario E8 --ratio 0.5 --epochs 5 -o runs/e8/r05_e5
     """
-    import torch
-    from tqdm import tqdm
-
-    from rfwm.io import atomic_path, save_json
-    from rfwm.link import LinkConfig
-    from rfwm.scheduling import PredictiveScheduler, SchedulerConfig
-    from sim_bridge.channel import CONTROL_STEP_S
-    from sim_bridge.closed_loop import (HoldingController, LatentController, LossSchedule, env_scenario,
-                                        power_prediction_error, run_closed_loop)
-
-    from .world import _make_env
-
-    torch.set_num_threads(1)
-    if laps < 1 or max_steps < 1:
-        raise InputError(f"--laps and --max-steps must be >= 1, got {laps}, {max_steps}")
-    if losses < 0 or loss_start < 0:
-        raise InputError(f"--losses and --loss-start must be >= 0, got {losses}, {loss_start}")
-    sc_key = scenario.strip().upper()
-    base = env_scenario(sc_key)
-    if sc_key == "E6" and losses == 0:
-        losses = 5
-    sched_cfg = SchedulerConfig(**{k: v for k, v in (("min_skips", min_skips), ("max_skips", max_skips))
-                                   if v is not None}).validate()
-    env = _make_env(base, carrier, "pid" if controller == "pid" else "pid-discrete", max_steps, spacing, laps=laps)
-    models = {}
-    if controller in ("proposed", "always"):
-        from rfwm.cjepa.trainer import model_from_checkpoint
-        cjepa_path = Path(cjepa_path or MODELS / "cjepa_e1.pt")
-        cj = model_from_checkpoint(cjepa_path)[0]
-        models["cjepa"] = str(cjepa_path)
-        if controller == "proposed":
-            from rfwm.wjepa.model_io import load_wjepa
-            wjepa_path = Path(wjepa_path or MODELS / f"wjepa_{kind}.pt")
-            wj = load_wjepa(wjepa_path)
-            models["wjepa"] = str(wjepa_path)
-            ctrl = LatentController(cj, wj, PredictiveScheduler(sched_cfg))
-        else:
-            ctrl = LatentController(cj)
-    elif controller == "dqn":
-        from rfwm.dqn import load_dqn
-        dqn_path = Path(dqn_path or MODELS / "dqn_e1.pt")
-        ctrl = HoldingController("dqn", env, load_dqn(dqn_path))
-        models["dqn"] = str(dqn_path)
-    else:
-        ctrl = HoldingController("pid", env)
-    output.mkdir(parents=True, exist_ok=True)
-    config = {"scenario": sc_key, "env_scenario": base, "carrier": carrier, "controller": controller,
-              "repr": kind if controller == "proposed" else None, "laps": laps, "max_steps": max_steps,
-              "scheduler": sched_cfg.to_dict() if controller == "proposed" else None,
-              "losses": LossSchedule(loss_start, losses).to_dict(), "models": models, "seed": seed,
-              "spacing": spacing, "link": dataclasses.asdict(LinkConfig())}
-    save_json(output / "config.json", config)
-    t0 = time.perf_counter()
-    with tqdm(total=max_steps, desc=f"closed loop {sc_key} {controller}", unit="step", file=sys.stderr) as bar:
-        out = run_closed_loop(env, ctrl, seed, max_steps, LossSchedule(loss_start, losses),
-                              on_step=lambda t: bar.update(1))
-    wall = time.perf_counter() - t0
-    m = out["metrics"]
-    m["wall_s"] = wall
-    m["realtime_factor"] = m["steps"] * CONTROL_STEP_S / wall
-    m["power_prediction_L1_W"] = power_prediction_error(out["trace"])
-    m["scenario"], m["controller"], m["repr"], m["seed"] = sc_key, controller, config["repr"], seed
-    m["losses"] = losses
-    m["loss_start"] = loss_start if losses else None
-    m["max_skips"] = sched_cfg.max_skips if controller == "proposed" else None
-    m["min_skips"] = sched_cfg.min_skips if controller == "proposed" else None
-    save_json(output / "metrics.json", m)
-    tr = out["trace"]
-    keys = list(tr.keys())
-    with atomic_path(output / "trace.csv") as tmp:
-        lines = [",".join(keys + ["reason"])]
-        for i in range(len(tr["reward"])):
-            lines.append(",".join(f"{tr[k][i]:.6g}" for k in keys) + f",{out['reasons'][i]}")
-        tmp.write_text("\n".join(lines) + "\n")
-    title = f"{sc_key} {controller}" + (f" ({kind})" if controller == "proposed" else "") + f", seed {seed}"
-    _plot_run(env.scene, tr, output / "trajectory.png", output / "power.png", title)
-    env.close()
+    spec = LoopSpec(scenario, carrier, controller, kind, laps, max_steps, min_skips, max_skips, losses, loss_start,
+                    cjepa_path, wjepa_path, dqn_path, spacing, seed, adapt, mode, ratio, epochs, onset, vae_path,
+                    detector_path)
+    m = execute_closed_loop(spec, output)
     done = f"lap in {m['completion_time_s']:.1f} s" if m["completion_time_s"] else \
         f"{100 * m['lap_completion']:.0f}% of the lap ({m['termination']})"
-    click.echo(f"{title}: {done}; reward {m['total_reward']:.1f}; {m['uplink_rounds']} uplinks, "
-               f"{1e3 * m['uplink_energy_J']:.3f} mJ; {m['realtime_factor']:.1f}x real time")
+    extra = ""
+    if "resilience" in m:
+        r = m["resilience"]
+        extra = f"; {r['detections']} detection(s), {r['adaptations']} adaptation(s)"
+    click.echo(f"{m['_title']}: {done}; reward {m['total_reward']:.1f}; {m['uplink_rounds']} uplinks, "
+               f"{1e3 * m['uplink_energy_J']:.3f} mJ; {m['realtime_factor']:.1f}x real time{extra}")
     click.echo(f"wrote {output / 'metrics.json'}")
 
 
@@ -235,6 +357,11 @@ def report_cmd(runs, output, seed):
         sc = cfg.get("scheduler") or {}
         if sc and (sc.get("max_skips"), sc.get("min_skips")) != (default.max_skips, default.min_skips):
             sched = f"skips {sc.get('min_skips')}-{sc.get('max_skips')}"
+        res = cfg.get("resilience") or {}
+        if "adapt" in m:                    # E7/E8: adaptation on/off (and the VAE's r, E) are separate rows
+            sched = "adapt" if m["adapt"] else "no adapt"
+            if m["adapt"] and m["scenario"] == "E8":
+                sched += f" r={res.get('ratio')} E={res.get('epochs')}"
         key = (m["scenario"], cfg.get("carrier"), m["controller"], m.get("repr"), m.get("losses", 0), sched)
         groups.setdefault(key, []).append(m)
     if not groups:
@@ -278,7 +405,8 @@ def report_cmd(runs, output, seed):
                       f"{_fmt(r['lap_completion'], r['lap_completion_std'], 2)} |")
         md.append("")
     for sc, title in (("E2", "E2 additional scatterers"), ("E3", "E3 AP handover"), ("E4", "E4 carrier shift"),
-                      ("E5", "E5 representations in the loop")):
+                      ("E5", "E5 representations in the loop"), ("E7", "E7 illumination change"),
+                      ("E8", "E8 mud on the camera")):
         sel = [r for r in rows if r["scenario"] == sc]
         if not sel:
             continue

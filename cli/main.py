@@ -18,6 +18,7 @@ from .closed_loop import closed_loop_cmd, report_cmd  # noqa: E402
 from .common import seed_option, user_errors  # noqa: E402
 from .dqn import eval_dqn_cmd, train_dqn_cmd  # noqa: E402
 from .radio import atlas_group, channel_cmd, scene_cmd  # noqa: E402
+from .resilience import calibrate_detector_cmd, sweep_resilience_cmd, train_vae_cmd  # noqa: E402
 from .representations import persistence_image_cmd, spectrogram_cmd  # noqa: E402
 from .wjepa import eval_wjepa_cmd, sweep_wjepa_cmd, train_wjepa_cmd  # noqa: E402
 from .world import collect_cmd, drive_cmd  # noqa: E402
@@ -41,6 +42,8 @@ def main():
       rfwm train-wjepa --repr csi --data data/ --latents latents/ -o wjepa_csi.pt
       rfwm eval-wjepa --seed 7 -o eval/
       rfwm closed-loop --scenario E1 --controller proposed -o runs/e1/proposed_s0
+      rfwm closed-loop --scenario E7 --adapt -o runs/e7/adapt_s0
+      rfwm sweep-resilience -o runs/resilience --seeds 0,1,2
       rfwm report runs/ -o report/
     """
 
@@ -95,6 +98,9 @@ main.add_command(eval_wjepa_cmd)
 main.add_command(sweep_wjepa_cmd)
 main.add_command(closed_loop_cmd)
 main.add_command(report_cmd)
+main.add_command(train_vae_cmd)
+main.add_command(calibrate_detector_cmd)
+main.add_command(sweep_resilience_cmd)
 
 if __name__ == "__main__":
     main()

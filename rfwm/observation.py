@@ -64,16 +64,27 @@ def road_mask(rgb: np.ndarray, theta: TransformParams = TransformParams()) -> np
 
 def transform(rgb: np.ndarray, theta: TransformParams = TransformParams()) -> np.ndarray:
     """T_theta: uint8 RGB ``(..., H, W, 3)`` -> CarRacing-style uint8 ``(..., H, W, 3)``."""
-    mask = road_mask(rgb, theta)
+    return render_mask(road_mask(rgb, theta), theta.car)
+
+
+def render_mask(mask: np.ndarray, car: bool = True) -> np.ndarray:
+    """The CarRacing-style image ``(..., H, W, 3)`` uint8 of a road mask ``(..., H, W)``:
+    road gray, grass green and (``car``) the red car marker."""
+    mask = np.asarray(mask, dtype=bool)
     out = np.empty(mask.shape + (3,), dtype=np.uint8)
     out[...] = CARRACING_GRASS
     out[mask] = CARRACING_ROAD
-    if theta.car:
+    if car:
         h, w = mask.shape[-2:]
         ch, cw = max(h // 10, 2), max(w // 16, 2)
         r0, c0 = h - ch - max(h // 32, 1), w // 2 - cw // 2
         out[..., r0:r0 + ch, c0:c0 + cw, :] = CARRACING_CAR
     return out
+
+
+def observation_mask(obs: np.ndarray) -> np.ndarray:
+    """The road mask ``(..., H, W)`` of CarRacing-style observations (road-gray pixels)."""
+    return np.all(np.asarray(obs) == np.asarray(CARRACING_ROAD, np.uint8), axis=-1)
 
 
 def normalize(obs: np.ndarray) -> np.ndarray:

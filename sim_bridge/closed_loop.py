@@ -28,17 +28,28 @@ from rfwm.link import PAYLOAD_BITS, LinkConfig, downlink_latency_s, uplink
 from rfwm.scheduling import AlwaysTransmit
 
 from .channel import CONTROL_STEP_S
+from .perturbations import VisualPerturbation
+
+BRAKE_ACTION = 4
 
 CONTROLLERS = ("proposed", "always", "dqn", "pid")
-LOOP_SCENARIOS = ("E1", "E2", "E3", "E4", "E5", "E6")
+LOOP_SCENARIOS = ("E1", "E2", "E3", "E4", "E5", "E6", "E7", "E8")
 
 
 def env_scenario(scenario: str) -> str:
-    """E5 (representations in the loop) and E6 (forced losses) run on E1's world and radio."""
+    """E5 (representations in the loop), E6 (forced losses), E7 (illumination) and E8 (mud)
+    run on E1's world and radio."""
     key = scenario.strip().upper()
     if key not in LOOP_SCENARIOS:
         raise InputError(f"unknown closed-loop scenario {scenario!r}; valid: {', '.join(LOOP_SCENARIOS)}")
-    return "E1" if key in ("E5", "E6") else key
+    return "E1" if key in ("E5", "E6", "E7", "E8") else key
+
+
+def visual_perturbation(scenario: str, onset: int) -> VisualPerturbation:
+    """E7: the dusk light from step ``onset``; E8: mud on the lens from ``onset``; else none."""
+    key = scenario.strip().upper()
+    kind = {"E7": "illumination", "E8": "mud"}.get(key, "none")
+    return VisualPerturbation(kind, onset if kind != "none" else 0)
 
 
 @dataclass(frozen=True)
@@ -68,12 +79,23 @@ class LatentController:
             from rfwm.wjepa.features import OnlineRepresentation
             self.rep = OnlineRepresentation(wjepa.repr_cfg, csi_shape)
         self.horizon = wjepa.horizon if wjepa is not None else 0
+        self.resilience = None
+
+    def attach_resilience(self, make) -> None:
+        """``make(agent)`` -> :class:`rfwm.resilience.mechanism.AdaptiveResilience`: the
+        robot then encodes its camera through that pipeline and the detector runs."""
+        self.resilience = make(self.agent)
 
     def reset(self) -> None:
         self.agent.reset()
         self.scheduler.reset()
         if self.rep is not None:
             self.rep.reset()
+        if self.resilience is not None:
+            self.resilience.reset()
+        self._t = 0
+        self._observed = False
+        self.holding = False
 
     def plan(self, csi: np.ndarray, p_now: float) -> tuple[bool, str, np.ndarray]:
         p_hat = np.full(max(self.horizon, 1), np.nan)
@@ -88,6 +110,15 @@ class LatentController:
         return rho, reason, p_hat
 
     def act(self, obs: np.ndarray | None, info: dict):
+        res = self.resilience
+        self._observed = obs is not None
+        if res is not None:
+            self.holding = res.hold > 0 or res.restarting > 0
+            if res.hold > 0:                      # adapting: the robot brakes, C-JEPA waits
+                self._observed = False
+                return BRAKE_ACTION
+            seen = res.perceive(info["camera"])   # the robot's pipeline; frames kept for uploads
+            obs = seen if obs is not None else None
         if obs is not None:
             self.agent.observe(obs)
         else:
@@ -106,6 +137,17 @@ class LatentController:
         import torch
         import torch.nn.functional as F
         self.agent.prev_action = F.one_hot(torch.tensor([int(action)]), self.agent.model.cfg.actions).float()
+        if self.resilience is not None:
+            self.resilience.after_step(self.agent, self.agent.prev_action, self._observed, self._t)
+        self._t += 1
+
+    def resilience_trace(self) -> tuple[float, float, int, int, int]:
+        """(Delta_t, detector statistic, detected, braking for an adaptation, one-off upload
+        bits) of this step."""
+        r = self.resilience
+        if r is None:
+            return float("nan"), float("nan"), 0, 0, 0
+        return r.last_delta, r.last_statistic, int(r.detected), int(r.hold > 0), int(r.extra_uplink_bits)
 
 
 class HoldingController:
@@ -149,9 +191,13 @@ class HoldingController:
     def executed(self, action) -> None:
         pass
 
+    def resilience_trace(self) -> tuple[float, float, int, int, int]:
+        return float("nan"), float("nan"), 0, 0, 0
+
 
 TRACE_KEYS = ("time_s", "x", "y", "yaw", "rho", "delivered", "p", "p_hat_1", "p_hat_H", "reward", "action",
-              "serving_ap", "energy_J", "uplink_latency_ms", "downlink_latency_ms", "lap_completion")
+              "serving_ap", "energy_J", "uplink_latency_ms", "downlink_latency_ms", "lap_completion",
+              "delta", "detector_stat", "detected", "adapting")
 
 
 def run_closed_loop(env, controller, seed: int, max_steps: int | None = None, losses: LossSchedule = LossSchedule(),
@@ -208,6 +254,12 @@ def run_closed_loop(env, controller, seed: int, max_steps: int | None = None, lo
         elif plan:
             robot_action = plan.pop(0)        # the proposed controller's imagined plan
         controller.executed(robot_action)
+        env.holding = bool(getattr(controller, "holding", False))
+        delta, stat, detected, adapting, extra_bits = controller.resilience_trace()
+        if extra_bits:                        # the detector's one-off upload of the last K frames
+            tx = uplink(csi_s, extra_bits, env.power_cfg, link)
+            e_t += tx.energy_j
+            energy += tx.energy_j
         dl = downlink_latency_s(csi_s, env.power_cfg, link)
         dl_lat.append(dl)
         p_hat_1 = preds[-1][0] if preds else np.nan                 # made at t-1 for t
@@ -215,7 +267,8 @@ def run_closed_loop(env, controller, seed: int, max_steps: int | None = None, lo
         for k, v in (("time_s", info["time_s"]), ("x", info["pose"][0]), ("y", info["pose"][1]), ("yaw", info["pose"][2]),
                      ("rho", int(rho)), ("delivered", int(ok)), ("p", p_now), ("p_hat_1", p_hat_1),
                      ("p_hat_H", h_pred), ("serving_ap", serving), ("energy_J", e_t),
-                     ("uplink_latency_ms", lat_ms), ("downlink_latency_ms", 1e3 * dl)):
+                     ("uplink_latency_ms", lat_ms), ("downlink_latency_ms", 1e3 * dl), ("delta", delta),
+                     ("detector_stat", stat), ("detected", detected), ("adapting", adapting)):
             rows[k].append(v)
         obs, r, terminated, truncated, info = env.step(robot_action)
         total_reward += float(r)

@@ -9,6 +9,9 @@ is 35 ms. ``info`` carries, for the same instant as the observation: ``pose`` (x
 ``velocity`` (forward m/s, yaw rate rad/s), ``csi`` (3, 8, 16) complex64 from the channel
 atlas, ``target_power`` [W], ``serving_ap``, ``camera`` (raw RGB), ``lateral`` [m],
 ``lap_completion``, ``markers_crossed`` and, at the end, ``termination``.
+
+``perturbation`` (:class:`sim_bridge.perturbations.VisualPerturbation`) changes the camera
+from a chosen step on: E7's lighting (re-rendered) or E8's mud on the lens.
 """
 from __future__ import annotations
 
@@ -25,6 +28,7 @@ from .radio_config import SolverConfig
 from .reward import ProgressTracker, RewardConfig
 from .robot import CommandFilter, RobotConfig
 from .scenarios import get_scenario
+from .perturbations import VisualPerturbation
 from .world import CameraConfig, RobotWorld
 
 
@@ -38,7 +42,7 @@ class RoadLoopEnv(gym.Env):
                  camera: CameraConfig = CameraConfig(), robot: RobotConfig = RobotConfig(),
                  grid: GridConfig | None = None, solver: SolverConfig | None = None,
                  power: PowerConfig = PowerConfig(), start_noise: bool = True, render_mode: str | None = None,
-                 atlas_progress=None):
+                 atlas_progress=None, perturbation: VisualPerturbation = VisualPerturbation()):
         if action_mode not in ("discrete", "continuous"):
             raise ValueError(f"action_mode must be 'discrete' or 'continuous', got {action_mode!r}")
         if observation not in ("transformed", "raw"):
@@ -50,6 +54,8 @@ class RoadLoopEnv(gym.Env):
         self.action_mode, self.observation_kind, self.render_mode = action_mode, observation, render_mode
         self.laps, self.max_steps, self.theta, self.power_cfg = int(laps), int(max_steps), theta, power
         self.start_noise = start_noise
+        self.perturbation = perturbation
+        self.holding = False    # set by a controller that pauses the robot on purpose (see ProgressTracker)
         self.robot_cfg = robot
         self.world = RobotWorld(self.scene, robot, camera, dt=CONTROL_STEP_S)
         self.filter = CommandFilter(robot, CONTROL_STEP_S)
@@ -72,7 +78,8 @@ class RoadLoopEnv(gym.Env):
     def _observe(self, pose: np.ndarray | None = None, velocity: np.ndarray | None = None) -> tuple[np.ndarray, dict]:
         """Camera, transformed observation and the channel at this instant; ``pose`` and
         ``velocity`` are passed in when the caller already read them this step."""
-        camera = self.world.render()
+        p = self.perturbation
+        camera = p.camera(self.world.render(p.lighting(self._steps).render_kwargs()), self._steps)
         self._last_camera = camera
         obs = transform(camera, self.theta) if self.observation_kind == "transformed" else camera
         pose = self.world.pose() if pose is None else pose
@@ -118,7 +125,8 @@ class RoadLoopEnv(gym.Env):
         self._steps += 1
         vel = self.world.velocity()
         pose = self.world.pose()
-        reward, terminated, reason, lateral = self.tracker.update(pose[:2], float(vel[0]), self.world.tilt())
+        reward, terminated, reason, lateral = self.tracker.update(pose[:2], float(vel[0]), self.world.tilt(),
+                                                                  holding=self.holding)
         truncated = not terminated and self._steps >= self.max_steps
         obs, info = self._observe(pose, vel)
         info.update(lateral=lateral, command=np.array([v, omega]), total_reward=self.tracker.total)

@@ -63,8 +63,10 @@ class ProgressTracker:
     def lap_completion(self) -> float:
         return min(self.crossed / (self.n_markers * self.laps), 1.0)
 
-    def update(self, xy: np.ndarray, speed: float, tilt: float) -> tuple[float, bool, str, float]:
-        """Advance one step: returns (reward, terminated, reason, lateral offset [m])."""
+    def update(self, xy: np.ndarray, speed: float, tilt: float, holding: bool = False) -> tuple[float, bool, str, float]:
+        """Advance one step: returns (reward, terminated, reason, lateral offset [m]).
+        ``holding``: the robot was told to stand still (a controller-side pause, e.g. while
+        the resilience mechanism adapts), so standing still is not a failure then."""
         cfg = self.cfg
         self.steps += 1
         s, lateral = self.road.project(np.asarray(xy, dtype=np.float64))
@@ -78,7 +80,8 @@ class ProgressTracker:
         new = now - self.crossed
         self.crossed = now
         reward = cfg.step_penalty + cfg.lap_reward / self.n_markers * new
-        self.still = self.still + 1 if (abs(speed) < cfg.stationary_speed and self.steps > cfg.grace_steps) else 0
+        moving = abs(speed) >= cfg.stationary_speed or self.steps <= cfg.grace_steps
+        self.still = 0 if (moving or holding) else self.still + 1
         reason = ""
         if abs(lateral) > cfg.off_road_m:
             reason = "off_road"

@@ -152,8 +152,10 @@ class RobotWorld:
         yaw = self.pose()[2]
         return np.array([lin[0] * np.cos(yaw) + lin[1] * np.sin(yaw), ang[2]])
 
-    def render(self) -> np.ndarray:
-        """Camera RGB ``(H, W, 3)`` uint8; image up = robot forward."""
+    def render(self, light: dict | None = None) -> np.ndarray:
+        """Camera RGB ``(H, W, 3)`` uint8; image up = robot forward. ``light``: TinyRenderer
+        light keywords (:meth:`sim_bridge.perturbations.Lighting.render_kwargs`); none = the
+        renderer's default light."""
         cam, c = self.camera_cfg, self.client
         x, y, yaw = self.pose()
         fwd = np.array([np.cos(yaw), np.sin(yaw)])
@@ -162,7 +164,7 @@ class RobotWorld:
         view = c.computeViewMatrix(eye, target, [fwd[0], fwd[1], 0.0])
         _, _, rgba, _, _ = c.getCameraImage(cam.width, cam.height_px, view, self._proj,
                                             renderer=self.pb.ER_TINY_RENDERER,
-                                            flags=self.pb.ER_NO_SEGMENTATION_MASK)
+                                            flags=self.pb.ER_NO_SEGMENTATION_MASK, **(light or {}))
         return np.asarray(rgba, dtype=np.uint8).reshape(cam.height_px, cam.width, 4)[..., :3].copy()
 
     def close(self) -> None:

@@ -123,17 +123,23 @@ def test_report_builds_tables(tmp_path):
             "downlink_latency_ms": 0.0003, "lap_completion": 1.0, "repr": None, "losses": 0}
     cases = [("E1", "proposed", "csi", 0, 50.0), ("E1", "proposed", "csi", 1, 52.0), ("E1", "dqn", None, 0, 55.0),
              ("E3", "pid", None, 0, None), ("E6", "proposed", "csi", 0, 51.0)]
+    cases += [("E7", "proposed", "csi", 0, 60.0), ("E7", "proposed", "csi", 0, None), ("E8", "proposed", "csi", 0, 70.0)]
     for i, (sc, ctrl, rep, seed, t) in enumerate(cases):
         d = runs / f"r{i}"
         d.mkdir(parents=True)
         m = dict(base, scenario=sc, controller=ctrl, repr=rep, seed=seed, completion_time_s=t,
                  lap_completion=1.0 if t else 0.5, losses=4 if sc == "E6" else 0)
+        cfg = {"carrier": None}
+        if sc in ("E7", "E8"):
+            m["adapt"] = t is not None
+            cfg["resilience"] = {"ratio": 0.1, "epochs": 5}
         (d / "metrics.json").write_text(json.dumps(m))
-        (d / "config.json").write_text(json.dumps({"carrier": None}))
+        (d / "config.json").write_text(json.dumps(cfg))
     res = CliRunner().invoke(main, ["report", str(runs), "-o", str(tmp_path / "rep")])
     assert res.exit_code == 0, res.output
     md = (tmp_path / "rep" / "report.md").read_text()
     assert "E1 overall performance" in md and "51.00 ± 1.00" in md and "E3 AP handover" in md and "E6" in md
+    assert "proposed (csi, adapt)" in md and "proposed (csi, no adapt)" in md and "adapt r=0.1 E=5" in md
     summary = json.loads((tmp_path / "rep" / "summary.json").read_text())
     e1p = next(r for r in summary["rows"] if r["scenario"] == "E1" and r["controller"] == "proposed")
     assert e1p["runs"] == 2 and e1p["completion_time_s"] == pytest.approx(51.0)

@@ -26,6 +26,7 @@ class CJEPAAgent:
         self.prev_action = torch.zeros(1, self.model.cfg.actions)
         self.first = True
         self.surprise = 0.0
+        self.post_probs = None
 
     @torch.no_grad()
     def observe(self, obs: np.ndarray) -> None:
@@ -38,6 +39,7 @@ class CJEPAAgent:
         post, prior = m.rssm.posterior(self.h, x), m.rssm.prior(self.h)
         # how wrong the prediction of this observation was: KL(posterior || prior), nats
         self.surprise = float((post.exp() * (post - prior)).sum())
+        self.post_probs = post.exp().flatten(-2)            # (1, groups*classes), the detector's z
         self.z = m.rssm.sample(post, self.deterministic)
         self.first = False
 
