@@ -190,7 +190,6 @@ def execute_closed_loop(spec: LoopSpec, output: Path, progress: bool = True) -> 
     if getattr(ctrl, "resilience", None) is not None:
         m["resilience"] = ctrl.resilience.summary()
         m["resilience"]["events"] = ctrl.resilience.events
-    save_json(output / "metrics.json", m)
     tr = out["trace"]
     keys = list(tr.keys())
     with atomic_path(output / "trace.csv") as tmp:
@@ -202,6 +201,7 @@ def execute_closed_loop(spec: LoopSpec, output: Path, progress: bool = True) -> 
     if perturbation.kind != "none":
         title += ", adaptation " + ("on" if m["adapt"] else "off")
     _plot_run(env.scene, tr, output / "trajectory.png", output / "power.png", title)
+    save_json(output / "metrics.json", m)       # last: its presence marks a finished run
     env.close()
     m["_title"] = title
     return m

@@ -20,6 +20,7 @@ from .dqn import eval_dqn_cmd, train_dqn_cmd  # noqa: E402
 from .radio import atlas_group, channel_cmd, scene_cmd  # noqa: E402
 from .resilience import calibrate_detector_cmd, sweep_resilience_cmd, train_vae_cmd  # noqa: E402
 from .representations import persistence_image_cmd, spectrogram_cmd  # noqa: E402
+from .sweep import sweep_cmd  # noqa: E402
 from .wjepa import eval_wjepa_cmd, sweep_wjepa_cmd, train_wjepa_cmd  # noqa: E402
 from .world import collect_cmd, drive_cmd  # noqa: E402
 
@@ -44,6 +45,7 @@ def main():
       rfwm closed-loop --scenario E1 --controller proposed -o runs/e1/proposed_s0
       rfwm closed-loop --scenario E7 --adapt -o runs/e7/adapt_s0
       rfwm sweep-resilience -o runs/resilience --seeds 0,1,2
+      rfwm sweep grid.toml -o runs/study --workers 2
       rfwm report runs/ -o report/
     """
 
@@ -101,6 +103,7 @@ main.add_command(report_cmd)
 main.add_command(train_vae_cmd)
 main.add_command(calibrate_detector_cmd)
 main.add_command(sweep_resilience_cmd)
+main.add_command(sweep_cmd)
 
 if __name__ == "__main__":
     main()

@@ -1,0 +1,150 @@
+"""``rfwm sweep``: a grid of closed-loop runs, locally or on a Ray cluster, restartable."""
+from __future__ import annotations
+
+import dataclasses
+import sys
+import time
+from pathlib import Path
+
+import click
+
+from rfwm.errors import InputError
+
+from .common import seed_option, user_errors, write_sidecar
+
+# grid option name -> LoopSpec field (the rest are the same)
+OPTION_FIELDS = {"repr": "kind", "cjepa": "cjepa_path", "wjepa": "wjepa_path", "dqn": "dqn_path",
+                 "vae": "vae_path", "detector": "detector_path"}
+_INTERNAL = {"detector", "detector_window", "kind", "cjepa_path", "wjepa_path", "dqn_path", "vae_path", "detector_path"}
+
+
+def grid_options() -> set[str]:
+    from .closed_loop import LoopSpec
+    return {f.name for f in dataclasses.fields(LoopSpec)} - _INTERNAL | set(OPTION_FIELDS)
+
+
+def loop_spec(config: dict):
+    from .closed_loop import LoopSpec
+    kw = {OPTION_FIELDS.get(k, k): v for k, v in config.items()}
+    for k in ("cjepa_path", "wjepa_path", "dqn_path", "vae_path", "detector_path"):
+        if kw.get(k) is not None:
+            kw[k] = Path(kw[k])
+    return LoopSpec(**kw)
+
+
+def run_cell(config: dict, out_dir: str) -> dict:
+    """One grid cell = one closed-loop run into ``out_dir`` (runs in a worker process)."""
+    from .closed_loop import execute_closed_loop
+    m = execute_closed_loop(loop_spec(config), Path(out_dir), progress=False)
+    m.pop("_title", None)
+    return m
+
+
+def prebuild_caches(cells, progress: bool = True) -> int:
+    """Build each channel atlas the grid needs once, before the cells share it."""
+    from sim_bridge.atlas import GridConfig, get_atlas
+    from sim_bridge.closed_loop import env_scenario
+    from sim_bridge.scenarios import get_scenario
+
+    seen = set()
+    for c in cells:
+        spec = loop_spec(c.config)
+        key = (env_scenario(spec.scenario), spec.carrier, spec.spacing)
+        if key in seen:
+            continue
+        seen.add(key)
+        sc = get_scenario(key[0], key[1])
+        grid = GridConfig() if spec.spacing is None else GridConfig(spacing=spec.spacing)
+        _, built = get_atlas(sc.scene, sc.radio, None, grid)
+        if built and progress:
+            click.echo(f"built the {key[0]} atlas (carrier {sc.radio.carrier_hz / 1e9:g} GHz, "
+                       f"spacing {grid.spacing} m)", err=True)
+    return len(seen)
+
+
+@click.command("sweep")
+@click.argument("grid_file", type=click.Path(path_type=Path))
+@click.option("-o", "--output", type=click.Path(path_type=Path), required=True, help="Sweep directory (one folder per cell).")
+@click.option("--engine", type=click.Choice(("local", "ray")), default="local", show_default=True,
+              help="local: a process pool on this machine; ray: Ray tasks (a local instance without --address).")
+@click.option("--address", default=None, help="Ray cluster: auto or HOST:PORT [default: start a local instance].")
+@click.option("--workers", type=int, default=None, help="Parallel cells [default: the CPU count].")
+@click.option("--retries", type=int, default=1, show_default=True, help="Extra attempts for a failed cell.")
+@seed_option
+@user_errors
+def sweep_cmd(grid_file, output, engine, address, workers, retries, seed):
+    """Run every cell of a grid of closed-loop runs; re-runs skip finished cells.
+
+    GRID_FILE (TOML) names the axes (their cartesian product is the grid) and the options
+    every cell shares, with the closed-loop option names (``max_steps``, ``repr``, ...):
+
+    \b
+        kind = "closed-loop"
+        [fixed]
+        max_steps = 4000
+        [axes]
+        scenario = ["E1", "E3"]
+        controller = ["proposed", "always"]
+        seed = [0, 1, 2]
+
+    Each cell runs in OUTPUT/<axis values>/ with its config.json, metrics.json, trace.csv and
+    plots; channel atlases are ray-traced once up front and shared (content-addressed
+    cache). Writes OUTPUT/sweep.json (every cell's state, attempts, error). Then:
+    ``rfwm report OUTPUT -o OUTPUT/report``. On a cluster, OUTPUT and the rfwm cache
+    (RFWM_CACHE_DIR) must be on a filesystem every node sees, and rfwm installed on each.
+
+    \b
+    Examples:
+      rfwm sweep grid.toml -o runs/study
+      rfwm sweep grid.toml -o runs/study --workers 2 --retries 2
+      rfwm sweep grid.toml -o /shared/study --engine ray --address auto
+    """
+    import os
+
+    from tqdm import tqdm
+
+    from rfwm.io import save_json
+    from rfwm.sweep.engine import run_grid
+    from rfwm.sweep.grid import load_grid
+
+    if engine == "local" and address is not None:
+        raise InputError("--address is for --engine ray")
+    grid = load_grid(grid_file, grid_options())
+    cells = grid.cells()
+    for c in cells:
+        loop_spec(c.config)                       # options that LoopSpec rejects fail here, before any run
+    workers = (os.cpu_count() or 1) if workers is None else workers
+    if workers < 1 or retries < 0:
+        raise InputError(f"--workers must be >= 1 and --retries >= 0, got {workers}, {retries}")
+    output.mkdir(parents=True, exist_ok=True)
+    prebuild_caches(cells)
+    bar = tqdm(total=len(cells), desc="sweep", unit="cell", file=sys.stderr)
+
+    def update(status):
+        states = [s.state for s in status.values()]
+        finished = sum(s in ("done", "skipped", "failed") for s in states)
+        bar.n = finished
+        bar.set_postfix(done=states.count("done") + states.count("skipped"), failed=states.count("failed"),
+                        running=states.count("running"), refresh=False)
+        bar.refresh()
+
+    t0 = time.perf_counter()
+    status = run_grid(cells, output, run_cell, grid.kind, engine, workers, address, retries, update)
+    bar.close()
+    rows = [{"name": s.name, "state": s.state, "attempts": s.attempts, "error": s.error,
+             "hash": c.hash, "config": c.config} for c, s in zip(cells, status.values())]
+    save_json(output / "sweep.json", {"grid": str(grid_file), "kind": grid.kind, "axes": grid.axes,
+                                      "fixed": grid.fixed, "engine": engine, "workers": workers,
+                                      "wall_s": time.perf_counter() - t0, "cells": rows})
+    write_sidecar(output / "sweep_config", "sweep", {"grid": str(grid_file), "engine": engine, "address": address,
+                                                     "workers": workers, "retries": retries, "seed": seed},
+                  {"cells": len(cells)})
+    counts = {k: sum(r["state"] == k for r in rows) for k in ("done", "skipped", "failed")}
+    click.echo(f"{len(cells)} cells: {counts['done']} run, {counts['skipped']} already finished, "
+               f"{counts['failed']} failed; wrote {output / 'sweep.json'}")
+    for r in rows:
+        if r["state"] == "failed":
+            click.echo(f"failed: {r['name']} after {r['attempts']} attempt(s): {r['error']}", err=True)
+    if counts["failed"]:
+        sys.exit(1)
+    click.echo(f"next: rfwm report {output} -o {output / 'report'}")
