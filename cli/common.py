@@ -66,10 +66,18 @@ def check_output_path(output: Path, suffixes: tuple[str, ...]) -> None:
 
 
 def parse_int_list(text: str, name: str) -> tuple[int, ...]:
+    return _parse_list(text, name, int, "integers")
+
+
+def parse_float_list(text: str, name: str) -> tuple[float, ...]:
+    return _parse_list(text, name, float, "numbers")
+
+
+def _parse_list(text: str, name: str, kind, what: str) -> tuple:
     try:
-        vals = tuple(int(v) for v in text.split(",") if v.strip() != "")
+        vals = tuple(kind(v) for v in text.split(",") if v.strip() != "")
     except ValueError:
-        raise InputError(f"--{name} must be a comma-separated list of integers, got {text!r}") from None
+        raise InputError(f"--{name} must be a comma-separated list of {what}, got {text!r}") from None
     if not vals:
         raise InputError(f"--{name} is empty")
     return vals

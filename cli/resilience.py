@@ -11,17 +11,8 @@ import numpy as np
 from rfwm.errors import InputError
 
 from .closed_loop import MODELS, LoopSpec, execute_closed_loop
-from .common import check_output_path, parse_int_list, seed_option, user_errors, write_history_csv, write_sidecar
-
-
-def _parse_floats(text: str, name: str) -> tuple[float, ...]:
-    try:
-        vals = tuple(float(v) for v in text.split(",") if v.strip() != "")
-    except ValueError:
-        raise InputError(f"--{name} must be a comma-separated list of numbers, got {text!r}") from None
-    if not vals:
-        raise InputError(f"--{name} is empty")
-    return vals
+from .common import (check_output_path, parse_float_list, parse_int_list, seed_option, user_errors,
+                     write_history_csv, write_sidecar)
 
 
 def nominal_masks(data_dirs, frames: int, rng: np.random.Generator) -> np.ndarray:
@@ -228,7 +219,7 @@ def sweep_resilience_cmd(output, seeds, ratios, epoch_list, controller, onset, m
     from rfwm.io import atomic_path, save_json
 
     seed_list = parse_int_list(seeds, "seeds")
-    ratio_list = _parse_floats(ratios, "ratios")
+    ratio_list = parse_float_list(ratios, "ratios")
     epochs_list = parse_int_list(epoch_list, "epochs")
     which = tuple(s.strip().upper() for s in scenarios.split(",") if s.strip())
     if not which or any(s not in ("E7", "E8") for s in which):

@@ -40,6 +40,72 @@ def run_cell(config: dict, out_dir: str) -> dict:
     return m
 
 
+_TRAIN_SKIP = {"output", "resume"}
+
+
+def _train_wjepa_command():
+    from .wjepa import train_wjepa_cmd
+    return train_wjepa_cmd
+
+
+def command_options(cmd) -> dict[str, click.Option]:
+    """Grid option name (the long flag without '--', '_' for '-') -> click option."""
+    out = {}
+    for p in cmd.params:
+        if isinstance(p, click.Option) and p.name not in _TRAIN_SKIP:
+            flag = next(o for o in p.opts if o.startswith("--"))
+            out[flag[2:].replace("-", "_")] = p
+    return out
+
+
+def command_argv(cmd, config: dict) -> list[str]:
+    """The command line of a cell: ``--flag value``; booleans as ``--flag`` / ``--no-flag``."""
+    opts, argv = command_options(cmd), []
+    for key, value in config.items():
+        p = opts[key]
+        flag = next(o for o in p.opts if o.startswith("--"))
+        if p.is_flag:
+            if p.secondary_opts:
+                argv.append(flag if value else p.secondary_opts[0])
+            elif value:
+                argv.append(flag)
+        else:
+            argv += [flag, str(value)]
+    return argv
+
+
+def run_train_wjepa_cell(config: dict, out_dir: str) -> dict:
+    """One grid cell = one ``rfwm train-wjepa`` into ``out_dir/wjepa.pt``; its log goes to
+    ``out_dir/cell.log``, its results become ``metrics.json``."""
+    import contextlib
+    import json
+
+    from rfwm.io import save_json
+
+    cmd, out = _train_wjepa_command(), Path(out_dir)
+    argv = command_argv(cmd, config) + ["-o", str(out / "wjepa.pt")]
+    with open(out / "cell.log", "w") as log, contextlib.redirect_stderr(log), contextlib.redirect_stdout(log):
+        try:
+            cmd.main(args=argv, prog_name="rfwm train-wjepa", standalone_mode=False)
+        except SystemExit as exc:           # user_errors: a one-line error, exit status 2
+            if exc.code:
+                log.flush()
+                tail = (out / "cell.log").read_text().strip().splitlines()
+                raise RuntimeError(tail[-1] if tail else f"train-wjepa exited with {exc.code}") from None
+    side = json.loads((out / "wjepa.json").read_text())
+    save_json(out / "config.json", {"kind": "train-wjepa", "config": config, "argv": argv})
+    metrics = {"kind": "train-wjepa", **side["results"], "params": side["params"]}
+    save_json(out / "metrics.json", metrics)
+    return metrics
+
+
+def grid_kinds() -> dict[str, set[str]]:
+    return {"closed-loop": grid_options(), "train-wjepa": set(command_options(_train_wjepa_command()))}
+
+
+RUNNERS = {"closed-loop": run_cell, "train-wjepa": run_train_wjepa_cell}
+
+
 def prebuild_caches(cells, progress: bool = True) -> int:
     """Build each channel atlas the grid needs once, before the cells share it."""
     from sim_bridge.atlas import GridConfig, get_atlas
@@ -62,6 +128,25 @@ def prebuild_caches(cells, progress: bool = True) -> int:
     return len(seen)
 
 
+def _write_cells_csv(path: Path, cells, status, axes: list[str]) -> None:
+    """One row per cell: its axis values, state and the scalar metrics of its run."""
+    from rfwm.io import atomic_path
+    rows, keys = [], []
+    for c in cells:
+        st = status[c.name]
+        scalars = {k: v for k, v in (st.metrics or {}).items()
+                   if isinstance(v, (int, float, str, bool)) or v is None}
+        keys += [k for k in scalars if k not in keys and k not in axes]
+        rows.append(({a: c.config[a] for a in axes}, st.state, scalars))
+    cols = axes + ["state"] + keys
+    text = [",".join(cols)]
+    for ax, state, sc in rows:
+        vals = [ax[a] for a in axes] + [state] + [sc.get(k) for k in keys]
+        text.append(",".join("" if v is None else str(v).replace(",", ";") for v in vals))
+    with atomic_path(path) as tmp:
+        tmp.write_text("\n".join(text) + "\n")
+
+
 @click.command("sweep")
 @click.argument("grid_file", type=click.Path(path_type=Path))
 @click.option("-o", "--output", type=click.Path(path_type=Path), required=True, help="Sweep directory (one folder per cell).")
@@ -73,10 +158,13 @@ def prebuild_caches(cells, progress: bool = True) -> int:
 @seed_option
 @user_errors
 def sweep_cmd(grid_file, output, engine, address, workers, retries, seed):
-    """Run every cell of a grid of closed-loop runs; re-runs skip finished cells.
+    """Run every cell of a grid of closed-loop runs (or W-JEPA trainings); re-runs skip
+    finished cells.
 
     GRID_FILE (TOML) names the axes (their cartesian product is the grid) and the options
-    every cell shares, with the closed-loop option names (``max_steps``, ``repr``, ...):
+    every cell shares, with the closed-loop option names (``max_steps``, ``repr``, ...; with
+    ``kind = "train-wjepa"`` those of ``rfwm train-wjepa``: ``repr``, ``data``,
+    ``segment_length``, ``dim``, ``window_length``, ``epochs``, ...):
 
     \b
         kind = "closed-loop"
@@ -89,7 +177,8 @@ def sweep_cmd(grid_file, output, engine, address, workers, retries, seed):
 
     Each cell runs in OUTPUT/<axis values>/ with its config.json, metrics.json, trace.csv and
     plots; channel atlases are ray-traced once up front and shared (content-addressed
-    cache). Writes OUTPUT/sweep.json (every cell's state, attempts, error). Then:
+    cache). Writes OUTPUT/sweep.json (every cell's state, attempts, error) and
+    OUTPUT/cells.csv (axis values and scalar metrics per cell). Then:
     ``rfwm report OUTPUT -o OUTPUT/report``. On a cluster, OUTPUT and the rfwm cache
     (RFWM_CACHE_DIR) must be on a filesystem every node sees, and rfwm installed on each.
 
@@ -109,15 +198,17 @@ def sweep_cmd(grid_file, output, engine, address, workers, retries, seed):
 
     if engine == "local" and address is not None:
         raise InputError("--address is for --engine ray")
-    grid = load_grid(grid_file, grid_options())
+    grid = load_grid(grid_file, grid_kinds())
     cells = grid.cells()
-    for c in cells:
-        loop_spec(c.config)                       # options that LoopSpec rejects fail here, before any run
+    if grid.kind == "closed-loop":
+        for c in cells:
+            loop_spec(c.config)                   # options that LoopSpec rejects fail here, before any run
     workers = (os.cpu_count() or 1) if workers is None else workers
     if workers < 1 or retries < 0:
         raise InputError(f"--workers must be >= 1 and --retries >= 0, got {workers}, {retries}")
     output.mkdir(parents=True, exist_ok=True)
-    prebuild_caches(cells)
+    if grid.kind == "closed-loop":
+        prebuild_caches(cells)
     bar = tqdm(total=len(cells), desc="sweep", unit="cell", file=sys.stderr)
 
     def update(status):
@@ -129,13 +220,14 @@ def sweep_cmd(grid_file, output, engine, address, workers, retries, seed):
         bar.refresh()
 
     t0 = time.perf_counter()
-    status = run_grid(cells, output, run_cell, grid.kind, engine, workers, address, retries, update)
+    status = run_grid(cells, output, RUNNERS[grid.kind], grid.kind, engine, workers, address, retries, update)
     bar.close()
     rows = [{"name": s.name, "state": s.state, "attempts": s.attempts, "error": s.error,
              "hash": c.hash, "config": c.config} for c, s in zip(cells, status.values())]
     save_json(output / "sweep.json", {"grid": str(grid_file), "kind": grid.kind, "axes": grid.axes,
                                       "fixed": grid.fixed, "engine": engine, "workers": workers,
                                       "wall_s": time.perf_counter() - t0, "cells": rows})
+    _write_cells_csv(output / "cells.csv", cells, status, list(grid.axes))
     write_sidecar(output / "sweep_config", "sweep", {"grid": str(grid_file), "engine": engine, "address": address,
                                                      "workers": workers, "retries": retries, "seed": seed},
                   {"cells": len(cells)})

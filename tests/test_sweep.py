@@ -13,7 +13,7 @@ import pytest
 from click.testing import CliRunner
 
 from cli.main import main
-from cli.sweep import grid_options
+from cli.sweep import grid_kinds
 from rfwm.errors import InputError
 from rfwm.sweep.grid import load_grid
 
@@ -32,12 +32,12 @@ def cell_metrics(out: Path) -> dict:
 
 def test_grid_cells_and_errors(tmp_path):
     g = load_grid(write_grid(tmp_path / "g.toml", "max_steps = 30\nrepr = \"pi\"",
-                             'scenario = ["E1", "E3"]\nseed = [0, 1, 2]'), grid_options())
+                             'scenario = ["E1", "E3"]\nseed = [0, 1, 2]'), grid_kinds())
     cells = g.cells()
     assert [c.name for c in cells][:2] == ["scenario=E1,seed=0", "scenario=E1,seed=1"] and len(cells) == 6
     assert cells[0].config == {"max_steps": 30, "repr": "pi", "scenario": "E1", "seed": 0}
     assert len({c.hash for c in cells}) == 6
-    again = load_grid(tmp_path / "g.toml", grid_options()).cells()
+    again = load_grid(tmp_path / "g.toml", grid_kinds()).cells()
     assert [c.hash for c in again] == [c.hash for c in cells]          # stable across loads
     bad = {"unknown option": ("colour = 1", 'seed = [0]'),
            "must be a non-empty list": ("", "seed = 3"),
@@ -45,10 +45,10 @@ def test_grid_cells_and_errors(tmp_path):
            "both fixed and an axis": ("seed = 1", "seed = [0]")}
     for msg, (fixed, axes) in bad.items():
         with pytest.raises(InputError, match=msg):
-            load_grid(write_grid(tmp_path / "b.toml", fixed, axes), grid_options())
+            load_grid(write_grid(tmp_path / "b.toml", fixed, axes), grid_kinds())
     (tmp_path / "c.toml").write_text("kind = [")
     with pytest.raises(InputError, match="not a TOML grid file"):
-        load_grid(tmp_path / "c.toml", grid_options())
+        load_grid(tmp_path / "c.toml", grid_kinds())
     res = CliRunner().invoke(main, ["sweep", str(tmp_path / "none.toml"), "-o", str(tmp_path / "o")])
     assert res.exit_code == 2 and "no such grid file" in res.output
     res = CliRunner().invoke(main, ["sweep", str(tmp_path / "g.toml"), "-o", str(tmp_path / "o"), "--workers", "0"])
@@ -136,3 +136,33 @@ def test_concurrent_atlas_builds_share_one_valid_cache(tmp_path):
     assert not [f for f in files if ".tmp" in f.name], files            # no temporary file left behind
     again = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=600)
     assert again.returncode == 0 and again.stdout.split()[0] == "False"  # the cached atlas loads as is
+
+
+def test_train_wjepa_cells(tmp_path, monkeypatch):
+    from test_wjepa import synthetic_episode_files
+    monkeypatch.setenv("RFWM_CACHE_DIR", str(tmp_path / "cache"))
+    data, lat = synthetic_episode_files(tmp_path, n=3)
+    grid = tmp_path / "w.toml"
+    grid.write_text(f'kind = "train-wjepa"\n[fixed]\ndata = "{data}"\nlatents = "{lat}"\nepochs = 1\n'
+                    'window_length = 20\ndim = 3\npixels = 6\nval_episodes = 1\ncondition = false\n'
+                    '[axes]\nrepr = ["csi", "pi"]\nseed = [1]\n')
+    out = tmp_path / "o"
+    res = CliRunner().invoke(main, ["sweep", str(grid), "-o", str(out), "--workers", "1"])
+    assert res.exit_code == 0, res.output
+    for name in ("repr=csi,seed=1", "repr=pi,seed=1"):
+        m = json.loads((out / name / "metrics.json").read_text())
+        assert m["kind"] == "train-wjepa" and len(m["val_L_P"]["wjepa"]) == 5
+        assert m["params"]["conditioned"] is False and (out / name / "wjepa.pt").exists()
+    csv = (out / "cells.csv").read_text().splitlines()
+    assert csv[0].startswith("repr,seed,state") and len(csv) == 3 and ",done," in csv[1]
+    res = CliRunner().invoke(main, ["sweep", str(grid), "-o", str(out), "--workers", "1"])
+    assert res.exit_code == 0 and "0 run, 2 already finished" in res.output
+    bad = tmp_path / "b.toml"
+    bad.write_text(grid.read_text().replace('repr = ["csi", "pi"]', 'repr = ["spectrogram"]\nsegment_length = [128]'))
+    res = CliRunner().invoke(main, ["sweep", str(bad), "-o", str(tmp_path / "b"), "--workers", "1", "--retries", "0"])
+    assert res.exit_code == 1
+    cell = json.loads((tmp_path / "b" / "sweep.json").read_text())["cells"][0]
+    assert cell["state"] == "failed" and "segment" in cell["error"].lower(), cell
+    (tmp_path / "u.toml").write_text('kind = "train-wjepa"\n[axes]\nmax_steps = [1]\n')
+    with pytest.raises(InputError, match="unknown option"):        # a closed-loop option in a training grid
+        load_grid(tmp_path / "u.toml", grid_kinds())

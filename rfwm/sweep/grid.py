@@ -1,7 +1,7 @@
 """Grid files: the axes of a study and the options every cell shares.
 
 ```toml
-kind = "closed-loop"            # every cell is one `rfwm closed-loop` run
+kind = "closed-loop"            # every cell is one `rfwm closed-loop` run (or "train-wjepa")
 [fixed]                         # options of every cell (closed-loop option names, '_' for '-')
 max_steps = 4000
 [axes]                          # the grid: the cartesian product of these lists, in this order
@@ -26,7 +26,6 @@ from pathlib import Path
 
 from rfwm.errors import InputError
 
-KINDS = ("closed-loop",)
 
 
 @dataclass(frozen=True)
@@ -64,8 +63,9 @@ def _slug(v) -> str:
     return re.sub(r"[^A-Za-z0-9.+-]", "_", str(v))
 
 
-def load_grid(path: str | Path, allowed_options: set[str]) -> Grid:
-    """Parse and validate a grid file; ``allowed_options`` are the option names a cell takes."""
+def load_grid(path: str | Path, kinds: dict[str, set[str]]) -> Grid:
+    """Parse and validate a grid file; ``kinds`` maps each cell kind to the option names
+    its cells take."""
     p = Path(path)
     if not p.exists():
         raise InputError(f"{p}: no such grid file")
@@ -77,8 +77,9 @@ def load_grid(path: str | Path, allowed_options: set[str]) -> Grid:
     if unknown_top:
         raise InputError(f"{p}: unknown top-level key(s) {', '.join(sorted(unknown_top))} (expected kind, fixed, axes)")
     kind = doc.get("kind", "closed-loop")
-    if kind not in KINDS:
-        raise InputError(f"{p}: kind must be one of {', '.join(KINDS)}, got {kind!r}")
+    if kind not in kinds:
+        raise InputError(f"{p}: kind must be one of {', '.join(kinds)}, got {kind!r}")
+    allowed_options = kinds[kind]
     fixed, axes = doc.get("fixed", {}), doc.get("axes", {})
     if not isinstance(fixed, dict) or not isinstance(axes, dict) or not axes:
         raise InputError(f"{p}: expected a [fixed] table and a non-empty [axes] table")
