@@ -105,6 +105,43 @@ def _load_detector(path: Path | None, calibrating: bool, window: int = 5):
     return cfg, str(path)
 
 
+def _plot_resilience(trace: dict, threshold: float, events: list[dict], onset: int | None, path: Path,
+                     title: str) -> None:
+    """Delta_t, the detector's statistic against delta, detections/adaptations and reward."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from rfwm.io import save_figure
+    from sim_bridge.channel import CONTROL_STEP_S
+
+    t = trace["time_s"]
+    fig, axes = plt.subplots(3, 1, figsize=(10, 7), sharex=True)
+    axes[0].plot(t, trace["delta"], lw=0.7, c="tab:purple")
+    axes[0].set_ylabel("Delta_t")
+    axes[1].plot(t, trace["detector_stat"], lw=0.9, c="tab:blue", label="CUSUM statistic")
+    if np.isfinite(threshold):
+        axes[1].axhline(threshold, c="tab:red", ls="--", lw=0.8, label="threshold delta")
+    axes[1].set_ylabel("detector")
+    axes[2].plot(t, np.cumsum(trace["reward"]), c="k", lw=1)
+    axes[2].fill_between(t, 0, 1, where=trace["adapting"] > 0, color="tab:orange", alpha=0.3,
+                         transform=axes[2].get_xaxis_transform(), label="braking while adapting")
+    axes[2].set_ylabel("cumulative reward")
+    axes[2].set_xlabel("time (s)")
+    for ax in axes:
+        if onset is not None:
+            ax.axvline(onset * CONTROL_STEP_S, c="k", ls=":", lw=0.8)
+        for e in events:
+            ax.axvline(e["step"] * CONTROL_STEP_S, c="tab:green" if e["action"] != "none" else "tab:gray",
+                       lw=0.8, alpha=0.8)
+    axes[1].legend(fontsize=8, loc="upper left")
+    axes[2].legend(fontsize=8, loc="upper left")
+    fig.suptitle(f"{title} (dotted: onset; green: adaptation; gray: detection only)", fontsize=10)
+    fig.tight_layout()
+    save_figure(fig, path)
+    plt.close(fig)
+
+
 def execute_closed_loop(spec: LoopSpec, output: Path, progress: bool = True) -> dict:
     """Run one closed loop and write OUTPUT/{config.json, metrics.json, trace.csv,
     trajectory.png, power.png}; returns the metrics."""
@@ -201,6 +238,9 @@ def execute_closed_loop(spec: LoopSpec, output: Path, progress: bool = True) -> 
     if perturbation.kind != "none":
         title += ", adaptation " + ("on" if m["adapt"] else "off")
     _plot_run(env.scene, tr, output / "trajectory.png", output / "power.png", title)
+    if getattr(ctrl, "resilience", None) is not None:
+        _plot_resilience(tr, ctrl.resilience.detector_cfg.threshold, ctrl.resilience.events,
+                         s.onset if perturbation.kind != "none" else None, output / "resilience.png", title)
     save_json(output / "metrics.json", m)       # last: its presence marks a finished run
     env.close()
     m["_title"] = title
@@ -279,7 +319,8 @@ def closed_loop_cmd(scenario, carrier, controller, kind, laps, max_steps, min_sk
     uplink_energy_J, uplink_latency_ms, downlink_latency_ms, lap_completion, ...; under
     E7/E8 also the detections and adaptations), OUTPUT/trace.csv (per step: pose, rho, p,
     p_hat, reward, action, energy, latencies, Delta_t), OUTPUT/trajectory.png (path
-    coloured by rho), OUTPUT/power.png and OUTPUT/config.json.
+    coloured by rho), OUTPUT/power.png, OUTPUT/resilience.png (E7/E8: Delta_t, the
+    detector statistic, detections, adaptations, reward) and OUTPUT/config.json.
 
     \b
     Examples:

@@ -236,6 +236,7 @@ def test_detector_fires_on_e7_and_stays_quiet_on_e1(cache, tmp_path):
                        "--seed", "4", "--onset", "60", "--mode", "hsv")
     ev = a7["resilience"]["first_adaptation"]
     assert ev["action"] == "hsv" and ev["theta"]["val_scale"] > 1 and "adaptation(s)" in out
+    assert (tmp_path / "e7a" / "resilience.png").stat().st_size > 1000
     assert a7["uplink_energy_J"] > 0
 
 
