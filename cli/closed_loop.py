@@ -75,6 +75,7 @@ class LoopSpec:
     wjepa_path: Path | None = None
     dqn_path: Path | None = None
     spacing: float | None = None
+    vit_path: Path | None = None
     seed: int = 0
     adapt: bool = True
     mode: str = "auto"
@@ -196,6 +197,12 @@ def execute_closed_loop(spec: LoopSpec, output: Path, progress: bool = True) -> 
         dqn_path = Path(s.dqn_path or MODELS / "dqn_e1.pt")
         ctrl = HoldingController("dqn", env, load_dqn(dqn_path))
         models["dqn"] = str(dqn_path)
+    elif s.controller == "vit":
+        from rfwm.vit import load_vit
+        from sim_bridge.closed_loop import TokenController
+        vit_path = Path(s.vit_path or MODELS / "vit_e1.pt")
+        ctrl = TokenController(load_vit(vit_path)[0])
+        models["vit"] = str(vit_path)
     else:
         ctrl = HoldingController("pid", env)
     output.mkdir(parents=True, exist_ok=True)
@@ -280,9 +287,10 @@ def _prepare_resilience(s: LoopSpec, models: dict):
                    "E5 representations (--repr), E6 forced consecutive uplink losses (--losses), "
                    "E7 illumination change, E8 mud on the camera (from --onset).")
 @click.option("--carrier", type=float, default=None, help="Carrier in Hz (E4: 1.9e9 or 2.6e9).")
-@click.option("--controller", type=click.Choice(("proposed", "always", "dqn", "pid")), default="proposed",
+@click.option("--controller", type=click.Choice(("proposed", "always", "dqn", "pid", "vit")), default="proposed",
               show_default=True, help="proposed: C-JEPA + W-JEPA + predictive scheduler; always: C-JEPA sending "
-                                      "every step; dqn / pid: image every step.")
+                                      "every step; dqn / pid: image every step; vit: ViT tokens every step, "
+                                      "predicted tokens when an uplink is lost.")
 @click.option("--repr", "kind", type=click.Choice(("csi", "spectrogram", "pi")), default="csi", show_default=True,
               help="W-JEPA representation (proposed controller).")
 @click.option("--laps", type=int, default=1, show_default=True)
@@ -306,13 +314,14 @@ def _prepare_resilience(s: LoopSpec, models: dict):
 @click.option("--wjepa", "wjepa_path", type=click.Path(path_type=Path), default=None,
               help="[default: models/wjepa_<repr>.pt]")
 @click.option("--dqn", "dqn_path", type=click.Path(path_type=Path), default=None, help="[default: models/dqn_e1.pt]")
+@click.option("--vit", "vit_path", type=click.Path(path_type=Path), default=None, help="[default: models/vit_e1.pt]")
 @click.option("--spacing", type=float, default=None, help="Channel atlas grid spacing in m [default: 0.15].")
 @click.option("-o", "--output", type=click.Path(path_type=Path), required=True, help="Run directory.")
 @seed_option
 @user_errors
 def closed_loop_cmd(scenario, carrier, controller, kind, laps, max_steps, min_skips, max_skips, losses, loss_start,
                     adapt, mode, ratio, epochs, onset, vae_path, detector_path, cjepa_path, wjepa_path, dqn_path,
-                    spacing, output, seed):
+                    vit_path, spacing, output, seed):
     """Run the synchronized closed loop: robot, ray-traced channel, remote controller, link.
 
     Writes OUTPUT/metrics.json (completion_time_s, total_reward, uplink_rounds,
@@ -328,12 +337,13 @@ def closed_loop_cmd(scenario, carrier, controller, kind, laps, max_steps, min_sk
       rfwm closed-loop --scenario E3 --controller dqn --seed 1 -o runs/e3/dqn_s1
       rfwm closed-loop --scenario E4 --carrier 2.6e9 --controller pid -o runs/e4_26/pid_s0
       rfwm closed-loop --scenario E6 --losses 10 -o runs/e6/proposed_k10
+      rfwm closed-loop --scenario E6 --losses 10 --controller vit -o runs/e6/vit_k10
       rfwm closed-loop --scenario E7 --adapt -o runs/e7/adapt_s0
       rfwm closed-loop --scenario E8 --ratio 0.5 --epochs 5 -o runs/e8/r05_e5
     """
     spec = LoopSpec(scenario, carrier, controller, kind, laps, max_steps, min_skips, max_skips, losses, loss_start,
-                    cjepa_path, wjepa_path, dqn_path, spacing, seed, adapt, mode, ratio, epochs, onset, vae_path,
-                    detector_path)
+                    cjepa_path, wjepa_path, dqn_path, spacing, vit_path, seed, adapt, mode, ratio, epochs, onset,
+                    vae_path, detector_path)
     m = execute_closed_loop(spec, output)
     done = f"lap in {m['completion_time_s']:.1f} s" if m["completion_time_s"] else \
         f"{100 * m['lap_completion']:.0f}% of the lap ({m['termination']})"

@@ -21,6 +21,7 @@ from .radio import atlas_group, channel_cmd, scene_cmd  # noqa: E402
 from .resilience import calibrate_detector_cmd, sweep_resilience_cmd, train_vae_cmd  # noqa: E402
 from .representations import persistence_image_cmd, spectrogram_cmd  # noqa: E402
 from .sweep import sweep_cmd  # noqa: E402
+from .vit import train_vit_cmd  # noqa: E402
 from .wjepa import eval_wjepa_cmd, sweep_wjepa_cmd, train_wjepa_cmd  # noqa: E402
 from .world import collect_cmd, drive_cmd  # noqa: E402
 
@@ -104,6 +105,7 @@ main.add_command(train_vae_cmd)
 main.add_command(calibrate_detector_cmd)
 main.add_command(sweep_resilience_cmd)
 main.add_command(sweep_cmd)
+main.add_command(train_vit_cmd)
 
 if __name__ == "__main__":
     main()

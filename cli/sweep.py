@@ -14,8 +14,8 @@ from .common import seed_option, user_errors, write_sidecar
 
 # grid option name -> LoopSpec field (the rest are the same)
 OPTION_FIELDS = {"repr": "kind", "cjepa": "cjepa_path", "wjepa": "wjepa_path", "dqn": "dqn_path",
-                 "vae": "vae_path", "detector": "detector_path"}
-_INTERNAL = {"detector", "detector_window", "kind", "cjepa_path", "wjepa_path", "dqn_path", "vae_path", "detector_path"}
+                 "vae": "vae_path", "detector": "detector_path", "vit": "vit_path"}
+_INTERNAL = {"detector", "detector_window", "kind"} | set(OPTION_FIELDS.values())
 
 
 def grid_options() -> set[str]:
@@ -26,7 +26,7 @@ def grid_options() -> set[str]:
 def loop_spec(config: dict):
     from .closed_loop import LoopSpec
     kw = {OPTION_FIELDS.get(k, k): v for k, v in config.items()}
-    for k in ("cjepa_path", "wjepa_path", "dqn_path", "vae_path", "detector_path"):
+    for k in ("cjepa_path", "wjepa_path", "dqn_path", "vae_path", "detector_path", "vit_path"):
         if kw.get(k) is not None:
             kw[k] = Path(kw[k])
     return LoopSpec(**kw)

@@ -32,7 +32,7 @@ from .perturbations import VisualPerturbation
 
 BRAKE_ACTION = 4
 
-CONTROLLERS = ("proposed", "always", "dqn", "pid")
+CONTROLLERS = ("proposed", "always", "dqn", "pid", "vit")
 LOOP_SCENARIOS = ("E1", "E2", "E3", "E4", "E5", "E6", "E7", "E8")
 
 
@@ -193,6 +193,29 @@ class HoldingController:
 
     def resilience_trace(self) -> tuple[float, float, int, int, int]:
         return float("nan"), float("nan"), 0, 0, 0
+
+
+class TokenController(HoldingController):
+    """The ViT-token predictive baseline (:mod:`rfwm.vit`): sends the 196 x 128 patch tokens
+    every step; without a delivered frame it acts on tokens predicted from the last ones and
+    the action it sent."""
+
+    payload = "vit_tokens"
+
+    def __init__(self, model):
+        from rfwm.vit import ViTPolicy
+        self.policy = ViTPolicy(model)
+        self.scheduler = AlwaysTransmit()
+        self.horizon = 0
+
+    def reset(self) -> None:
+        self.policy.reset()
+
+    def act(self, obs: np.ndarray | None, info: dict):
+        return self.policy.step(obs)
+
+    def executed(self, action) -> None:
+        self.policy.last_action = int(action)
 
 
 TRACE_KEYS = ("time_s", "x", "y", "yaw", "rho", "delivered", "p", "p_hat_1", "p_hat_H", "reward", "action",

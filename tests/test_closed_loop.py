@@ -8,7 +8,7 @@ from click.testing import CliRunner
 
 from cli.main import main
 from rfwm.errors import InputError
-from rfwm.link import IMAGE_BITS, LATENT_BITS, LinkConfig, downlink_latency_s, uplink
+from rfwm.link import IMAGE_BITS, LATENT_BITS, VIT_TOKEN_BITS, LinkConfig, downlink_latency_s, uplink
 from rfwm.scheduling import AlwaysTransmit, PredictiveScheduler, SchedulerConfig
 from rfwm.uplink_power import BOLTZMANN, PowerConfig
 
@@ -89,7 +89,7 @@ def test_scheduler_rules():
     ("E1", "proposed", []), ("E1", "always", []), ("E1", "dqn", []), ("E1", "pid", []),
     ("E2", "proposed", []), ("E3", "proposed", []), ("E4", "proposed", ["--carrier", "2.6e9"]),
     ("E5", "proposed", ["--repr", "pi"]), ("E5", "proposed", ["--repr", "spectrogram"]),
-    ("E6", "proposed", ["--losses", "3", "--loss-start", "5"])])
+    ("E6", "proposed", ["--losses", "3", "--loss-start", "5"]), ("E6", "vit", ["--losses", "3", "--loss-start", "5"])])
 def test_short_closed_loop_runs(cache, tmp_path, scenario, controller, extra):
     out = tmp_path / "run"
     res = CliRunner().invoke(main, ["closed-loop", "--scenario", scenario, "--controller", controller, *extra,
@@ -103,11 +103,11 @@ def test_short_closed_loop_runs(cache, tmp_path, scenario, controller, extra):
     trace = np.genfromtxt(out / "trace.csv", delimiter=",", names=True, dtype=None, encoding=None)
     assert len(trace) == 40 and int(trace["rho"].sum()) == m["uplink_rounds"]
     assert float(trace["energy_J"].sum()) == pytest.approx(m["uplink_energy_J"], rel=1e-4)
-    bits = LATENT_BITS if controller in ("proposed", "always") else IMAGE_BITS
+    bits = {"proposed": LATENT_BITS, "always": LATENT_BITS, "vit": VIT_TOKEN_BITS}.get(controller, IMAGE_BITS)
     rho = trace["rho"] == 1
     lat, slot = trace["uplink_latency_ms"][rho], 1e3 * bits / PowerConfig().target_rate_bps
     assert np.all(lat >= slot * (1 - 1e-5)) and np.median(lat) == pytest.approx(slot, rel=1e-3)  # slower only if clipped
-    if controller == "always" or controller in ("dqn", "pid"):
+    if controller in ("always", "dqn", "pid", "vit"):
         assert m["uplink_rounds"] == 40
     if scenario == "E6":
         assert m["delivered_rounds"] <= m["uplink_rounds"] - 3
