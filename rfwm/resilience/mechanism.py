@@ -2,24 +2,25 @@
 
 Robot side: the perception pipeline camera -> T_theta_i (HSV, eq. transformation_selection)
 -> T_theta (road mask) -> [VAE repair] -> CarRacing-style observation, and a ring of the
-last K camera frames. Controller side: the inconsistency detector. When Delta_t >= delta
-(and ``adapt`` is on), the robot uploads its K frames once and the controller
+last camera frames. Controller side: the inconsistency detector (CUSUM on Delta_t, see
+:mod:`.inconsistency`). When it fires (and ``adapt`` is on), the robot uploads its frames
+since the CUSUM change point once, and the controller
 
-1. scores every theta_i in Theta by eq. transformation_selection: the K frames through
-   T_theta_i, filtered from the state at t-K with the executed actions, against the
-   imagination z_hat_{t-K+k|t-K}; theta* = argmin;
-2. if that restores consistency (score < delta) it switches the robot to theta* (global
-   illumination change, E7);
-3. otherwise the change is local (E8): it estimates the obstruction from the K frames,
-   adapts the VAE on a fraction r of D_past for E epochs (eqs. replay_dataset,
+1. scores every theta_i in Theta by eq. transformation_selection: the frames through
+   T_theta_i, filtered from the change-point state with the executed actions, with Delta
+   over the last K of them against the imagination; theta* = argmin;
+2. if that restores consistency (theta*'s Delta <= the nominal mean mu_0) it switches the
+   robot to theta* (a global illumination change, E7);
+3. otherwise the change is local (E8): it estimates the obstruction from the last K
+   frames, adapts the VAE on a fraction r of D_past for E epochs (eqs. replay_dataset,
    vae_optimization) and puts the VAE into the pipeline. The robot brakes while this runs:
    ``hold`` steps = ceil(modelled compute time / 35 ms), the time modelled as
    samples x epochs x ``seconds_per_sample_epoch`` (by default the rate ``rfwm train-vae``
    measured and stored with the VAE, so runs stay reproducible; the measured wall time of
    the adaptation is reported beside it).
 
-After either, C-JEPA's state is re-synchronised by filtering the K frames through the new
-pipeline, and the detector restarts (its window refills in K steps).
+``mode`` "hsv" / "vae" forces step 2 / 3. After either, C-JEPA continues from the state the
+uploaded frames lead to through the new pipeline, and the detector restarts.
 """
 from __future__ import annotations
 
@@ -183,7 +184,7 @@ class AdaptiveResilience:
     def restored_level(self) -> float:
         """A pipeline counts as consistent when its window Delta is at most the nominal mean
         mu_0 (CUSUM; measured: the right HSV theta under E7 scores 3.2-3.9 against mu_0 =
-        4.8, HSV candidates under E8's mud 5.1-5.4), or below delta (``statistic="delta"``)."""
+        4.8, HSV candidates under E8's mud 4.6-5.4), or below delta (``statistic="delta"``)."""
         d = self.detector_cfg
         return d.mu0 if d.statistic == "cusum" else d.threshold
 
