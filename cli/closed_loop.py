@@ -175,8 +175,7 @@ def execute_closed_loop(spec: LoopSpec, output: Path, progress: bool = True) -> 
     if s.controller in ("proposed", "always") and (perturbation.kind != "none" or s.detector):
         make_resilience, resilience_cfg = _prepare_resilience(s, models)
     env = _make_env(base, s.carrier, "pid" if s.controller == "pid" else "pid-discrete", s.max_steps, s.spacing,
-                    laps=s.laps)
-    env.perturbation = perturbation
+                    laps=s.laps, perturbation=perturbation)
     if s.controller in ("proposed", "always"):
         from rfwm.cjepa.trainer import model_from_checkpoint
         cjepa_path = Path(s.cjepa_path or MODELS / "cjepa_e1.pt")

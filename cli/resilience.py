@@ -1,7 +1,7 @@
 """``rfwm train-vae``, ``rfwm calibrate-detector`` and ``rfwm sweep-resilience`` (E7/E8)."""
 from __future__ import annotations
 
-import json
+import sys
 import time
 from pathlib import Path
 
@@ -170,18 +170,6 @@ def _trace_column(path: Path, key: str) -> np.ndarray:
     return np.array([float(line.split(",")[i]) for line in lines[1:]], dtype=np.float64)
 
 
-def _run_cell(spec: LoopSpec, out: Path, force: bool) -> dict:
-    """One closed-loop run of the sweep; a finished run (metrics.json present, same
-    config) is read back instead of rerun."""
-    m_path, c_path = out / "metrics.json", out / "config.json"
-    if not force and m_path.exists() and c_path.exists():
-        try:
-            return json.loads(m_path.read_text())
-        except ValueError:
-            pass                                    # unreadable: run it again
-    return execute_closed_loop(spec, out, progress=False)
-
-
 def _cumulative_reward(run_dir: Path) -> tuple[np.ndarray, np.ndarray]:
     t = _trace_column(run_dir / "trace.csv", "time_s")
     r = _trace_column(run_dir / "trace.csv", "reward")
@@ -197,15 +185,18 @@ def _cumulative_reward(run_dir: Path) -> tuple[np.ndarray, np.ndarray]:
 @click.option("--onset", type=int, default=250, show_default=True, help="Step at which E7/E8 start.")
 @click.option("--max-steps", type=int, default=4000, show_default=True)
 @click.option("--scenarios", default="E7,E8", show_default=True, help="Which of E7, E8 to run.")
+@click.option("--spacing", type=float, default=None, help="Channel atlas grid spacing in m [default: 0.15].")
 @click.option("--force", is_flag=True, help="Rerun cells that already finished.")
 @seed_option
 @user_errors
-def sweep_resilience_cmd(output, seeds, ratios, epoch_list, controller, onset, max_steps, scenarios, force, seed):
+def sweep_resilience_cmd(output, seeds, ratios, epoch_list, controller, onset, max_steps, scenarios, spacing, force,
+                         seed):
     """E7 with and without adaptation (HSV re-alignment), and E8 over the r x E grid of the
     VAE repair (plus no adaptation).
 
-    Every cell is a closed-loop run in its own directory (OUTPUT/e7/..., OUTPUT/e8/...);
-    finished cells are skipped on a rerun. Writes OUTPUT/sweep_config.json, OUTPUT/resilience.json and .csv
+    Every cell is a closed-loop run in its own directory (OUTPUT/e7/..., OUTPUT/e8/...),
+    run by the `rfwm sweep` engine: finished cells (same options hash) are skipped on a
+    rerun. Writes OUTPUT/sweep_config.json, OUTPUT/resilience.json and .csv
     (lap completion, reward, detections, adaptation time measured and modelled,
     interruption), OUTPUT/e7_reward.png (cumulative reward over time, with and without
     adaptation) and OUTPUT/e8_grid.png (recovery and sustainability over r x E).
@@ -226,36 +217,58 @@ def sweep_resilience_cmd(output, seeds, ratios, epoch_list, controller, onset, m
         raise InputError(f"--scenarios must list E7 and/or E8, got {scenarios!r}")
     if any(not 0 < r <= 1 for r in ratio_list) or any(e < 1 for e in epochs_list):
         raise InputError(f"--ratios must be in (0, 1] and --epochs >= 1, got {ratios!r}, {epoch_list!r}")
-    cells = []
+    from rfwm.sweep.engine import run_grid
+    from rfwm.sweep.grid import Cell, config_hash
+
+    from .sweep import prebuild_caches, run_cell
+
+    plan = []                                   # (scenario, adapt, r, E, seed, cell directory name)
     for s in seed_list:
         if "E7" in which:
             for adapt in (False, True):
-                cells.append(("E7", adapt, None, None, s, output / "e7" / f"{'adapt' if adapt else 'noadapt'}_s{s}"))
+                plan.append(("E7", adapt, None, None, s, f"e7/{'adapt' if adapt else 'noadapt'}_s{s}"))
         if "E8" in which:
-            cells.append(("E8", False, None, None, s, output / "e8" / f"noadapt_s{s}"))
+            plan.append(("E8", False, None, None, s, f"e8/noadapt_s{s}"))
             for r in ratio_list:
                 for e in epochs_list:
-                    cells.append(("E8", True, r, e, s, output / "e8" / f"r{r:g}_E{e}_s{s}"))
-    rows = []
+                    plan.append(("E8", True, r, e, s, f"e8/r{r:g}_E{e}_s{s}"))
+    cells = []
+    for sc, adapt, r, e, s, name in plan:
+        config = {"scenario": sc, "controller": controller, "seed": s, "max_steps": max_steps, "onset": onset,
+                  "adapt": adapt, "mode": "hsv" if sc == "E7" else "vae", "ratio": r, "epochs": e,
+                  "spacing": spacing}
+        config = {k: v for k, v in config.items() if v is not None}
+        cells.append(Cell(name, config, config_hash("closed-loop", config)))
+        if force:
+            (cells[-1].directory(output) / "cell.json").unlink(missing_ok=True)
+    prebuild_caches(cells)
     with tqdm(total=len(cells), desc="resilience sweep", unit="run") as bar:
-        for sc, adapt, r, e, s, out in cells:
-            spec = LoopSpec(scenario=sc, controller=controller, seed=s, max_steps=max_steps, onset=onset,
-                            adapt=adapt, mode="hsv" if sc == "E7" else "vae", ratio=r, epochs=e)
-            m = _run_cell(spec, out, force)
-            res = m.get("resilience") or {}
-            first = res.get("first_adaptation") or {}
-            rows.append({"scenario": sc, "adapt": adapt, "ratio": r, "epochs": e, "seed": s, "run": str(out),
-                         "lap_completion": m["lap_completion"], "completion_time_s": m["completion_time_s"],
-                         "total_reward": m["total_reward"], "termination": m["termination"],
-                         "detections": res.get("detections"), "adaptations": res.get("adaptations"),
-                         "first_detection_step": res.get("first_detection_step"),
-                         "detection_delay_steps": None if res.get("first_detection_step") is None
-                         else res["first_detection_step"] - onset,
-                         "adaptation_wall_s": res.get("adaptation_wall_s"),
-                         "adaptation_modelled_s": first.get("adaptation_modelled_s"),
-                         "interruption_steps": res.get("interruption_steps"),
-                         "hsv": first.get("theta") if sc == "E7" else None})
-            bar.update(1)
+        def update(status):
+            bar.n = sum(st.state in ("done", "skipped", "failed") for st in status.values())
+            bar.refresh()
+        status = run_grid(cells, output, run_cell, "closed-loop", workers=1, retries=0, on_update=update)
+    failed = [st for st in status.values() if st.state == "failed"]
+    if failed:
+        for st in failed:
+            click.echo(f"failed: {st.name}: {st.error}", err=True)
+        sys.exit(1)
+    rows = []
+    for (sc, adapt, r, e, s, name), c in zip(plan, cells):
+        m = status[c.name].metrics
+        res = m.get("resilience") or {}
+        first = res.get("first_adaptation") or {}
+        rows.append({"scenario": sc, "adapt": adapt, "ratio": r, "epochs": e, "seed": s,
+                     "run": str(c.directory(output)),
+                     "lap_completion": m["lap_completion"], "completion_time_s": m["completion_time_s"],
+                     "total_reward": m["total_reward"], "termination": m["termination"],
+                     "detections": res.get("detections"), "adaptations": res.get("adaptations"),
+                     "first_detection_step": res.get("first_detection_step"),
+                     "detection_delay_steps": None if res.get("first_detection_step") is None
+                     else res["first_detection_step"] - onset,
+                     "adaptation_wall_s": res.get("adaptation_wall_s"),
+                     "adaptation_modelled_s": first.get("adaptation_modelled_s"),
+                     "interruption_steps": res.get("interruption_steps"),
+                     "hsv": first.get("theta") if sc == "E7" else None})
     output.mkdir(parents=True, exist_ok=True)
     save_json(output / "resilience.json", {"onset": onset, "controller": controller, "rows": rows})
     keys = list(rows[0].keys())
@@ -269,7 +282,7 @@ def sweep_resilience_cmd(output, seeds, ratios, epoch_list, controller, onset, m
     write_sidecar(output / "sweep_config", "sweep-resilience",
                   {"seeds": list(seed_list), "ratios": list(ratio_list), "epochs": list(epochs_list),
                    "controller": controller, "onset": onset, "max_steps": max_steps, "scenarios": list(which),
-                   "seed": seed}, {"runs": len(rows)})
+                   "spacing": spacing, "seed": seed}, {"runs": len(rows)})
     for row in rows:
         tag = f"{row['scenario']} {'adapt' if row['adapt'] else 'no adapt'}" + \
             (f" r={row['ratio']:g} E={row['epochs']}" if row["ratio"] is not None else "") + f" seed {row['seed']}"

@@ -18,7 +18,7 @@ CONTROLLER_HELP = ("pid: continuous PID lane following; pid-discrete: PID mapped
                    "pid-eps: pid-discrete with epsilon-random actions; random: random held actions.")
 
 
-def _make_env(scenario, carrier, controller, max_steps, spacing, laps=1):
+def _make_env(scenario, carrier, controller, max_steps, spacing, laps=1, perturbation=None):
     from tqdm import tqdm
 
     from sim_bridge.atlas import GridConfig
@@ -37,8 +37,9 @@ def _make_env(scenario, carrier, controller, max_steps, spacing, laps=1):
             bar = tqdm(total=total, desc="ray tracing atlas", unit="node")
         bar.update(done - bar.n)
 
+    kw = {} if perturbation is None else {"perturbation": perturbation}
     env = RoadLoopEnv(scenario, carrier_hz=carrier, action_mode=mode, max_steps=max_steps, grid=grid,
-                      laps=laps, atlas_progress=progress)
+                      laps=laps, atlas_progress=progress, **kw)
     if bar is not None:
         bar.close()
     return env

@@ -155,6 +155,7 @@ class HoldingController:
     on the camera image); without one they repeat their last command."""
 
     payload = "image"
+    holding = False                        # never pauses the robot on purpose
 
     def __init__(self, kind: str, env, dqn=None):
         self.kind, self.env = kind, env
@@ -277,7 +278,7 @@ def run_closed_loop(env, controller, seed: int, max_steps: int | None = None, lo
         elif plan:
             robot_action = plan.pop(0)        # the proposed controller's imagined plan
         controller.executed(robot_action)
-        env.holding = bool(getattr(controller, "holding", False))
+        env.holding = controller.holding
         delta, stat, detected, adapting, extra_bits = controller.resilience_trace()
         if extra_bits:                        # the detector's one-off upload of the last K frames
             tx = uplink(csi_s, extra_bits, env.power_cfg, link)

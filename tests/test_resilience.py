@@ -307,3 +307,20 @@ def test_train_vae_cli_on_tiny_episodes(tmp_path, rng):
     assert past.shape == (20, 64, 64) and meta["epochs"] == 2 and meta["seed"] == 3
     side = json.loads(out.with_suffix(".json").read_text())
     assert side["command"] == "train-vae" and (tmp_path / "vae_curves.png").stat().st_size > 1000
+
+
+@pytest.mark.slow
+def test_sweep_resilience_runs_and_reruns_skip(cache, tmp_path):
+    out = tmp_path / "sw"
+    args = ["sweep-resilience", "-o", str(out), "--scenarios", "E7", "--seeds", "4", "--max-steps", "100",
+            "--onset", "45", "--spacing", "0.4"]
+    res = CliRunner().invoke(main, args)
+    assert res.exit_code == 0, res.output
+    rows = json.loads((out / "resilience.json").read_text())["rows"]
+    assert [(r["scenario"], r["adapt"]) for r in rows] == [("E7", False), ("E7", True)]
+    assert all(r["detections"] >= 1 for r in rows) and rows[1]["adaptations"] >= 1
+    assert (out / "e7_reward.png").stat().st_size > 1000 and (out / "resilience.csv").exists()
+    stamps = {p: p.stat().st_mtime_ns for p in out.glob("e7/*/metrics.json")}
+    assert len(stamps) == 2
+    res = CliRunner().invoke(main, args)
+    assert res.exit_code == 0 and {p: p.stat().st_mtime_ns for p in stamps} == stamps      # finished: skipped

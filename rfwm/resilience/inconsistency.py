@@ -22,7 +22,6 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 
 LATENTS = ("mode", "probs")
 STATISTICS = ("cusum", "delta")
@@ -41,22 +40,13 @@ def default_alpha(k: int) -> np.ndarray:
     return np.full(k, 1.0 / k)
 
 
-def _mode_onehot(logits: torch.Tensor, classes: int) -> torch.Tensor:
-    return F.one_hot(logits.argmax(-1), classes).to(logits.dtype).flatten(-2)
-
-
 @torch.no_grad()
 def imagined_latents(model, h: torch.Tensor, z: torch.Tensor, actions: torch.Tensor, latent: str = "mode") -> torch.Tensor:
     """z_hat_{t+k|t}, k = 1..K, from (h_t, z_t) (B, D), (B, S) and one-hot actions
-    a_t..a_{t+K-1} (K, B, A) -> (K, B, S): one-hot modes or prior probabilities."""
-    c = model.cfg
-    out = []
-    for a in actions:
-        h = model.rssm.step_deter(h, z, a)
-        logits = model.rssm.prior(h)
-        z = _mode_onehot(logits, c.classes)
-        out.append(z if latent == "mode" else logits.exp().flatten(-2))
-    return torch.stack(out)
+    a_t..a_{t+K-1} (K, B, A) -> (K, B, S): the RSSM's deterministic prior rollout, as its
+    one-hot modes or prior probabilities."""
+    hs, zs = model.rssm.imagine(h, z, actions, deterministic=True)
+    return zs if latent == "mode" else model.rssm.prior(hs).exp().flatten(-2)
 
 
 @torch.no_grad()
@@ -65,14 +55,10 @@ def filtered_latents(model, h: torch.Tensor, z: torch.Tensor, actions: torch.Ten
     """Posterior filtering of K observations from (h, z) (B, D), (B, S): ``actions`` (K, B, A)
     are a_{t..t+K-1}, ``embeds`` (K, B, E) the encoder outputs of o_{t+1..t+K}. Returns z
     (K, B, S) (one-hot modes or posterior probabilities) and the final state (h, z one-hot)."""
-    c = model.cfg
-    out = []
-    for a, x in zip(actions, embeds):
-        h = model.rssm.step_deter(h, z, a)
-        logits = model.rssm.posterior(h, x)
-        z = _mode_onehot(logits, c.classes)
-        out.append(z if latent == "mode" else logits.exp().flatten(-2))
-    return torch.stack(out), h, z
+    firsts = torch.zeros(actions.shape[:2], dtype=torch.bool)
+    hs, zs, _, posts = model.rssm.observe(embeds, actions, firsts, state=(h, z), deterministic=True)
+    seen = zs if latent == "mode" else posts.exp().flatten(-2)
+    return seen, hs[-1], zs[-1]
 
 
 @dataclass(frozen=True)

@@ -33,6 +33,7 @@ import numpy as np
 import torch
 
 from rfwm.errors import InputError
+from rfwm.link import PAYLOAD_BITS
 from rfwm.observation import TransformParams, normalize, render_mask, road_mask
 
 from .hsv import IDENTITY, HSVTransform, apply_hsv, default_theta_set
@@ -151,7 +152,6 @@ class AdaptiveResilience:
             self.detector.reset(warmup=False)
             self.cooldown = self.detector_cfg.window
             return
-        from rfwm.link import PAYLOAD_BITS
         # frames since the estimated change point (at least K; the anchor state there is
         # still nominal): uploaded once, scored and used to re-sync C-JEPA
         n = min(max(self.detector.since_change, self.detector_cfg.window), len(self.frames),
