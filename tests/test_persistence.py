@@ -45,6 +45,25 @@ def test_random_and_structured_clouds(rng):
         _check_cloud(pts)
 
 
+def test_bitmap_and_heap_reductions_agree(rng):
+    """Both working-column representations of the H1 reduction give ripser's diagrams,
+    on clouds with many non-apparent columns (ties, circles, larger N)."""
+    from rfwm.representations import _rips_kernels as RK
+    for trial in range(40):
+        n = int(rng.integers(20, 160))
+        if trial % 2:
+            pts = rng.integers(0, 5, size=(n, 3)).astype(float)
+        else:
+            t = rng.uniform(0, 2 * np.pi, n)
+            pts = np.c_[np.cos(t), np.sin(t), 0.3 * rng.standard_normal(n)]
+        dist = RK.pairwise_distances_f32(np.ascontiguousarray(pts))
+        ref = ripser.ripser(pts, maxdim=1)["dgms"]
+        for max_bits in (RK.BITMAP_MAX_BITS, 0):
+            got = RK.rips_diagrams(dist, -1.0, 1, max_bits)
+            assert_same_diagram(got[0], ref[0])
+            assert_same_diagram(got[1], ref[1])
+
+
 def test_circle_has_one_long_loop():
     t = np.linspace(0, 2 * np.pi, 40, endpoint=False)
     h0, h1 = _check_cloud(np.c_[np.cos(t), np.sin(t)])

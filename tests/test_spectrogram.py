@@ -99,23 +99,72 @@ def test_bad_arguments(args, match):
         rfwm.spectrogram(*args)
 
 
+def _streaming_tolerance(dtype):
+    """The sliding DFT's documented accuracy against the batch call."""
+    return 1e-5 if dtype in (np.float32, np.complex64) else 1e-9
+
+
+@pytest.mark.parametrize("method", ["fft", "auto"])
 @pytest.mark.parametrize("complex_input, dtype, tau, L, hop", [
     (True, np.complex64, 128, 64, None), (True, np.complex128, 40, 12, 5),
     (False, np.float64, 50, 16, 3), (False, np.float32, 33, 33, 1), (True, np.complex128, 20, 7, 7),
+    (False, np.float64, 30, 9, 2),
 ])
-def test_streaming_equals_batch(complex_input, dtype, tau, L, hop, rng):
+def test_streaming_equals_batch(complex_input, dtype, tau, L, hop, method, rng):
     shape = (3, 4)
     T = tau + 60
     x = _signal(rng, shape + (T,), dtype if complex_input else dtype)
-    st_ = rfwm.StreamingSpectrogram(shape, tau, L, hop, complex_input=complex_input, dtype=dtype)
+    st_ = rfwm.StreamingSpectrogram(shape, tau, L, hop, complex_input=complex_input, dtype=dtype, method=method)
+    assert st_.method == ("fft" if method == "fft" else "sliding")
     for t in range(T):
         out = st_.push(x[..., t])
         if t < tau - 1:
             assert out is None and not st_.ready
         else:
             ref = rfwm.spectrogram(x[..., t - tau + 1:t + 1], L, hop)
-            assert out.shape == st_.output_shape
-            np.testing.assert_array_equal(out, ref)
+            assert out.shape == st_.output_shape and out.dtype == ref.dtype
+            if method == "fft":
+                np.testing.assert_array_equal(out, ref)       # the batch kernel itself: bit for bit
+            else:
+                np.testing.assert_allclose(out, ref, rtol=_streaming_tolerance(dtype), atol=0)
+
+
+@pytest.mark.parametrize("window", ["hann", "hamming", "blackman", ("general_cosine", (0.4, 0.3, 0.2, 0.1))])
+def test_sliding_dft_cosine_windows_and_long_streams(window, rng):
+    """Cosine-sum windows take the sliding DFT; after thousands of pushes (drift between
+    re-anchorings) the window still equals the batch call, also with anchoring rarely."""
+    L, tau, T = 16, 40, 3000
+    x = _signal(rng, (5, T), np.complex128)
+    for anchor_every in (16, 1000):
+        st_ = rfwm.StreamingSpectrogram((5,), tau, L, 4, window=window, anchor_every=anchor_every)
+        assert st_.method == "sliding"
+        for t in range(T):
+            out = st_.push(x[:, t])
+            if t >= tau - 1 and (t % 97 == 0 or t == T - 1):
+                ref = rfwm.spectrogram(x[:, t - tau + 1:t + 1], L, 4, window=window)
+                np.testing.assert_allclose(out, ref, rtol=1e-9, atol=0)
+
+
+def test_sliding_dft_falls_back_for_other_windows(rng):
+    """Windows that are not short cosine sums use the exact FFT path; asking for the
+    sliding DFT with one is an error; a rejected NaN sample leaves the state untouched."""
+    for window in (("tukey", 0.5), "triang", ("kaiser", 4.0), np.linspace(0.1, 1.0, 32)):
+        st_ = rfwm.StreamingSpectrogram((2,), 48, 32, window=window)
+        assert st_.method == "fft"
+        with pytest.raises(rfwm.InputError, match="cosine-sum"):
+            rfwm.StreamingSpectrogram((2,), 48, 32, window=window, method="sliding")
+    with pytest.raises(rfwm.InputError, match="method"):
+        rfwm.StreamingSpectrogram((2,), 24, 8, method="dft")
+    with pytest.raises(rfwm.InputError, match="anchor_every"):
+        rfwm.StreamingSpectrogram((2,), 24, 8, anchor_every=0)
+    x = _signal(rng, (2, 80), np.complex128)
+    st_ = rfwm.StreamingSpectrogram((2,), 24, 8)
+    for t in range(80):
+        if t == 50:
+            with pytest.raises(rfwm.InputError, match="NaN"):
+                st_.push(np.array([np.nan, 1.0]))
+        out = st_.push(x[:, t])
+    np.testing.assert_allclose(out, rfwm.spectrogram(x[:, -24:], 8), rtol=1e-9, atol=0)
 
 
 def test_streaming_rejects_bad_samples():

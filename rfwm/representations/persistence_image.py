@@ -14,13 +14,24 @@ requested range). H0 diagrams (all births 0) need a ``birth_range`` that contain
 """
 from __future__ import annotations
 
+import math
+from functools import lru_cache
+
+import llvmlite.binding as llvm
 import numpy as np
-from numba import njit
-from scipy.special import erfc
+from numba import njit, types
+from numba.extending import get_cython_function_address
 
 from ..errors import InputError
 
 WEIGHTS = ("persistence", "linear_ramp")
+
+# scipy's own double erfc (the function behind scipy.special.erfc, which persim's Gaussian
+# CDF uses), called from numba: the kernels evaluate the CDFs bit-for-bit as persim does.
+# Bound by symbol name (re-registered at every import), so the compiled kernels cache.
+llvm.add_symbol("rfwm_scipy_erfc", get_cython_function_address("scipy.special.cython_special", "__pyx_fuse_1erfc"))
+_erfc = types.ExternalFunction("rfwm_scipy_erfc", types.float64(types.float64))
+_SQRT2 = float(np.sqrt(2.0))
 
 
 class ImageGrid:
@@ -44,9 +55,30 @@ class ImageGrid:
         self.resolution = (nb, np_)
         self.bpnts = np.linspace(b0, b1 + ps, nb + 1, endpoint=False, dtype=np.float64)
         self.ppnts = np.linspace(p0, p1 + ps, np_ + 1, endpoint=False, dtype=np.float64)
+        self.bpnts.flags.writeable = False      # shared by the cache below
+        self.ppnts.flags.writeable = False
+
+
+@lru_cache(maxsize=256)
+def _cached_grid(b0: float, b1: float, p0: float, p1: float, ps: float) -> ImageGrid:
+    return ImageGrid((b0, b1), (p0, p1), ps)
+
+
+def image_grid(birth_range, pers_range, pixel_size) -> ImageGrid:
+    """:class:`ImageGrid`, cached per parameter set (the per-window path builds it once)."""
+    try:
+        key = tuple(float(v) for v in birth_range) + tuple(float(v) for v in pers_range) + (float(pixel_size),)
+    except (TypeError, ValueError):
+        return ImageGrid(birth_range, pers_range, pixel_size)     # raises the one-line error
+    if len(key) != 5:
+        return ImageGrid(birth_range, pers_range, pixel_size)
+    return _cached_grid(*key)
 
 
 def _stddevs(sigma) -> tuple[float, float]:
+    if type(sigma) is float and 0 < sigma < np.inf:      # the common case, without numpy
+        sd = math.sqrt(sigma)                          # correctly rounded, as np.sqrt
+        return sd, sd
     s = np.asarray(sigma, dtype=np.float64)
     if s.ndim == 0:
         sb = sp = float(s)
@@ -101,31 +133,62 @@ def birth_persistence(diagram, pers_top: float, infinite: str) -> np.ndarray:
     return bp
 
 
-def _norm_cdf(x):
-    return erfc(-x / np.sqrt(2.0)) / 2.0
+@njit(cache=True, nogil=True)
+def _norm_cdf_row(nodes, centre, std, out):
+    """out[j] = Phi((nodes[j] - centre) / std), as persim computes it: erfc(-x / sqrt 2) / 2."""
+    for j in range(nodes.shape[0]):
+        out[j] = _erfc(-((nodes[j] - centre) / std) / _SQRT2) / 2.0
 
 
 @njit(cache=True, nogil=True)
-def accumulate_images(cdf_b, cdf_p, weights, image_index, out):
+def _add_point(img, cdf_b, cdf_p, w):
+    """img += w * (the pixel integrals of one point), persim's order of operations."""
+    for a in range(img.shape[0]):
+        b0 = cdf_b[a]
+        b1 = cdf_b[a + 1]
+        for c in range(img.shape[1]):
+            c11 = cdf_p[c + 1] * b1
+            c01 = cdf_p[c + 1] * b0
+            c10 = cdf_p[c] * b1
+            c00 = cdf_p[c] * b0
+            img[a, c] += w * (c11 - c01 - c10 + c00)
+
+
+@njit(cache=True, nogil=True)
+def accumulate_images(points_bp, weights, image_index, bpnts, ppnts, sb, sp, out):
     """out[image_index[i]] += weights[i] * (pixel integrals of point i), persim's arithmetic.
 
-    cdf_b : (M, nb+1) Gaussian CDF at the birth grid nodes of each point
-    cdf_p : (M, np+1) same at the persistence nodes; out : (n_images, nb, np)
+    points_bp : (M, 2) birth/persistence; bpnts (nb+1,), ppnts (np+1,) the grid nodes;
+    sb, sp the kernel's standard deviations; out : (n_images, nb, np)
     """
-    nb = out.shape[1]
-    npx = out.shape[2]
-    for i in range(cdf_b.shape[0]):
-        w = weights[i]
-        img = out[image_index[i]]
-        for a in range(nb):
-            b0 = cdf_b[i, a]
-            b1 = cdf_b[i, a + 1]
-            for c in range(npx):
-                c11 = cdf_p[i, c + 1] * b1
-                c01 = cdf_p[i, c + 1] * b0
-                c10 = cdf_p[i, c] * b1
-                c00 = cdf_p[i, c] * b0
-                img[a, c] += w * (c11 - c01 - c10 + c00)
+    cdf_b = np.empty(bpnts.shape[0])
+    cdf_p = np.empty(ppnts.shape[0])
+    for i in range(points_bp.shape[0]):
+        _norm_cdf_row(bpnts, points_bp[i, 0], sb, cdf_b)
+        _norm_cdf_row(ppnts, points_bp[i, 1], sp, cdf_p)
+        _add_point(out[image_index[i]], cdf_b, cdf_p, weights[i])
+
+
+@njit(cache=True, nogil=True)
+def _diagram_image(dgm, clip_infinite, pers_top, n_exp, bpnts, ppnts, sb, sp, out):
+    """The whole single-diagram path for the 'persistence' weight: (birth, death) rows ->
+    ``out`` (nb, np). Returns -1 for a NaN or an infinite birth (out untouched), else 0."""
+    for i in range(dgm.shape[0]):
+        if np.isnan(dgm[i, 0]) or np.isnan(dgm[i, 1]) or np.isinf(dgm[i, 0]):
+            return -1
+    cdf_b = np.empty(bpnts.shape[0])
+    cdf_p = np.empty(ppnts.shape[0])
+    for i in range(dgm.shape[0]):
+        pers = dgm[i, 1] - dgm[i, 0]
+        if np.isinf(dgm[i, 1]):
+            if not clip_infinite:
+                continue
+            pers = pers_top
+        w = pers if n_exp == 1.0 else pers ** n_exp
+        _norm_cdf_row(bpnts, dgm[i, 0], sb, cdf_b)
+        _norm_cdf_row(ppnts, pers, sp, cdf_p)
+        _add_point(out, cdf_b, cdf_p, w)
+    return 0
 
 
 def rasterize(points_bp: np.ndarray, image_index: np.ndarray, n_images: int, grid: ImageGrid,
@@ -136,16 +199,40 @@ def rasterize(points_bp: np.ndarray, image_index: np.ndarray, n_images: int, gri
     if points_bp.shape[0] == 0:
         return out
     w = np.ascontiguousarray(point_weights(points_bp[:, 1], weight, weight_params), dtype=np.float64)
-    cdf_b = _norm_cdf((grid.bpnts[None, :] - points_bp[:, 0:1]) / sb)
-    cdf_p = _norm_cdf((grid.ppnts[None, :] - points_bp[:, 1:2]) / sp)
-    accumulate_images(np.ascontiguousarray(cdf_b), np.ascontiguousarray(cdf_p), w,
-                      np.ascontiguousarray(image_index, dtype=np.int64), out)
+    accumulate_images(np.ascontiguousarray(points_bp, dtype=np.float64), w,
+                      np.ascontiguousarray(image_index, dtype=np.int64), grid.bpnts, grid.ppnts, sb, sp, out)
     return out
 
 
 def persistence_image(diagram, birth_range, pers_range, pixel_size, sigma=1.0, weight: str = "persistence",
                       weight_params: dict | None = None, infinite: str = "drop") -> np.ndarray:
     """Persistence image of one (n, 2) birth/death diagram; shape (n_birth_px, n_pers_px)."""
-    grid = ImageGrid(birth_range, pers_range, pixel_size)
-    bp = birth_persistence(diagram, grid.pers_range[1], infinite)
-    return rasterize(bp, np.zeros(bp.shape[0], dtype=np.int64), 1, grid, sigma, weight, weight_params)[0]
+    grid = image_grid(birth_range, pers_range, pixel_size)
+    if infinite not in ("drop", "clip"):
+        raise InputError(f"infinite must be 'drop' or 'clip', got {infinite!r}")
+    n_exp = _persistence_exponent(weight, weight_params)
+    if n_exp is None:                                   # other weights: the general path
+        bp = birth_persistence(diagram, grid.pers_range[1], infinite)
+        return rasterize(bp, np.zeros(bp.shape[0], dtype=np.int64), 1, grid, sigma, weight, weight_params)[0]
+    d = np.asarray(diagram, dtype=np.float64)
+    if d.size == 0:
+        d = np.zeros((0, 2))
+    elif d.ndim != 2 or d.shape[1] != 2:
+        raise InputError(f"a persistence diagram must have shape (n, 2), got {d.shape}")
+    sb, sp = _stddevs(sigma)
+    out = np.zeros(grid.resolution)
+    if _diagram_image(np.ascontiguousarray(d), infinite == "clip", grid.pers_range[1], n_exp,
+                      grid.bpnts, grid.ppnts, sb, sp, out) < 0:
+        raise InputError("persistence diagram has NaN values or infinite births")
+    return out
+
+
+def _persistence_exponent(weight: str, weight_params: dict | None) -> float | None:
+    """n of the 'persistence' weight p**n (validated), or None for another weight."""
+    if weight != "persistence":
+        return None
+    params = dict(weight_params or {})
+    n = float(params.pop("n", 1.0))
+    if params:
+        raise InputError(f"unknown weight_params for 'persistence': {sorted(params)}")
+    return n

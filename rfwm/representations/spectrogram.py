@@ -15,6 +15,7 @@ import numpy as np
 
 from ..errors import InputError
 from . import _fft_kernels as K
+from . import _sliding_kernels as S
 from .fft_plan import fft_plan
 
 
@@ -105,11 +106,22 @@ def spectrogram(x, segment_length: int, hop: int | None = None, window="hann") -
 class StreamingSpectrogram:
     """Spectrogram of the last ``window_length`` samples, updated one sample at a time.
 
-    Each :meth:`push` of one sample (a vector of channels, any shape) transforms only the
-    newest segment and keeps the power of every segment that can still appear in a window
-    in a ring buffer, so a step costs one FFT per channel instead of ``n_segments``. The
-    returned array equals ``spectrogram(last_window, segment_length, hop, window)``
-    exactly (same kernel, same arithmetic) and has shape ``channel_shape + (n_freq, n_seg)``.
+    Each :meth:`push` of one sample (a vector of channels, any shape) computes the PSD of
+    the newest segment only and keeps the power of every segment that can still appear in a
+    window in a ring buffer. The returned array is ``spectrogram(last_window,
+    segment_length, hop, window)``, shape ``channel_shape + (n_freq, n_seg)``.
+
+    ``method`` says how the newest segment is transformed:
+
+    * ``"sliding"``: a sliding DFT, O(L) per channel and sample: the unwindowed DFT follows
+      the new sample by one rotation, and a cosine-sum window (scipy's periodic ``hann``,
+      ``hamming``, ``blackman``, ...) is applied as 3-7 taps in the frequency domain. Every
+      ``anchor_every`` pushes the DFT is recomputed exactly (numpy FFT), so the result
+      equals the batch call to rounding: relative error ~1e-13 of the spectrum's peak
+      (float64 arithmetic; tested to rtol 1e-5 for float32 output and 1e-9 for float64).
+    * ``"fft"``: one windowed FFT per channel, the batch kernel itself: bit-for-bit equal
+      to the batch call, any window.
+    * ``"auto"`` (default): ``"sliding"`` for cosine-sum windows, else ``"fft"``.
 
     Parameters
     ----------
@@ -118,10 +130,15 @@ class StreamingSpectrogram:
     segment_length, hop, window : as in :func:`spectrogram`
     complex_input : complex samples (two-sided spectra) or real (one-sided)
     dtype : sample dtype (float32/complex64 give float32 output)
+    method : ``"auto"``, ``"sliding"`` or ``"fft"`` (above)
+    anchor_every : pushes between exact re-anchorings of the sliding DFT
     """
 
+    METHODS = ("auto", "sliding", "fft")
+
     def __init__(self, channel_shape, window_length: int, segment_length: int, hop: int | None = None,
-                 window="hann", complex_input: bool = True, dtype=None):
+                 window="hann", complex_input: bool = True, dtype=None, method: str = "auto",
+                 anchor_every: int = 16):
         shape = channel_shape if isinstance(channel_shape, (tuple, list)) else (channel_shape,)
         self.channel_shape = tuple(int(v) for v in shape)
         if isinstance(window_length, bool) or not isinstance(window_length, (int, np.integer)) or window_length < 1:
@@ -142,8 +159,33 @@ class StreamingSpectrogram:
         self._plan = _plan_args(self.segment_length)
         n_ring = self.window_length - self.segment_length + 1
         self._raw = np.zeros((self.n_channels, 2 * self.segment_length), dtype=dtype)
-        self._seg_ring = np.zeros((n_ring, self.n_channels, self.n_freq), dtype=np.float64)
         self.n_pushed = 0
+        if method not in self.METHODS:
+            raise InputError(f"method must be one of {', '.join(self.METHODS)}, got {method!r}")
+        taps = S.cosine_sum_taps(self.win)
+        if method == "sliding" and taps is None:
+            raise InputError(f"method='sliding' needs a cosine-sum window (hann, hamming, blackman, ...), got {window!r}")
+        self.method = "fft" if (method == "fft" or taps is None) else "sliding"
+        if isinstance(anchor_every, bool) or not isinstance(anchor_every, (int, np.integer)) or anchor_every < 1:
+            raise InputError(f"anchor_every must be a positive integer, got {anchor_every!r}")
+        self.anchor_every = int(anchor_every)
+        # segment powers, rounded once to the output dtype (as the batch kernel rounds them)
+        ring_shape = (n_ring, self.n_channels, self.n_freq) if self.method == "fft" else (n_ring, self.n_freq, self.n_channels)
+        self._seg_ring = np.zeros(ring_shape, dtype=self.out_dtype)
+        if self.method == "sliding":
+            L = self.segment_length
+            self._tap_off, self._tap_a = taps
+            self._pad = int(np.abs(self._tap_off).max())
+            k = np.arange(L)
+            self._rot_re = np.cos(2 * np.pi * k / L)
+            self._rot_im = np.sin(2 * np.pi * k / L)
+            self._xr = np.zeros((L + 2 * self._pad, self.n_channels))
+            self._xi = np.zeros((L + 2 * self._pad, self.n_channels))
+            self._d = np.zeros((2, self.n_channels))
+            # scale per bin, one-sided bins doubled (x * s * 2 == x * (2 s) exactly)
+            self._bin_scale = np.full(self.n_freq, self.scale)
+            if self.onesided:
+                self._bin_scale[1:self.n_freq - 1 if L % 2 == 0 else self.n_freq] *= 2.0
 
     @property
     def ready(self) -> bool:
@@ -158,15 +200,16 @@ class StreamingSpectrogram:
         self._raw[:] = 0
         self._seg_ring[:] = 0
         self.n_pushed = 0
+        if self.method == "sliding":
+            self._xr[:] = 0
+            self._xi[:] = 0
 
     def push(self, sample) -> np.ndarray | None:
         """Add one sample; return the window's spectrogram, or ``None`` until :attr:`ready`."""
         s = np.asarray(sample)
         if s.shape != self.channel_shape:
             raise InputError(f"sample must have shape {self.channel_shape}, got {s.shape}")
-        if not np.all(np.isfinite(s)):
-            raise InputError("sample contains NaN/Inf")
-        if np.iscomplexobj(s) and self.onesided:
+        if self.onesided and np.iscomplexobj(s):
             raise InputError("complex sample pushed into a real-input StreamingSpectrogram")
         flat = np.ascontiguousarray(s.reshape(-1), dtype=self.dtype)
         L = self.segment_length
@@ -174,12 +217,28 @@ class StreamingSpectrogram:
         pos = t % L
         n_ring = self._seg_ring.shape[0]
         slot = ((t - L + 1) % n_ring) if t >= L - 1 else -1
-        K.streaming_push_kernel(flat, self._raw, pos, self.win, self.n_freq, self.onesided, self.scale,
-                                self._seg_ring, slot, *self._plan)
+        if self.method == "fft":
+            if not np.all(np.isfinite(flat)):
+                raise InputError("sample contains NaN/Inf")
+            K.streaming_push_kernel(flat, self._raw, pos, self.win, self.n_freq, self.onesided, self.scale,
+                                    self._seg_ring, slot, *self._plan)
+        else:
+            anchor = slot >= 0 and (t - L + 1) % self.anchor_every == 0
+            if S.sliding_push_kernel(flat, self._raw, pos, self._xr, self._xi, self._pad, self._rot_re, self._rot_im,
+                                     slot >= 0 and not anchor, self._tap_off, self._tap_a, self._bin_scale,
+                                     self._seg_ring, slot, self._d) < 0:
+                raise InputError("sample contains NaN/Inf")
+            if anchor:          # exact DFT of the newest L samples, raw[:, pos+1 : pos+1+L], in float64
+                spec = np.fft.fft(self._raw[:, pos + 1:pos + 1 + L].astype(np.complex128), axis=1)
+                S.anchored_power_kernel(spec, self._xr, self._xi, self._pad, self._tap_off, self._tap_a,
+                                        self._bin_scale, self._seg_ring, slot)
         self.n_pushed += 1
         if not self.ready:
             return None
         out = np.empty((self.n_channels, self.n_freq, self.n_segments), dtype=self.out_dtype)
         first_start = self.n_pushed - self.window_length
-        K.gather_window_kernel(self._seg_ring, first_start, self.hop, out)
+        if self.method == "fft":
+            K.gather_window_kernel(self._seg_ring, first_start, self.hop, out)
+        else:
+            S.gather_segments_kernel(self._seg_ring, first_start, self.hop, out)
         return out.reshape(self.output_shape)

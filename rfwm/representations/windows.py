@@ -13,7 +13,7 @@ from numba import njit
 from ..errors import InputError
 from . import _rips_kernels as RK
 from .persistence import _as_int, _threshold_arg
-from .persistence_image import ImageGrid, birth_persistence, rasterize
+from .persistence_image import birth_persistence, image_grid, rasterize
 
 
 @njit(cache=True, nogil=True)
@@ -103,7 +103,7 @@ def images_from_diagrams(wd: WindowedDiagrams, homology, birth_range, pers_range
     homology = tuple(int(h) for h in homology)
     if not homology or any(h not in (0, 1) for h in homology) or len(set(homology)) != len(homology):
         raise InputError(f"homology must list distinct dimensions from {{0, 1}}, got {homology}")
-    grid = ImageGrid(birth_range, pers_range, pixel_size)
+    grid = image_grid(birth_range, pers_range, pixel_size)
     n_h = len(homology)
     hpos = np.full(2, -1, dtype=np.int64)
     for i, h in enumerate(homology):
