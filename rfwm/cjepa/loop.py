@@ -31,9 +31,10 @@ def run(trainer: Trainer, replay: Replay, rng: np.random.Generator, updates: int
         checkpoint_path: Path, online_dir: Path, collect: Callable[[int], dict] | None = None,
         collect_every: int = 500, checkpoint_every: int = 250, log_every: int = 25,
         state: LoopState | None = None, progress: Callable[[int, dict], None] | None = None,
-        seed: int = 0) -> LoopState:
+        seed: int = 0, stop: Callable[[LoopState], bool] | None = None) -> LoopState:
     """Train until ``trainer.updates == updates``. ``collect(episode_index)`` runs one episode
-    with the current model and returns its record (saved to ``online_dir`` and replayed)."""
+    with the current model and returns its record (saved to ``online_dir`` and replayed);
+    ``stop(state)``, asked after each such episode, ends training early (checkpointed)."""
     from rfwm.io import save_npz
     st = state or LoopState()
     window: list[dict] = []
@@ -54,13 +55,28 @@ def run(trainer: Trainer, replay: Replay, rng: np.random.Generator, updates: int
             st.online_files.append(str(path))
             st.episodes.append({"update": u, "steps": int(rec["steps"]), "total_reward": float(rec["total_reward"]),
                                 "lap_completion": float(rec["lap_completion"]), "termination": str(rec["termination"])})
-        if u % checkpoint_every == 0 or u == updates:
+        stopping = stop is not None and bool(st.episodes) and st.episodes[-1]["update"] == u and stop(st)
+        if u % checkpoint_every == 0 or u == updates or stopping:
             save_checkpoint(checkpoint_path, trainer.state({
                 "history": st.history, "episodes": st.episodes, "online_files": st.online_files,
                 "numpy_rng": rng.bit_generator.state, "seed": seed}))
         if progress is not None:
             progress(u, st.history[-1] if st.history else {})
+        if stopping:
+            break
     return st
+
+
+def first_lap(episodes: list[dict], base_steps: int) -> dict | None:
+    """Steps to the first completed lap: ``base_steps`` (the replayed data set's env steps)
+    plus the policy's episodes up to and including the first with ``lap_completion >= 1``;
+    None when no episode completed one."""
+    steps = base_steps
+    for e in episodes:
+        steps += int(e["steps"])
+        if e["lap_completion"] >= 1.0:
+            return {"env_steps": steps, "update": int(e["update"]), "policy_episodes": episodes.index(e) + 1}
+    return None
 
 
 def resume(trainer: Trainer, replay: Replay, checkpoint_path: Path) -> tuple[LoopState, np.random.Generator]:

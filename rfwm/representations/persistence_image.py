@@ -75,7 +75,7 @@ def image_grid(birth_range, pers_range, pixel_size) -> ImageGrid:
     return _cached_grid(*key)
 
 
-def _stddevs(sigma) -> tuple[float, float]:
+def kernel_stddevs(sigma) -> tuple[float, float]:
     if type(sigma) is float and 0 < sigma < np.inf:      # the common case, without numpy
         sd = math.sqrt(sigma)                          # correctly rounded, as np.sqrt
         return sd, sd
@@ -191,10 +191,39 @@ def _diagram_image(dgm, clip_infinite, pers_top, n_exp, bpnts, ppnts, sb, sp, ou
     return 0
 
 
+@njit(cache=True, nogil=True)
+def windowed_images_kernel(pairs, meta, hpos, n_channels, n_h, clip_infinite, pers_top, n_exp, bpnts, ppnts, sb, sp,
+                           out):
+    """Rasterise flat (birth, death) ``pairs`` (P, 2) with ``meta`` (P, 3) = (window,
+    channel, homology dim) into ``out`` (n_windows * n_channels * n_h, nb, np): pair i goes
+    to image ``(window * n_channels + channel) * n_h + hpos[dim]`` (skipped when
+    ``hpos[dim] < 0``), with the 'persistence' weight p**n_exp. Returns -1 for a NaN or an
+    infinite birth, else 0."""
+    for i in range(pairs.shape[0]):
+        if np.isnan(pairs[i, 0]) or np.isnan(pairs[i, 1]) or np.isinf(pairs[i, 0]):
+            return -1
+    cdf_b = np.empty(bpnts.shape[0])
+    cdf_p = np.empty(ppnts.shape[0])
+    for i in range(pairs.shape[0]):
+        h = hpos[meta[i, 2]]
+        if h < 0:
+            continue
+        pers = pairs[i, 1] - pairs[i, 0]
+        if np.isinf(pairs[i, 1]):
+            if not clip_infinite:
+                continue
+            pers = pers_top
+        w = pers if n_exp == 1.0 else pers ** n_exp
+        _norm_cdf_row(bpnts, pairs[i, 0], sb, cdf_b)
+        _norm_cdf_row(ppnts, pers, sp, cdf_p)
+        _add_point(out[(meta[i, 0] * n_channels + meta[i, 1]) * n_h + h], cdf_b, cdf_p, w)
+    return 0
+
+
 def rasterize(points_bp: np.ndarray, image_index: np.ndarray, n_images: int, grid: ImageGrid,
               sigma=1.0, weight: str = "persistence", weight_params: dict | None = None) -> np.ndarray:
     """Images (n_images, nb, np) of birth/persistence points, point ``i`` into ``image_index[i]``."""
-    sb, sp = _stddevs(sigma)
+    sb, sp = kernel_stddevs(sigma)
     out = np.zeros((n_images,) + grid.resolution, dtype=np.float64)
     if points_bp.shape[0] == 0:
         return out
@@ -210,7 +239,7 @@ def persistence_image(diagram, birth_range, pers_range, pixel_size, sigma=1.0, w
     grid = image_grid(birth_range, pers_range, pixel_size)
     if infinite not in ("drop", "clip"):
         raise InputError(f"infinite must be 'drop' or 'clip', got {infinite!r}")
-    n_exp = _persistence_exponent(weight, weight_params)
+    n_exp = persistence_exponent(weight, weight_params)
     if n_exp is None:                                   # other weights: the general path
         bp = birth_persistence(diagram, grid.pers_range[1], infinite)
         return rasterize(bp, np.zeros(bp.shape[0], dtype=np.int64), 1, grid, sigma, weight, weight_params)[0]
@@ -219,7 +248,7 @@ def persistence_image(diagram, birth_range, pers_range, pixel_size, sigma=1.0, w
         d = np.zeros((0, 2))
     elif d.ndim != 2 or d.shape[1] != 2:
         raise InputError(f"a persistence diagram must have shape (n, 2), got {d.shape}")
-    sb, sp = _stddevs(sigma)
+    sb, sp = kernel_stddevs(sigma)
     out = np.zeros(grid.resolution)
     if _diagram_image(np.ascontiguousarray(d), infinite == "clip", grid.pers_range[1], n_exp,
                       grid.bpnts, grid.ppnts, sb, sp, out) < 0:
@@ -227,7 +256,7 @@ def persistence_image(diagram, birth_range, pers_range, pixel_size, sigma=1.0, w
     return out
 
 
-def _persistence_exponent(weight: str, weight_params: dict | None) -> float | None:
+def persistence_exponent(weight: str, weight_params: dict | None) -> float | None:
     """n of the 'persistence' weight p**n (validated), or None for another weight."""
     if weight != "persistence":
         return None

@@ -13,7 +13,8 @@ from numba import njit
 from ..errors import InputError
 from . import _rips_kernels as RK
 from .persistence import _as_int, _threshold_arg
-from .persistence_image import birth_persistence, image_grid, rasterize
+from .persistence_image import (kernel_stddevs, birth_persistence, image_grid, persistence_exponent, rasterize,
+                                windowed_images_kernel)
 
 
 @njit(cache=True, nogil=True)
@@ -108,6 +109,17 @@ def images_from_diagrams(wd: WindowedDiagrams, homology, birth_range, pers_range
     hpos = np.full(2, -1, dtype=np.int64)
     for i, h in enumerate(homology):
         hpos[h] = i
+    shape = (wd.n_windows,) + (() if wd.scalar_series else (wd.n_channels,)) + (n_h,) + grid.resolution
+    if infinite not in ("drop", "clip"):
+        raise InputError(f"infinite must be 'drop' or 'clip', got {infinite!r}")
+    n_exp = persistence_exponent(weight, weight_params)
+    if n_exp is not None:           # the 'persistence' weight: one numba call does everything
+        sb, sp = kernel_stddevs(sigma)
+        out = np.zeros((wd.n_windows * wd.n_channels * n_h,) + grid.resolution)
+        if windowed_images_kernel(wd.pairs, wd.meta, hpos, wd.n_channels, n_h, infinite == "clip",
+                                  grid.pers_range[1], n_exp, grid.bpnts, grid.ppnts, sb, sp, out) < 0:
+            raise InputError("persistence diagram has NaN values or infinite births")
+        return out.reshape(shape)
     keep = hpos[wd.meta[:, 2]] >= 0
     meta = wd.meta[keep]
     bp = birth_persistence(wd.pairs[keep], grid.pers_range[1], infinite)
@@ -115,7 +127,6 @@ def images_from_diagrams(wd: WindowedDiagrams, homology, birth_range, pers_range
         meta = meta[np.isfinite(wd.pairs[keep][:, 1])]
     image_index = (meta[:, 0] * wd.n_channels + meta[:, 1]) * n_h + hpos[meta[:, 2]]
     imgs = rasterize(bp, image_index, wd.n_windows * wd.n_channels * n_h, grid, sigma, weight, weight_params)
-    shape = (wd.n_windows,) + (() if wd.scalar_series else (wd.n_channels,)) + (n_h,) + grid.resolution
     return imgs.reshape(shape)
 
 

@@ -202,9 +202,10 @@ def feature_shapes(cfg: ReprConfig, csi_shape: tuple[int, int, int]) -> tuple[tu
 class OnlineRepresentation:
     """q_t one control step at a time (the closed loop): ``push(g_t)`` -> features of this step.
 
-    The spectrogram uses :class:`rfwm.StreamingSpectrogram` (one FFT per channel per step);
-    the persistence image runs the batched kernel on the newest window of every site.
-    Output equals :func:`episode_features` row by row (same kernels, same edge padding).
+    The spectrogram uses :class:`rfwm.StreamingSpectrogram` (a sliding DFT per channel per
+    step); the persistence image runs the batched kernels on the newest window of every
+    site. Output equals :func:`episode_features` row by row (same edge padding; the
+    spectrogram to the sliding DFT's rounding, ~1e-13 relative before the float32 cast).
     """
 
     def __init__(self, cfg: ReprConfig, csi_shape: tuple[int, int, int]):
