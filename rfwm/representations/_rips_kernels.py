@@ -303,6 +303,18 @@ def _heap_pivot(heap, size):
 
 
 @njit(cache=True, nogil=True)
+def _add_pair(h1, n1, birth, death):
+    """Append (birth, death) to the H1 diagram buffer (grown by doubling); returns (h1, n1)."""
+    if n1 == h1.shape[0]:
+        g = np.empty((2 * n1, 2), dtype=np.float64)
+        g[:n1] = h1[:n1]
+        h1 = g
+    h1[n1, 0] = birth
+    h1[n1, 1] = death
+    return h1, n1 + 1
+
+
+@njit(cache=True, nogil=True)
 def _append(arr, used, value):
     if used == arr.shape[0]:
         grown = np.empty(2 * used + 16, dtype=np.int64)
@@ -380,12 +392,12 @@ def rips_diagrams(dist, threshold, maxdim, max_bitmap_bits=BITMAP_MAX_BITS):
         return h0, np.empty((0, 2), dtype=np.float64)
     # --- H1 by reduction of the coboundary matrix, columns in decreasing rank
     size = 16
-    bits = 4
+    hash_bits = 4
     while size < 2 * n_edges + 2:
         size *= 2
-        bits += 1
+        hash_bits += 1
     mask = np.int64(size - 1)
-    shift = 64 - bits
+    shift = 64 - hash_bits
     tkeys = np.full(size, -1, dtype=np.int64)
     towner = np.empty(size, dtype=np.int64)
     v_start = np.full(n_edges, -1, dtype=np.int64)  # -1: apparent column, V = {itself}
@@ -410,91 +422,32 @@ def rips_diagrams(dist, threshold, maxdim, max_bitmap_bits=BITMAP_MAX_BITS):
         # is e, the smallest key possible; its key cannot be owned yet (owners so far are
         # later edges, whose pivots have larger max-edge ranks). Otherwise one scan finds
         # the smallest key; if no column owns it the column is already reduced too
-        # (ripser's emergent pair) and only owned pivots need the heap reduction.
+        # (ripser's emergent pair) and only owned pivots need a reduction.
         piv = _smallest_cofacet(rank[a], rank[b], a, b, r, n)
         if piv >= 0:
             slot = _hash_slot(tkeys, piv, mask, shift)
             if tkeys[slot] == -1:
                 tkeys[slot] = piv
                 towner[slot] = r
-                death = sd[piv // n]
-                if death > sd[r]:
-                    if n1 == h1.shape[0]:
-                        g = np.empty((2 * n1, 2), dtype=np.float64)
-                        g[:n1] = h1[:n1]
-                        h1 = g
-                    h1[n1, 0] = sd[r]
-                    h1[n1, 1] = death
-                    n1 += 1
+                if sd[piv // n] > sd[r]:
+                    h1, n1 = _add_pair(h1, n1, sd[r], sd[piv // n])
                 continue
+        # Reduce. The working column is a bitmap (adding an owner's column cancels the
+        # current pivot and only sets larger keys, so the next pivot is the next set bit)
+        # or, for large complexes, a heap with cancelling repeated keys.
+        n_t = 0
+        size_h = 0
         if use_bits:
-            # Reduce with the working column as a bitmap: adding an owner's column cancels
-            # its pivot (the current one) and only sets larger keys, so the next pivot is
-            # the next set bit.
-            n_t = 0
             touched = _room(touched, 0, n)
             n_t = _xor_coboundary(bits, summary, touched, n_t, a, b, r, rank, n)
-            n_v = 0
-            work_v, n_v = _append(work_v, n_v, r)
-            while True:
-                if piv < 0:
-                    if n1 == h1.shape[0]:
-                        g = np.empty((2 * n1, 2), dtype=np.float64)
-                        g[:n1] = h1[:n1]
-                        h1 = g
-                    h1[n1, 0] = sd[r]
-                    h1[n1, 1] = np.inf
-                    n1 += 1
-                    break
-                slot = _hash_slot(tkeys, piv, mask, shift)
-                if tkeys[slot] == -1:
-                    tkeys[slot] = piv
-                    towner[slot] = r
-                    v_start[r] = v_used
-                    v_len[r] = n_v
-                    for k in range(n_v):
-                        v_pool, v_used = _append(v_pool, v_used, work_v[k])
-                    death = sd[piv // n]
-                    if death > sd[r]:
-                        if n1 == h1.shape[0]:
-                            g = np.empty((2 * n1, 2), dtype=np.float64)
-                            g[:n1] = h1[:n1]
-                            h1 = g
-                        h1[n1, 0] = sd[r]
-                        h1[n1, 1] = death
-                        n1 += 1
-                    break
-                owner = towner[slot]
-                if v_start[owner] < 0:
-                    touched = _room(touched, n_t, n)
-                    n_t = _xor_coboundary(bits, summary, touched, n_t, sa[owner], sb[owner], owner, rank, n)
-                    work_v, n_v = _append(work_v, n_v, owner)
-                else:
-                    for k in range(v_start[owner], v_start[owner] + v_len[owner]):
-                        u = v_pool[k]
-                        touched = _room(touched, n_t, n)
-                        n_t = _xor_coboundary(bits, summary, touched, n_t, sa[u], sb[u], u, rank, n)
-                        work_v, n_v = _append(work_v, n_v, u)
-                piv = _next_set_bit(bits, summary, piv + 1)
-            for k in range(n_t):
-                bits[touched[k] >> 6] = np.uint64(0)
-                summary[touched[k] >> 12] = np.uint64(0)
-            continue
-        size_h = 0
-        heap = _room(heap, 0, n)
-        size_h = _push_coboundary(heap, size_h, a, b, r, rank, n)
+        else:
+            heap = _room(heap, 0, n)
+            size_h = _push_coboundary(heap, size_h, a, b, r, rank, n)
         n_v = 0
         work_v, n_v = _append(work_v, n_v, r)
         while True:
-            piv, size_h = _heap_pivot(heap, size_h)
-            if piv < 0:
-                if n1 == h1.shape[0]:
-                    g = np.empty((2 * n1, 2), dtype=np.float64)
-                    g[:n1] = h1[:n1]
-                    h1 = g
-                h1[n1, 0] = sd[r]
-                h1[n1, 1] = np.inf
-                n1 += 1
+            if piv < 0:                              # reduced to zero: an essential class
+                h1, n1 = _add_pair(h1, n1, sd[r], np.inf)
                 break
             slot = _hash_slot(tkeys, piv, mask, shift)
             if tkeys[slot] == -1:
@@ -504,26 +457,26 @@ def rips_diagrams(dist, threshold, maxdim, max_bitmap_bits=BITMAP_MAX_BITS):
                 v_len[r] = n_v
                 for k in range(n_v):
                     v_pool, v_used = _append(v_pool, v_used, work_v[k])
-                birth = sd[r]
-                death = sd[piv // n]
-                if death > birth:
-                    if n1 == h1.shape[0]:
-                        g = np.empty((2 * n1, 2), dtype=np.float64)
-                        g[:n1] = h1[:n1]
-                        h1 = g
-                    h1[n1, 0] = birth
-                    h1[n1, 1] = death
-                    n1 += 1
+                if sd[piv // n] > sd[r]:
+                    h1, n1 = _add_pair(h1, n1, sd[r], sd[piv // n])
                 break
             owner = towner[slot]
-            if v_start[owner] < 0:
-                heap = _room(heap, size_h, n)
-                size_h = _push_coboundary(heap, size_h, sa[owner], sb[owner], owner, rank, n)
-                work_v, n_v = _append(work_v, n_v, owner)
-            else:
-                for k in range(v_start[owner], v_start[owner] + v_len[owner]):
-                    u = v_pool[k]
+            # the owner's reduction-matrix entries: itself (a column stored without V) or its V
+            lo, hi = (v_start[owner], v_start[owner] + v_len[owner]) if v_start[owner] >= 0 else (-1, 0)
+            for k in range(lo, hi):
+                u = owner if k < 0 else v_pool[k]
+                if use_bits:
+                    touched = _room(touched, n_t, n)
+                    n_t = _xor_coboundary(bits, summary, touched, n_t, sa[u], sb[u], u, rank, n)
+                else:
                     heap = _room(heap, size_h, n)
                     size_h = _push_coboundary(heap, size_h, sa[u], sb[u], u, rank, n)
-                    work_v, n_v = _append(work_v, n_v, u)
+                work_v, n_v = _append(work_v, n_v, u)
+            if use_bits:
+                piv = _next_set_bit(bits, summary, piv + 1)
+            else:
+                piv, size_h = _heap_pivot(heap, size_h)
+        for k in range(n_t):                         # clear the bitmap for the next column
+            bits[touched[k] >> 6] = np.uint64(0)
+            summary[touched[k] >> 12] = np.uint64(0)
     return h0, h1[:n1].copy()

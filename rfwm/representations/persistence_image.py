@@ -170,28 +170,6 @@ def accumulate_images(points_bp, weights, image_index, bpnts, ppnts, sb, sp, out
 
 
 @njit(cache=True, nogil=True)
-def _diagram_image(dgm, clip_infinite, pers_top, n_exp, bpnts, ppnts, sb, sp, out):
-    """The whole single-diagram path for the 'persistence' weight: (birth, death) rows ->
-    ``out`` (nb, np). Returns -1 for a NaN or an infinite birth (out untouched), else 0."""
-    for i in range(dgm.shape[0]):
-        if np.isnan(dgm[i, 0]) or np.isnan(dgm[i, 1]) or np.isinf(dgm[i, 0]):
-            return -1
-    cdf_b = np.empty(bpnts.shape[0])
-    cdf_p = np.empty(ppnts.shape[0])
-    for i in range(dgm.shape[0]):
-        pers = dgm[i, 1] - dgm[i, 0]
-        if np.isinf(dgm[i, 1]):
-            if not clip_infinite:
-                continue
-            pers = pers_top
-        w = pers if n_exp == 1.0 else pers ** n_exp
-        _norm_cdf_row(bpnts, dgm[i, 0], sb, cdf_b)
-        _norm_cdf_row(ppnts, pers, sp, cdf_p)
-        _add_point(out, cdf_b, cdf_p, w)
-    return 0
-
-
-@njit(cache=True, nogil=True)
 def windowed_images_kernel(pairs, meta, hpos, n_channels, n_h, clip_infinite, pers_top, n_exp, bpnts, ppnts, sb, sp,
                            out):
     """Rasterise flat (birth, death) ``pairs`` (P, 2) with ``meta`` (P, 3) = (window,
@@ -233,6 +211,9 @@ def rasterize(points_bp: np.ndarray, image_index: np.ndarray, n_images: int, gri
     return out
 
 
+_ONE_IMAGE = np.zeros(2, dtype=np.int64)       # hpos for a single diagram: every pair into image 0
+
+
 def persistence_image(diagram, birth_range, pers_range, pixel_size, sigma=1.0, weight: str = "persistence",
                       weight_params: dict | None = None, infinite: str = "drop") -> np.ndarray:
     """Persistence image of one (n, 2) birth/death diagram; shape (n_birth_px, n_pers_px)."""
@@ -249,11 +230,11 @@ def persistence_image(diagram, birth_range, pers_range, pixel_size, sigma=1.0, w
     elif d.ndim != 2 or d.shape[1] != 2:
         raise InputError(f"a persistence diagram must have shape (n, 2), got {d.shape}")
     sb, sp = kernel_stddevs(sigma)
-    out = np.zeros(grid.resolution)
-    if _diagram_image(np.ascontiguousarray(d), infinite == "clip", grid.pers_range[1], n_exp,
-                      grid.bpnts, grid.ppnts, sb, sp, out) < 0:
+    out = np.zeros((1,) + grid.resolution)
+    if windowed_images_kernel(np.ascontiguousarray(d), np.zeros((d.shape[0], 3), np.int64), _ONE_IMAGE, 1, 1,
+                              infinite == "clip", grid.pers_range[1], n_exp, grid.bpnts, grid.ppnts, sb, sp, out) < 0:
         raise InputError("persistence diagram has NaN values or infinite births")
-    return out
+    return out[0]
 
 
 def persistence_exponent(weight: str, weight_params: dict | None) -> float | None:
