@@ -76,20 +76,28 @@ def bench_spectrogram(rng, quick):
             xt = torch.from_numpy(x)
             w = torch.hann_window(L)
             row(case, "torch.stft (1 thread) + abs^2", median_ms(lambda: torch.stft(xt, L, hop, window=w, center=False, return_complex=True).abs() ** 2), t_ours, ok)
-    # streaming vs recompute
+    # streaming vs recompute: the sliding DFT (default) and the bit-exact FFT path
     tau, L = 128, 64
     x = (rng.standard_normal((3, 8, 16, tau + 400)) + 1j * rng.standard_normal((3, 8, 16, tau + 400))).astype(np.complex64)
-    st = rfwm.StreamingSpectrogram((3, 8, 16), tau, L, dtype=np.complex64)
-    for t in range(tau):
-        st.push(x[..., t])
-    k = [tau]
+    t_rfwm = median_ms(lambda: rfwm.spectrogram(x[..., :tau], L))
+    t_scipy = median_ms(lambda: ss.spectrogram(x[..., :tau], window="hann", nperseg=L, noverlap=L // 2, detrend=False,
+                                               return_onesided=False, axis=-1))
+    for method in ("sliding", "fft"):
+        st = rfwm.StreamingSpectrogram((3, 8, 16), tau, L, dtype=np.complex64, method=method)
+        ok = True
+        for t in range(tau + 400):          # every window of the series checked against the batch call
+            out = st.push(x[..., t])
+            if out is not None:
+                ref = rfwm.spectrogram(x[..., t - tau + 1:t + 1], L)
+                ok &= bool(np.array_equal(out, ref) if method == "fft" else np.allclose(out, ref, rtol=1e-5, atol=0))
+        k = [0]
 
-    def push():
-        st.push(x[..., k[0] % x.shape[-1]])
-        k[0] += 1
-    ok = np.array_equal(st.push(x[..., tau]), rfwm.spectrogram(x[..., 1:tau + 1], L))
-    k[0] = tau + 1
-    row("streaming push tau=128 L=64", "recompute window (rfwm.spectrogram)", median_ms(lambda: rfwm.spectrogram(x[..., :tau], L)), median_ms(push), ok)
+        def push():
+            st.push(x[..., k[0] % x.shape[-1]])
+            k[0] += 1
+        t_push = median_ms(push)
+        row(f"streaming push tau=128 L=64 ({method})", "recompute window (rfwm.spectrogram)", t_rfwm, t_push, ok)
+        row(f"streaming push tau=128 L=64 ({method})", "recompute window (scipy.signal.spectrogram)", t_scipy, t_push, ok)
 
 
 def bench_persistence(rng, quick):

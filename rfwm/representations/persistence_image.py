@@ -170,32 +170,65 @@ def accumulate_images(points_bp, weights, image_index, bpnts, ppnts, sb, sp, out
 
 
 @njit(cache=True, nogil=True)
-def windowed_images_kernel(pairs, meta, hpos, n_channels, n_h, clip_infinite, pers_top, n_exp, bpnts, ppnts, sb, sp,
-                           out):
+def _finite_births(pairs):
+    for i in range(pairs.shape[0]):
+        if np.isnan(pairs[i, 0]) or np.isnan(pairs[i, 1]) or np.isinf(pairs[i, 0]):
+            return False
+    return True
+
+
+@njit(cache=True, nogil=True)
+def _add_pair(img, birth, death, plan, bpnts, ppnts, cdf_b, cdf_p):
+    """img += the pixel integrals of one (birth, death) pair, 'persistence'-weighted.
+    ``plan`` = (sb, sp, n_exp, clip_infinite, pers_top): kernel std devs, the weight's
+    exponent, and what an infinite death becomes (dropped, or persistence pers_top)."""
+    pers = death - birth
+    if np.isinf(death):
+        if plan[3] == 0.0:
+            return
+        pers = plan[4]
+    w = pers if plan[2] == 1.0 else pers ** plan[2]
+    _norm_cdf_row(bpnts, birth, plan[0], cdf_b)
+    _norm_cdf_row(ppnts, pers, plan[1], cdf_p)
+    _add_point(img, cdf_b, cdf_p, w)
+
+
+@njit(cache=True, nogil=True)
+def diagram_image_kernel(dgm, plan, bpnts, ppnts, out):
+    """One diagram (n, 2) -> ``out`` (nb, np). Returns -1 for a NaN or an infinite birth."""
+    if not _finite_births(dgm):
+        return -1
+    cdf_b = np.empty(bpnts.shape[0])
+    cdf_p = np.empty(ppnts.shape[0])
+    for i in range(dgm.shape[0]):
+        _add_pair(out, dgm[i, 0], dgm[i, 1], plan, bpnts, ppnts, cdf_b, cdf_p)
+    return 0
+
+
+@njit(cache=True, nogil=True)
+def windowed_images_kernel(pairs, meta, hpos, n_channels, n_h, plan, bpnts, ppnts, out):
     """Rasterise flat (birth, death) ``pairs`` (P, 2) with ``meta`` (P, 3) = (window,
     channel, homology dim) into ``out`` (n_windows * n_channels * n_h, nb, np): pair i goes
     to image ``(window * n_channels + channel) * n_h + hpos[dim]`` (skipped when
-    ``hpos[dim] < 0``), with the 'persistence' weight p**n_exp. Returns -1 for a NaN or an
-    infinite birth, else 0."""
-    for i in range(pairs.shape[0]):
-        if np.isnan(pairs[i, 0]) or np.isnan(pairs[i, 1]) or np.isinf(pairs[i, 0]):
-            return -1
+    ``hpos[dim] < 0``). Returns -1 for a NaN or an infinite birth, else 0."""
+    if not _finite_births(pairs):
+        return -1
     cdf_b = np.empty(bpnts.shape[0])
     cdf_p = np.empty(ppnts.shape[0])
     for i in range(pairs.shape[0]):
         h = hpos[meta[i, 2]]
-        if h < 0:
-            continue
-        pers = pairs[i, 1] - pairs[i, 0]
-        if np.isinf(pairs[i, 1]):
-            if not clip_infinite:
-                continue
-            pers = pers_top
-        w = pers if n_exp == 1.0 else pers ** n_exp
-        _norm_cdf_row(bpnts, pairs[i, 0], sb, cdf_b)
-        _norm_cdf_row(ppnts, pers, sp, cdf_p)
-        _add_point(out[(meta[i, 0] * n_channels + meta[i, 1]) * n_h + h], cdf_b, cdf_p, w)
+        if h >= 0:
+            _add_pair(out[(meta[i, 0] * n_channels + meta[i, 1]) * n_h + h], pairs[i, 0], pairs[i, 1], plan,
+                      bpnts, ppnts, cdf_b, cdf_p)
     return 0
+
+
+def kernel_plan(sigma, n_exp: float, infinite: str, pers_top: float) -> np.ndarray:
+    """The kernels' ``plan`` vector (sb, sp, n_exp, clip_infinite, pers_top)."""
+    if infinite not in ("drop", "clip"):
+        raise InputError(f"infinite must be 'drop' or 'clip', got {infinite!r}")
+    sb, sp = kernel_stddevs(sigma)
+    return np.array([sb, sp, n_exp, 1.0 if infinite == "clip" else 0.0, pers_top])
 
 
 def rasterize(points_bp: np.ndarray, image_index: np.ndarray, n_images: int, grid: ImageGrid,
@@ -211,30 +244,24 @@ def rasterize(points_bp: np.ndarray, image_index: np.ndarray, n_images: int, gri
     return out
 
 
-_ONE_IMAGE = np.zeros(2, dtype=np.int64)       # hpos for a single diagram: every pair into image 0
-
-
 def persistence_image(diagram, birth_range, pers_range, pixel_size, sigma=1.0, weight: str = "persistence",
                       weight_params: dict | None = None, infinite: str = "drop") -> np.ndarray:
     """Persistence image of one (n, 2) birth/death diagram; shape (n_birth_px, n_pers_px)."""
     grid = image_grid(birth_range, pers_range, pixel_size)
-    if infinite not in ("drop", "clip"):
-        raise InputError(f"infinite must be 'drop' or 'clip', got {infinite!r}")
     n_exp = persistence_exponent(weight, weight_params)
     if n_exp is None:                                   # other weights: the general path
         bp = birth_persistence(diagram, grid.pers_range[1], infinite)
         return rasterize(bp, np.zeros(bp.shape[0], dtype=np.int64), 1, grid, sigma, weight, weight_params)[0]
+    plan = kernel_plan(sigma, n_exp, infinite, grid.pers_range[1])
     d = np.asarray(diagram, dtype=np.float64)
     if d.size == 0:
         d = np.zeros((0, 2))
     elif d.ndim != 2 or d.shape[1] != 2:
         raise InputError(f"a persistence diagram must have shape (n, 2), got {d.shape}")
-    sb, sp = kernel_stddevs(sigma)
-    out = np.zeros((1,) + grid.resolution)
-    if windowed_images_kernel(np.ascontiguousarray(d), np.zeros((d.shape[0], 3), np.int64), _ONE_IMAGE, 1, 1,
-                              infinite == "clip", grid.pers_range[1], n_exp, grid.bpnts, grid.ppnts, sb, sp, out) < 0:
+    out = np.zeros(grid.resolution)
+    if diagram_image_kernel(np.ascontiguousarray(d), plan, grid.bpnts, grid.ppnts, out) < 0:
         raise InputError("persistence diagram has NaN values or infinite births")
-    return out[0]
+    return out
 
 
 def persistence_exponent(weight: str, weight_params: dict | None) -> float | None:

@@ -13,7 +13,7 @@ from numba import njit
 from ..errors import InputError
 from . import _rips_kernels as RK
 from .persistence import _as_int, _threshold_arg
-from .persistence_image import (kernel_stddevs, birth_persistence, image_grid, persistence_exponent, rasterize,
+from .persistence_image import (birth_persistence, image_grid, kernel_plan, persistence_exponent, rasterize,
                                 windowed_images_kernel)
 
 
@@ -110,14 +110,11 @@ def images_from_diagrams(wd: WindowedDiagrams, homology, birth_range, pers_range
     for i, h in enumerate(homology):
         hpos[h] = i
     shape = (wd.n_windows,) + (() if wd.scalar_series else (wd.n_channels,)) + (n_h,) + grid.resolution
-    if infinite not in ("drop", "clip"):
-        raise InputError(f"infinite must be 'drop' or 'clip', got {infinite!r}")
     n_exp = persistence_exponent(weight, weight_params)
     if n_exp is not None:           # the 'persistence' weight: one numba call does everything
-        sb, sp = kernel_stddevs(sigma)
+        plan = kernel_plan(sigma, n_exp, infinite, grid.pers_range[1])
         out = np.zeros((wd.n_windows * wd.n_channels * n_h,) + grid.resolution)
-        if windowed_images_kernel(wd.pairs, wd.meta, hpos, wd.n_channels, n_h, infinite == "clip",
-                                  grid.pers_range[1], n_exp, grid.bpnts, grid.ppnts, sb, sp, out) < 0:
+        if windowed_images_kernel(wd.pairs, wd.meta, hpos, wd.n_channels, n_h, plan, grid.bpnts, grid.ppnts, out) < 0:
             raise InputError("persistence diagram has NaN values or infinite births")
         return out.reshape(shape)
     keep = hpos[wd.meta[:, 2]] >= 0
