@@ -101,6 +101,8 @@ def _plot_curves(history: list[dict], episodes: list[dict], path: Path) -> None:
 
 
 @click.command("train-cjepa")
+@click.option("--env", "env_name", type=click.Choice(["roadloop", "carracing"]), default="roadloop", show_default=True,
+              help="roadloop: the PyBullet robot (--scenario); carracing: Gym CarRacing-v3 (pretraining domain).")
 @click.option("--scenario", default="E1", show_default=True, help=SCENARIO_HELP)
 @click.option("-o", "--output", type=click.Path(path_type=Path), required=True, help="Trained model .pt (weights + config).")
 @click.option("--data", "data_dirs", type=click.Path(path_type=Path), multiple=True,
@@ -120,10 +122,12 @@ def _plot_curves(history: list[dict], episodes: list[dict], path: Path) -> None:
               help="Start from this trained model's weights (fine-tuning).")
 @click.option("--skip-bc", type=int, default=0, show_default=True,
               help="K > 0: also clone the teacher on prior states imagined 1..K steps ahead (skipped uplinks).")
+@click.option("--stop-at-lap", is_flag=True,
+              help="Stop after the first policy episode that completes a lap (steps-to-lap studies).")
 @seed_option
 @user_errors
-def train_cjepa_cmd(scenario, output, data_dirs, prefill, updates, collect_every, checkpoint_every, max_steps,
-                    batch, seq, threads, spacing, resume, init_path, skip_bc, seed):
+def train_cjepa_cmd(env_name, scenario, output, data_dirs, prefill, updates, collect_every, checkpoint_every,
+                    max_steps, batch, seq, threads, spacing, resume, init_path, skip_bc, stop_at_lap, seed):
     """Train C-JEPA (world model + actor-critic) on replayed episodes and its own driving.
 
     The world model learns eq. (cjepa_loss) (+ the latent-prediction guard); the actor and
@@ -139,13 +143,18 @@ def train_cjepa_cmd(scenario, output, data_dirs, prefill, updates, collect_every
       rfwm train-cjepa --scenario E1 --data data/ -o models/cjepa_e1.pt --updates 3000 --seed 0
       rfwm train-cjepa --scenario E1 --data data/ -o models/cjepa_e1.pt --updates 4000 --resume
       rfwm train-cjepa --scenario E1 --data data/ --init base.pt --skip-bc 4 -o tuned.pt --updates 800
+      rfwm train-cjepa --env carracing --data data/carracing -o models/cjepa_carracing.pt --updates 1500
+      rfwm train-cjepa --data data/e1_few --init models/cjepa_carracing.pt --stop-at-lap -o ft.pt
+
+    OUTPUT.json records ``steps_to_lap``: the env steps (replayed data set + the policy's
+    episodes) until the first policy episode that completed a lap.
     """
     import torch
     from tqdm import tqdm
 
     from rfwm.cjepa.agent import CJEPAPolicy
+    from rfwm.cjepa.loop import first_lap, run
     from rfwm.cjepa.loop import resume as resume_loop
-    from rfwm.cjepa.loop import run
     from rfwm.cjepa.networks import CJEPA, CJEPAConfig
     from rfwm.cjepa.replay import Replay, align_episode
     from rfwm.cjepa.trainer import TrainConfig, Trainer
@@ -160,15 +169,27 @@ def train_cjepa_cmd(scenario, output, data_dirs, prefill, updates, collect_every
     torch.manual_seed(seed)
     ckpt = output.with_suffix(".ckpt.pt")
     online_dir = output.parent / f"{output.stem}_replay"
-    env = _env(scenario, spacing, max_steps)
+    if env_name == "carracing":
+        from sim_bridge.carracing import TeacherPolicy, run_carracing_episode
+
+        from .carracing import carracing_env
+        env = carracing_env(max_steps)
+    else:
+        env = _env(scenario, spacing, max_steps)
     replay = Replay()
     for d in data_dirs:
         replay.add_dir(d)
-    if not data_dirs:
+    if not data_dirs and env_name == "carracing":
+        for i in tqdm(range(prefill), desc="prefill (teacher)", unit="episode"):
+            rec = run_carracing_episode(env, TeacherPolicy(np.random.default_rng([seed, i]), 0.2),
+                                        seed=10_000 + seed * 100 + i, max_steps=max_steps)
+            replay.add(align_episode(rec), f"prefill:{i}")
+    elif not data_dirs:
         for i in tqdm(range(prefill), desc="prefill (pid-eps)", unit="episode"):
             rec = run_episode(env, Policy("pid-eps", env, np.random.default_rng([seed, i])), seed=10_000 + seed * 100 + i,
                               max_steps=max_steps)
             replay.add(align_episode(rec), f"prefill:{i}")
+    data_steps = replay.steps - len(replay.episodes)      # env transitions in the data before training
     if skip_bc < 0:
         raise InputError(f"--skip-bc must be >= 0, got {skip_bc}")
     if init_path is not None:
@@ -187,7 +208,10 @@ def train_cjepa_cmd(scenario, output, data_dirs, prefill, updates, collect_every
 
     def collect(idx: int) -> dict:
         policy = CJEPAPolicy(model, deterministic=True)
-        rec = run_episode(env, policy, seed=20_000 + seed * 100 + idx, max_steps=max_steps)
+        if env_name == "carracing":
+            rec = run_carracing_episode(env, policy, seed=20_000 + seed * 100 + idx, max_steps=max_steps)
+        else:
+            rec = run_episode(env, policy, seed=20_000 + seed * 100 + idx, max_steps=max_steps)
         model.train()
         return rec
 
@@ -201,7 +225,8 @@ def train_cjepa_cmd(scenario, output, data_dirs, prefill, updates, collect_every
     t0 = time.perf_counter()
     start_updates = trainer.updates
     st = run(trainer, replay, rng, updates, checkpoint_path=ckpt, online_dir=online_dir, collect=collect,
-             collect_every=collect_every, checkpoint_every=checkpoint_every, state=state, progress=progress, seed=seed)
+             collect_every=collect_every, checkpoint_every=checkpoint_every, state=state, progress=progress, seed=seed,
+             stop=(lambda s: s.episodes[-1]["lap_completion"] >= 1.0) if stop_at_lap else None)
     bar.close()
     elapsed = time.perf_counter() - t0
     final = collect(len(st.online_files))          # the model as shipped, on a fresh seed
@@ -209,19 +234,21 @@ def train_cjepa_cmd(scenario, output, data_dirs, prefill, updates, collect_every
                "lap_completion": float(final["lap_completion"]), "termination": str(final["termination"])}
     save_checkpoint(output, {"format": "rfwm-cjepa/1", "model_config": dataclasses.asdict(model.cfg),
                              "train_config": dataclasses.asdict(trainer.cfg), "model": model.state_dict(),
-                             "updates": trainer.updates, "extra": {"scenario": scenario, "seed": seed,
+                             "updates": trainer.updates, "extra": {"env": env_name, "scenario": scenario, "seed": seed,
                                                                    "final_episode": summary}})
     if st.history:
         _plot_curves(st.history, st.episodes, output.parent / f"{output.stem}_curves.png")
         write_history_csv(st.history, output.parent / f"{output.stem}_metrics.csv")
     write_sidecar(output, "train-cjepa", {
-        "scenario": scenario, "data": [str(d) for d in data_dirs], "prefill": 0 if data_dirs else prefill,
+        "env": env_name, "scenario": scenario if env_name == "roadloop" else None,
+        "data": [str(d) for d in data_dirs], "prefill": 0 if data_dirs else prefill, "stop_at_lap": stop_at_lap,
         "updates": updates, "collect_every": collect_every, "max_steps": max_steps, "threads": threads, "seed": seed,
         "init": None if init_path is None else str(init_path),
         "init_sha256": None if init_path is None else file_sha256(init_path),
         "model_config": dataclasses.asdict(model.cfg), "train_config": dataclasses.asdict(trainer.cfg)},
         {"seconds_this_run": elapsed, "replay_steps": replay.steps, "policy_episodes": st.episodes,
-         "final_episode": summary, "updates_per_s": (trainer.updates - start_updates) / max(elapsed, 1e-9)})
+         "final_episode": summary, "updates_per_s": (trainer.updates - start_updates) / max(elapsed, 1e-9),
+         "data_env_steps": data_steps, "steps_to_lap": first_lap(st.episodes, data_steps)})
     env.close()
     click.echo(f"wrote {output}: {trainer.updates} updates; final episode {json.dumps(summary)}")
 

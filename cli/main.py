@@ -13,6 +13,7 @@ import click  # noqa: E402
 
 from rfwm import __version__  # noqa: E402
 
+from .carracing import collect_carracing_cmd  # noqa: E402
 from .cjepa import eval_cjepa_cmd, latents_cmd, train_cjepa_cmd  # noqa: E402
 from .closed_loop import closed_loop_cmd, report_cmd  # noqa: E402
 from .common import seed_option, user_errors  # noqa: E402
@@ -21,6 +22,7 @@ from .radio import atlas_group, channel_cmd, scene_cmd  # noqa: E402
 from .resilience import calibrate_detector_cmd, sweep_resilience_cmd, train_vae_cmd  # noqa: E402
 from .representations import persistence_image_cmd, spectrogram_cmd  # noqa: E402
 from .sweep import sweep_cmd  # noqa: E402
+from .transfer import transfer_study_cmd  # noqa: E402
 from .vit import train_vit_cmd  # noqa: E402
 from .wjepa import eval_wjepa_cmd, sweep_wjepa_cmd, train_wjepa_cmd  # noqa: E402
 from .world import collect_cmd, drive_cmd  # noqa: E402
@@ -91,6 +93,7 @@ main.add_command(channel_cmd)
 main.add_command(atlas_group)
 main.add_command(collect_cmd)
 main.add_command(drive_cmd)
+main.add_command(collect_carracing_cmd)
 main.add_command(train_cjepa_cmd)
 main.add_command(eval_cjepa_cmd)
 main.add_command(latents_cmd)
@@ -106,6 +109,7 @@ main.add_command(calibrate_detector_cmd)
 main.add_command(sweep_resilience_cmd)
 main.add_command(sweep_cmd)
 main.add_command(train_vit_cmd)
+main.add_command(transfer_study_cmd)
 
 if __name__ == "__main__":
     main()
