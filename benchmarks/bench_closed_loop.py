@@ -33,6 +33,9 @@ class Timed:
         self.inner, self.t_plan, self.t_act = inner, [], []
         self.payload, self.horizon, self.scheduler = inner.payload, inner.horizon, inner.scheduler
 
+    def __getattr__(self, name):            # everything not timed (holding, resilience hooks, ...)
+        return getattr(self.inner, name)
+
     def reset(self):
         self.inner.reset()
 
@@ -64,6 +67,14 @@ class TimedEnv:
 
     def __getattr__(self, name):
         return getattr(self.env, name)
+
+    @property
+    def holding(self):
+        return self.env.holding
+
+    @holding.setter
+    def holding(self, value):
+        self.env.holding = value
 
     def reset(self, **kw):
         return self.env.reset(**kw)
