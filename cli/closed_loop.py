@@ -91,8 +91,12 @@ class LoopSpec:
 def _load_detector(path: Path | None, calibrating: bool, window: int = 5):
     from rfwm.resilience.inconsistency import DetectorConfig
     path = Path(path or MODELS / "detector_e1.json")
-    if calibrating:
-        return DetectorConfig(window=window, threshold=float("inf")), None
+    if calibrating:            # log Delta_t and the lens check, never fire
+        from rfwm.resilience.lens import core_pixels, pack_core
+        from rfwm.resilience.vae import load_vae
+        past = load_vae(MODELS / "vae_e1.pt")[1]
+        return DetectorConfig(window=window, threshold=float("inf"),
+                              lens_core=pack_core(core_pixels(past.mean(axis=0)))), None
     if not path.exists():
         raise InputError(f"{path}: no detector calibration (run: rfwm calibrate-detector -o {path})")
     try:
@@ -107,8 +111,9 @@ def _load_detector(path: Path | None, calibrating: bool, window: int = 5):
 
 
 def _plot_resilience(trace: dict, threshold: float, events: list[dict], onset: int | None, path: Path,
-                     title: str) -> None:
-    """Delta_t, the detector's statistic against delta, detections/adaptations and reward."""
+                     title: str, lens_threshold: float = float("inf")) -> None:
+    """Delta_t, the detector's statistic against delta, the lens check, detections /
+    adaptations and reward."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -124,6 +129,14 @@ def _plot_resilience(trace: dict, threshold: float, events: list[dict], onset: i
     if np.isfinite(threshold):
         axes[1].axhline(threshold, c="tab:red", ls="--", lw=0.8, label="threshold delta")
     axes[1].set_ylabel("detector")
+    if "occlusion" in trace and np.isfinite(trace["occlusion"]).any():
+        lens = axes[1].twinx()
+        lens.plot(t, trace["occlusion"], lw=0.8, c="tab:brown", label="lens check: hidden core share")
+        if np.isfinite(lens_threshold):
+            lens.axhline(lens_threshold, c="tab:brown", ls="--", lw=0.8)
+        lens.set_ylim(0, 1)
+        lens.set_ylabel("lens check")
+        lens.legend(fontsize=8, loc="upper right")
     axes[2].plot(t, np.cumsum(trace["reward"]), c="k", lw=1)
     axes[2].fill_between(t, 0, 1, where=trace["adapting"] > 0, color="tab:orange", alpha=0.3,
                          transform=axes[2].get_xaxis_transform(), label="braking while adapting")
@@ -245,8 +258,9 @@ def execute_closed_loop(spec: LoopSpec, output: Path, progress: bool = True) -> 
         title += ", adaptation " + ("on" if m["adapt"] else "off")
     _plot_run(env.scene, tr, output / "trajectory.png", output / "power.png", title)
     if getattr(ctrl, "resilience", None) is not None:
-        _plot_resilience(tr, ctrl.resilience.detector_cfg.threshold, ctrl.resilience.events,
-                         s.onset if perturbation.kind != "none" else None, output / "resilience.png", title)
+        dcfg = ctrl.resilience.detector_cfg
+        _plot_resilience(tr, dcfg.threshold, ctrl.resilience.events, s.onset if perturbation.kind != "none" else None,
+                         output / "resilience.png", title, dcfg.lens_threshold)
     save_json(output / "metrics.json", m)       # last: its presence marks a finished run
     env.close()
     m["_title"] = title

@@ -10,7 +10,7 @@ import numpy as np
 
 from rfwm.errors import InputError
 
-from .closed_loop import MODELS, LoopSpec, execute_closed_loop
+from .closed_loop import MODELS, LoopSpec, _load_detector, execute_closed_loop
 from .common import (check_output_path, parse_float_list, parse_int_list, seed_option, user_errors,
                      write_history_csv, write_sidecar)
 
@@ -110,18 +110,22 @@ def _plot_curves(history: list[dict], path: Path) -> None:
               help="CUSUM slack kappa in nominal standard deviations of Delta_t.")
 @click.option("--margin", type=float, default=1.25, show_default=True,
               help="delta = margin x the largest CUSUM statistic seen in the nominal runs.")
+@click.option("--lens-margin", type=float, default=3.0, show_default=True,
+              help="Lens check threshold = margin x the largest hidden core share of the nominal runs.")
 @click.option("--runs-dir", type=click.Path(path_type=Path), default=None,
               help="Where the nominal runs go [default: OUTPUT's folder / detector_runs].")
 @click.option("--max-steps", type=int, default=4000, show_default=True)
 @seed_option
 @user_errors
-def calibrate_detector_cmd(output, seeds, controller, window, slack, margin, runs_dir, max_steps, seed):
+def calibrate_detector_cmd(output, seeds, controller, window, slack, margin, lens_margin, runs_dir, max_steps, seed):
     """Calibrate the latent-inconsistency detector on nominal E1 laps.
 
     Runs the closed loop on E1 for each seed with the detector logging Delta_t (no
     adaptation). mu_0 is the nominal mean of Delta_t, kappa = SLACK x its standard
     deviation, and delta = MARGIN x the largest CUSUM statistic of the nominal runs, so
-    the detector stays quiet on them; the percentiles are recorded beside it.
+    the detector stays quiet on them; the percentiles are recorded beside it. The robot's
+    lens check (the share of nominally-always-road pixels, from the VAE's D_past, hidden
+    for K frames in a row) gets LENS_MARGIN x its nominal maximum (within 0.05..0.9).
 
     \b
     Example:
@@ -130,8 +134,9 @@ def calibrate_detector_cmd(output, seeds, controller, window, slack, margin, run
     from rfwm.io import save_json
     from rfwm.resilience.inconsistency import DetectorConfig, cusum
 
-    if window < 1 or not margin >= 1 or not slack >= 0:
-        raise InputError(f"--window must be >= 1, --margin >= 1 and --slack >= 0, got {window}, {margin}, {slack}")
+    if window < 1 or not margin >= 1 or not slack >= 0 or not lens_margin >= 1:
+        raise InputError(f"--window must be >= 1, --margin and --lens-margin >= 1 and --slack >= 0, got {window}, "
+                         f"{margin}, {lens_margin}, {slack}")
     check_output_path(output, (".json",))
     seed_list = parse_int_list(seeds, "seeds")
     runs_dir = Path(runs_dir or output.parent / "detector_runs")
@@ -143,6 +148,9 @@ def calibrate_detector_cmd(output, seeds, controller, window, slack, margin, run
         m = execute_closed_loop(spec, runs_dir / f"{controller}_s{s}")
         traces.append(_trace_column(runs_dir / f"{controller}_s{s}" / "trace.csv", "delta"))
         runs.append({"seed": s, "lap_completion": m["lap_completion"], "steps": m["steps"]})
+    lens = np.concatenate([_trace_column(runs_dir / f"{controller}_s{s}" / "trace.csv", "occlusion")[warmup:]
+                           for s in seed_list])
+    lens = lens[np.isfinite(lens)]
     judged = np.concatenate([d[warmup:][np.isfinite(d[warmup:])] for d in traces])
     if judged.size < 2:
         raise InputError("the nominal runs produced too few Delta_t values (too short?)")
@@ -151,15 +159,22 @@ def calibrate_detector_cmd(output, seeds, controller, window, slack, margin, run
     for r, p in zip(runs, peaks):
         r["cusum_max"] = p
     threshold = float(margin * max(max(peaks), 1e-6))
-    cfg = DetectorConfig(window=window, threshold=threshold, mu0=mu0, kappa=kappa, warmup=warmup)
+    lens_max = float(lens.max()) if lens.size else 0.0
+    lens_threshold = float(min(max(lens_margin * lens_max, 0.05), 0.9))
+    core = _load_detector(None, True, window)[0].lens_core
+    cfg = DetectorConfig(window=window, threshold=threshold, mu0=mu0, kappa=kappa, warmup=warmup,
+                         lens_core=core, lens_threshold=lens_threshold)
     result = {"detector": cfg.to_dict(), "margin": margin, "slack": slack, "controller": controller,
               "seeds": list(seed_list), "runs": runs,
               "nominal_delta": {f"p{q:g}": float(np.percentile(judged, q)) for q in (50, 90, 99, 99.9, 100)}
               | {"mean": mu0, "std": float(judged.std())},
-              "samples": int(judged.size), "calibration_seed": seed}
+              "samples": int(judged.size), "calibration_seed": seed,
+              "lens_check": {"nominal_max": lens_max, "nominal_p99": float(np.percentile(lens, 99)) if lens.size else 0.0,
+                             "margin": lens_margin}}
     save_json(output, result)
     click.echo(f"mu0 = {mu0:.4f}, kappa = {kappa:.4f}, delta = {threshold:.3f} ({margin} x max nominal CUSUM "
                f"{max(peaks):.3f}); Delta_t median {np.median(judged):.3f}, 99th pct {np.percentile(judged, 99):.3f}")
+    click.echo(f"lens check: nominal max {lens_max:.3f} -> threshold {lens_threshold:.3f} ({lens_margin} x max)")
     click.echo(f"wrote {output}")
 
 

@@ -141,13 +141,14 @@ class LatentController:
             self.resilience.after_step(self.agent, self.agent.prev_action, self._observed, self._t)
         self._t += 1
 
-    def resilience_trace(self) -> tuple[float, float, int, int, int]:
-        """(Delta_t, detector statistic, detected, braking for an adaptation, one-off upload
-        bits) of this step."""
+    def resilience_trace(self) -> tuple[float, float, float, int, int, int]:
+        """(Delta_t, detector statistic, lens occlusion share, detected, braking for an
+        adaptation, one-off upload bits) of this step."""
         r = self.resilience
         if r is None:
-            return float("nan"), float("nan"), 0, 0, 0
-        return r.last_delta, r.last_statistic, int(r.detected), int(r.hold > 0), int(r.extra_uplink_bits)
+            return float("nan"), float("nan"), float("nan"), 0, 0, 0
+        return (r.last_delta, r.last_statistic, r.last_occlusion, int(r.detected), int(r.hold > 0),
+                int(r.extra_uplink_bits))
 
 
 class HoldingController:
@@ -192,8 +193,8 @@ class HoldingController:
     def executed(self, action) -> None:
         pass
 
-    def resilience_trace(self) -> tuple[float, float, int, int, int]:
-        return float("nan"), float("nan"), 0, 0, 0
+    def resilience_trace(self) -> tuple[float, float, float, int, int, int]:
+        return float("nan"), float("nan"), float("nan"), 0, 0, 0
 
 
 class TokenController(HoldingController):
@@ -221,7 +222,7 @@ class TokenController(HoldingController):
 
 TRACE_KEYS = ("time_s", "x", "y", "yaw", "rho", "delivered", "p", "p_hat_1", "p_hat_H", "reward", "action",
               "serving_ap", "energy_J", "uplink_latency_ms", "downlink_latency_ms", "lap_completion",
-              "delta", "detector_stat", "detected", "adapting")
+              "delta", "detector_stat", "occlusion", "detected", "adapting")
 
 
 def run_closed_loop(env, controller, seed: int, max_steps: int | None = None, losses: LossSchedule = LossSchedule(),
@@ -279,7 +280,7 @@ def run_closed_loop(env, controller, seed: int, max_steps: int | None = None, lo
             robot_action = plan.pop(0)        # the proposed controller's imagined plan
         controller.executed(robot_action)
         env.holding = controller.holding
-        delta, stat, detected, adapting, extra_bits = controller.resilience_trace()
+        delta, stat, occlusion, detected, adapting, extra_bits = controller.resilience_trace()
         if extra_bits:                        # the detector's one-off upload of the last K frames
             tx = uplink(csi_s, extra_bits, env.power_cfg, link)
             e_t += tx.energy_j
@@ -292,7 +293,8 @@ def run_closed_loop(env, controller, seed: int, max_steps: int | None = None, lo
                      ("rho", int(rho)), ("delivered", int(ok)), ("p", p_now), ("p_hat_1", p_hat_1),
                      ("p_hat_H", h_pred), ("serving_ap", serving), ("energy_J", e_t),
                      ("uplink_latency_ms", lat_ms), ("downlink_latency_ms", 1e3 * dl), ("delta", delta),
-                     ("detector_stat", stat), ("detected", detected), ("adapting", adapting)):
+                     ("detector_stat", stat), ("occlusion", occlusion), ("detected", detected),
+                     ("adapting", adapting)):
             rows[k].append(v)
         obs, r, terminated, truncated, info = env.step(robot_action)
         total_reward += float(r)

@@ -94,6 +94,30 @@ def test_mask_packing_and_occlusion_estimate(rng):
         adaptation_set(m, occ_true, 0.0, rng)
 
 
+def test_lens_check_by_hand(rng):
+    from rfwm.resilience.lens import core_pixels, pack_core, persistent_occlusion, unpack_core
+    freq = np.zeros((8, 8))
+    freq[:, 2:6] = 0.95
+    freq[:, 6] = 0.5
+    core = core_pixels(freq, 0.9)
+    assert core.sum() == 32 and not core[:, 6].any()
+    masks = np.zeros((3, 8, 8), bool)
+    masks[:, :, 2:6] = True
+    assert persistent_occlusion(masks, core) == 0.0
+    masks[:, 0:2, 2:4] = False                     # 4 core pixels hidden in every frame
+    masks[1, 4, 4] = False                         # one hidden in a single frame only: not persistent
+    assert persistent_occlusion(masks, core) == pytest.approx(4 / 32)
+    assert persistent_occlusion(masks, np.zeros((8, 8), bool)) == 0.0
+    big = rng.random((64, 64)) > 0.5
+    np.testing.assert_array_equal(unpack_core(pack_core(big)), big)
+    with pytest.raises(InputError, match="core map"):
+        persistent_occlusion(masks[:, :4], core)
+    with pytest.raises(InputError, match="packed core"):
+        unpack_core("8x8:zz")
+    with pytest.raises(InputError, match="level"):
+        core_pixels(freq, 0.0)
+
+
 def test_vae_adaptation_lowers_reconstruction_error(rng):
     torch.manual_seed(0)
     past = band_masks(256, rng)
@@ -245,7 +269,9 @@ def test_e8_vae_adaptation_in_the_loop(cache, tmp_path):
     m, trace, out = _run(tmp_path, "e8", "--scenario", "E8", "--max-steps", "400", "--seed", "4",
                          "--onset", "60", "--mode", "vae", "--ratio", "0.05", "--epochs", "1")
     r = m["resilience"]
-    assert r["detections"] >= 1 and r["first_detection_step"] > 60
+    # the lens check sees the mud within K = 5 frames, long before Delta_t would
+    assert r["detections"] >= 1 and 60 < r["first_detection_step"] <= 66 and r["events"][0]["trigger"] == "lens"
+    assert r["events"][0]["occlusion"] > 0.3 and np.nanmax(trace["occlusion"][:60]) < 0.1
     ev = r["first_adaptation"]
     assert ev is not None and ev["action"] == "vae" and ev["samples"] == round(0.05 * 4000)
     assert ev["hold_steps"] == int(np.ceil(ev["adaptation_modelled_s"] / 0.035 - 1e-9)) >= 1
@@ -288,6 +314,10 @@ def test_shipped_vae_and_detector_load():
     assert cfg.threshold > 0 and cfg.mu0 > 0 and cfg.weights().shape == (cfg.window,)
     for run in d["runs"]:
         assert run["cusum_max"] * d["margin"] <= cfg.threshold + 1e-9
+    from rfwm.resilience.lens import unpack_core
+    core = unpack_core(cfg.lens_core)
+    assert core.shape == (64, 64) and 0.2 < core.mean() < 0.9
+    assert d["lens_check"]["nominal_max"] * d["lens_check"]["margin"] <= cfg.lens_threshold + 1e-12 < 0.5
 
 
 def test_train_vae_cli_on_tiny_episodes(tmp_path, rng):

@@ -67,7 +67,9 @@ class DetectorConfig:
     (cusum | delta), the CUSUM reference ``mu0`` and slack ``kappa``, the threshold
     ``threshold`` (delta), the fewest delivered observations in a window for Delta_t to be
     defined, ``warmup`` steps after a reset that are not judged (the RSSM settles) and the
-    ``history`` of states kept for locating the change point."""
+    ``history`` of states kept for locating the change point. ``lens_core`` (a packed core
+    map, :mod:`.lens`) and ``lens_threshold`` configure the robot-side lens check (off
+    without a core map)."""
     window: int = 5
     threshold: float = 5.0
     alpha: tuple[float, ...] | None = None
@@ -78,6 +80,8 @@ class DetectorConfig:
     min_observed: int = 2
     warmup: int = 40
     history: int = 64
+    lens_core: str | None = None
+    lens_threshold: float = float("inf")
 
     def weights(self) -> np.ndarray:
         if self.latent not in LATENTS or self.statistic not in STATISTICS:

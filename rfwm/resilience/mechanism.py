@@ -1,10 +1,11 @@
 """The adaptive resilience mechanism (Sec. III-C) around a running C-JEPA agent.
 
 Robot side: the perception pipeline camera -> T_theta_i (HSV, eq. transformation_selection)
--> T_theta (road mask) -> [VAE repair] -> CarRacing-style observation, and a ring of the
-last camera frames. Controller side: the inconsistency detector (CUSUM on Delta_t, see
-:mod:`.inconsistency`). When it fires (and ``adapt`` is on), the robot uploads its frames
-since the CUSUM change point once, and the controller
+-> T_theta (road mask) -> [VAE repair] -> CarRacing-style observation, a ring of the last
+camera frames and the lens check (:mod:`.lens`: the share of nominally-always-road pixels
+hidden for K frames in a row). Controller side: the inconsistency detector (CUSUM on
+Delta_t, see :mod:`.inconsistency`). When either fires (and ``adapt`` is on), the robot
+uploads its frames since the change point once (at least K), and the controller
 
 1. scores every theta_i in Theta by eq. transformation_selection: the frames through
    T_theta_i, filtered from the change-point state with the executed actions, with Delta
@@ -38,6 +39,7 @@ from rfwm.observation import TransformParams, normalize, render_mask, road_mask
 
 from .hsv import IDENTITY, HSVTransform, apply_hsv, default_theta_set
 from .inconsistency import DetectorConfig, InconsistencyDetector, filtered_latents, imagined_latents
+from .lens import persistent_occlusion, unpack_core
 from .vae import adaptation_set, estimate_occlusion, fit_vae
 
 MODES = ("auto", "hsv", "vae")
@@ -93,6 +95,7 @@ class AdaptiveResilience:
         if cfg.adapt and cfg.mode == "vae" and vae is None:
             raise InputError("resilience mode 'vae' needs a VAE (rfwm train-vae)")
         self.theta_set = theta_set or default_theta_set()
+        self.lens_core = None if detector.lens_core is None else unpack_core(detector.lens_core)
         self.road_frequency = past_masks.mean(axis=0) if past_masks is not None else None
         self._vae_initial = None if vae is None else {k: v.clone() for k, v in vae.state_dict().items()}
         self.reset()
@@ -101,6 +104,8 @@ class AdaptiveResilience:
         self.hsv = IDENTITY
         self.vae_active = False
         self.frames: deque = deque(maxlen=max(self.detector_cfg.history, self.detector_cfg.window))
+        self.recent_masks: deque = deque(maxlen=self.detector_cfg.window)
+        self.last_occlusion = float("nan")
         self.detector.reset()
         self.hold = 0
         self.restarting = 0
@@ -125,7 +130,16 @@ class AdaptiveResilience:
 
     def perceive(self, camera: np.ndarray) -> np.ndarray:
         self.frames.append(camera)
-        return render_mask(self.masks(camera), self.theta.car)
+        mask = self.masks(camera)
+        self.recent_masks.append(mask)
+        return render_mask(mask, self.theta.car)
+
+    def lens_check(self) -> float:
+        """The robot's persistent-occlusion share over the last K masks (NaN if off or
+        fewer than K frames)."""
+        if self.lens_core is None or len(self.recent_masks) < self.detector_cfg.window:
+            return float("nan")
+        return persistent_occlusion(np.stack(self.recent_masks), self.lens_core)
 
     # -- controller side -----------------------------------------------------------------
     def after_step(self, agent, action_onehot: torch.Tensor, observed: bool, step: int) -> None:
@@ -137,16 +151,20 @@ class AdaptiveResilience:
             if self.hold == 0:
                 self.restarting = RESTART_STEPS
             self.last_delta = float("nan")
+            self.last_occlusion = float("nan")
             return
         self.last_delta = self.detector.push(agent.h, agent.z, agent.post_probs, action_onehot, observed)
         self.last_statistic = self.detector.statistic
+        self.last_occlusion = self.lens_check()
         if self.cooldown > 0:
             self.cooldown -= 1
             return
-        if not self.detector.fired:
+        lens = self.detector.steps > self.detector_cfg.warmup and self.last_occlusion >= self.detector_cfg.lens_threshold
+        if not (self.detector.fired or lens):
             return
         self.detected = True
-        event = {"step": step, "delta": self.last_delta, "statistic": self.detector.statistic, "action": "none"}
+        event = {"step": step, "delta": self.last_delta, "statistic": self.detector.statistic, "action": "none",
+                 "trigger": "delta" if self.detector.fired else "lens", "occlusion": self.last_occlusion}
         self.events.append(event)
         if not self.cfg.adapt or sum(e["action"] != "none" for e in self.events) >= self.cfg.max_adaptations:
             self.detector.reset(warmup=False)
