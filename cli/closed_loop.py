@@ -317,8 +317,8 @@ def _prepare_resilience(s: LoopSpec, models: dict):
               help="E7/E8: adaptive resilience on, or detect and log only.")
 @click.option("--mode", type=click.Choice(("auto", "hsv", "vae")), default="auto", show_default=True,
               help="Adaptation on detection: auto = HSV re-alignment, VAE repair if that does not restore consistency.")
-@click.option("--ratio", type=float, default=None, help="E8: VAE adaptation data ratio r = |D|/|D_past| [default: 0.25].")
-@click.option("--epochs", type=int, default=None, help="E8: VAE adaptation epochs E [default: 3].")
+@click.option("--ratio", type=float, default=None, help="E8: VAE adaptation data ratio r = |D|/|D_past| [default: 0.5].")
+@click.option("--epochs", type=int, default=None, help="E8: VAE adaptation epochs E [default: 5].")
 @click.option("--onset", type=int, default=250, show_default=True, help="E7/E8: step at which the perturbation starts.")
 @click.option("--vae", "vae_path", type=click.Path(path_type=Path), default=None, help="[default: models/vae_e1.pt]")
 @click.option("--detector", "detector_path", type=click.Path(path_type=Path), default=None,

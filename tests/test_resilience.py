@@ -190,6 +190,30 @@ def test_perturbations_change_the_camera(cache):
     assert DUSK_LIGHT.render_kwargs()["lightColor"] == [1.0, 0.7, 0.4]
 
 
+def test_auto_mode_tells_global_from_local_changes():
+    """Auto mode: the whole core hidden -> HSV (illumination), part of it -> VAE
+    (obstruction), the lens quiet -> HSV only if theta* restored consistency."""
+    from rfwm.cjepa.agent import CJEPAAgent
+    from rfwm.cjepa.trainer import model_from_checkpoint
+    from rfwm.resilience.lens import core_pixels, pack_core
+    from rfwm.resilience.mechanism import AdaptiveResilience, ResilienceConfig
+    from rfwm.resilience.vae import load_vae
+    vae, past, _ = load_vae(MODELS / "vae_e1.pt")
+    core = core_pixels(past.mean(axis=0))
+    det = DetectorConfig(window=5, lens_core=pack_core(core), lens_threshold=0.1)
+    res = AdaptiveResilience(CJEPAAgent(model_from_checkpoint(MODELS / "cjepa_e1.pt")[0]), TransformParams(), det,
+                             ResilienceConfig(mode="auto"), vae, past)
+    cases = {"global": np.zeros((64, 64), bool), "local": core & (np.arange(64)[None, :] > 32), "none": core}
+    for name, mask in cases.items():
+        res.recent_masks.clear()
+        res.recent_masks.extend([mask] * 5)
+        for restored in (False, True):
+            ev = {}
+            picks_hsv = res._auto_picks_hsv(restored, ev)
+            assert picks_hsv == {"global": True, "local": False, "none": restored}[name]
+            assert ev.get("change") == (None if name == "none" else name)
+
+
 def test_selection_recovers_a_known_transformation(cache):
     """Frames of a nominal drive, darkened and tinted by the inverse of a theta in Theta:
     eq. transformation_selection picks a theta whose masks are the nominal ones."""

@@ -20,6 +20,8 @@ uploads its frames since the change point once (at least K), and the controller
    measured and stored with the VAE, so runs stay reproducible; the measured wall time of
    the adaptation is reported beside it).
 
+In ``mode`` "auto" the lens check decides first when it saw the change: the whole road
+hidden (>= 90 % of the core pixels: a global change) -> step 2, part of it -> step 3.
 ``mode`` "hsv" / "vae" forces step 2 / 3. After either, C-JEPA continues from the state the
 uploaded frames lead to through the new pipeline, and the detector restarts.
 """
@@ -44,6 +46,7 @@ from .vae import adaptation_set, estimate_occlusion, fit_vae
 
 MODES = ("auto", "hsv", "vae")
 RESTART_STEPS = 20      # after a pause the robot needs ~0.7 s to get going: not 'stationary' then
+GLOBAL_CHANGE = 0.9     # lens check: this share of the core hidden = the whole road gone (measured: E7 1.0, E8 0.61)
 
 
 @dataclass(frozen=True)
@@ -53,8 +56,8 @@ class ResilienceConfig:
     ``max_adaptations`` per run."""
     adapt: bool = True
     mode: str = "auto"
-    ratio: float = 0.25
-    epochs: int = 3
+    ratio: float = 0.5          # r = 0.5, E = 5: the E8 cell that completed 3/3 seeds (benchmarks/resilience)
+    epochs: int = 5
     max_adaptations: int = 3
     seconds_per_sample_epoch: float | None = None
     step_s: float = 0.035
@@ -186,7 +189,7 @@ class AdaptiveResilience:
         # consistency restored: theta*'s inconsistency is within the nominal range
         restored = scores[best] <= self.restored_level
         event["restored"] = bool(restored)
-        use_hsv = self.cfg.mode == "hsv" or (self.cfg.mode == "auto" and (restored or self.vae is None))
+        use_hsv = self.cfg.mode == "hsv" or (self.cfg.mode == "auto" and self._auto_picks_hsv(restored, event))
         if restored and self.theta_set[best] == self.hsv:
             event["action"] = "none"              # the current pipeline is consistent: a false alarm
         elif use_hsv:
@@ -197,6 +200,19 @@ class AdaptiveResilience:
             self._adapt_vae(frames, h0, z0, actions, event)
         self.detector.reset(warmup=False)
         self.cooldown = self.detector_cfg.window
+
+    def _auto_picks_hsv(self, restored: bool, event: dict) -> bool:
+        """Auto mode: what kind of change is it? The lens check tells a global one (the
+        whole road gone from the core pixels: illumination, E7) from a local one (part of it
+        hidden for K frames: an obstruction, E8); without that evidence, HSV when theta*
+        restores consistency, else the VAE."""
+        if self.vae is None:
+            return True
+        hidden = self.lens_check()
+        if np.isfinite(hidden) and hidden >= self.detector_cfg.lens_threshold:
+            event["change"] = "global" if hidden >= GLOBAL_CHANGE else "local"
+            return hidden >= GLOBAL_CHANGE
+        return restored
 
     @property
     def restored_level(self) -> float:
