@@ -188,44 +188,43 @@ def _heap_pop(heap, size):
 
 
 @njit(cache=True, nogil=True)
-def _push_coboundary(heap, size, a, b, r, rank, n):
-    """Push the keys of the triangles {a, b, v} in the complex (edge (a, b) has rank r);
-    ``heap`` must have room for ``n`` more. Returns the size."""
+def _coboundary_keys(a, b, r, rank, n, keys):
+    """keys[:count] = the keys of the triangles {a, b, v} in the complex (edge (a, b) has
+    rank r; ``keys`` has room for n); returns count."""
     ra_row = rank[a]
     rb_row = rank[b]
+    count = 0
     for v in range(n):
         ra = ra_row[v]
         rb = rb_row[v]
         if ra == INF_RANK or rb == INF_RANK or v == a or v == b:
             continue
         if ra < r and rb < r:
-            key = r * n + v
+            keys[count] = r * n + v
         elif ra > rb:
-            key = ra * n + b
+            keys[count] = ra * n + b
         else:
-            key = rb * n + a
-        size = _heap_push(heap, size, key)
+            keys[count] = rb * n + a
+        count += 1
+    return count
+
+
+@njit(cache=True, nogil=True)
+def _push_coboundary(heap, size, a, b, r, rank, n, scratch):
+    """Push the coboundary keys of edge (a, b) of rank r; ``heap`` must have room for ``n``
+    more. Returns the size."""
+    for i in range(_coboundary_keys(a, b, r, rank, n, scratch)):
+        size = _heap_push(heap, size, scratch[i])
     return size
 
 
 @njit(cache=True, nogil=True)
-def _xor_coboundary(bits, summary, touched, n_touched, a, b, r, rank, n):
+def _xor_coboundary(bits, summary, touched, n_touched, a, b, r, rank, n, scratch):
     """Add (Z/2) the coboundary of edge (a, b) of rank r to the bitmap column ``bits``
     (``summary`` has one bit per non-zero word of it); every key flipped is appended to
     ``touched`` (which must have room for ``n`` more; for clearing). Returns the count."""
-    ra_row = rank[a]
-    rb_row = rank[b]
-    for v in range(n):
-        ra = ra_row[v]
-        rb = rb_row[v]
-        if ra == INF_RANK or rb == INF_RANK or v == a or v == b:
-            continue
-        if ra < r and rb < r:
-            key = r * n + v
-        elif ra > rb:
-            key = ra * n + b
-        else:
-            key = rb * n + a
+    for i in range(_coboundary_keys(a, b, r, rank, n, scratch)):
+        key = scratch[i]
         w = key >> 6
         bits[w] ^= np.uint64(1) << np.uint64(key & 63)
         sbit = np.uint64(1) << np.uint64(w & 63)
@@ -409,6 +408,7 @@ def rips_diagrams(dist, threshold, maxdim, max_bitmap_bits=BITMAP_MAX_BITS):
     bits = np.zeros((n_edges * n + 63) // 64 if use_bits else 1, dtype=np.uint64)
     summary = np.zeros((bits.shape[0] + 63) // 64, dtype=np.uint64)
     touched = np.empty(256, dtype=np.int64)
+    cob = np.empty(n, dtype=np.int64)                # one coboundary's keys
     work_v = np.empty(64, dtype=np.int64)
     h1 = np.empty((16, 2), dtype=np.float64)
     n1 = 0
@@ -439,10 +439,10 @@ def rips_diagrams(dist, threshold, maxdim, max_bitmap_bits=BITMAP_MAX_BITS):
         size_h = 0
         if use_bits:
             touched = _room(touched, 0, n)
-            n_t = _xor_coboundary(bits, summary, touched, n_t, a, b, r, rank, n)
+            n_t = _xor_coboundary(bits, summary, touched, n_t, a, b, r, rank, n, cob)
         else:
             heap = _room(heap, 0, n)
-            size_h = _push_coboundary(heap, size_h, a, b, r, rank, n)
+            size_h = _push_coboundary(heap, size_h, a, b, r, rank, n, cob)
         n_v = 0
         work_v, n_v = _append(work_v, n_v, r)
         while True:
@@ -467,10 +467,10 @@ def rips_diagrams(dist, threshold, maxdim, max_bitmap_bits=BITMAP_MAX_BITS):
                 u = owner if k < 0 else v_pool[k]
                 if use_bits:
                     touched = _room(touched, n_t, n)
-                    n_t = _xor_coboundary(bits, summary, touched, n_t, sa[u], sb[u], u, rank, n)
+                    n_t = _xor_coboundary(bits, summary, touched, n_t, sa[u], sb[u], u, rank, n, cob)
                 else:
                     heap = _room(heap, size_h, n)
-                    size_h = _push_coboundary(heap, size_h, sa[u], sb[u], u, rank, n)
+                    size_h = _push_coboundary(heap, size_h, sa[u], sb[u], u, rank, n, cob)
                 work_v, n_v = _append(work_v, n_v, u)
             if use_bits:
                 piv = _next_set_bit(bits, summary, piv + 1)
