@@ -43,6 +43,8 @@ def main():
       rfwm atlas info
       rfwm drive --scenario E1 --controller pid --video lap.gif --plot lap.png
       rfwm collect --scenario E1 --controller pid-eps --episodes 8 -o data/
+      rfwm collect-carracing --episodes 8 -o data/carracing
+      rfwm transfer-study --data data/e1_few -o runs/transfer --seeds 0,1,2
       rfwm train-wjepa --repr csi --data data/ --latents latents/ -o wjepa_csi.pt
       rfwm eval-wjepa --seed 7 -o eval/
       rfwm closed-loop --scenario E1 --controller proposed -o runs/e1/proposed_s0
