@@ -104,7 +104,8 @@ def transfer_study_cmd(data, pretrained, output, seeds, updates, collect_every, 
     for i, (s, arm) in enumerate(runs):
         out = output / f"{arm}_s{s}" / "cjepa.pt"
         side = out.with_suffix(".json")
-        done = side.exists() and json.loads(side.read_text()).get("params", {}).get("updates") == updates
+        want = {"updates": updates, "collect_every": collect_every, "max_steps": max_steps, "seed": s}
+        done = side.exists() and all(json.loads(side.read_text()).get("params", {}).get(k) == v for k, v in want.items())
         if not done:
             out.parent.mkdir(parents=True, exist_ok=True)
             click.echo(f"[{i + 1}/{len(runs)}] {arm}, seed {s}", err=True)
