@@ -2,8 +2,6 @@
 from __future__ import annotations
 
 import dataclasses
-import json
-import time
 from pathlib import Path
 
 import click
@@ -11,7 +9,7 @@ import numpy as np
 
 from rfwm.errors import InputError
 
-from .common import seed_option, user_errors, write_sidecar
+from .common import check_collect_config, collect_episodes, seed_option, user_errors, write_sidecar
 
 
 def carracing_env(max_steps: int):
@@ -50,7 +48,6 @@ def collect_carracing_cmd(episodes, max_steps, epsilon, output, seed):
     """
     from tqdm import tqdm
 
-    from rfwm.io import save_json, save_npz
     from sim_bridge.carracing import CarRacingTeacher, TeacherPolicy, run_carracing_episode
 
     if episodes < 1:
@@ -61,31 +58,18 @@ def collect_carracing_cmd(episodes, max_steps, epsilon, output, seed):
     output.mkdir(parents=True, exist_ok=True)
     config = {"env": "CarRacing-v3", "max_steps": max_steps, "epsilon": epsilon, "seed": seed,
               "domain": dataclasses.asdict(env.cfg), "teacher": dataclasses.asdict(CarRacingTeacher())}
-    cfg_path = output / "collect.json"
-    if cfg_path.exists():
-        old = json.loads(cfg_path.read_text()).get("params", {})
-        if old != config:
-            raise InputError(f"{output}: holds episodes collected with another config ({cfg_path}); "
-                             "use a new output directory")
+    check_collect_config(output, config)
     write_sidecar(output / "collect", "collect-carracing", config, {"episodes": episodes})
-    index_path = output / "index.json"
-    index = json.loads(index_path.read_text()) if index_path.exists() else {}
-    t0, total = time.perf_counter(), 0
-    for i in tqdm(range(episodes), desc="collect-carracing", unit="episode"):
-        path = output / f"episode_{i:04d}.npz"
-        if path.exists() and str(i) in index:
-            continue
+    bar = tqdm(total=episodes, desc="collect-carracing", unit="episode")
+
+    def run(i: int) -> dict:
         rec = run_carracing_episode(env, TeacherPolicy(np.random.default_rng([seed, i]), epsilon), seed=seed + i)
-        save_npz(path, **rec)
-        index[str(i)] = {"file": path.name, "seed": seed + i, "steps": int(rec["steps"]),
-                         "total_reward": float(rec["total_reward"]), "lap_completion": float(rec["lap_completion"]),
-                         "termination": str(rec["termination"])}
-        save_json(index_path, index)
-        total += int(rec["steps"])
-        s = index[str(i)]
-        click.echo(f"episode {i}: {s['steps']} steps, reward {s['total_reward']:.1f}, "
-                   f"lap {100 * s['lap_completion']:.0f}%, {s['termination']}")
+        bar.update(1)
+        return rec
+
+    def summarize(rec: dict) -> dict:
+        return {"steps": int(rec["steps"]), "total_reward": float(rec["total_reward"]),
+                "lap_completion": float(rec["lap_completion"]), "termination": str(rec["termination"])}
+    collect_episodes(output, episodes, seed, run, summarize)
+    bar.close()
     env.close()
-    elapsed = time.perf_counter() - t0
-    rate = f", {total / elapsed:.0f} steps/s" if total else ""
-    click.echo(f"wrote {len(index)} episode(s) to {output}{rate}")

@@ -52,6 +52,42 @@ def write_sidecar(output: Path, command: str, params: dict, results: dict) -> No
     })
 
 
+def check_collect_config(output: Path, config: dict) -> None:
+    """Refuse an episode directory whose ``collect.json`` records another config."""
+    cfg_path = output / "collect.json"
+    if cfg_path.exists():
+        old = json.loads(cfg_path.read_text()).get("params", {})
+        if {k: old.get(k) for k in config} != config:
+            raise InputError(f"{output}: holds episodes collected with another config ({cfg_path}); "
+                             "use a new output directory")
+
+
+def collect_episodes(output: Path, episodes: int, seed: int, run, summarize) -> None:
+    """Episodes i = 0..N-1 into OUTPUT/episode_NNNN.npz and OUTPUT/index.json (both written
+    atomically), keeping those already there (a re-run resumes). ``run(i)`` returns the
+    episode record, ``summarize(record)`` its index row; prints one line per episode."""
+    from rfwm.io import save_npz
+    index_path = output / "index.json"
+    index = json.loads(index_path.read_text()) if index_path.exists() else {}
+    t0 = time.perf_counter()
+    total_steps = 0
+    for i in range(episodes):
+        path = output / f"episode_{i:04d}.npz"
+        if path.exists() and str(i) in index:
+            continue
+        rec = run(i)
+        save_npz(path, **rec)
+        index[str(i)] = summarize(rec) | {"file": path.name, "seed": seed + i}
+        save_json(index_path, index)
+        total_steps += int(rec["steps"])
+        row = index[str(i)]
+        click.echo(f"episode {i}: {row['steps']} steps, reward {row['total_reward']:.1f}, "
+                   f"lap {100 * row['lap_completion']:.0f}%, {row['termination']}")
+    elapsed = time.perf_counter() - t0
+    rate = f", {total_steps / elapsed:.0f} steps/s" if total_steps else ""
+    click.echo(f"wrote {len(index)} episode(s) to {output}{rate}")
+
+
 def write_history_csv(rows: list[dict], path: Path) -> None:
     """Training curves as CSV (one row per log interval, columns from the first row), atomically."""
     from rfwm.io import atomic_path

@@ -11,7 +11,7 @@ import numpy as np
 
 from rfwm.errors import InputError
 
-from .common import check_output_path, seed_option, user_errors, write_sidecar
+from .common import check_collect_config, check_output_path, collect_episodes, seed_option, user_errors, write_sidecar
 from .radio import scenario_options
 
 CONTROLLER_HELP = ("pid: continuous PID lane following; pid-discrete: PID mapped to the 5 CarRacing actions; "
@@ -70,7 +70,6 @@ def collect_cmd(scenario, carrier, controller, episodes, max_steps, epsilon, spa
     """
     from tqdm import tqdm
 
-    from rfwm.io import save_json, save_npz
     from sim_bridge.rollout import Policy, episode_summary, run_episode
 
     if episodes < 1:
@@ -80,39 +79,19 @@ def collect_cmd(scenario, carrier, controller, episodes, max_steps, epsilon, spa
     output.mkdir(parents=True, exist_ok=True)
     config = {"scenario": scenario, "carrier": carrier, "controller": controller, "max_steps": max_steps,
               "epsilon": epsilon, "spacing": spacing, "seed": seed}
-    cfg_path = output / "collect.json"
-    if cfg_path.exists():
-        old = json.loads(cfg_path.read_text()).get("params", {})
-        if {k: old.get(k) for k in config} != config:
-            raise InputError(f"{output}: holds episodes collected with another config ({cfg_path}); "
-                             "use a new output directory")
+    check_collect_config(output, config)
     env = _make_env(scenario, carrier, controller, max_steps, spacing)
     write_sidecar(output / "collect", "collect",
                   config | {"scenario_resolved": env.scenario.to_dict(),
                             "reward": dataclasses.asdict(env.tracker.cfg), "theta": dataclasses.asdict(env.theta)},
                   {"episodes": episodes})
-    index_path = output / "index.json"
-    index = json.loads(index_path.read_text()) if index_path.exists() else {}
-    t0 = time.perf_counter()
-    total_steps = 0
-    for i in range(episodes):
-        path = output / f"episode_{i:04d}.npz"
-        if path.exists() and str(i) in index:
-            continue
+
+    def run(i: int) -> dict:
         policy = Policy(controller, env, np.random.default_rng([seed, i]), epsilon)
         with tqdm(total=max_steps, desc=f"episode {i}", unit="step", leave=False) as bar:
-            rec = run_episode(env, policy, seed + i, max_steps, on_step=lambda t: bar.update(1))
-        save_npz(path, **rec)
-        index[str(i)] = episode_summary(rec) | {"file": path.name, "seed": seed + i}
-        save_json(index_path, index)
-        total_steps += int(rec["steps"])
-        s = index[str(i)]
-        click.echo(f"episode {i}: {s['steps']} steps, reward {s['total_reward']:.1f}, "
-                   f"lap {100 * s['lap_completion']:.0f}%, {s['termination']}")
-    elapsed = time.perf_counter() - t0
+            return run_episode(env, policy, seed + i, max_steps, on_step=lambda t: bar.update(1))
+    collect_episodes(output, episodes, seed, run, episode_summary)
     env.close()
-    rate = f", {total_steps / elapsed:.0f} steps/s" if total_steps else ""
-    click.echo(f"wrote {len(index)} episode(s) to {output}{rate}")
 
 
 def _write_gif(frames: list[np.ndarray], path: Path, frame_ms: int) -> None:

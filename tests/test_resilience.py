@@ -207,6 +207,7 @@ def test_auto_mode_tells_global_from_local_changes():
     for name, mask in cases.items():
         res.recent_masks.clear()
         res.recent_masks.extend([mask] * 5)
+        res.last_occlusion = res.lens_check()          # what after_step records before deciding
         for restored in (False, True):
             ev = {}
             picks_hsv = res._auto_picks_hsv(restored, ev)

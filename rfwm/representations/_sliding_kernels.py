@@ -129,10 +129,11 @@ def cosine_sum_taps(win: np.ndarray, max_taps: int = 7) -> tuple[np.ndarray, np.
     mag = np.abs(spec)
     if mag.max() == 0:
         return None
-    keep = np.nonzero(mag > 1e-12 * mag.max())[0]
+    significant = mag > 1e-12 * mag.max()
+    keep = np.nonzero(significant)[0]
     if keep.size > max_taps or np.abs(spec[keep].imag).max() > 1e-13 * mag.max():
         return None                           # not a short cosine sum (only real taps are supported)
-    approx = np.fft.ifft(np.where(mag > 1e-12 * mag.max(), spec, 0) * n)
+    approx = np.fft.ifft(np.where(significant, spec, 0) * n)
     if not np.allclose(approx.real, win, rtol=0, atol=1e-13 * np.abs(win).max()):
         return None
     offsets = np.where(keep > n // 2, keep - n, keep).astype(np.int64)

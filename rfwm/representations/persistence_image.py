@@ -95,12 +95,10 @@ def kernel_stddevs(sigma) -> tuple[float, float]:
 
 def point_weights(pers: np.ndarray, weight: str, weight_params: dict | None) -> np.ndarray:
     """persim's weight functions on persistence values (same arithmetic)."""
-    params = dict(weight_params or {})
-    if weight == "persistence":
-        n = float(params.pop("n", 1.0))
-        if params:
-            raise InputError(f"unknown weight_params for 'persistence': {sorted(params)}")
+    n = persistence_exponent(weight, weight_params)
+    if n is not None:
         return pers ** n
+    params = dict(weight_params or {})
     if weight == "linear_ramp":
         low, high = float(params.pop("low", 0.0)), float(params.pop("high", 1.0))
         start, end = float(params.pop("start", 0.0)), float(params.pop("end", 1.0))

@@ -156,7 +156,6 @@ class StreamingSpectrogram:
         self.n_freq = self.segment_length // 2 + 1 if self.onesided else self.segment_length
         self.n_segments = (self.window_length - self.segment_length) // self.hop + 1
         self.n_channels = int(np.prod(self.channel_shape)) if self.channel_shape else 1
-        self._plan = _plan_args(self.segment_length)
         n_ring = self.window_length - self.segment_length + 1
         self._raw = np.zeros((self.n_channels, 2 * self.segment_length), dtype=dtype)
         self.n_pushed = 0
@@ -166,6 +165,8 @@ class StreamingSpectrogram:
         if method == "sliding" and taps is None:
             raise InputError(f"method='sliding' needs a cosine-sum window (hann, hamming, blackman, ...), got {window!r}")
         self.method = "fft" if (method == "fft" or taps is None) else "sliding"
+        if self.method == "fft":
+            self._plan = _plan_args(self.segment_length)
         if isinstance(anchor_every, bool) or not isinstance(anchor_every, (int, np.integer)) or anchor_every < 1:
             raise InputError(f"anchor_every must be a positive integer, got {anchor_every!r}")
         self.anchor_every = int(anchor_every)

@@ -208,7 +208,7 @@ class AdaptiveResilience:
         restores consistency, else the VAE."""
         if self.vae is None:
             return True
-        hidden = self.lens_check()
+        hidden = self.last_occlusion                   # this step's lens check (after_step)
         if np.isfinite(hidden) and hidden >= self.detector_cfg.lens_threshold:
             event["change"] = "global" if hidden >= GLOBAL_CHANGE else "local"
             return hidden >= GLOBAL_CHANGE
