@@ -31,6 +31,21 @@ class CameraConfig:
     height_px: int = 64
 
 
+GROUND_RGBA = [0.39, 0.74, 0.37, 1]
+
+
+def ground_frame(ground_size: tuple[float, float], layout, overlap: float = 0.01) -> list[tuple[float, float, float, float]]:
+    """The ground outside the texture's rectangle as four rectangles ``(centre x, centre y,
+    half width, half height)`` [m] (bottom, top, left, right strips). They reach ``overlap``
+    under the texture and under each other, so no pixel falls through a seam."""
+    gx, gy = ground_size
+    X0, Y0, X1, Y1 = -gx / 2, -gy / 2, gx / 2, gy / 2
+    x0, y0 = max(layout.origin[0], X0) + overlap, max(layout.origin[1], Y0) + overlap
+    x1, y1 = min(layout.origin[0] + layout.size[0], X1) - overlap, min(layout.origin[1] + layout.size[1], Y1) - overlap
+    rects = [(X0, Y0, X1, y0), (X0, y1, X1, Y1), (X0, y0 - overlap, x0, y1 + overlap), (x1, y0 - overlap, X1, y1 + overlap)]
+    return [((a + b) / 2, (lo + hi) / 2, (b - a) / 2, (hi - lo) / 2) for a, lo, b, hi in rects if b > a and hi > lo]
+
+
 def world_cache_dir(scene: SceneDescription) -> Path:
     return cache_root() / "world" / scene.hash()[:16]
 
@@ -90,10 +105,22 @@ class RobotWorld:
         c, pb, scene = self.client, self.pb, self.scene
         gx, gy = scene.ground_size
         ground_col = c.createCollisionShape(pb.GEOM_BOX, halfExtents=[gx / 2, gy / 2, 0.05])
-        ground_vis = c.createVisualShape(pb.GEOM_BOX, halfExtents=[gx / 2, gy / 2, 0.05], rgbaColor=[0.39, 0.74, 0.37, 1])
+        # fully transparent: TinyRenderer skips it, and without any visual shape PyBullet
+        # would draw the collision box instead (white)
+        ground_vis = c.createVisualShape(pb.GEOM_BOX, halfExtents=[gx / 2, gy / 2, 0.05], rgbaColor=GROUND_RGBA[:3] + [0])
         self.ground = c.createMultiBody(0, ground_col, ground_vis, basePosition=[0, 0, -0.05])
         c.changeDynamics(self.ground, -1, lateralFriction=1.0)
-        png, obj, _ = _ground_assets(scene)
+        png, obj, layout = _ground_assets(scene)
+        # The ground is drawn only where the road texture does not cover it: TinyRenderer
+        # shades every covered pixel of every layer, and a full ground box under the
+        # textured quad doubled the camera's cost for pixels nobody sees. The frame of
+        # boxes renders exactly as the full box did there (same primitive, same colour).
+        self.ground_frame = []
+        for cx, cy, hx, hy in ground_frame(scene.ground_size, layout):
+            body = c.createMultiBody(0, -1, c.createVisualShape(pb.GEOM_BOX, halfExtents=[hx, hy, 0.05]),
+                                     basePosition=[cx, cy, -0.05])
+            c.changeVisualShape(body, -1, rgbaColor=GROUND_RGBA)
+            self.ground_frame.append(body)
         quad_vis = c.createVisualShape(pb.GEOM_MESH, fileName=str(obj), meshScale=[1, 1, 1])
         self.road_quad = c.createMultiBody(0, -1, quad_vis, basePosition=[0, 0, 0.0005])
         c.changeVisualShape(self.road_quad, -1, textureUniqueId=c.loadTexture(str(png)), rgbaColor=[1, 1, 1, 1])

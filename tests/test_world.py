@@ -267,3 +267,44 @@ def test_cli_collect_resume_and_drive(cache, tmp_path):
     for cmd in ("collect", "drive"):
         r = CliRunner().invoke(main, [cmd, "--help"])
         assert r.exit_code == 0 and "Example" in r.output
+
+
+def test_ground_frame_renders_as_the_full_ground_box(env):
+    """The camera draws the ground only outside the road texture (a frame of boxes); the
+    frames must equal those of the full ground box under the texture, also at the
+    texture's edge, where both the frame and the texture are in view."""
+    from sim_bridge.ground_texture import layout_for
+    from sim_bridge.world import GROUND_RGBA
+    w = env.world
+    c, lay = w.client, layout_for(w.scene.road)
+    rng = np.random.default_rng(3)
+    poses = [(lay.origin[0] + rng.uniform(-0.6, 0.6) + (lay.size[0] if k % 2 else 0),
+              lay.origin[1] + rng.uniform(-0.6, lay.size[1] + 0.6), rng.uniform(-3, 3)) for k in range(24)]
+    poses += [(lay.origin[0] + rng.uniform(0, lay.size[0]),
+               lay.origin[1] + rng.uniform(-0.6, 0.6) + (lay.size[1] if k % 2 else 0), rng.uniform(-3, 3)) for k in range(24)]
+    xy, hd = w.scene.road.point_at(1.0)
+    poses.append((xy[0], xy[1], hd))
+
+    def shots():
+        out = []
+        for x, y, yaw in poses:
+            c.resetBasePositionAndOrientation(w.robot, [x, y, 0.05], c.getQuaternionFromEuler([0, 0, yaw]))
+            out.append(w.render())
+        return np.stack(out)
+
+    framed = shots()
+    c.resetBasePositionAndOrientation(w.robot, [lay.origin[0] - 2.0, 0.0, 0.05], [0, 0, 0, 1])
+    ground_rgb = w.render()[32, 32]                  # only the frame in view
+    in_view = (framed == ground_rgb).all(axis=-1).any(axis=(1, 2))
+    assert in_view.sum() >= 10 and not in_view.all()  # the edge is in view in many shots
+    try:
+        c.changeVisualShape(w.ground, -1, rgbaColor=GROUND_RGBA)
+        for b in w.ground_frame:
+            c.changeVisualShape(b, -1, rgbaColor=GROUND_RGBA[:3] + [0])
+        full = shots()
+    finally:
+        c.changeVisualShape(w.ground, -1, rgbaColor=GROUND_RGBA[:3] + [0])
+        for b in w.ground_frame:
+            c.changeVisualShape(b, -1, rgbaColor=GROUND_RGBA)
+    np.testing.assert_array_equal(framed, full)
+    env.reset(seed=0)
