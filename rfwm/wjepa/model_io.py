@@ -54,52 +54,14 @@ def model_record(model: WJEPA, repr_cfg: ReprConfig, state: dict, meta: dict) ->
             "state": state, "meta": meta}
 
 
-class _PredictWithSide(torch.nn.Module):
-    def __init__(self, model: WJEPA):
-        super().__init__()
-        self.model = model
-
-    def forward(self, x, side, h, z):
-        return self.model.predict_power(x, side, h, z)
-
-
-class _PredictNoSide(torch.nn.Module):
-    def __init__(self, model: WJEPA):
-        super().__init__()
-        self.model = model
-
-    def forward(self, x, h, z):
-        return self.model.predict_power(x, None, h, z)
-
-
-def _traced(model: WJEPA, x, side, h, z):
-    """A frozen TorchScript trace of ``predict_power`` for one step's shapes (cached on the
-    model): the same arithmetic with ~2x less Python overhead per control step."""
-    key = (tuple(x.shape), None if side is None else tuple(side.shape), tuple(h.shape), tuple(z.shape))
-    cache = model.__dict__.setdefault("_rfwm_traced", {})
-    if key not in cache:
-        import warnings
-        with torch.no_grad(), warnings.catch_warnings():
-            warnings.simplefilter("ignore", torch.jit.TracerWarning)   # shapes are fixed per step
-            warnings.simplefilter("ignore", DeprecationWarning)        # torch.jit.trace, still supported
-            if side is None:
-                fn = torch.jit.trace(_PredictNoSide(model).eval(), (x, h, z), check_trace=False)
-            else:
-                fn = torch.jit.trace(_PredictWithSide(model).eval(), (x, side, h, z), check_trace=False)
-            cache[key] = torch.jit.freeze(fn.eval())
-    return cache[key]
-
-
-@torch.inference_mode()
 def predict_step(model: WJEPA, q: dict, h_imag: np.ndarray, z_imag: np.ndarray) -> np.ndarray:
     """One control step: q_t (features of :class:`OnlineRepresentation`) and the imagined
-    latents (H, D), (H, groups) -> p_hat_{t+k|t} (H,) W, k = 1..H. Runs a traced copy of
-    the model (equal to ``model.predict_power`` to float precision, tested); the weights are
-    frozen into it, so retrace (``model.__dict__.pop("_rfwm_traced")``) after changing them."""
-    x = torch.from_numpy(np.ascontiguousarray(q["x"], np.float32))[None]
-    side = torch.from_numpy(np.ascontiguousarray(q["side"], np.float32))[None] if "side" in q else None
-    h = torch.from_numpy(np.ascontiguousarray(h_imag, np.float32))[None]
-    z = torch.from_numpy(np.ascontiguousarray(z_imag).astype(np.int64))[None]
-    fn = _traced(model, x, side, h, z)
-    out = fn(x, h, z) if side is None else fn(x, side, h, z)
-    return out[0, 1:].numpy().astype(np.float64)
+    latents (H, D), (H, groups) -> p_hat_{t+k|t} (H,) W, k = 1..H. Runs the single numba
+    call of :class:`rfwm.wjepa.fast_step.FastPredictor` (equal to ``model.predict_power``
+    to float32 rounding, tested), built once per model from its weights: drop it
+    (``model.__dict__.pop("_rfwm_fast")``) after changing them."""
+    fast = model.__dict__.get("_rfwm_fast")
+    if fast is None:
+        from .fast_step import FastPredictor
+        fast = model.__dict__["_rfwm_fast"] = FastPredictor(model)
+    return fast(q["x"], q.get("side"), h_imag, z_imag)

@@ -1,0 +1,308 @@
+"""One W-JEPA control step as a single numba call: encode q_t, roll the predictor out over
+the imagined C-JEPA latents, decode the powers.
+
+The arithmetic is :meth:`rfwm.wjepa.networks.WJEPA.predict_power` for a batch of one, in
+float32 like PyTorch, with the weights copied out of the model once:
+
+* convolutions (3x3, padding 1) as an im2col matrix times the weights, inner loops over
+  the output pixels;
+* linear layers as sums of weight rows scaled by the inputs (transposed weights, inner
+  loops over the outputs), so LLVM vectorises them without reordering any sum;
+* the predictor's conditioning ``Linear([h, onehot(z)])`` adds the 32 weight rows that
+  the one-hot z selects instead of multiplying by 1024 mostly-zero inputs.
+
+Only the summation order differs from PyTorch (rounding ~1e-6 relative, tested against
+the model). A control step with PyTorch costs tens of operator dispatches (~1 ms at
+batch 1); this costs one call (~0.1 ms).
+"""
+from __future__ import annotations
+
+import numpy as np
+import torch
+from numba import njit
+
+from rfwm.errors import InputError
+
+from .networks import WJEPA
+
+LN_EPS = 1e-5     # torch.nn.functional.layer_norm's default
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _elu(v):
+    """ELU (alpha 1) of a float32 value, branch-free arithmetic so loops over it vectorise.
+
+    For v < 0, expm1(v) in float64: expm1(w) of w = v/16 by its Taylor series (degree 14,
+    |w| <= 1.25 after clamping v at -20, where expm1 is -1 in float32), then four
+    doublings expm1(2w) = expm1(w) * (expm1(w) + 2), which never subtract nearly equal
+    numbers. Relative error ~1e-12, far below float32 rounding."""
+    w = max(np.float64(v), -20.0) * 0.0625
+    q = 1.1470745597729725e-11
+    q = q * w + 1.6059043836821613e-10
+    q = q * w + 2.08767569878681e-09
+    q = q * w + 2.505210838544172e-08
+    q = q * w + 2.755731922398589e-07
+    q = q * w + 2.7557319223985893e-06
+    q = q * w + 2.48015873015873e-05
+    q = q * w + 0.0001984126984126984
+    q = q * w + 0.001388888888888889
+    q = q * w + 0.008333333333333333
+    q = q * w + 0.041666666666666664
+    q = q * w + 0.16666666666666666
+    q = q * w + 0.5
+    q = q * w + 1.0
+    q = q * w
+    for _ in range(4):
+        q = q * (q + 2.0)
+    return v if v > 0 else np.float32(q)
+
+
+@njit(cache=True, nogil=True)
+def _linear(x, wt, b, out, elu):
+    """out = x @ wt + b (wt is the transposed (in, out) weight), optionally ELU. Four input
+    rows per pass over ``out`` (one load and store of ``out`` per four multiply-adds)."""
+    n_in, n_out = wt.shape
+    for o in range(n_out):
+        out[o] = b[o]
+    i = 0
+    while i + 4 <= n_in:
+        x0, x1, x2, x3 = x[i], x[i + 1], x[i + 2], x[i + 3]
+        for o in range(n_out):
+            out[o] += x0 * wt[i, o] + x1 * wt[i + 1, o] + x2 * wt[i + 2, o] + x3 * wt[i + 3, o]
+        i += 4
+    while i < n_in:
+        xi = x[i]
+        for o in range(n_out):
+            out[o] += xi * wt[i, o]
+        i += 1
+    if elu:
+        for o in range(n_out):
+            out[o] = _elu(out[o])
+
+
+@njit(cache=True, nogil=True)
+def _layer_norm(x):
+    n = x.shape[0]
+    mean = np.float32(0.0)
+    for i in range(n):
+        mean += x[i]
+    mean /= n
+    var = np.float32(0.0)
+    for i in range(n):
+        d = x[i] - mean
+        var += d * d
+    inv = np.float32(1.0) / np.sqrt(var / n + np.float32(LN_EPS))
+    for i in range(n):
+        x[i] = (x[i] - mean) * inv
+
+
+@njit(cache=True, nogil=True)
+def _conv1_elu(xpad, w, b, out_pad, col):
+    """3x3 convolution, stride 1, padding 1, then ELU, channel-major, for the first layer
+    (more pixels than output channels, so the inner loops run over pixels).
+
+    xpad (C, H+2, W+2) zero-bordered input; w (O, 9*C) in torch's (c, ky, kx) order;
+    b (O,); writes the interior of out_pad (O, H+2, W+2) (its border stays 0: the next
+    layer's padding); col (9*C, H*W) scratch."""
+    c_in, hp, wp = xpad.shape
+    hgt, wid = hp - 2, wp - 2
+    n_out = w.shape[0]
+    n_pix = hgt * wid
+    for c in range(c_in):
+        for ky in range(3):
+            for kx in range(3):
+                r = (c * 3 + ky) * 3 + kx
+                for y in range(hgt):
+                    for xo in range(wid):
+                        col[r, y * wid + xo] = xpad[c, y + ky, xo + kx]
+    n_k = col.shape[0]
+    acc = np.empty(n_pix, dtype=np.float32)
+    for o in range(n_out):
+        for p in range(n_pix):
+            acc[p] = b[o]
+        k = 0
+        while k + 4 <= n_k:
+            w0, w1, w2, w3 = w[o, k], w[o, k + 1], w[o, k + 2], w[o, k + 3]
+            for p in range(n_pix):
+                acc[p] += w0 * col[k, p] + w1 * col[k + 1, p] + w2 * col[k + 2, p] + w3 * col[k + 3, p]
+            k += 4
+        while k < n_k:
+            wk = w[o, k]
+            for p in range(n_pix):
+                acc[p] += wk * col[k, p]
+            k += 1
+        for p in range(n_pix):
+            acc[p] = _elu(acc[p])
+        for y in range(hgt):
+            for xo in range(wid):
+                out_pad[o, y + 1, xo + 1] = acc[y * wid + xo]
+
+
+@njit(cache=True, nogil=True)
+def _conv2_elu(xpad, wt, b, out, col):
+    """3x3 convolution, stride 2, padding 1, then ELU, pixel-major, for the second layer
+    (more output channels than pixels, so the inner loops run over channels).
+
+    xpad (C, H+2, W+2) zero-bordered input; wt (9*C, O), rows in torch's (c, ky, kx)
+    order; b (O,); out (Ho, Wo, O); col (Ho*Wo, 9*C) scratch."""
+    c_in = xpad.shape[0]
+    ho, wo, n_out = out.shape
+    for y in range(ho):
+        for xo in range(wo):
+            p = y * wo + xo
+            for c in range(c_in):
+                for ky in range(3):
+                    for kx in range(3):
+                        col[p, (c * 3 + ky) * 3 + kx] = xpad[c, 2 * y + ky, 2 * xo + kx]
+    flat = out.reshape(ho * wo, n_out)
+    for p in range(ho * wo):
+        _linear(col[p], wt, b, flat[p], True)
+
+
+@njit(cache=True, nogil=True)
+def _predict(x, side, h, z, image, norm_mean, norm_std, side_mean, side_std,
+             c1w, c1b, c2wt, c2b, xpad, a1pad, a2, col1, col2, mlp_wt, mlp_b,
+             head1_wt, head1_b, head2_wt, head2_b,
+             cond_h_wt, cond_z_rows, cond_b, conditioned,
+             p1_wt, p1_b, p2_wt, p2_b, p3_wt, p3_b,
+             pw1_wt, pw1_b, pw2_w, pw2_b, p_lo, p_hi, out):
+    """x: the image (C, H, W), or for the MLP encoder the vector as (1, 1, F); side (S,);
+    h (K, D); z (K, G) class indices -> out (K,) W: p_hat_{t+k|t}, k = 1..K. The conv
+    scratch buffers (xpad, a1pad, a2, col1, col2) are reused across calls."""
+    latent = head2_wt.shape[1]
+    # --- encoder
+    if image:
+        c_in, hgt, wid = x.shape
+        for c in range(c_in):
+            for i in range(hgt):
+                for j in range(wid):
+                    xpad[c, i + 1, j + 1] = (x[c, i, j] - norm_mean[c]) / norm_std[c]
+        _conv1_elu(xpad, c1w, c1b, a1pad, col1)
+        _conv2_elu(a1pad, c2wt, c2b, a2, col2)
+        feat = a2.ravel()                  # (y, x, channel) order: head1_wt's rows match
+    else:
+        xv = x.ravel()
+        xn = np.empty(xv.shape[0], dtype=np.float32)
+        for i in range(xv.shape[0]):
+            xn[i] = (xv[i] - norm_mean[i]) / norm_std[i]
+        feat = np.empty(mlp_b.shape[0], dtype=np.float32)
+        _linear(xn, mlp_wt, mlp_b, feat, True)
+    n_feat = feat.shape[0]
+    f = np.empty(n_feat + side.shape[0], dtype=np.float32)
+    f[:n_feat] = feat
+    for i in range(side.shape[0]):
+        f[n_feat + i] = (side[i] - side_mean[i]) / side_std[i]
+    hid = np.empty(head1_b.shape[0], dtype=np.float32)
+    _linear(f, head1_wt, head1_b, hid, True)
+    c = np.empty(latent, dtype=np.float32)
+    _linear(hid, head2_wt, head2_b, c, False)
+    _layer_norm(c)
+    # --- predictor rollout and power head
+    n_cond = cond_b.shape[0]
+    n_classes = cond_z_rows.shape[0] // z.shape[1] if z.shape[1] > 0 else 1
+    inp = np.empty(latent + (n_cond if conditioned else 0), dtype=np.float32)
+    cond = np.empty(n_cond, dtype=np.float32)
+    u1 = np.empty(p1_b.shape[0], dtype=np.float32)
+    u2 = np.empty(p2_b.shape[0], dtype=np.float32)
+    dc = np.empty(latent, dtype=np.float32)
+    ph = np.empty(pw1_b.shape[0], dtype=np.float32)
+    for k in range(h.shape[0]):
+        inp[:latent] = c
+        if conditioned:
+            _linear(h[k], cond_h_wt, cond_b, cond, False)
+            for g in range(z.shape[1]):
+                row = g * n_classes + z[k, g]
+                for o in range(n_cond):
+                    cond[o] += cond_z_rows[row, o]
+            for o in range(n_cond):
+                inp[latent + o] = _elu(cond[o])
+        _linear(inp, p1_wt, p1_b, u1, True)
+        _linear(u1, p2_wt, p2_b, u2, True)
+        _linear(u2, p3_wt, p3_b, dc, False)
+        for i in range(latent):
+            c[i] = c[i] + dc[i]
+        _layer_norm(c)
+        _linear(c, pw1_wt, pw1_b, ph, True)
+        s = pw2_b[0]
+        for i in range(ph.shape[0]):
+            s += ph[i] * pw2_w[i]
+        out[k] = p_lo + (p_hi - p_lo) * (np.float32(1.0) / (np.float32(1.0) + np.exp(-s)))
+
+
+def _f32(t: torch.Tensor) -> np.ndarray:
+    return np.ascontiguousarray(t.detach().cpu().numpy(), dtype=np.float32)
+
+
+class FastPredictor:
+    """``model.predict_power`` for one step (batch 1) through :func:`_predict`.
+
+    Built from a trained :class:`WJEPA` (its weights are copied: rebuild after changing
+    them). ``__call__(x, side, h, z)`` takes one q_t (``x`` of ``cfg.input_shape`` or
+    flattened, ``side`` (side_dim,) or None), the imagined latents h (K, deter) and z
+    class indices (K, groups), and returns p_hat_{t+k|t} (K,) float64 W, k = 1..K.
+    """
+
+    def __init__(self, model: WJEPA):
+        cfg = model.cfg
+        enc, pred, head = model.encoder, model.predictor, model.power_head
+        self.cfg = cfg
+        self.image = enc.image
+        self.input_shape = tuple(cfg.input_shape)
+        empty2 = np.zeros((1, 1), np.float32)
+        empty1 = np.zeros(1, np.float32)
+        if self.image:
+            conv1, conv2 = enc.body[0], enc.body[2]
+            c, hgt, wid = self.input_shape
+            h2, w2 = (hgt + 1) // 2, (wid + 1) // 2
+            o1, o2 = conv1.out_channels, conv2.out_channels
+            self._conv = (_f32(conv1.weight).reshape(o1, -1), _f32(conv1.bias),
+                          _f32(conv2.weight).reshape(o2, -1).T.copy(), _f32(conv2.bias),
+                          np.zeros((c, hgt + 2, wid + 2), np.float32), np.zeros((o1, hgt + 2, wid + 2), np.float32),
+                          np.zeros((h2, w2, o2), np.float32),
+                          np.zeros((9 * c, hgt * wid), np.float32), np.zeros((h2 * w2, 9 * o1), np.float32))
+            self._mlp = (empty2, empty1)
+            # torch flattens conv2's output channel-major (o, y, x); ours is (y, x, o)
+            perm = np.arange(o2 * h2 * w2).reshape(o2, h2, w2).transpose(1, 2, 0).ravel()
+        else:
+            e3 = np.zeros((1, 1, 1), np.float32)
+            self._conv = (empty2, empty1, empty2, empty1, e3, e3, e3, empty2, empty2)
+            self._mlp = (_f32(enc.body[0].weight).T.copy(), _f32(enc.body[0].bias))
+            perm = np.arange(self._mlp[1].shape[0])
+        self._norm = (_f32(enc.norm.mean).ravel(), _f32(enc.norm.std).ravel(),
+                      _f32(enc.side_norm.mean).ravel()[:cfg.side_dim], _f32(enc.side_norm.std).ravel()[:cfg.side_dim])
+        head1 = _f32(enc.head[0].weight).T
+        head1 = np.concatenate([head1[:perm.shape[0]][perm], head1[perm.shape[0]:]])   # side inputs stay last
+        self._head = (np.ascontiguousarray(head1), _f32(enc.head[0].bias),
+                      _f32(enc.head[2].weight).T.copy(), _f32(enc.head[2].bias))
+        wc = _f32(pred.cond[0].weight)
+        self._cond = (wc[:, :cfg.deter].T.copy(), wc[:, cfg.deter:].T.copy(), _f32(pred.cond[0].bias),
+                      bool(cfg.conditioned))
+        net = pred.net
+        self._pred = (_f32(net[0].weight).T.copy(), _f32(net[0].bias), _f32(net[2].weight).T.copy(), _f32(net[2].bias),
+                      _f32(net[4].weight).T.copy(), _f32(net[4].bias))
+        self._power = (_f32(head.net[0].weight).T.copy(), _f32(head.net[0].bias), _f32(head.net[2].weight).ravel(),
+                       _f32(head.net[2].bias), np.float32(cfg.p_min_w), np.float32(cfg.p_max_w))
+        self._no_side = np.zeros(0, np.float32)
+
+    def __call__(self, x, side, h, z) -> np.ndarray:
+        cfg = self.cfg
+        x = np.ascontiguousarray(x, dtype=np.float32)
+        if x.size != int(np.prod(self.input_shape)):
+            raise InputError(f"q_t must have {int(np.prod(self.input_shape))} values {self.input_shape}, got shape {x.shape}")
+        x = x.reshape(self.input_shape) if self.image else x.reshape(1, 1, -1)
+        if cfg.side_dim:
+            if side is None or np.size(side) != cfg.side_dim:
+                raise InputError(f"side vector must have {cfg.side_dim} values, got {None if side is None else np.shape(side)}")
+            side = np.ascontiguousarray(side, np.float32).ravel()
+        else:
+            side = self._no_side
+        h = np.ascontiguousarray(h, dtype=np.float32)
+        z = np.ascontiguousarray(z, dtype=np.int64)
+        if h.ndim != 2 or h.shape[1] != cfg.deter or z.shape != (h.shape[0], cfg.groups):
+            raise InputError(f"imagined latents must be h (K, {cfg.deter}) and z (K, {cfg.groups}), got {h.shape} and {z.shape}")
+        if z.size and (z.min() < 0 or z.max() >= cfg.classes):
+            raise InputError(f"z class indices must be in 0..{cfg.classes - 1}")
+        out = np.empty(h.shape[0], dtype=np.float32)
+        _predict(x, side, h, z, self.image, *self._norm, *self._conv, *self._mlp,
+                 *self._head, *self._cond, *self._pred, *self._power, out)
+        return out.astype(np.float64)
