@@ -15,8 +15,8 @@ Rips filtration; the diagram, read back in lengths, is that of the Rips filtrati
   bar born at 0.
 * H1: cohomology with clearing, as in ripser. Non-tree edges are reduced in decreasing
   order; the coboundary of edge ``e`` holds the triangles ``e + {v}``, and a triangle is
-  keyed ``rank(max edge) * N + (vertex opposite that edge)``, so the pivot (the earliest
-  triangle) is the smallest key. Most columns are *apparent pairs*: the smallest ``v``
+  keyed ``rank(max edge) << kb | (vertex opposite that edge)`` (``2**kb >= N``), so the
+  pivot (the earliest triangle) is the smallest key. Most columns are *apparent pairs*: the smallest ``v``
   with both other edges earlier than ``e`` gives a triangle whose max edge is ``e``; that
   pivot cannot be owned yet, so the column is already reduced (zero persistence). When
   there is no such ``v``, one scan finds the smallest key; if no column owns it the
@@ -47,20 +47,40 @@ for _i in range(64):
 
 
 @njit(cache=True, nogil=True)
+def _distances_from_columns(cols, offset, n, dim, stride):
+    """(n, n) float32 distances of the points ``p_i = cols[offset + i + k*stride]``,
+    k < dim (float64 sums over k in ascending order, then rounded). The inner loops run
+    over the second point j, so they vectorise; the lower triangle is mirrored after."""
+    out = np.zeros((n, n), dtype=np.float32)
+    acc = np.empty(n, dtype=np.float64)
+    for i in range(n):
+        # slices starting at i + 1 with indices from 0: numba then knows no index is
+        # negative, drops its wrap-around checks, and LLVM vectorises the loops
+        m = n - i - 1
+        a = acc[i + 1:]
+        a[:] = 0.0
+        for k in range(dim):
+            base = offset + k * stride
+            xi = cols[base + i]
+            seg = cols[base + i + 1:base + n]
+            for j in range(m):
+                t = xi - seg[j]
+                a[j] += t * t
+        row = out[i, i + 1:]
+        for j in range(m):
+            row[j] = np.float32(np.sqrt(a[j]))
+    for i in range(n):
+        for j in range(i):
+            out[i, j] = out[j, i]
+    return out
+
+
+@njit(cache=True, nogil=True)
 def pairwise_distances_f32(points):
     """(N, d) float64 points -> (N, N) float32 Euclidean distances (float64 sums, then rounded)."""
     n, d = points.shape
-    out = np.zeros((n, n), dtype=np.float32)
-    for i in range(n):
-        for j in range(i + 1, n):
-            acc = 0.0
-            for k in range(d):
-                t = points[i, k] - points[j, k]
-                acc += t * t
-            v = np.float32(np.sqrt(acc))
-            out[i, j] = v
-            out[j, i] = v
-    return out
+    cols = np.ascontiguousarray(points.T).ravel()            # coordinate k of point i at k*n + i
+    return _distances_from_columns(cols, 0, n, d, n)
 
 
 @njit(cache=True, nogil=True)
@@ -69,17 +89,7 @@ def embedding_distances_f32(series, start, n_points, dim, delay):
 
     Point ``i`` is ``(series[start+i], series[start+i+delay], ..., series[start+i+(dim-1)*delay])``.
     """
-    out = np.zeros((n_points, n_points), dtype=np.float32)
-    for i in range(n_points):
-        for j in range(i + 1, n_points):
-            acc = 0.0
-            for k in range(dim):
-                t = series[start + i + k * delay] - series[start + j + k * delay]
-                acc += t * t
-            v = np.float32(np.sqrt(acc))
-            out[i, j] = v
-            out[j, i] = v
-    return out
+    return _distances_from_columns(series, start, n_points, dim, delay)
 
 
 @njit(cache=True, nogil=True)
@@ -100,23 +110,37 @@ def enclosing_radius(dist):
 
 @njit(cache=True, nogil=True)
 def _radix_argsort_u32(keys):
-    """Stable argsort of uint32 keys (three LSD passes of 11 bits)."""
+    """Stable argsort of uint32 keys: three LSD passes of 11 bits. The histograms of all
+    three digits come from one read, and each pass moves (key, index) pairs, so every pass
+    reads its input in order."""
     n = keys.shape[0]
-    idx = np.arange(n, dtype=np.int64)
-    tmp = np.empty(n, dtype=np.int64)
-    counts = np.empty(2049, dtype=np.int64)
-    for shift in (0, 11, 22):
-        counts[:] = 0
+    counts = np.zeros((3, 2048), dtype=np.int64)
+    for i in range(n):
+        k = keys[i]
+        counts[0, k & 2047] += 1
+        counts[1, (k >> 11) & 2047] += 1
+        counts[2, k >> 22] += 1
+    src_k = keys.copy()
+    src_i = np.arange(n, dtype=np.int64)
+    dst_k = np.empty(n, dtype=np.uint32)
+    dst_i = np.empty(n, dtype=np.int64)
+    for d in range(3):
+        shift = 11 * d
+        total = 0
+        for bkt in range(2048):
+            c = counts[d, bkt]
+            counts[d, bkt] = total
+            total += c
         for i in range(n):
-            counts[((keys[idx[i]] >> shift) & 2047) + 1] += 1
-        for b in range(2048):
-            counts[b + 1] += counts[b]
-        for i in range(n):
-            bkt = (keys[idx[i]] >> shift) & 2047
-            tmp[counts[bkt]] = idx[i]
-            counts[bkt] += 1
-        idx, tmp = tmp, idx
-    return idx
+            k = src_k[i]
+            bkt = (k >> shift) & 2047
+            pos = counts[d, bkt]
+            counts[d, bkt] = pos + 1
+            dst_k[pos] = k
+            dst_i[pos] = src_i[i]
+        src_k, dst_k = dst_k, src_k
+        src_i, dst_i = dst_i, src_i
+    return src_i
 
 
 @njit(cache=True, nogil=True)
@@ -188,7 +212,7 @@ def _heap_pop(heap, size):
 
 
 @njit(cache=True, nogil=True)
-def _coboundary_keys(a, b, r, rank, n, keys):
+def _coboundary_keys(a, b, r, rank, n, kb, keys):
     """keys[:count] = the keys of the triangles {a, b, v} in the complex (edge (a, b) has
     rank r; ``keys`` has room for n); returns count."""
     ra_row = rank[a]
@@ -200,30 +224,30 @@ def _coboundary_keys(a, b, r, rank, n, keys):
         if ra == INF_RANK or rb == INF_RANK or v == a or v == b:
             continue
         if ra < r and rb < r:
-            keys[count] = r * n + v
+            keys[count] = (r << kb) | v
         elif ra > rb:
-            keys[count] = ra * n + b
+            keys[count] = (ra << kb) | b
         else:
-            keys[count] = rb * n + a
+            keys[count] = (rb << kb) | a
         count += 1
     return count
 
 
 @njit(cache=True, nogil=True)
-def _push_coboundary(heap, size, a, b, r, rank, n, scratch):
+def _push_coboundary(heap, size, a, b, r, rank, n, kb, scratch):
     """Push the coboundary keys of edge (a, b) of rank r; ``heap`` must have room for ``n``
     more. Returns the size."""
-    for i in range(_coboundary_keys(a, b, r, rank, n, scratch)):
+    for i in range(_coboundary_keys(a, b, r, rank, n, kb, scratch)):
         size = _heap_push(heap, size, scratch[i])
     return size
 
 
 @njit(cache=True, nogil=True)
-def _xor_coboundary(bits, summary, touched, n_touched, a, b, r, rank, n, scratch):
+def _xor_coboundary(bits, summary, touched, n_touched, a, b, r, rank, n, kb, scratch):
     """Add (Z/2) the coboundary of edge (a, b) of rank r to the bitmap column ``bits``
     (``summary`` has one bit per non-zero word of it); every key flipped is appended to
     ``touched`` (which must have room for ``n`` more; for clearing). Returns the count."""
-    for i in range(_coboundary_keys(a, b, r, rank, n, scratch)):
+    for i in range(_coboundary_keys(a, b, r, rank, n, kb, scratch)):
         key = scratch[i]
         w = key >> 6
         bits[w] ^= np.uint64(1) << np.uint64(key & 63)
@@ -266,23 +290,49 @@ def _next_set_bit(bits, summary, start):
 
 
 @njit(cache=True, nogil=True)
-def _smallest_cofacet(ra_row, rb_row, a, b, r, n):
+def _smallest_cofacet(rank, a, b, r, n, kb):
     """The smallest key of the triangles {a, b, v} in the complex (edge (a, b) has rank r),
     or -1 when there is none; stops at the first v with both other edges earlier than r
-    (that key, r * n + v, is the smallest possible)."""
+    (that key, (r << kb) | v, is the smallest possible)."""
+    ra_row = rank[a]
+    rb_row = rank[b]
     for v in range(n):
         if ra_row[v] < r and rb_row[v] < r:
-            return r * n + v
+            return (r << kb) | v
     best = np.int64(2**62)
     for v in range(n):
         ra = ra_row[v]
         rb = rb_row[v]
         if ra == INF_RANK or rb == INF_RANK or v == a or v == b:
             continue
-        key = ra * n + b if ra > rb else rb * n + a
+        key = (ra << kb) | b if ra > rb else (rb << kb) | a
         if key < best:
             best = key
     return -1 if best == np.int64(2**62) else best
+
+
+@njit(cache=True, nogil=True)
+def _owner(key, kb, self_v, tkeys, towner, mask, shift):
+    """The column owning pivot ``key``, or -1. A column whose pivot's largest edge is its
+    own edge (apparent pairs: almost all of them) is recorded in ``self_v`` (indexed by
+    that edge's rank, no hashing); every other owner is in the hash table."""
+    rr = key >> kb
+    if self_v[rr] == (key & ((np.int64(1) << kb) - 1)):
+        return rr
+    slot = _hash_slot(tkeys, key, mask, shift)
+    return towner[slot] if tkeys[slot] == key else -1
+
+
+@njit(cache=True, nogil=True)
+def _claim(key, r, kb, self_v, tkeys, towner, mask, shift):
+    """Record column ``r`` as the owner of pivot ``key`` (see :func:`_owner`)."""
+    rr = key >> kb
+    if rr == r:
+        self_v[r] = key & ((np.int64(1) << kb) - 1)
+        return
+    slot = _hash_slot(tkeys, key, mask, shift)
+    tkeys[slot] = key
+    towner[slot] = r
 
 
 @njit(cache=True, nogil=True)
@@ -398,14 +448,19 @@ def rips_diagrams(dist, threshold, maxdim, max_bitmap_bits=BITMAP_MAX_BITS):
     mask = np.int64(size - 1)
     shift = 64 - hash_bits
     tkeys = np.full(size, -1, dtype=np.int64)
+    kb = 1                                           # keys: (rank << kb) | vertex, 2**kb >= n
+    while (np.int64(1) << kb) < n:
+        kb += 1
+    vmask = (np.int64(1) << kb) - 1
+    self_v = np.full(n_edges, -1, dtype=np.int64)    # pivots owned by their own edge's column
     towner = np.empty(size, dtype=np.int64)
     v_start = np.full(n_edges, -1, dtype=np.int64)  # -1: apparent column, V = {itself}
     v_len = np.zeros(n_edges, dtype=np.int64)
     v_pool = np.empty(256, dtype=np.int64)
     v_used = 0
     heap = np.empty(max(256, 4 * n), dtype=np.int64)
-    use_bits = n_edges * n <= max_bitmap_bits
-    bits = np.zeros((n_edges * n + 63) // 64 if use_bits else 1, dtype=np.uint64)
+    use_bits = (n_edges << kb) <= max_bitmap_bits
+    bits = np.zeros(((n_edges << kb) + 63) // 64 if use_bits else 1, dtype=np.uint64)
     summary = np.zeros((bits.shape[0] + 63) // 64, dtype=np.uint64)
     touched = np.empty(256, dtype=np.int64)
     cob = np.empty(n, dtype=np.int64)                # one coboundary's keys
@@ -423,15 +478,15 @@ def rips_diagrams(dist, threshold, maxdim, max_bitmap_bits=BITMAP_MAX_BITS):
         # later edges, whose pivots have larger max-edge ranks). Otherwise one scan finds
         # the smallest key; if no column owns it the column is already reduced too
         # (ripser's emergent pair) and only owned pivots need a reduction.
-        piv = _smallest_cofacet(rank[a], rank[b], a, b, r, n)
-        if piv >= 0:
-            slot = _hash_slot(tkeys, piv, mask, shift)
-            if tkeys[slot] == -1:
-                tkeys[slot] = piv
-                towner[slot] = r
-                if sd[piv // n] > sd[r]:
-                    h1, n1 = _add_pair(h1, n1, sd[r], sd[piv // n])
-                continue
+        piv = _smallest_cofacet(rank, a, b, r, n, kb)
+        if piv >= 0 and (piv >> kb) == r:           # apparent: zero persistence, no pair
+            self_v[r] = piv & vmask
+            continue
+        if piv >= 0 and _owner(piv, kb, self_v, tkeys, towner, mask, shift) < 0:     # emergent
+            _claim(piv, r, kb, self_v, tkeys, towner, mask, shift)
+            if sd[piv >> kb] > sd[r]:
+                h1, n1 = _add_pair(h1, n1, sd[r], sd[piv >> kb])
+            continue
         # Reduce. The working column is a bitmap (adding an owner's column cancels the
         # current pivot and only sets larger keys, so the next pivot is the next set bit)
         # or, for large complexes, a heap with cancelling repeated keys.
@@ -439,38 +494,36 @@ def rips_diagrams(dist, threshold, maxdim, max_bitmap_bits=BITMAP_MAX_BITS):
         size_h = 0
         if use_bits:
             touched = _room(touched, 0, n)
-            n_t = _xor_coboundary(bits, summary, touched, n_t, a, b, r, rank, n, cob)
+            n_t = _xor_coboundary(bits, summary, touched, n_t, a, b, r, rank, n, kb, cob)
         else:
             heap = _room(heap, 0, n)
-            size_h = _push_coboundary(heap, size_h, a, b, r, rank, n, cob)
+            size_h = _push_coboundary(heap, size_h, a, b, r, rank, n, kb, cob)
         n_v = 0
         work_v, n_v = _append(work_v, n_v, r)
         while True:
             if piv < 0:                              # reduced to zero: an essential class
                 h1, n1 = _add_pair(h1, n1, sd[r], np.inf)
                 break
-            slot = _hash_slot(tkeys, piv, mask, shift)
-            if tkeys[slot] == -1:
-                tkeys[slot] = piv
-                towner[slot] = r
+            owner = _owner(piv, kb, self_v, tkeys, towner, mask, shift)
+            if owner < 0:
+                _claim(piv, r, kb, self_v, tkeys, towner, mask, shift)
                 v_start[r] = v_used
                 v_len[r] = n_v
                 for k in range(n_v):
                     v_pool, v_used = _append(v_pool, v_used, work_v[k])
-                if sd[piv // n] > sd[r]:
-                    h1, n1 = _add_pair(h1, n1, sd[r], sd[piv // n])
+                if sd[piv >> kb] > sd[r]:
+                    h1, n1 = _add_pair(h1, n1, sd[r], sd[piv >> kb])
                 break
-            owner = towner[slot]
             # the owner's reduction-matrix entries: itself (a column stored without V) or its V
             lo, hi = (v_start[owner], v_start[owner] + v_len[owner]) if v_start[owner] >= 0 else (-1, 0)
             for k in range(lo, hi):
                 u = owner if k < 0 else v_pool[k]
                 if use_bits:
                     touched = _room(touched, n_t, n)
-                    n_t = _xor_coboundary(bits, summary, touched, n_t, sa[u], sb[u], u, rank, n, cob)
+                    n_t = _xor_coboundary(bits, summary, touched, n_t, sa[u], sb[u], u, rank, n, kb, cob)
                 else:
                     heap = _room(heap, size_h, n)
-                    size_h = _push_coboundary(heap, size_h, sa[u], sb[u], u, rank, n, cob)
+                    size_h = _push_coboundary(heap, size_h, sa[u], sb[u], u, rank, n, kb, cob)
                 work_v, n_v = _append(work_v, n_v, u)
             if use_bits:
                 piv = _next_set_bit(bits, summary, piv + 1)
