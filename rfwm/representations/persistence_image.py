@@ -133,9 +133,18 @@ def birth_persistence(diagram, pers_top: float, infinite: str) -> np.ndarray:
 
 @njit(cache=True, nogil=True)
 def _norm_cdf_row(nodes, centre, std, out):
-    """out[j] = Phi((nodes[j] - centre) / std), as persim computes it: erfc(-x / sqrt 2) / 2."""
+    """out[j] = Phi((nodes[j] - centre) / std), as persim computes it: erfc(-x / sqrt 2) / 2.
+
+    scipy's erfc is exactly 2.0 for arguments <= -6 and exactly 0.0 for >= 27 (checked on
+    dense grids in the tests), so those nodes skip the call."""
     for j in range(nodes.shape[0]):
-        out[j] = _erfc(-((nodes[j] - centre) / std) / _SQRT2) / 2.0
+        arg = -((nodes[j] - centre) / std) / _SQRT2
+        if arg <= -6.0:
+            out[j] = 1.0
+        elif arg >= 27.0:
+            out[j] = 0.0
+        else:
+            out[j] = _erfc(arg) / 2.0
 
 
 @njit(cache=True, nogil=True)
@@ -176,17 +185,21 @@ def _finite_births(pairs):
 
 
 @njit(cache=True, nogil=True)
-def _add_pair(img, birth, death, plan, bpnts, ppnts, cdf_b, cdf_p):
+def _add_pair(img, birth, death, plan, bpnts, ppnts, cdf_b, cdf_p, cdf_b_birth):
     """img += the pixel integrals of one (birth, death) pair, 'persistence'-weighted.
     ``plan`` = (sb, sp, n_exp, clip_infinite, pers_top): kernel std devs, the weight's
-    exponent, and what an infinite death becomes (dropped, or persistence pers_top)."""
+    exponent, and what an infinite death becomes (dropped, or persistence pers_top).
+    ``cdf_b_birth[0]`` is the birth ``cdf_b`` holds (NaN: none yet), so a run of equal
+    births (every H0 pair is born at 0) evaluates the birth CDF once."""
     pers = death - birth
     if np.isinf(death):
         if plan[3] == 0.0:
             return
         pers = plan[4]
     w = pers if plan[2] == 1.0 else pers ** plan[2]
-    _norm_cdf_row(bpnts, birth, plan[0], cdf_b)
+    if birth != cdf_b_birth[0]:
+        _norm_cdf_row(bpnts, birth, plan[0], cdf_b)
+        cdf_b_birth[0] = birth
     _norm_cdf_row(ppnts, pers, plan[1], cdf_p)
     _add_point(img, cdf_b, cdf_p, w)
 
@@ -198,8 +211,9 @@ def diagram_image_kernel(dgm, plan, bpnts, ppnts, out):
         return -1
     cdf_b = np.empty(bpnts.shape[0])
     cdf_p = np.empty(ppnts.shape[0])
+    cdf_b_birth = np.full(1, np.nan)
     for i in range(dgm.shape[0]):
-        _add_pair(out, dgm[i, 0], dgm[i, 1], plan, bpnts, ppnts, cdf_b, cdf_p)
+        _add_pair(out, dgm[i, 0], dgm[i, 1], plan, bpnts, ppnts, cdf_b, cdf_p, cdf_b_birth)
     return 0
 
 
@@ -213,11 +227,12 @@ def windowed_images_kernel(pairs, meta, hpos, n_channels, n_h, plan, bpnts, ppnt
         return -1
     cdf_b = np.empty(bpnts.shape[0])
     cdf_p = np.empty(ppnts.shape[0])
+    cdf_b_birth = np.full(1, np.nan)
     for i in range(pairs.shape[0]):
         h = hpos[meta[i, 2]]
         if h >= 0:
             _add_pair(out[(meta[i, 0] * n_channels + meta[i, 1]) * n_h + h], pairs[i, 0], pairs[i, 1], plan,
-                      bpnts, ppnts, cdf_b, cdf_p)
+                      bpnts, ppnts, cdf_b, cdf_p, cdf_b_birth)
     return 0
 
 

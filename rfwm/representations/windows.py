@@ -13,8 +13,8 @@ from numba import njit
 from ..errors import InputError
 from . import _rips_kernels as RK
 from .persistence import _as_int, _threshold_arg
-from .persistence_image import (birth_persistence, image_grid, kernel_plan, persistence_exponent, rasterize,
-                                windowed_images_kernel)
+from .persistence_image import (_add_pair, birth_persistence, image_grid, kernel_plan, persistence_exponent,
+                                rasterize, windowed_images_kernel)
 
 
 @njit(cache=True, nogil=True)
@@ -48,6 +48,42 @@ def _windowed_diagram_kernel(series, window_length, dim, delay, stride, threshol
                     meta[used, 2] = hdim
                     used += 1
     return pairs[:used].copy(), meta[:used].copy()
+
+
+@njit(cache=True, nogil=True)
+def _windowed_images_fused(series, window_length, dim, delay, stride, threshold, hpos, n_h, plan, bpnts, ppnts, out):
+    """Diagrams and 'persistence'-weighted images of every (window, channel) in one pass,
+    without collecting the diagrams: series (C, T) float64 -> out (n_windows * C * n_h,
+    nb, np), image ``(window * C + channel) * n_h + hpos[dim]`` (dims with hpos < 0 are
+    skipped)."""
+    n_ch, n_t = series.shape
+    n_win = (n_t - window_length) // stride + 1
+    n_pts = window_length - (dim - 1) * delay
+    maxdim = 1 if hpos[1] >= 0 else 0
+    cdf_b = np.empty(bpnts.shape[0])
+    cdf_p = np.empty(ppnts.shape[0])
+    cdf_b_birth = np.full(1, np.nan)
+    for w in range(n_win):
+        for c in range(n_ch):
+            dist = RK.embedding_distances_f32(series[c], w * stride, n_pts, dim, delay)
+            h0, h1 = RK.rips_diagrams(dist, threshold, maxdim)
+            for hdim in range(maxdim + 1):
+                if hpos[hdim] < 0:
+                    continue
+                h = h0 if hdim == 0 else h1
+                img = out[(w * n_ch + c) * n_h + hpos[hdim]]
+                for i in range(h.shape[0]):
+                    _add_pair(img, h[i, 0], h[i, 1], plan, bpnts, ppnts, cdf_b, cdf_p, cdf_b_birth)
+
+
+def _homology_positions(homology) -> tuple[tuple[int, ...], np.ndarray]:
+    homology = tuple(int(h) for h in homology)
+    if not homology or any(h not in (0, 1) for h in homology) or len(set(homology)) != len(homology):
+        raise InputError(f"homology must list distinct dimensions from {{0, 1}}, got {homology}")
+    hpos = np.full(2, -1, dtype=np.int64)
+    for i, h in enumerate(homology):
+        hpos[h] = i
+    return homology, hpos
 
 
 def _series_2d(series, window_length, dim, delay, stride):
@@ -101,14 +137,9 @@ def windowed_diagrams(series, window_length: int, dim: int, delay: int = 1, stri
 def images_from_diagrams(wd: WindowedDiagrams, homology, birth_range, pers_range, pixel_size, sigma=1.0,
                          weight="persistence", weight_params=None, infinite="drop") -> np.ndarray:
     """Rasterise a :class:`WindowedDiagrams`: (n_windows, [C,] len(homology), nb, np)."""
-    homology = tuple(int(h) for h in homology)
-    if not homology or any(h not in (0, 1) for h in homology) or len(set(homology)) != len(homology):
-        raise InputError(f"homology must list distinct dimensions from {{0, 1}}, got {homology}")
+    homology, hpos = _homology_positions(homology)
     grid = image_grid(birth_range, pers_range, pixel_size)
     n_h = len(homology)
-    hpos = np.full(2, -1, dtype=np.int64)
-    for i, h in enumerate(homology):
-        hpos[h] = i
     shape = (wd.n_windows,) + (() if wd.scalar_series else (wd.n_channels,)) + (n_h,) + grid.resolution
     n_exp = persistence_exponent(weight, weight_params)
     if n_exp is not None:           # the 'persistence' weight: one numba call does everything
@@ -136,9 +167,21 @@ def persistence_images(series, window_length: int, dim: int, delay: int = 1, *, 
     (n_windows, C, len(homology), nb, np) for (T, C); each image equals
     ``persistence_image(persistence_diagrams(delay_embedding(window, dim, delay))[h], ...)``.
     """
-    maxdim = max(int(h) for h in homology) if len(tuple(homology)) else 1
-    wd = windowed_diagrams(series, window_length, dim, delay, stride, maxdim=min(max(maxdim, 0), 1), threshold=threshold)
-    return images_from_diagrams(wd, homology, birth_range, pers_range, pixel_size, sigma, weight, weight_params, infinite)
+    homology, hpos = _homology_positions(homology)
+    n_exp = persistence_exponent(weight, weight_params)
+    if n_exp is None:               # other weights: diagrams first, then the general rasteriser
+        wd = windowed_diagrams(series, window_length, dim, delay, stride, maxdim=max(homology), threshold=threshold)
+        return images_from_diagrams(wd, homology, birth_range, pers_range, pixel_size, sigma, weight, weight_params,
+                                    infinite)
+    cs, window_length, dim, delay, stride, scalar = _series_2d(series, window_length, dim, delay, stride)
+    grid = image_grid(birth_range, pers_range, pixel_size)
+    plan = kernel_plan(sigma, n_exp, infinite, grid.pers_range[1])
+    n_win = (cs.shape[1] - window_length) // stride + 1
+    n_ch, n_h = cs.shape[0], len(homology)
+    out = np.zeros((n_win * n_ch * n_h,) + grid.resolution)
+    _windowed_images_fused(cs, window_length, dim, delay, stride, _threshold_arg(threshold), hpos, n_h, plan,
+                           grid.bpnts, grid.ppnts, out)
+    return out.reshape((n_win,) + (() if scalar else (n_ch,)) + (n_h,) + grid.resolution)
 
 
 def fit_image_ranges(wd: WindowedDiagrams, homology, pixels: int):
@@ -162,3 +205,56 @@ def fit_image_ranges(wd: WindowedDiagrams, homology, pixels: int):
     # a hair wider than pixels*pixel so that int(width / pixel) == pixels despite rounding
     span = pixel * (pixels + 1e-6)
     return (b_mid - span / 2, b_mid + span / 2), (0.0, span), pixel
+
+
+class StreamingPersistenceImages:
+    """Persistence images of the newest window of a (T, C) real series, one sample per push.
+
+    ``push(sample)`` appends one sample (C,) and returns the images of the last
+    ``window_length`` samples, shape ``(C, len(homology), nb, np)``, equal to
+    ``persistence_images(window, window_length, dim, delay, ...)[0]`` on that window
+    ('persistence' weight). Before ``window_length`` samples have arrived, the window is
+    completed by repeating the first sample (edge padding), so every push returns images.
+    The grid, kernel plan and buffers are prepared once: a push is one numba call.
+    """
+
+    def __init__(self, n_channels: int, window_length: int, dim: int, delay: int = 1, *, birth_range, pers_range,
+                 pixel_size, sigma=1.0, weight_params=None, homology=(0, 1), infinite="drop", threshold=None):
+        self.n_channels = _as_int("n_channels", n_channels, 1)
+        self.window_length = _as_int("window_length", window_length, 1)
+        self.dim, self.delay = _as_int("dim", dim, 1), _as_int("delay", delay, 1)
+        if self.window_length - (self.dim - 1) * self.delay < 1:
+            raise InputError(f"window_length={self.window_length} is too short for dim={self.dim}, delay={self.delay} "
+                             f"(needs at least {(self.dim - 1) * self.delay + 1})")
+        self.homology, self._hpos = _homology_positions(homology)
+        self._grid = image_grid(birth_range, pers_range, pixel_size)
+        self._plan = kernel_plan(sigma, persistence_exponent("persistence", weight_params), infinite,
+                                 self._grid.pers_range[1])
+        self._threshold = _threshold_arg(threshold)
+        self._series = np.zeros((self.n_channels, self.window_length))
+        self._out = np.zeros((self.n_channels * len(self.homology),) + self._grid.resolution)
+        self.n_pushed = 0
+
+    @property
+    def output_shape(self) -> tuple[int, ...]:
+        return (self.n_channels, len(self.homology)) + self._grid.resolution
+
+    def reset(self) -> None:
+        self.n_pushed = 0
+
+    def push(self, sample) -> np.ndarray:
+        x = np.asarray(sample, dtype=np.float64).reshape(-1)
+        if x.shape[0] != self.n_channels:
+            raise InputError(f"sample must have {self.n_channels} channels, got shape {np.shape(sample)}")
+        if not np.all(np.isfinite(x)):
+            raise InputError("sample contains NaN/Inf")
+        if self.n_pushed == 0:
+            self._series[:] = x[:, None]
+        else:
+            self._series[:, :-1] = self._series[:, 1:]
+            self._series[:, -1] = x
+        self.n_pushed += 1
+        self._out[:] = 0.0
+        _windowed_images_fused(self._series, self.window_length, self.dim, self.delay, 1, self._threshold,
+                               self._hpos, len(self.homology), self._plan, self._grid.bpnts, self._grid.ppnts, self._out)
+        return self._out.reshape(self.output_shape).copy()

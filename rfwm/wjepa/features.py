@@ -29,7 +29,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from rfwm.errors import InputError
-from rfwm.representations import StreamingSpectrogram, spectrogram
+from rfwm.representations import StreamingPersistenceImages, StreamingSpectrogram, spectrogram
 from rfwm.representations.windows import fit_image_ranges, images_from_diagrams, windowed_diagrams
 
 REPRESENTATIONS = ("csi", "spectrogram", "pi")
@@ -203,15 +203,20 @@ class OnlineRepresentation:
     """q_t one control step at a time (the closed loop): ``push(g_t)`` -> features of this step.
 
     The spectrogram uses :class:`rfwm.StreamingSpectrogram` (a sliding DFT per channel per
-    step); the persistence image runs the batched kernels on the newest window of every
-    site. Output equals :func:`episode_features` row by row (same edge padding; the
+    step); the persistence image uses :class:`rfwm.StreamingPersistenceImages` (the
+    newest window of every site's gain series, diagrams and images in one numba call). Output equals :func:`episode_features` row by row (same edge padding; the
     spectrogram to the sliding DFT's rounding, ~1e-13 relative before the float32 cast).
     """
 
     def __init__(self, cfg: ReprConfig, csi_shape: tuple[int, int, int]):
         self.cfg = cfg.validate()
         self.csi_shape = tuple(int(v) for v in csi_shape)
-        self._stream = None
+        self._stream = self._pi = None
+        if cfg.kind == "pi":
+            self._pi = StreamingPersistenceImages(self.csi_shape[0], cfg.window_length, cfg.dim, cfg.delay,
+                                                  homology=(0, 1), birth_range=cfg.birth_range,
+                                                  pers_range=cfg.pers_range, pixel_size=cfg.pixel_size,
+                                                  sigma=cfg.pixel_size ** 2)
         if cfg.kind == "spectrogram":
             self._stream = StreamingSpectrogram((self.csi_shape[0], self.csi_shape[1] * self.csi_shape[2]),
                                                 cfg.window_length, cfg.segment_length, cfg.hop,
@@ -219,10 +224,10 @@ class OnlineRepresentation:
         self.reset()
 
     def reset(self) -> None:
-        self._gains = None
         self.n_pushed = 0
-        if self._stream is not None:
-            self._stream.reset()
+        for stream in (self._stream, self._pi):
+            if stream is not None:
+                stream.reset()
 
     def push(self, g: np.ndarray) -> dict[str, np.ndarray]:
         g = np.asarray(g)
@@ -241,12 +246,6 @@ class OnlineRepresentation:
             for _ in range(reps):
                 spec = self._stream.push(flat)
             return {"x": _spectrogram_db(spec.mean(axis=1)), "side": site_gain_db(g[None])[0].astype(np.float32)}
-        gain = site_gain_db(g[None])                                        # (1, S)
-        if first:
-            self._gains = np.repeat(gain, cfg.window_length, axis=0)
-        else:
-            self._gains = np.concatenate([self._gains[1:], gain], axis=0)
-        wd = windowed_diagrams(self._gains, cfg.window_length, cfg.dim, cfg.delay, 1, maxdim=1)
-        img = images_from_diagrams(wd, (0, 1), cfg.birth_range, cfg.pers_range, cfg.pixel_size,
-                                   sigma=cfg.pixel_size ** 2)[0]
-        return {"x": img.astype(np.float32), "side": gain[0].astype(np.float32)}
+        gain = site_gain_db(g[None])[0]                                     # (S,)
+        img = self._pi.push(gain)                                           # (S, 2, P, P)
+        return {"x": img.astype(np.float32), "side": gain.astype(np.float32)}
