@@ -4,7 +4,8 @@ import pytest
 import torch
 
 from rfwm.errors import InputError
-from rfwm.wjepa.fast_step import FastPredictor, _elu
+from rfwm.fastnn import elu as _elu
+from rfwm.wjepa.fast_step import FastPredictor
 from rfwm.wjepa.networks import WJEPA, WJEPAConfig
 
 SHAPES = {"csi": ((771,), 3), "csi_noside": ((771,), 0), "spectrogram": ((3, 16, 7), 3), "pi": ((6, 12, 12), 3),

@@ -7,6 +7,7 @@ import torch.nn.functional as F
 
 from rfwm.observation import normalize
 
+from .fast_step import FastRSSM, argmax_rows, onehot_indices
 from .networks import CJEPA
 
 
@@ -14,11 +15,18 @@ class CJEPAAgent:
     """Keeps (h_t, z_t) across steps. ``observe(obs)`` folds in the image seen after the
     previous action (and sets ``surprise`` = KL(posterior || prior) of that image, nats);
     ``act()`` picks a_t; ``imagine_step()`` advances on the prior when no observation
-    arrives (a skipped uplink)."""
+    arrives (a skipped uplink).
+
+    A deterministic agent runs everything but the image encoder through
+    :class:`rfwm.cjepa.fast_step.FastRSSM` (numba, the model's weights copied at
+    construction: make a new agent after training the model further); a stochastic one,
+    or a state that is not one-hot (set from outside), goes through PyTorch. ``h``, ``z``
+    and ``prev_action`` stay torch tensors (1, ...) either way."""
 
     def __init__(self, model: CJEPA, deterministic: bool = True):
         self.model, self.deterministic = model.eval(), deterministic
         self._traced: dict[int, torch.jit.ScriptModule] = {}
+        self.fast = FastRSSM(model) if deterministic else None
         self.reset()
 
     def reset(self) -> None:
@@ -27,6 +35,32 @@ class CJEPAAgent:
         self.first = True
         self.surprise = 0.0
         self.post_probs = None
+        self._known_z = self._known_a = (None, None)    # (tensor, its class indices / action index)
+
+    def _fast_state(self):
+        """(h (D,), z indices (G,), previous action or -1) for FastRSSM, or None."""
+        if self.fast is None:
+            return None
+        c = self.model.cfg
+        # indices of the tensors this agent set itself are known; others (a reset, or a
+        # state set from outside) are read off the one-hot vectors
+        if self._known_z[0] is not self.z:
+            self._known_z = (self.z, onehot_indices(self.z[0].detach().numpy(), c.groups, c.classes))
+        if self._known_a[0] is not self.prev_action:
+            a_idx = onehot_indices(self.prev_action[0].detach().numpy(), 1, c.actions)
+            self._known_a = (self.prev_action, None if a_idx is None else int(a_idx[0]))
+        z_idx, a = self._known_z[1], self._known_a[1]
+        if z_idx is None or a is None:
+            return None
+        return np.ascontiguousarray(self.h[0].detach().numpy(), dtype=np.float32), z_idx, a
+
+    def _set_state(self, h: np.ndarray, z_idx: np.ndarray) -> None:
+        c = self.model.cfg
+        self.h = torch.from_numpy(h)[None]
+        z = np.zeros((c.groups, c.classes), dtype=np.float32)
+        z[np.arange(c.groups), z_idx] = 1.0
+        self.z = torch.from_numpy(z.reshape(1, -1))
+        self._known_z = (self.z, z_idx)
 
     @torch.no_grad()
     def observe(self, obs: np.ndarray) -> None:
@@ -35,6 +69,15 @@ class CJEPAAgent:
         if self.first:
             self.h, self.z = m.rssm.initial(1)
             self.prev_action.zero_()
+        state = self._fast_state()
+        if state is not None:
+            h = self.fast.step_deter(*state)
+            post, prior = self.fast.posterior(h, x[0].numpy()), self.fast.prior(h)
+            self.surprise = float((np.exp(post) * (post - prior)).sum())
+            self.post_probs = torch.from_numpy(np.exp(post).reshape(1, -1))
+            self._set_state(h, argmax_rows(post))
+            self.first = False
+            return
         self.h = m.rssm.step_deter(self.h, self.z, self.prev_action)
         post, prior = m.rssm.posterior(self.h, x), m.rssm.prior(self.h)
         # how wrong the prediction of this observation was: KL(posterior || prior), nats
@@ -45,16 +88,26 @@ class CJEPAAgent:
 
     @torch.no_grad()
     def imagine_step(self) -> None:
-        m = self.model
-        self.h = m.rssm.step_deter(self.h, self.z, self.prev_action)
-        self.z = m.rssm.sample(m.rssm.prior(self.h), self.deterministic)
+        state = self._fast_state()
+        if state is not None:
+            h = self.fast.step_deter(*state)
+            self._set_state(h, argmax_rows(self.fast.prior(h)))
+        else:
+            m = self.model
+            self.h = m.rssm.step_deter(self.h, self.z, self.prev_action)
+            self.z = m.rssm.sample(m.rssm.prior(self.h), self.deterministic)
         self.first = False
 
     @torch.no_grad()
     def act(self) -> int:
-        dist = self.model.policy(self.model.features(self.h, self.z))
-        a = int(dist.probs.argmax(-1)) if self.deterministic else int(dist.sample())
+        state = self._fast_state()
+        if state is not None:
+            a = self.fast.act(state[0], state[1])
+        else:
+            dist = self.model.policy(self.model.features(self.h, self.z))
+            a = int(dist.probs.argmax(-1)) if self.deterministic else int(dist.sample())
         self.prev_action = F.one_hot(torch.tensor([a]), self.model.cfg.actions).float()
+        self._known_a = (self.prev_action, a)
         return a
 
     @property
@@ -62,9 +115,13 @@ class CJEPAAgent:
         return self.h[0].numpy().copy(), self.z[0].numpy().copy()
 
     def _rollout(self, steps: int):
-        """(h, z class indices, actions, first prior's entropy) of a ``steps``-step
-        imagination from the current state with the policy's modes, through a frozen
-        TorchScript trace kept per agent (the same arithmetic, half the Python overhead)."""
+        """(h (steps, D), z class indices (steps, G), actions (steps,), first prior's
+        entropy) of a ``steps``-step imagination from the current state with the policy's
+        modes: FastRSSM, or a frozen TorchScript trace kept per agent."""
+        state = self._fast_state()
+        if state is not None:
+            hs, zs, acts, entropy = self.fast.imagine(*state, steps)
+            return torch.from_numpy(hs), torch.from_numpy(zs), torch.from_numpy(acts), entropy
         fn = self._traced.get(steps)
         if fn is None:
             import warnings

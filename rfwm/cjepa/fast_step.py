@@ -1,0 +1,230 @@
+"""C-JEPA's per-step latent dynamics as numba calls (batch 1, deterministic latents).
+
+What :class:`rfwm.cjepa.agent.CJEPAAgent` runs every control step besides the image
+encoder: the RSSM's deterministic step, its prior and posterior, the actor, and the
+controller's H-step imagination, with the arithmetic of :mod:`rfwm.cjepa.networks` in
+float32 and the weights copied out of the model once (see :mod:`rfwm.fastnn`).
+
+Latents are one-hot categoricals, so every linear layer that reads z (or the action)
+adds the selected weight rows instead of multiplying by mostly-zero inputs; ``z`` is
+passed as class indices (G,), -1 for a group that is all zero (the initial state), and
+an action index of -1 means no previous action. Argmax ties go to the first index, as in
+torch, and the imagination takes the prior's mode from the raw logits (the log-probability
+transform is increasing); only the summation order differs from PyTorch (states agree to
+~1e-6, modes and actions exactly on the tested states).
+"""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from rfwm.fastnn import elu, f32, layer_norm_affine, linear, sigmoid, transposed
+
+from .networks import CJEPA
+
+
+@njit(cache=True, nogil=True)
+def _add_onehots(out, rows, z_idx, classes, action, stoch):
+    """out += the rows of the transposed weight ``rows`` that z (G indices) and the action
+    select (z occupies the first G*classes inputs, the action the next ones)."""
+    for g in range(z_idx.shape[0]):
+        if z_idx[g] >= 0:
+            r = g * classes + z_idx[g]
+            for o in range(out.shape[0]):
+                out[o] += rows[r, o]
+    if action >= 0:
+        for o in range(out.shape[0]):
+            out[o] += rows[stoch + action, o]
+
+
+@njit(cache=True, nogil=True)
+def _step_deter(h, z_idx, action, classes, inp_wt, inp_b, inp_g, inp_be, cell_wt, cell_g, cell_be, out):
+    """h_t = GRU(ELU(LN(W [z, a] + b)), h_{t-1}) with the LayerNorm-ed gates -> out (D,)."""
+    hidden = inp_b.shape[0]
+    deter = h.shape[0]
+    xh = np.empty(hidden + deter, dtype=np.float32)
+    x = xh[:hidden]
+    x[:] = inp_b
+    _add_onehots(x, inp_wt, z_idx, classes, action, z_idx.shape[0] * classes)
+    layer_norm_affine(x, inp_g, inp_be)
+    for i in range(hidden):
+        x[i] = elu(x[i])
+    xh[hidden:] = h
+    parts = np.empty(3 * deter, dtype=np.float32)
+    linear(xh, cell_wt, np.zeros(3 * deter, dtype=np.float32), parts, False)
+    layer_norm_affine(parts, cell_g, cell_be)
+    one = np.float32(1.0)
+    for i in range(deter):
+        reset = sigmoid(parts[i])
+        cand = np.tanh(reset * parts[deter + i])
+        update = sigmoid(parts[2 * deter + i] - one)
+        out[i] = update * cand + (one - update) * h[i]
+
+
+@njit(cache=True, nogil=True)
+def _mlp1(x, w1t, b1, g1, be1, w2t, b2, out):
+    """Linear -> LN -> ELU -> Linear (``mlp(..., layers=1)``)."""
+    u = np.empty(b1.shape[0], dtype=np.float32)
+    linear(x, w1t, b1, u, False)
+    layer_norm_affine(u, g1, be1)
+    for i in range(u.shape[0]):
+        u[i] = elu(u[i])
+    linear(u, w2t, b2, out, False)
+
+
+@njit(cache=True, nogil=True)
+def _log_probs(raw, groups, classes, unimix, out):
+    """(G*C,) raw logits -> out (G, C): log((1 - unimix) softmax + unimix / C) per group."""
+    for g in range(groups):
+        m = raw[g * classes]
+        for c in range(1, classes):
+            m = max(m, raw[g * classes + c])
+        s = np.float32(0.0)
+        for c in range(classes):
+            e = np.exp(raw[g * classes + c] - m)
+            out[g, c] = e
+            s += e
+        for c in range(classes):
+            out[g, c] = np.log((np.float32(1.0) - unimix) * (out[g, c] / s) + unimix / classes)
+
+
+@njit(cache=True, nogil=True)
+def _argmax_rows(logp, out):
+    for g in range(logp.shape[0]):
+        best = 0
+        for c in range(1, logp.shape[1]):
+            if logp[g, c] > logp[g, best]:
+                best = c
+        out[g] = best
+
+
+@njit(cache=True, nogil=True)
+def _prior(h, groups, classes, unimix, w1t, b1, g1, be1, w2t, b2, logp):
+    raw = np.empty(b2.shape[0], dtype=np.float32)
+    _mlp1(h, w1t, b1, g1, be1, w2t, b2, raw)
+    _log_probs(raw, groups, classes, unimix, logp)
+
+
+@njit(cache=True, nogil=True)
+def _actor(h, z_idx, classes, w1t, b1, g1, be1, w2t, b2, g2, be2, w3t, b3):
+    """argmax of the actor's logits for the features [h, onehot(z)]."""
+    deter = h.shape[0]
+    u = np.empty(b1.shape[0], dtype=np.float32)
+    linear(h, w1t[:deter], b1, u, False)
+    _add_onehots(u, w1t[deter:], z_idx, classes, -1, 0)
+    layer_norm_affine(u, g1, be1)
+    for i in range(u.shape[0]):
+        u[i] = elu(u[i])
+    v = np.empty(b2.shape[0], dtype=np.float32)
+    linear(u, w2t, b2, v, False)
+    layer_norm_affine(v, g2, be2)
+    for i in range(v.shape[0]):
+        v[i] = elu(v[i])
+    logits = np.empty(b3.shape[0], dtype=np.float32)
+    linear(v, w3t, b3, logits, False)
+    best = 0
+    for a in range(1, logits.shape[0]):
+        if logits[a] > logits[best]:
+            best = a
+    return best
+
+
+@njit(cache=True, nogil=True)
+def _imagine(h0, z0, a0, steps, classes, unimix, step_w, prior_w, actor_w, hs, zs, acts):
+    """``steps`` prior steps from (h0, z0, a0) with the actor's modes: hs (steps, D), zs
+    (steps, G), acts (steps,); returns the mean entropy (nats) of the first prior."""
+    groups = z0.shape[0]
+    h = h0.copy()
+    z = z0.copy()
+    a = a0
+    logp = np.empty((groups, classes), dtype=np.float32)
+    entropy = 0.0
+    raw = np.empty(groups * classes, dtype=np.float32)
+    for k in range(steps):
+        _step_deter(h, z, a, classes, *step_w, hs[k])
+        h[:] = hs[k]
+        _mlp1(h, *prior_w, raw)
+        if k == 0:
+            _log_probs(raw, groups, classes, unimix, logp)
+            s = 0.0
+            for g in range(groups):
+                for c in range(classes):
+                    s -= np.exp(logp[g, c]) * logp[g, c]
+            entropy = s / groups
+        # the mode: log((1 - u) softmax + u / C) is increasing in the raw logit
+        _argmax_rows(raw.reshape(groups, classes), zs[k])
+        z[:] = zs[k]
+        a = _actor(h, z, classes, *actor_w)
+        acts[k] = a
+    return entropy
+
+
+class FastRSSM:
+    """The deterministic-latent C-JEPA step functions of one model (weights copied)."""
+
+    def __init__(self, model: CJEPA):
+        c = model.cfg
+        self.cfg = c
+        rssm = model.rssm
+        self.unimix = np.float32(c.unimix)
+        self.step_w = (transposed(rssm.inp[0]), f32(rssm.inp[0].bias), f32(rssm.inp[1].weight), f32(rssm.inp[1].bias),
+                       transposed(rssm.cell.lin), f32(rssm.cell.norm.weight), f32(rssm.cell.norm.bias))
+        self.prior_w = self._mlp1(rssm.prior_net)
+        self.post_w = self._mlp1(rssm.post_net)
+        a = model.actor
+        self.actor_w = (transposed(a[0]), f32(a[0].bias), f32(a[1].weight), f32(a[1].bias),
+                        transposed(a[3]), f32(a[3].bias), f32(a[4].weight), f32(a[4].bias),
+                        transposed(a[6]), f32(a[6].bias))
+
+    @staticmethod
+    def _mlp1(m):
+        return (transposed(m[0]), f32(m[0].bias), f32(m[1].weight), f32(m[1].bias), transposed(m[3]), f32(m[3].bias))
+
+    def step_deter(self, h: np.ndarray, z_idx: np.ndarray, action: int) -> np.ndarray:
+        out = np.empty(self.cfg.deter, dtype=np.float32)
+        _step_deter(h, z_idx, int(action), self.cfg.classes, *self.step_w, out)
+        return out
+
+    def prior(self, h: np.ndarray) -> np.ndarray:
+        """log-probabilities (G, C) of p(z | h)."""
+        logp = np.empty((self.cfg.groups, self.cfg.classes), dtype=np.float32)
+        _prior(h, self.cfg.groups, self.cfg.classes, self.unimix, *self.prior_w, logp)
+        return logp
+
+    def posterior(self, h: np.ndarray, x: np.ndarray) -> np.ndarray:
+        """log-probabilities (G, C) of q(z | h, x) for the image embedding x (E,)."""
+        logp = np.empty((self.cfg.groups, self.cfg.classes), dtype=np.float32)
+        _prior(np.concatenate([h, x]).astype(np.float32), self.cfg.groups, self.cfg.classes, self.unimix,
+               *self.post_w, logp)
+        return logp
+
+    def act(self, h: np.ndarray, z_idx: np.ndarray) -> int:
+        return int(_actor(h, z_idx, self.cfg.classes, *self.actor_w))
+
+    def imagine(self, h: np.ndarray, z_idx: np.ndarray, action: int, steps: int):
+        """(hs (steps, D) float32, zs (steps, G) int64, actions (steps,) int64, first prior's entropy)."""
+        c = self.cfg
+        hs = np.empty((steps, c.deter), dtype=np.float32)
+        zs = np.empty((steps, c.groups), dtype=np.int64)
+        acts = np.empty(steps, dtype=np.int64)
+        entropy = _imagine(h, z_idx, int(action), int(steps), c.classes, self.unimix, self.step_w, self.prior_w,
+                           self.actor_w, hs, zs, acts)
+        return hs, zs, acts, float(entropy)
+
+
+def argmax_rows(logp: np.ndarray) -> np.ndarray:
+    out = np.empty(logp.shape[0], dtype=np.int64)
+    _argmax_rows(logp, out)
+    return out
+
+
+def onehot_indices(z: np.ndarray, groups: int, classes: int) -> np.ndarray | None:
+    """Class indices (G,) of a one-hot (or all-zero: -1) flattened z (G*C,), or None when z
+    is neither (then the caller falls back to PyTorch)."""
+    zz = np.asarray(z, dtype=np.float32).reshape(groups, classes)
+    idx = zz.argmax(-1)
+    top = zz[np.arange(groups), idx]
+    rest = zz.sum(-1) - top
+    if np.any(np.abs(rest) > 1e-4) or np.any((np.abs(top - 1) > 1e-4) & (np.abs(top) > 1e-4)):
+        return None
+    return np.where(top > 0.5, idx, -1).astype(np.int64)
