@@ -3,9 +3,10 @@
 Anchor: real time (35 ms per control step); ratio = simulated time / wall time. Each
 controller drives the first 600 steps of an E1 lap (seed 0, shipped models, 1 thread);
 the per-step parts are medians over the same steps: the environment step (physics,
-camera render, T_theta, atlas CSI, p_t), the controller's planning (W-JEPA representation
-update + C-JEPA imagination + W-JEPA forecast + scheduler) and acting (C-JEPA filter +
-actor, or DQN / PID).
+atlas CSI, p_t, reward), the camera frame (render + T_theta; the loop renders only the
+frames that are sent, or all of them when a robot-side pipeline watches the camera), the
+controller's planning (W-JEPA representation update + C-JEPA imagination + W-JEPA
+forecast + scheduler) and acting (C-JEPA filter + actor, or DQN / PID).
 Run: ``.venv/bin/python benchmarks/bench_closed_loop.py``.
 """
 from __future__ import annotations
@@ -63,7 +64,7 @@ class Timed:
 
 class TimedEnv:
     def __init__(self, env):
-        self.env, self.t_step = env, []
+        self.env, self.t_step, self.t_camera = env, [], []
 
     def __getattr__(self, name):
         return getattr(self.env, name)
@@ -75,6 +76,20 @@ class TimedEnv:
     @holding.setter
     def holding(self, value):
         self.env.holding = value
+
+    @property
+    def defer_camera(self):
+        return self.env.defer_camera
+
+    @defer_camera.setter
+    def defer_camera(self, value):
+        self.env.defer_camera = value
+
+    def camera_observation(self):
+        t0 = time.perf_counter()
+        out = self.env.camera_observation()
+        self.t_camera.append(time.perf_counter() - t0)
+        return out
 
     def reset(self, **kw):
         return self.env.reset(**kw)
@@ -113,15 +128,16 @@ def main():
         wall = time.perf_counter() - t0
         steps = out["metrics"]["steps"]
         med = lambda v: 1e3 * float(np.median(v))  # noqa: E731
-        rows.append((name, 1e3 * wall / steps, med(tenv.t_step), med(timed.t_plan), med(timed.t_act),
-                     steps * 0.035 / wall))
+        rows.append((name, 1e3 * wall / steps, med(tenv.t_step), med(tenv.t_camera), len(tenv.t_camera) / steps,
+                     med(timed.t_plan), med(timed.t_act), steps * 0.035 / wall))
         env.close()
     print(f"{time.strftime('%Y-%m-%d')}, {platform.machine()}, Python {platform.python_version()}, "
           f"torch {torch.__version__}; 1 thread; {STEPS} steps of an E1 lap, seed 0.\n")
-    print("| controller | ms per step (whole loop, mean) | env step (median) | plan (median) | act (median) | ratio vs real time (35 ms) |")
-    print("|---|---|---|---|---|---|")
-    for name, ms, env_ms, plan_ms, act_ms, rt in rows:
-        print(f"| {name} | {ms:.2f} | {env_ms:.2f} | {plan_ms:.2f} | {act_ms:.2f} | {rt:.1f}x |")
+    print("| controller | ms per step (whole loop, mean) | env step (median) | camera frame (median) | frames rendered | "
+          "plan (median) | act (median) | ratio vs real time (35 ms) |")
+    print("|---|---|---|---|---|---|---|---|")
+    for name, ms, env_ms, cam_ms, frac, plan_ms, act_ms, rt in rows:
+        print(f"| {name} | {ms:.2f} | {env_ms:.2f} | {cam_ms:.2f} | {100 * frac:.0f} % | {plan_ms:.2f} | {act_ms:.2f} | {rt:.1f}x |")
 
 
 if __name__ == "__main__":

@@ -69,6 +69,11 @@ class LatentController:
 
     payload = "latent"
 
+    @property
+    def needs_camera(self) -> bool:
+        """The robot-side resilience pipeline looks at every frame, sent or not."""
+        return self.resilience is not None
+
     def __init__(self, cjepa, wjepa=None, scheduler=None, csi_shape: tuple[int, int, int] = (3, 8, 16)):
         from rfwm.cjepa.agent import CJEPAAgent
         self.agent = CJEPAAgent(cjepa)
@@ -157,6 +162,7 @@ class HoldingController:
 
     payload = "image"
     holding = False                        # never pauses the robot on purpose
+    needs_camera = False                   # looks at a frame only when it is delivered
 
     def __init__(self, kind: str, env, dqn=None):
         self.kind, self.env = kind, env
@@ -229,6 +235,15 @@ def run_closed_loop(env, controller, seed: int, max_steps: int | None = None, lo
                     link: LinkConfig = LinkConfig(), on_step: Callable[[int], None] | None = None) -> dict:
     """One run; returns ``{"metrics": {...}, "trace": {key: (T,) array}, "p_hat": (T, H),
     "reasons": [str]}``."""
+    deferred = env.defer_camera
+    env.defer_camera = True
+    try:
+        return _run(env, controller, seed, max_steps, losses, link, on_step)
+    finally:
+        env.defer_camera = deferred
+
+
+def _run(env, controller, seed, max_steps, losses, link, on_step) -> dict:
     obs, info = env.reset(seed=seed)
     controller.reset()
     bits = PAYLOAD_BITS[controller.payload]
@@ -272,6 +287,8 @@ def run_closed_loop(env, controller, seed: int, max_steps: int | None = None, lo
             rounds += 1
             ul_lat.append(tx.latency_s)
         controller.delivered(ok)
+        if ok or controller.needs_camera:     # the camera frame is rendered only when used
+            obs, info["camera"] = env.camera_observation()
         action = controller.act(obs if ok else None, info)
         if not outage or robot_action is None:
             robot_action = action

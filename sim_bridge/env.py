@@ -10,6 +10,10 @@ is 35 ms. ``info`` carries, for the same instant as the observation: ``pose`` (x
 atlas, ``target_power`` [W], ``serving_ap``, ``camera`` (raw RGB), ``lateral`` [m],
 ``lap_completion``, ``markers_crossed`` and, at the end, ``termination``.
 
+With ``env.defer_camera = True`` (what the closed loop sets) step and reset skip the camera:
+they return ``obs = None`` and no ``camera``, and ``camera_observation()`` renders the frame
+of the current state when it is needed (the same image: nothing moves in between).
+
 ``perturbation`` (:class:`sim_bridge.perturbations.VisualPerturbation`) changes the camera
 from a chosen step on: E7's lighting (re-rendered) or E8's mud on the lens.
 """
@@ -56,6 +60,10 @@ class RoadLoopEnv(gym.Env):
         self.start_noise = start_noise
         self.perturbation = perturbation
         self.holding = False    # set by a controller that pauses the robot on purpose (see ProgressTracker)
+        # True: step/reset return obs None and no info["camera"]; camera_observation()
+        # renders the frame on demand (the closed loop renders only the frames it sends)
+        self.defer_camera = False
+        self._frame = None
         self.robot_cfg = robot
         self.world = RobotWorld(self.scene, robot, camera, dt=CONTROL_STEP_S)
         self.filter = CommandFilter(robot, CONTROL_STEP_S)
@@ -75,21 +83,32 @@ class RoadLoopEnv(gym.Env):
         self._last_camera = None
 
     # -- helpers ---------------------------------------------------------------------------
+    def camera_observation(self) -> tuple[np.ndarray, np.ndarray]:
+        """(observation, raw camera RGB) at the current state, rendered at most once per
+        step (the image step/reset return, or, with ``defer_camera``, the one they skipped)."""
+        if self._frame is None:
+            p = self.perturbation
+            camera = p.camera(self.world.render(p.lighting(self._steps).render_kwargs()), self._steps)
+            obs = transform(camera, self.theta) if self.observation_kind == "transformed" else camera
+            self._frame = (obs, camera)
+            self._last_camera = camera
+        return self._frame
+
     def _observe(self, pose: np.ndarray | None = None, velocity: np.ndarray | None = None) -> tuple[np.ndarray, dict]:
         """Camera, transformed observation and the channel at this instant; ``pose`` and
         ``velocity`` are passed in when the caller already read them this step."""
-        p = self.perturbation
-        camera = p.camera(self.world.render(p.lighting(self._steps).render_kwargs()), self._steps)
-        self._last_camera = camera
-        obs = transform(camera, self.theta) if self.observation_kind == "transformed" else camera
+        self._frame = None
+        obs, camera = (None, None) if self.defer_camera else self.camera_observation()
         pose = self.world.pose() if pose is None else pose
         velocity = self.world.velocity() if velocity is None else velocity
         csi = self.atlas.csi(pose[:2])
         serving = self.serving.update(site_gains_db(csi))
         info = {"pose": pose, "velocity": velocity, "csi": csi,
                 "target_power": float(required_power(csi[serving], self.power_cfg)), "serving_ap": int(serving),
-                "camera": camera, "lap_completion": self.tracker.lap_completion,
+                "lap_completion": self.tracker.lap_completion,
                 "markers_crossed": int(self.tracker.crossed), "time_s": self._steps * CONTROL_STEP_S}
+        if camera is not None:
+            info["camera"] = camera
         return obs, info
 
     # -- gymnasium API ---------------------------------------------------------------------

@@ -1,6 +1,7 @@
 """Closed loop: link arithmetic by hand, the scheduler's rules, short runs of every
 controller and scenario on a small atlas, metrics keys and units, report building."""
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -115,6 +116,29 @@ def test_short_closed_loop_runs(cache, tmp_path, scenario, controller, extra):
         assert np.isfinite(trace["p_hat_1"][1:]).all() and m["power_prediction_L1_W"] is not None
     for png in ("trajectory.png", "power.png"):
         assert (out / png).stat().st_size > 1000
+
+
+@pytest.mark.slow
+def test_closed_loop_renders_only_the_frames_it_sends(cache):
+    """The loop renders a camera frame only for delivered uplinks (a controller without a
+    robot-side camera pipeline), and leaves the env's camera mode as it found it."""
+    from rfwm.cjepa.trainer import model_from_checkpoint
+    from rfwm.wjepa.model_io import load_wjepa
+    from sim_bridge.atlas import GridConfig
+    from sim_bridge.closed_loop import LatentController, run_closed_loop
+    from sim_bridge.env import RoadLoopEnv
+    models = Path(__file__).resolve().parent.parent / "models"
+    env = RoadLoopEnv("E1", grid=GridConfig(spacing=0.4))
+    ctrl = LatentController(model_from_checkpoint(models / "cjepa_e1.pt")[0], load_wjepa(models / "wjepa_csi.pt"),
+                            PredictiveScheduler(SchedulerConfig()))
+    renders = []
+    render = env.world.render
+    env.world.render = lambda *a, **k: renders.append(1) or render(*a, **k)
+    out = run_closed_loop(env, ctrl, seed=2, max_steps=60)
+    env.close()
+    assert env.defer_camera is False
+    delivered = int(out["trace"]["delivered"].sum())
+    assert 0 < delivered < 60 and len(renders) == delivered
 
 
 def test_report_builds_tables(tmp_path):

@@ -308,3 +308,35 @@ def test_ground_frame_renders_as_the_full_ground_box(env):
             c.changeVisualShape(b, -1, rgbaColor=GROUND_RGBA)
     np.testing.assert_array_equal(framed, full)
     env.reset(seed=0)
+
+
+def test_deferred_camera_renders_the_same_frames(cache):
+    """With ``defer_camera`` step/reset skip the camera; camera_observation() renders the
+    frame of that state on demand, equal to what a normal step returns, once per step."""
+    normal = RoadLoopEnv("E1", grid=GRID, action_mode="continuous")
+    lazy = RoadLoopEnv("E1", grid=GRID, action_mode="continuous")
+    lazy.defer_camera = True
+    try:
+        obs_n, info_n = normal.reset(seed=5)
+        obs_l, info_l = lazy.reset(seed=5)
+        assert obs_l is None and "camera" not in info_l
+        calls = []
+        render = lazy.world.render
+        lazy.world.render = lambda *a, **k: calls.append(1) or render(*a, **k)
+        for t in range(30):
+            if t % 3 == 0:                           # only some frames are looked at
+                o, cam = lazy.camera_observation()
+                o2, _ = lazy.camera_observation()   # cached: no second render this step
+                np.testing.assert_array_equal(o, obs_n)
+                np.testing.assert_array_equal(cam, info_n["camera"])
+                assert o2 is o
+            a = np.array([0.4, 0.5 * np.sin(t / 5)], np.float32)
+            obs_n, _, _, _, info_n = normal.step(a)
+            obs_l, _, _, _, info_l = lazy.step(a)
+            assert obs_l is None
+            np.testing.assert_array_equal(info_l["pose"], info_n["pose"])
+            np.testing.assert_array_equal(info_l["csi"], info_n["csi"])
+        assert len(calls) == 10
+    finally:
+        normal.close()
+        lazy.close()

@@ -19,14 +19,16 @@ class CJEPAAgent:
 
     A deterministic agent runs everything but the image encoder through
     :class:`rfwm.cjepa.fast_step.FastRSSM` (numba, the model's weights copied at
-    construction: make a new agent after training the model further); a stochastic one,
-    or a state that is not one-hot (set from outside), goes through PyTorch. ``h``, ``z``
-    and ``prev_action`` stay torch tensors (1, ...) either way."""
+    construction) and the encoder through a frozen TorchScript trace (built on the first
+    image): make a new agent after training the model further. A stochastic agent, or a
+    state that is not one-hot (set from outside), goes through PyTorch. ``h``, ``z`` and
+    ``prev_action`` stay torch tensors (1, ...) either way."""
 
     def __init__(self, model: CJEPA, deterministic: bool = True):
         self.model, self.deterministic = model.eval(), deterministic
         self._traced: dict[int, torch.jit.ScriptModule] = {}
         self.fast = FastRSSM(model) if deterministic else None
+        self._encoder = None
         self.reset()
 
     def reset(self) -> None:
@@ -62,10 +64,22 @@ class CJEPAAgent:
         self.z = torch.from_numpy(z.reshape(1, -1))
         self._known_z = (self.z, z_idx)
 
+    def _encode(self, obs: np.ndarray) -> torch.Tensor:
+        """E(o_t) (1, embed) through a frozen TorchScript trace of the encoder (the same
+        convolutions, less dispatch per call; built on first use)."""
+        x = torch.from_numpy(normalize(obs[None]))
+        if self._encoder is None:
+            import warnings
+            with torch.no_grad(), warnings.catch_warnings():
+                warnings.simplefilter("ignore")          # TracerWarning / trace deprecation notice
+                self._encoder = torch.jit.freeze(torch.jit.trace(self.model.encoder.eval(), x, check_trace=False).eval())
+        with torch.inference_mode():
+            return self._encoder(x)
+
     @torch.no_grad()
     def observe(self, obs: np.ndarray) -> None:
         m = self.model
-        x = m.encoder(torch.from_numpy(normalize(obs[None])))
+        x = self._encode(obs) if obs.shape == (64, 64, 3) else m.encoder(torch.from_numpy(normalize(obs[None])))
         if self.first:
             self.h, self.z = m.rssm.initial(1)
             self.prev_action.zero_()
