@@ -26,18 +26,26 @@ import torch  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 STEP_MS = 35.0
+SOURCE = ""
 
 
 def _csi_and_latents():
-    ep = ROOT / "data" / "e1_pid_eps" / "episode_0000.npz"
-    if ep.exists():
-        with np.load(ep, allow_pickle=False) as z:
-            csi = z["csi"][:400]
+    """The CSI of a collected E1 lap (the first that exists), else synthetic CSI."""
+    global SOURCE
+    for name in ("e1_pid_eps", "e1_vae_eps", "e1_few"):
+        ep = ROOT / "data" / name / "episode_0000.npz"
+        if ep.exists():
+            with np.load(ep, allow_pickle=False) as z:
+                csi = z["csi"][:430]
+            SOURCE = f"data/{name}/episode_0000.npz"
+            break
     else:
         from rfwm.synthetic import example_csi
-        csi = example_csi(n_steps=400, seed=0)[0]
+        csi = example_csi(n_steps=430, seed=0)[0]
+        SOURCE = "synthetic CSI (rfwm.synthetic.example_csi, seed 0)"
     rng = np.random.default_rng(0)
-    return csi, rng.standard_normal((400, 5, 200)).astype(np.float32), rng.integers(0, 32, (400, 5, 32)).astype(np.uint8)
+    n = csi.shape[0]
+    return csi, rng.standard_normal((n, 5, 200)).astype(np.float32), rng.integers(0, 32, (n, 5, 32)).astype(np.uint8)
 
 
 def _median_ms(fn, items) -> float:
@@ -140,7 +148,7 @@ def main():
         n_updates = 23_000 // 100     # ~23 k training starts in the 14 training laps
         train_rows.append((kind, upd, upd * n_updates / 1e3))
     print(f"{time.strftime('%Y-%m-%d')}, {platform.machine()}, Python {platform.python_version()}, "
-          f"torch {torch.__version__}; 1 thread; medians.\n")
+          f"torch {torch.__version__}; 1 thread; medians; CSI: {SOURCE}.\n")
     print("| case | anchor | anchor ms | rfwm ms | ratio |")
     print("|---|---|---|---|---|")
     for case, anchor, a, r in rows:

@@ -4,8 +4,8 @@ the imagined C-JEPA latents, decode the powers.
 The arithmetic is :meth:`rfwm.wjepa.networks.WJEPA.predict_power` for a batch of one, in
 float32 like PyTorch, with the weights copied out of the model once:
 
-* convolutions (3x3, padding 1) as an im2col matrix times the weights, inner loops over
-  the output pixels;
+* convolutions (3x3, padding 1) as an im2col matrix times the weights (BLAS sgemm, which
+  numba calls directly: pin OPENBLAS_NUM_THREADS=1 as the CLI does);
 * linear layers as sums of weight rows scaled by the inputs (transposed weights, inner
   loops over the outputs), so LLVM vectorises them without reordering any sum;
 * the predictor's conditioning ``Linear([h, onehot(z)])`` adds the 32 weight rows that
@@ -31,8 +31,7 @@ from .networks import WJEPA
 
 @njit(cache=True, nogil=True)
 def _conv1_elu(xpad, w, b, out_pad, col):
-    """3x3 convolution, stride 1, padding 1, then ELU, channel-major, for the first layer
-    (more pixels than output channels, so the inner loops run over pixels).
+    """3x3 convolution, stride 1, padding 1, then ELU, channel-major (the first layer).
 
     xpad (C, H+2, W+2) zero-bordered input; w (O, 9*C) in torch's (c, ky, kx) order;
     b (O,); writes the interior of out_pad (O, H+2, W+2) (its border stays 0: the next
@@ -48,33 +47,21 @@ def _conv1_elu(xpad, w, b, out_pad, col):
                 for y in range(hgt):
                     for xo in range(wid):
                         col[r, y * wid + xo] = xpad[c, y + ky, xo + kx]
-    n_k = col.shape[0]
-    acc = np.empty(n_pix, dtype=np.float32)
+    acc = np.dot(w, col)                              # (O, H*W), BLAS sgemm
     for o in range(n_out):
+        row = acc[o]
+        bo = b[o]
         for p in range(n_pix):
-            acc[p] = b[o]
-        k = 0
-        while k + 4 <= n_k:
-            w0, w1, w2, w3 = w[o, k], w[o, k + 1], w[o, k + 2], w[o, k + 3]
-            for p in range(n_pix):
-                acc[p] += w0 * col[k, p] + w1 * col[k + 1, p] + w2 * col[k + 2, p] + w3 * col[k + 3, p]
-            k += 4
-        while k < n_k:
-            wk = w[o, k]
-            for p in range(n_pix):
-                acc[p] += wk * col[k, p]
-            k += 1
-        for p in range(n_pix):
-            acc[p] = _elu(acc[p])
+            row[p] = _elu(row[p] + bo)
         for y in range(hgt):
             for xo in range(wid):
-                out_pad[o, y + 1, xo + 1] = acc[y * wid + xo]
+                out_pad[o, y + 1, xo + 1] = row[y * wid + xo]
 
 
 @njit(cache=True, nogil=True)
 def _conv2_elu(xpad, wt, b, out, col):
-    """3x3 convolution, stride 2, padding 1, then ELU, pixel-major, for the second layer
-    (more output channels than pixels, so the inner loops run over channels).
+    """3x3 convolution, stride 2, padding 1, then ELU, pixel-major (the second layer: its
+    output flattens in (y, x, channel) order, which the head's permuted weight expects).
 
     xpad (C, H+2, W+2) zero-bordered input; wt (9*C, O), rows in torch's (c, ky, kx)
     order; b (O,); out (Ho, Wo, O); col (Ho*Wo, 9*C) scratch."""
@@ -87,9 +74,11 @@ def _conv2_elu(xpad, wt, b, out, col):
                 for ky in range(3):
                     for kx in range(3):
                         col[p, (c * 3 + ky) * 3 + kx] = xpad[c, 2 * y + ky, 2 * xo + kx]
+    acc = np.dot(col, wt)                             # (Ho*Wo, O), BLAS sgemm
     flat = out.reshape(ho * wo, n_out)
     for p in range(ho * wo):
-        _linear(col[p], wt, b, flat[p], True)
+        for o in range(n_out):
+            flat[p, o] = _elu(acc[p, o] + b[o])
 
 
 @njit(cache=True, nogil=True)
