@@ -155,6 +155,26 @@ def test_persistence_image_matches_persim(rng):
         np.testing.assert_allclose(got, ref, rtol=1e-9, atol=0)
 
 
+def test_erfc_saturates_where_the_kernel_skips_it():
+    """The image kernels skip scipy's erfc where it is exactly 2 (arguments <= -6) or
+    exactly 0 (>= 27); check that on dense grids, and that images of points far outside
+    the grid (saturated CDF rows) and of H0 diagrams (equal births) still equal persim's."""
+    import scipy.special as sp
+    neg = np.concatenate([-np.linspace(6.0, 40.0, 400_001), -np.logspace(np.log10(40), 300, 2000), [-np.inf]])
+    pos = np.concatenate([np.linspace(27.0, 60.0, 400_001), np.logspace(np.log10(60), 300, 2000), [np.inf]])
+    assert np.all(sp.erfc(neg) == 2.0) and np.all(sp.erfc(pos) == 0.0)
+    rng = np.random.default_rng(11)
+    for trial in range(40):
+        n = int(rng.integers(1, 30))
+        b = rng.uniform(-5, 8, n)
+        dgm = np.c_[b, b + rng.exponential(2.0, n)]
+        if trial % 2:
+            dgm[:, 0] = 0.0                                      # H0-like: equal births
+        br, pr, ps, sigma = (0.0, 2.0), (0.0, 2.0), 0.1, float(rng.choice([0.001, 0.01, 0.1]))
+        np.testing.assert_allclose(rfwm.persistence_image(dgm, br, pr, ps, sigma=sigma),
+                                   _persim(dgm, br, pr, ps, sigma), rtol=1e-9, atol=0)
+
+
 def test_persistence_image_infinite_and_h0():
     h0 = np.array([[0.0, 0.5], [0.0, 1.2], [0.0, np.inf]])
     img = rfwm.persistence_image(h0, (-0.05, 0.05), (0, 2), 0.1, sigma=0.01)
@@ -187,5 +207,33 @@ def test_batched_images_equal_per_window(rng):
     np.testing.assert_allclose(multi[:, 0], imgs[:, 1:], rtol=1e-12, atol=1e-15)
     wd = rfwm.windowed_diagrams(s, 64, 5, 2, stride=9)
     assert_same_diagram(wd.diagram(3, 0, 1), _ripser(rfwm.delay_embedding(s[27:91], 5, 2))[1])
+    # the fused path equals rasterising the collected diagrams, bit for bit
+    from rfwm.representations.windows import images_from_diagrams
+    np.testing.assert_array_equal(imgs, images_from_diagrams(wd, (0, 1), **kw))
+    ramp = dict(weight="linear_ramp", weight_params={"low": 0.0, "high": 1.0, "start": 0.0, "end": 2.0})
+    np.testing.assert_allclose(rfwm.persistence_images(s, 64, 5, 2, homology=(0, 1), stride=9, **kw, **ramp),
+                               images_from_diagrams(wd, (0, 1), **kw, **ramp), rtol=1e-12, atol=0)
     with pytest.raises(rfwm.InputError, match="fewer than one window"):
         rfwm.persistence_images(s[:10], 64, 5, **kw)
+
+
+def test_streaming_images_equal_the_batch_call(rng):
+    """StreamingPersistenceImages: the newest window per push, edge-padded at the start."""
+    s = np.cumsum(rng.standard_normal((150, 3)), axis=0)
+    kw = dict(birth_range=(-1, 5), pers_range=(0, 6), pixel_size=0.5, sigma=0.1)
+    st = rfwm.StreamingPersistenceImages(3, 40, 4, 2, **kw)
+    assert st.output_shape == (3, 2, 12, 12)
+    padded = np.concatenate([np.repeat(s[:1], 39, axis=0), s])
+    for t in range(150):
+        got = st.push(s[t])
+        ref = rfwm.persistence_images(padded[t:t + 40], 40, 4, 2, homology=(0, 1), **kw)[0]
+        np.testing.assert_array_equal(got, ref)
+    st.reset()
+    np.testing.assert_array_equal(st.push(s[5]), rfwm.persistence_images(np.repeat(s[5:6], 40, axis=0), 40, 4, 2,
+                                                                         homology=(0, 1), **kw)[0])
+    with pytest.raises(rfwm.InputError, match="channels"):
+        st.push(np.zeros(2))
+    with pytest.raises(rfwm.InputError, match="NaN"):
+        st.push(np.array([0.0, np.nan, 1.0]))
+    with pytest.raises(rfwm.InputError, match="too short"):
+        rfwm.StreamingPersistenceImages(1, 5, 4, 2, **kw)

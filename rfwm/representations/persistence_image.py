@@ -185,7 +185,7 @@ def _finite_births(pairs):
 
 
 @njit(cache=True, nogil=True)
-def _add_pair(img, birth, death, plan, bpnts, ppnts, cdf_b, cdf_p, cdf_b_birth):
+def add_pair_to_image(img, birth, death, plan, bpnts, ppnts, cdf_b, cdf_p, cdf_b_birth):
     """img += the pixel integrals of one (birth, death) pair, 'persistence'-weighted.
     ``plan`` = (sb, sp, n_exp, clip_infinite, pers_top): kernel std devs, the weight's
     exponent, and what an infinite death becomes (dropped, or persistence pers_top).
@@ -213,7 +213,7 @@ def diagram_image_kernel(dgm, plan, bpnts, ppnts, out):
     cdf_p = np.empty(ppnts.shape[0])
     cdf_b_birth = np.full(1, np.nan)
     for i in range(dgm.shape[0]):
-        _add_pair(out, dgm[i, 0], dgm[i, 1], plan, bpnts, ppnts, cdf_b, cdf_p, cdf_b_birth)
+        add_pair_to_image(out, dgm[i, 0], dgm[i, 1], plan, bpnts, ppnts, cdf_b, cdf_p, cdf_b_birth)
     return 0
 
 
@@ -231,7 +231,7 @@ def windowed_images_kernel(pairs, meta, hpos, n_channels, n_h, plan, bpnts, ppnt
     for i in range(pairs.shape[0]):
         h = hpos[meta[i, 2]]
         if h >= 0:
-            _add_pair(out[(meta[i, 0] * n_channels + meta[i, 1]) * n_h + h], pairs[i, 0], pairs[i, 1], plan,
+            add_pair_to_image(out[(meta[i, 0] * n_channels + meta[i, 1]) * n_h + h], pairs[i, 0], pairs[i, 1], plan,
                       bpnts, ppnts, cdf_b, cdf_p, cdf_b_birth)
     return 0
 

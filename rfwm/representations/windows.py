@@ -13,8 +13,8 @@ from numba import njit
 from ..errors import InputError
 from . import _rips_kernels as RK
 from .persistence import _as_int, _threshold_arg
-from .persistence_image import (_add_pair, birth_persistence, image_grid, kernel_plan, persistence_exponent,
-                                rasterize, windowed_images_kernel)
+from .persistence_image import (add_pair_to_image, birth_persistence, image_grid, kernel_plan,
+                                persistence_exponent, rasterize, windowed_images_kernel)
 
 
 @njit(cache=True, nogil=True)
@@ -73,7 +73,7 @@ def _windowed_images_fused(series, window_length, dim, delay, stride, threshold,
                 h = h0 if hdim == 0 else h1
                 img = out[(w * n_ch + c) * n_h + hpos[hdim]]
                 for i in range(h.shape[0]):
-                    _add_pair(img, h[i, 0], h[i, 1], plan, bpnts, ppnts, cdf_b, cdf_p, cdf_b_birth)
+                    add_pair_to_image(img, h[i, 0], h[i, 1], plan, bpnts, ppnts, cdf_b, cdf_p, cdf_b_birth)
 
 
 def _homology_positions(homology) -> tuple[tuple[int, ...], np.ndarray]:
