@@ -3,7 +3,9 @@ training time per epoch.
 
 Anchors (measured in the same run): for the representation update, recomputing q_t from
 the whole window with the reference libraries (scipy.signal.spectrogram; ripser + persim
-per site); for the whole step, the 35 ms control step and the issue's 1 ms budget.
+per site); for the network part (encode + H = 5 forecast, one numba call), the same
+model's eager PyTorch forward; for the whole step, the 35 ms control step and the issue's
+1 ms budget.
 Per-step rows: median over 300 consecutive steps of a collected E1 lap (synthetic CSI if
 `data/e1_pid_eps` is absent), 1 thread, the shipped models (fresh ones if absent).
 Training: median seconds per update (batch 100, H = 5) x updates per epoch of the
@@ -55,6 +57,13 @@ def _median_ms(fn, items) -> float:
         fn(it)
         ts.append(time.perf_counter() - t0)
     return 1e3 * float(np.median(ts))
+
+
+def _eager_step(model, q, h, z):
+    """The anchor for the network part: ``model.predict_power`` in eager PyTorch, batch 1."""
+    x = torch.from_numpy(np.ascontiguousarray(q["x"], np.float32))[None]
+    side = torch.from_numpy(np.ascontiguousarray(q["side"], np.float32))[None] if "side" in q else None
+    return model.predict_power(x, side, torch.from_numpy(h)[None], torch.from_numpy(z.astype(np.int64))[None])
 
 
 def _reference_update(kind, cfg, csi):
@@ -123,6 +132,12 @@ def main():
             rows.append((f"{kind}: q_t update", "recompute window (scipy / ripser+persim)", ref_ms, upd_ms))
         else:
             rows.append((f"{kind}: q_t update", "35 ms control step", STEP_MS, upd_ms))
+        # the network part alone: the numba step against the same model's eager PyTorch forward
+        qs = {t: rep2.push(csi[t]) for t in steps}
+        with torch.no_grad():
+            net_ms = _median_ms(lambda t: predict_step(model, qs[t], h[t], z[t]), steps)
+            eager_ms = _median_ms(lambda t: _eager_step(model, qs[t], h[t], z[t]), steps)
+        rows.append((f"{kind}: encode + H=5 prediction (numba step)", "PyTorch eager forward, same model", eager_ms, net_ms))
         rows.append((f"{kind}: q_t update + encode + H=5 prediction", "35 ms control step", STEP_MS, step_ms))
         rows.append((f"{kind}: q_t update + encode + H=5 prediction", "1 ms budget", 1.0, step_ms))
         # training: one update on a batch of real-shaped inputs

@@ -96,6 +96,33 @@ def sigmoid(v):
     return np.float32(1.0) / (np.float32(1.0) + np.exp(-v))
 
 
+@njit(cache=True, nogil=True)
+def conv2d_elu(x, w, b, k, stride, pad, out):
+    """Convolution (k x k kernel, ``stride``, zero padding ``pad``) then ELU, channel-major:
+    x (C, H, W) -> out (O, Ho, Wo); ``w`` is torch's weight reshaped to (O, C*k*k).
+    An im2col matrix (C*k*k, Ho*Wo) from a zero-bordered copy of x times the weights
+    (BLAS sgemm, which numba calls directly: pin OPENBLAS_NUM_THREADS=1 as the CLI does)."""
+    c_in, hgt, wid = x.shape
+    n_out, ho, wo = out.shape
+    xp = np.zeros((c_in, hgt + 2 * pad, wid + 2 * pad), dtype=np.float32)
+    xp[:, pad:pad + hgt, pad:pad + wid] = x
+    col = np.empty((c_in * k * k, ho * wo), dtype=np.float32)
+    for c in range(c_in):
+        for ky in range(k):
+            for kx in range(k):
+                row = col[(c * k + ky) * k + kx]
+                for y in range(ho):
+                    src = xp[c, y * stride + ky]
+                    for xo in range(wo):
+                        row[y * wo + xo] = src[xo * stride + kx]
+    acc = np.dot(w, col)
+    flat = out.reshape(n_out, ho * wo)
+    for o in range(n_out):
+        bo = b[o]
+        for p in range(ho * wo):
+            flat[o, p] = elu(acc[o, p] + bo)
+
+
 def f32(t: torch.Tensor) -> np.ndarray:
     """A tensor as a C-contiguous float32 array (a copy, detached)."""
     return np.ascontiguousarray(t.detach().cpu().numpy(), dtype=np.float32)

@@ -139,9 +139,7 @@ class LatentController:
     def executed(self, action) -> None:
         """The action the robot actually ran (from its buffered plan during a link outage):
         C-JEPA's next state is conditioned on it."""
-        import torch
-        import torch.nn.functional as F
-        self.agent.prev_action = F.one_hot(torch.tensor([int(action)]), self.agent.model.cfg.actions).float()
+        self.agent.set_prev_action(int(action))
         if self.resilience is not None:
             self.resilience.after_step(self.agent, self.agent.prev_action, self._observed, self._t)
         self._t += 1

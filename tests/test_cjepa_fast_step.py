@@ -112,3 +112,18 @@ def test_onehot_indices():
     np.testing.assert_array_equal(onehot_indices(z.ravel(), 3, 4), [2, -1, 1])
     z[1, 0] = 0.3
     assert onehot_indices(z.ravel(), 3, 4) is None
+
+
+@pytest.mark.parametrize("depth", [4, 16])
+def test_encoder_equals_torch(depth, rng):
+    from rfwm.cjepa.fast_step import FastEncoder
+    from rfwm.observation import normalize
+    m = _model(CJEPAConfig(depth=depth, embed=48, deter=24, hidden=24, groups=4, classes=4), depth)
+    fast = FastEncoder(m)
+    for _ in range(5):
+        obs = rng.integers(0, 256, (64, 64, 3), dtype=np.uint8)
+        with torch.no_grad():
+            ref = m.encoder(torch.from_numpy(normalize(obs[None])))[0].numpy()
+        got = fast(obs)
+        assert got.shape == ref.shape and got.dtype == np.float32
+        np.testing.assert_allclose(got, ref, rtol=1e-4, atol=1e-5 * float(np.abs(ref).max()))

@@ -7,7 +7,7 @@ import torch.nn.functional as F
 
 from rfwm.observation import normalize
 
-from .fast_step import FastRSSM, argmax_rows, onehot_indices
+from .fast_step import FastEncoder, FastRSSM, argmax_rows, onehot_indices
 from .networks import CJEPA
 
 
@@ -18,17 +18,17 @@ class CJEPAAgent:
     arrives (a skipped uplink).
 
     A deterministic agent runs everything but the image encoder through
-    :class:`rfwm.cjepa.fast_step.FastRSSM` (numba, the model's weights copied at
-    construction) and the encoder through a frozen TorchScript trace (built on the first
-    image): make a new agent after training the model further. A stochastic agent, or a
-    state that is not one-hot (set from outside), goes through PyTorch. ``h``, ``z`` and
-    ``prev_action`` stay torch tensors (1, ...) either way."""
+    :class:`rfwm.cjepa.fast_step.FastRSSM` and encodes 64x64 images with
+    :class:`rfwm.cjepa.fast_step.FastEncoder` (numba; the model's weights are copied at
+    construction: make a new agent after training the model further). A stochastic
+    agent, or a state that is not one-hot (set from outside), goes through PyTorch.
+    ``h``, ``z`` and ``prev_action`` stay torch tensors (1, ...) either way."""
 
     def __init__(self, model: CJEPA, deterministic: bool = True):
         self.model, self.deterministic = model.eval(), deterministic
         self._traced: dict[int, torch.jit.ScriptModule] = {}
         self.fast = FastRSSM(model) if deterministic else None
-        self._encoder = None
+        self._encoder = FastEncoder(model)
         self.reset()
 
     def reset(self) -> None:
@@ -65,21 +65,15 @@ class CJEPAAgent:
         self._known_z = (self.z, z_idx)
 
     def _encode(self, obs: np.ndarray) -> torch.Tensor:
-        """E(o_t) (1, embed) through a frozen TorchScript trace of the encoder (the same
-        convolutions, less dispatch per call; built on first use)."""
-        x = torch.from_numpy(normalize(obs[None]))
-        if self._encoder is None:
-            import warnings
-            with torch.no_grad(), warnings.catch_warnings():
-                warnings.simplefilter("ignore")          # TracerWarning / trace deprecation notice
-                self._encoder = torch.jit.freeze(torch.jit.trace(self.model.encoder.eval(), x, check_trace=False).eval())
-        with torch.inference_mode():
-            return self._encoder(x)
+        """E(o_t) (1, embed): the numba encoder for 64x64 RGB images, else PyTorch."""
+        if self._encoder is not None and obs.shape == (64, 64, 3) and obs.dtype == np.uint8:
+            return torch.from_numpy(self._encoder(obs))[None]
+        return self.model.encoder(torch.from_numpy(normalize(obs[None])))
 
     @torch.no_grad()
     def observe(self, obs: np.ndarray) -> None:
         m = self.model
-        x = self._encode(obs) if obs.shape == (64, 64, 3) else m.encoder(torch.from_numpy(normalize(obs[None])))
+        x = self._encode(obs)
         if self.first:
             self.h, self.z = m.rssm.initial(1)
             self.prev_action.zero_()
@@ -112,6 +106,11 @@ class CJEPAAgent:
             self.z = m.rssm.sample(m.rssm.prior(self.h), self.deterministic)
         self.first = False
 
+    def set_prev_action(self, action: int) -> None:
+        """The action actually executed (conditions the next step): a_{t} as one-hot."""
+        self.prev_action = F.one_hot(torch.tensor([int(action)]), self.model.cfg.actions).float()
+        self._known_a = (self.prev_action, int(action))
+
     @torch.no_grad()
     def act(self) -> int:
         state = self._fast_state()
@@ -120,8 +119,7 @@ class CJEPAAgent:
         else:
             dist = self.model.policy(self.model.features(self.h, self.z))
             a = int(dist.probs.argmax(-1)) if self.deterministic else int(dist.sample())
-        self.prev_action = F.one_hot(torch.tensor([a]), self.model.cfg.actions).float()
-        self._known_a = (self.prev_action, a)
+        self.set_prev_action(a)
         return a
 
     @property

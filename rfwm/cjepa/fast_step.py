@@ -16,9 +16,12 @@ transform is increasing); only the summation order differs from PyTorch (states 
 from __future__ import annotations
 
 import numpy as np
+import torch
 from numba import njit
 
-from rfwm.fastnn import elu, f32, layer_norm_affine, linear, sigmoid, transposed
+from rfwm.observation import normalize
+
+from rfwm.fastnn import conv2d_elu, elu, f32, layer_norm_affine, linear, sigmoid, transposed
 
 from .networks import CJEPA
 
@@ -157,6 +160,40 @@ def _imagine(h0, z0, a0, steps, classes, unimix, step_w, prior_w, actor_w, hs, z
         a = _actor(h, z, classes, *actor_w)
         acts[k] = a
     return entropy
+
+
+@njit(cache=True, nogil=True)
+def _encode(x, w1, b1, w2, b2, w3, b3, w4, b4, a1, a2, a3, a4, out_wt, out_b, out):
+    """The conv encoder: x (3, 64, 64) float32 in [-0.5, 0.5] -> out (embed,)."""
+    conv2d_elu(x, w1, b1, 4, 2, 1, a1)
+    conv2d_elu(a1, w2, b2, 4, 2, 1, a2)
+    conv2d_elu(a2, w3, b3, 4, 2, 1, a3)
+    conv2d_elu(a3, w4, b4, 4, 2, 1, a4)
+    linear(a4.ravel(), out_wt, out_b, out, False)            # torch flattens (channel, y, x)
+
+
+class FastEncoder:
+    """C-JEPA's image encoder E(o_t) for one image as one numba call (weights copied)."""
+
+    def __init__(self, model: CJEPA):
+        convs = [m for m in model.encoder.convs if isinstance(m, torch.nn.Conv2d)]
+        self._w = []
+        size = 64
+        acts = []
+        for conv in convs:
+            self._w += [f32(conv.weight).reshape(conv.out_channels, -1), f32(conv.bias)]
+            size //= 2
+            acts.append(np.zeros((conv.out_channels, size, size), np.float32))
+        self._acts = acts
+        self._out = (transposed(model.encoder.out), f32(model.encoder.out.bias))
+        self.embed = model.cfg.embed
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        """uint8 (64, 64, 3) image -> (embed,) float32."""
+        x = np.ascontiguousarray(normalize(obs), dtype=np.float32)
+        out = np.empty(self.embed, dtype=np.float32)
+        _encode(x, *self._w, *self._acts, *self._out, out)
+        return out
 
 
 class FastRSSM:
