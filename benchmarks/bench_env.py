@@ -30,6 +30,22 @@ def median_block(fn, n, reps):
     return float(np.median(ts)) * 1e3
 
 
+def _full_ground_render_ms(world, reps):
+    """The anchor for the ground frame: the same world with the whole ground box visible
+    under the road texture and the frame hidden (the frames are identical, tested)."""
+    from sim_bridge.world import GROUND_RGBA
+    c = world.client
+    c.changeVisualShape(world.ground, -1, rgbaColor=GROUND_RGBA)
+    for b in world.ground_frame:
+        c.changeVisualShape(b, -1, rgbaColor=GROUND_RGBA[:3] + [0])
+    try:
+        return median_block(world.render, 200, reps)
+    finally:
+        c.changeVisualShape(world.ground, -1, rgbaColor=GROUND_RGBA[:3] + [0])
+        for b in world.ground_frame:
+            c.changeVisualShape(b, -1, rgbaColor=GROUND_RGBA)
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--quick", action="store_true", help="fewer repetitions")
@@ -65,6 +81,8 @@ def main():
         ("env.step, fixed command", median_block(env_step_fixed, 200, reps)),
         ("  physics: one 35 ms step (7 substeps)", median_block(lambda: env.world.step(0.3, 0.1), 200, reps)),
         ("  camera render 64x64 (TinyRenderer)", median_block(env.world.render, 200, reps)),
+        ("  camera render, the full ground box drawn under the texture (before session 6; same frames)",
+         _full_ground_render_ms(env.world, reps)),
         ("  observation transform T_theta", median_block(lambda: transform(cam), 500, reps)),
         ("  atlas CSI query", median_block(lambda: env.atlas.csi(pose[:2]), 500, reps)),
         ("  target power p_t", median_block(lambda: required_power(csi[0]), 500, reps)),
