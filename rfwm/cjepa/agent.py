@@ -44,8 +44,9 @@ class CJEPAAgent:
         if self.fast is None:
             return None
         c = self.model.cfg
-        # indices of the tensors this agent set itself are known; others (a reset, or a
-        # state set from outside) are read off the one-hot vectors
+        # indices of the tensors this agent set itself are known (it never changes a
+        # tensor in place); others (a reset, or a state set from outside) are read off
+        # the one-hot vectors
         if self._known_z[0] is not self.z:
             self._known_z = (self.z, onehot_indices(self.z[0].detach().numpy(), c.groups, c.classes))
         if self._known_a[0] is not self.prev_action:
@@ -66,7 +67,7 @@ class CJEPAAgent:
 
     def _encode(self, obs: np.ndarray) -> torch.Tensor:
         """E(o_t) (1, embed): the numba encoder for 64x64 RGB images, else PyTorch."""
-        if self._encoder is not None and obs.shape == (64, 64, 3) and obs.dtype == np.uint8:
+        if obs.shape == (64, 64, 3) and obs.dtype == np.uint8:
             return torch.from_numpy(self._encoder(obs))[None]
         return self.model.encoder(torch.from_numpy(normalize(obs[None])))
 
@@ -76,7 +77,7 @@ class CJEPAAgent:
         x = self._encode(obs)
         if self.first:
             self.h, self.z = m.rssm.initial(1)
-            self.prev_action.zero_()
+            self.prev_action = torch.zeros(1, m.cfg.actions)     # new tensors: see _fast_state
         state = self._fast_state()
         if state is not None:
             h = self.fast.step_deter(*state)

@@ -12,8 +12,8 @@ float32 like PyTorch, with the weights copied out of the model once:
   the one-hot z selects instead of multiplying by 1024 mostly-zero inputs.
 
 Only the summation order differs from PyTorch (rounding ~1e-6 relative, tested against
-the model). A control step with PyTorch costs tens of operator dispatches (~1 ms at
-batch 1); this costs one call (~0.1 ms).
+the model). The eager PyTorch forward at batch 1 is tens of operator dispatches
+(0.8–1.4 ms here); this is one call, 4–4.5x faster (``benchmarks/bench_wjepa.py``).
 """
 from __future__ import annotations
 
