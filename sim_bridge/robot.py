@@ -37,6 +37,11 @@ class RobotConfig:
         return self.wheel_diameter / 2
 
 
+def _clip(x: float, lo: float, hi: float) -> float:
+    """``float(np.clip(x, lo, hi))`` for finite scalars, without numpy's per-call overhead."""
+    return min(max(float(x), lo), hi)
+
+
 class CommandFilter:
     """Smooth, rate-limited (v, omega) commands from discrete or continuous requests."""
 
@@ -50,7 +55,7 @@ class CommandFilter:
 
     def _steer_towards(self, target: float) -> None:
         step = self.cfg.steer_rate * self.dt
-        self.omega += float(np.clip(target - self.omega, -step, step))
+        self.omega += _clip(target - self.omega, -step, step)
 
     def discrete(self, action: int) -> tuple[float, float]:
         c, dt = self.cfg, self.dt
@@ -67,9 +72,9 @@ class CommandFilter:
     def continuous(self, v: float, omega: float) -> tuple[float, float]:
         """Track a requested (v, omega) within the same acceleration and steering-rate limits."""
         c, dt = self.cfg, self.dt
-        v = float(np.clip(v, 0.0, c.v_max))
-        self.v += float(np.clip(v - self.v, -c.brake_decel * dt, c.accel * dt))
-        self._steer_towards(float(np.clip(omega, -c.omega_max, c.omega_max)))
+        v = _clip(v, 0.0, c.v_max)
+        self.v += _clip(v - self.v, -c.brake_decel * dt, c.accel * dt)
+        self._steer_towards(_clip(omega, -c.omega_max, c.omega_max))
         return self.v, self.omega
 
 

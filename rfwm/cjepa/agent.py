@@ -29,6 +29,7 @@ class CJEPAAgent:
         self._traced: dict[int, torch.jit.ScriptModule] = {}
         self.fast = FastRSSM(model) if deterministic else None
         self._encoder = FastEncoder(model)
+        self._onehot_actions = [F.one_hot(torch.tensor([a]), model.cfg.actions).float() for a in range(model.cfg.actions)]
         self.reset()
 
     def reset(self) -> None:
@@ -37,7 +38,8 @@ class CJEPAAgent:
         self.first = True
         self.surprise = 0.0
         self.post_probs = None
-        self._known_z = self._known_a = (None, None)    # (tensor, its class indices / action index)
+        # (tensor, its class indices / action index / float32 array)
+        self._known_z = self._known_a = self._known_h = (None, None)
 
     def _fast_state(self):
         """(h (D,), z indices (G,), previous action or -1) for FastRSSM, or None."""
@@ -52,14 +54,17 @@ class CJEPAAgent:
         if self._known_a[0] is not self.prev_action:
             a_idx = onehot_indices(self.prev_action[0].detach().numpy(), 1, c.actions)
             self._known_a = (self.prev_action, None if a_idx is None else int(a_idx[0]))
+        if self._known_h[0] is not self.h:
+            self._known_h = (self.h, np.ascontiguousarray(self.h[0].detach().numpy(), dtype=np.float32))
         z_idx, a = self._known_z[1], self._known_a[1]
         if z_idx is None or a is None:
             return None
-        return np.ascontiguousarray(self.h[0].detach().numpy(), dtype=np.float32), z_idx, a
+        return self._known_h[1], z_idx, a
 
     def _set_state(self, h: np.ndarray, z_idx: np.ndarray) -> None:
         c = self.model.cfg
         self.h = torch.from_numpy(h)[None]
+        self._known_h = (self.h, h)
         z = np.zeros((c.groups, c.classes), dtype=np.float32)
         z[np.arange(c.groups), z_idx] = 1.0
         self.z = torch.from_numpy(z.reshape(1, -1))
@@ -108,8 +113,9 @@ class CJEPAAgent:
         self.first = False
 
     def set_prev_action(self, action: int) -> None:
-        """The action actually executed (conditions the next step): a_{t} as one-hot."""
-        self.prev_action = F.one_hot(torch.tensor([int(action)]), self.model.cfg.actions).float()
+        """The action actually executed (conditions the next step): a_{t} as one-hot (one
+        shared tensor per action: state tensors are never changed in place)."""
+        self.prev_action = self._onehot_actions[int(action)]
         self._known_a = (self.prev_action, int(action))
 
     @torch.no_grad()
