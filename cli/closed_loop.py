@@ -88,13 +88,16 @@ class LoopSpec:
     detector_window: int = 5            # K while calibrating
 
 
-def _load_detector(path: Path | None, calibrating: bool, window: int = 5):
+def _load_detector(path: Path | None, calibrating: bool, window: int = 5, vae_path: Path | None = None):
+    """The detector config: calibrating, one that logs Delta_t and the lens check (its core
+    map from the VAE's D_past, ``vae_path`` or models/vae_e1.pt) and never fires; else the
+    calibration at ``path`` (default models/detector_e1.json)."""
     from rfwm.resilience.inconsistency import DetectorConfig
     path = Path(path or MODELS / "detector_e1.json")
     if calibrating:            # log Delta_t and the lens check, never fire
         from rfwm.resilience.lens import core_pixels, pack_core
         from rfwm.resilience.vae import load_vae
-        past = load_vae(MODELS / "vae_e1.pt")[1]
+        past = load_vae(Path(vae_path or MODELS / "vae_e1.pt"))[1]
         return DetectorConfig(window=window, threshold=float("inf"),
                               lens_core=pack_core(core_pixels(past.mean(axis=0)))), None
     if not path.exists():
@@ -277,7 +280,7 @@ def _prepare_resilience(s: LoopSpec, models: dict):
     cfg = ResilienceConfig(adapt=s.adapt and not s.detector, mode=s.mode,
                            ratio=base.ratio if s.ratio is None else s.ratio,
                            epochs=base.epochs if s.epochs is None else s.epochs, seed=s.seed).validate()
-    det_cfg, det_path = _load_detector(s.detector_path, s.detector, s.detector_window)
+    det_cfg, det_path = _load_detector(s.detector_path, s.detector, s.detector_window, s.vae_path)
     vae = past = None
     rate = 0.0
     if cfg.adapt and cfg.mode in ("auto", "vae"):

@@ -115,9 +115,13 @@ def _plot_curves(history: list[dict], path: Path) -> None:
 @click.option("--runs-dir", type=click.Path(path_type=Path), default=None,
               help="Where the nominal runs go [default: OUTPUT's folder / detector_runs].")
 @click.option("--max-steps", type=int, default=4000, show_default=True)
+@click.option("--vae", "vae_path", type=click.Path(path_type=Path), default=None,
+              help="Repair VAE whose D_past gives the lens check's core pixels [default: models/vae_e1.pt].")
+@click.option("--spacing", type=float, default=None, help="Channel atlas grid spacing in m [default: 0.15].")
 @seed_option
 @user_errors
-def calibrate_detector_cmd(output, seeds, controller, window, slack, margin, lens_margin, runs_dir, max_steps, seed):
+def calibrate_detector_cmd(output, seeds, controller, window, slack, margin, lens_margin, runs_dir, max_steps, vae_path,
+                           spacing, seed):
     """Calibrate the latent-inconsistency detector on nominal E1 laps.
 
     Runs the closed loop on E1 for each seed with the detector logging Delta_t (no
@@ -128,8 +132,9 @@ def calibrate_detector_cmd(output, seeds, controller, window, slack, margin, len
     for K frames in a row) gets LENS_MARGIN x its nominal maximum (within 0.05..0.9).
 
     \b
-    Example:
+    Examples:
       rfwm calibrate-detector --seeds 10,11,12,13 -o models/detector_e1.json
+      rfwm calibrate-detector --vae models/vae_e1.pt --seeds 10,11 -o detector.json
     """
     from rfwm.io import save_json
     from rfwm.resilience.inconsistency import DetectorConfig, cusum
@@ -144,7 +149,7 @@ def calibrate_detector_cmd(output, seeds, controller, window, slack, margin, len
     traces, runs = [], []
     for s in seed_list:
         spec = LoopSpec(scenario="E1", controller=controller, seed=s, max_steps=max_steps, detector=True,
-                        detector_window=window)
+                        detector_window=window, vae_path=vae_path, spacing=spacing)
         m = execute_closed_loop(spec, runs_dir / f"{controller}_s{s}")
         traces.append(_trace_column(runs_dir / f"{controller}_s{s}" / "trace.csv", "delta"))
         runs.append({"seed": s, "lap_completion": m["lap_completion"], "steps": m["steps"]})
@@ -161,7 +166,7 @@ def calibrate_detector_cmd(output, seeds, controller, window, slack, margin, len
     threshold = float(margin * max(max(peaks), 1e-6))
     lens_max = float(lens.max()) if lens.size else 0.0
     lens_threshold = float(min(max(lens_margin * lens_max, 0.05), 0.9))
-    core = _load_detector(None, True, window)[0].lens_core
+    core = _load_detector(None, True, window, vae_path)[0].lens_core
     cfg = DetectorConfig(window=window, threshold=threshold, mu0=mu0, kappa=kappa, warmup=warmup,
                          lens_core=core, lens_threshold=lens_threshold)
     result = {"detector": cfg.to_dict(), "margin": margin, "slack": slack, "controller": controller,

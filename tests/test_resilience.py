@@ -329,6 +329,22 @@ def test_resilience_cli_errors(tmp_path):
     assert res.exit_code == 2
 
 
+@pytest.mark.slow
+def test_calibrate_detector_takes_the_core_map_from_the_given_vae(cache, tmp_path):
+    from rfwm.resilience.lens import core_pixels, pack_core
+    from rfwm.resilience.vae import load_vae
+    out = tmp_path / "d.json"
+    args = ["calibrate-detector", "--seeds", "3", "--max-steps", "60", "--spacing", "0.4", "-o", str(out)]
+    res = CliRunner().invoke(main, args + ["--vae", str(tmp_path / "none.pt")])
+    assert res.exit_code == 2 and "none.pt" in res.output and not out.exists()
+    res = CliRunner().invoke(main, args + ["--vae", str(MODELS / "vae_e1.pt")])
+    assert res.exit_code == 0, res.output
+    d = json.loads(out.read_text())
+    past = load_vae(MODELS / "vae_e1.pt")[1]
+    assert d["detector"]["lens_core"] == pack_core(core_pixels(past.mean(axis=0)))
+    assert d["detector"]["threshold"] > 0 and d["runs"][0]["steps"] == 60
+
+
 def test_shipped_vae_and_detector_load():
     from rfwm.resilience.vae import load_vae
     vae, past, meta = load_vae(MODELS / "vae_e1.pt")
