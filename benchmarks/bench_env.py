@@ -33,17 +33,8 @@ def median_block(fn, n, reps):
 def _full_ground_render_ms(world, reps):
     """The anchor for the ground frame: the same world with the whole ground box visible
     under the road texture and the frame hidden (the frames are identical, tested)."""
-    from sim_bridge.world import GROUND_RGBA
-    c = world.client
-    c.changeVisualShape(world.ground, -1, rgbaColor=GROUND_RGBA)
-    for b in world.ground_frame:
-        c.changeVisualShape(b, -1, rgbaColor=GROUND_RGBA[:3] + [0])
-    try:
+    with world.full_ground_box():
         return median_block(world.render, 200, reps)
-    finally:
-        c.changeVisualShape(world.ground, -1, rgbaColor=GROUND_RGBA[:3] + [0])
-        for b in world.ground_frame:
-            c.changeVisualShape(b, -1, rgbaColor=GROUND_RGBA)
 
 
 def main():

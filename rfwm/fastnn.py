@@ -123,6 +123,18 @@ def conv2d_elu(x, w, b, k, stride, pad, out):
             flat[o, p] = elu(acc[o, p] + bo)
 
 
+@njit(cache=True, nogil=True)
+def add_onehot_rows(out, rows, index, stride, first):
+    """out += sum_g rows[first + g * stride + index[g]] over the groups g with index[g] >= 0:
+    a linear layer (transposed weight ``rows``) applied to concatenated one-hot vectors
+    (an all-zero group has index -1), without the multiplications by 0."""
+    for g in range(index.shape[0]):
+        if index[g] >= 0:
+            r = first + g * stride + index[g]
+            for o in range(out.shape[0]):
+                out[o] += rows[r, o]
+
+
 def f32(t: torch.Tensor) -> np.ndarray:
     """A tensor as a C-contiguous float32 array (a copy, detached)."""
     return np.ascontiguousarray(t.detach().cpu().numpy(), dtype=np.float32)

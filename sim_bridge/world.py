@@ -9,6 +9,7 @@ PyBullet client (``DIRECT``), so several can coexist.
 from __future__ import annotations
 
 import hashlib
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -193,6 +194,22 @@ class RobotWorld:
                                             renderer=self.pb.ER_TINY_RENDERER,
                                             flags=self.pb.ER_NO_SEGMENTATION_MASK, **(light or {}))
         return np.asarray(rgba, dtype=np.uint8).reshape(cam.height_px, cam.width, 4)[..., :3].copy()
+
+    @contextmanager
+    def full_ground_box(self):
+        """Within the block the whole ground box is drawn under the road texture and the
+        frame is hidden: the scene before the frame existed, which renders the same frames
+        at a higher cost (the test of the frame and the benchmark's anchor use it)."""
+        c = self.client
+        c.changeVisualShape(self.ground, -1, rgbaColor=GROUND_RGBA)
+        for b in self.ground_frame:
+            c.changeVisualShape(b, -1, rgbaColor=GROUND_RGBA[:3] + [0])
+        try:
+            yield self
+        finally:
+            c.changeVisualShape(self.ground, -1, rgbaColor=GROUND_RGBA[:3] + [0])
+            for b in self.ground_frame:
+                c.changeVisualShape(b, -1, rgbaColor=GROUND_RGBA)
 
     def close(self) -> None:
         try:

@@ -274,7 +274,6 @@ def test_ground_frame_renders_as_the_full_ground_box(env):
     frames must equal those of the full ground box under the texture, also at the
     texture's edge, where both the frame and the texture are in view."""
     from sim_bridge.ground_texture import layout_for
-    from sim_bridge.world import GROUND_RGBA
     w = env.world
     c, lay = w.client, layout_for(w.scene.road)
     rng = np.random.default_rng(3)
@@ -297,15 +296,8 @@ def test_ground_frame_renders_as_the_full_ground_box(env):
     ground_rgb = w.render()[32, 32]                  # only the frame in view
     in_view = (framed == ground_rgb).all(axis=-1).any(axis=(1, 2))
     assert in_view.sum() >= 10 and not in_view.all()  # the edge is in view in many shots
-    try:
-        c.changeVisualShape(w.ground, -1, rgbaColor=GROUND_RGBA)
-        for b in w.ground_frame:
-            c.changeVisualShape(b, -1, rgbaColor=GROUND_RGBA[:3] + [0])
+    with w.full_ground_box():
         full = shots()
-    finally:
-        c.changeVisualShape(w.ground, -1, rgbaColor=GROUND_RGBA[:3] + [0])
-        for b in w.ground_frame:
-            c.changeVisualShape(b, -1, rgbaColor=GROUND_RGBA)
     np.testing.assert_array_equal(framed, full)
     env.reset(seed=0)
 

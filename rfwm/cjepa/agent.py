@@ -29,7 +29,8 @@ class CJEPAAgent:
         self._traced: dict[int, torch.jit.ScriptModule] = {}
         self.fast = FastRSSM(model) if deterministic else None
         self._encoder = FastEncoder(model)
-        self._onehot_actions = [F.one_hot(torch.tensor([a]), model.cfg.actions).float() for a in range(model.cfg.actions)]
+        n_act = model.cfg.actions
+        self._onehot_actions = [F.one_hot(torch.tensor([a]), n_act).float() for a in range(n_act)]
         self.reset()
 
     def reset(self) -> None:

@@ -21,7 +21,7 @@ from numba import njit
 
 from rfwm.observation import normalize
 
-from rfwm.fastnn import conv2d_elu, elu, f32, layer_norm_affine, linear, sigmoid, transposed
+from rfwm.fastnn import add_onehot_rows, conv2d_elu, elu, f32, layer_norm_affine, linear, sigmoid, transposed
 
 from .networks import CJEPA
 
@@ -30,11 +30,7 @@ from .networks import CJEPA
 def _add_onehots(out, rows, z_idx, classes, action, stoch):
     """out += the rows of the transposed weight ``rows`` that z (G indices) and the action
     select (z occupies the first G*classes inputs, the action the next ones)."""
-    for g in range(z_idx.shape[0]):
-        if z_idx[g] >= 0:
-            r = g * classes + z_idx[g]
-            for o in range(out.shape[0]):
-                out[o] += rows[r, o]
+    add_onehot_rows(out, rows, z_idx, classes, 0)
     if action >= 0:
         for o in range(out.shape[0]):
             out[o] += rows[stoch + action, o]

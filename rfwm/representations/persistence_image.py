@@ -185,6 +185,12 @@ def _finite_births(pairs):
 
 
 @njit(cache=True, nogil=True)
+def cdf_scratch(bpnts, ppnts):
+    """The CDF row buffers :func:`add_pair_to_image` fills: (cdf_b, cdf_p, cdf_b_birth)."""
+    return np.empty(bpnts.shape[0]), np.empty(ppnts.shape[0]), np.full(1, np.nan)
+
+
+@njit(cache=True, nogil=True)
 def add_pair_to_image(img, birth, death, plan, bpnts, ppnts, cdf_b, cdf_p, cdf_b_birth):
     """img += the pixel integrals of one (birth, death) pair, 'persistence'-weighted.
     ``plan`` = (sb, sp, n_exp, clip_infinite, pers_top): kernel std devs, the weight's
@@ -209,9 +215,7 @@ def diagram_image_kernel(dgm, plan, bpnts, ppnts, out):
     """One diagram (n, 2) -> ``out`` (nb, np). Returns -1 for a NaN or an infinite birth."""
     if not _finite_births(dgm):
         return -1
-    cdf_b = np.empty(bpnts.shape[0])
-    cdf_p = np.empty(ppnts.shape[0])
-    cdf_b_birth = np.full(1, np.nan)
+    cdf_b, cdf_p, cdf_b_birth = cdf_scratch(bpnts, ppnts)
     for i in range(dgm.shape[0]):
         add_pair_to_image(out, dgm[i, 0], dgm[i, 1], plan, bpnts, ppnts, cdf_b, cdf_p, cdf_b_birth)
     return 0
@@ -225,14 +229,12 @@ def windowed_images_kernel(pairs, meta, hpos, n_channels, n_h, plan, bpnts, ppnt
     ``hpos[dim] < 0``). Returns -1 for a NaN or an infinite birth, else 0."""
     if not _finite_births(pairs):
         return -1
-    cdf_b = np.empty(bpnts.shape[0])
-    cdf_p = np.empty(ppnts.shape[0])
-    cdf_b_birth = np.full(1, np.nan)
+    cdf_b, cdf_p, cdf_b_birth = cdf_scratch(bpnts, ppnts)
     for i in range(pairs.shape[0]):
         h = hpos[meta[i, 2]]
         if h >= 0:
             add_pair_to_image(out[(meta[i, 0] * n_channels + meta[i, 1]) * n_h + h], pairs[i, 0], pairs[i, 1], plan,
-                      bpnts, ppnts, cdf_b, cdf_p, cdf_b_birth)
+                              bpnts, ppnts, cdf_b, cdf_p, cdf_b_birth)
     return 0
 
 

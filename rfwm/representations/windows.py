@@ -13,7 +13,7 @@ from numba import njit
 from ..errors import InputError
 from . import _rips_kernels as RK
 from .persistence import _as_int, _threshold_arg
-from .persistence_image import (add_pair_to_image, birth_persistence, image_grid, kernel_plan,
+from .persistence_image import (add_pair_to_image, birth_persistence, cdf_scratch, image_grid, kernel_plan,
                                 persistence_exponent, rasterize, windowed_images_kernel)
 
 
@@ -60,9 +60,7 @@ def _windowed_images_fused(series, window_length, dim, delay, stride, threshold,
     n_win = (n_t - window_length) // stride + 1
     n_pts = window_length - (dim - 1) * delay
     maxdim = 1 if hpos[1] >= 0 else 0
-    cdf_b = np.empty(bpnts.shape[0])
-    cdf_p = np.empty(ppnts.shape[0])
-    cdf_b_birth = np.full(1, np.nan)
+    cdf_b, cdf_p, cdf_b_birth = cdf_scratch(bpnts, ppnts)
     for w in range(n_win):
         for c in range(n_ch):
             dist = RK.embedding_distances_f32(series[c], w * stride, n_pts, dim, delay)

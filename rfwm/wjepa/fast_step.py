@@ -4,8 +4,8 @@ the imagined C-JEPA latents, decode the powers.
 The arithmetic is :meth:`rfwm.wjepa.networks.WJEPA.predict_power` for a batch of one, in
 float32 like PyTorch, with the weights copied out of the model once:
 
-* convolutions (3x3, padding 1) as an im2col matrix times the weights (BLAS sgemm, which
-  numba calls directly: pin OPENBLAS_NUM_THREADS=1 as the CLI does);
+* convolutions (3x3, padding 1) through :func:`rfwm.fastnn.conv2d_elu` (im2col times the
+  weights, BLAS sgemm, which numba calls directly: pin OPENBLAS_NUM_THREADS=1 as the CLI does);
 * linear layers as sums of weight rows scaled by the inputs (transposed weights, inner
   loops over the outputs), so LLVM vectorises them without reordering any sum;
 * the predictor's conditioning ``Linear([h, onehot(z)])`` adds the 32 weight rows that
@@ -22,6 +22,7 @@ import torch
 from numba import njit
 
 from rfwm.errors import InputError
+from rfwm.fastnn import add_onehot_rows, conv2d_elu, sigmoid, transposed
 from rfwm.fastnn import elu as _elu
 from rfwm.fastnn import f32 as _f32
 from rfwm.fastnn import layer_norm as _layer_norm
@@ -30,67 +31,15 @@ from rfwm.fastnn import linear as _linear
 from .networks import WJEPA
 
 @njit(cache=True, nogil=True)
-def _conv1_elu(xpad, w, b, out_pad, col):
-    """3x3 convolution, stride 1, padding 1, then ELU, channel-major (the first layer).
-
-    xpad (C, H+2, W+2) zero-bordered input; w (O, 9*C) in torch's (c, ky, kx) order;
-    b (O,); writes the interior of out_pad (O, H+2, W+2) (its border stays 0: the next
-    layer's padding); col (9*C, H*W) scratch."""
-    c_in, hp, wp = xpad.shape
-    hgt, wid = hp - 2, wp - 2
-    n_out = w.shape[0]
-    n_pix = hgt * wid
-    for c in range(c_in):
-        for ky in range(3):
-            for kx in range(3):
-                r = (c * 3 + ky) * 3 + kx
-                for y in range(hgt):
-                    for xo in range(wid):
-                        col[r, y * wid + xo] = xpad[c, y + ky, xo + kx]
-    acc = np.dot(w, col)                              # (O, H*W), BLAS sgemm
-    for o in range(n_out):
-        row = acc[o]
-        bo = b[o]
-        for p in range(n_pix):
-            row[p] = _elu(row[p] + bo)
-        for y in range(hgt):
-            for xo in range(wid):
-                out_pad[o, y + 1, xo + 1] = row[y * wid + xo]
-
-
-@njit(cache=True, nogil=True)
-def _conv2_elu(xpad, wt, b, out, col):
-    """3x3 convolution, stride 2, padding 1, then ELU, pixel-major (the second layer: its
-    output flattens in (y, x, channel) order, which the head's permuted weight expects).
-
-    xpad (C, H+2, W+2) zero-bordered input; wt (9*C, O), rows in torch's (c, ky, kx)
-    order; b (O,); out (Ho, Wo, O); col (Ho*Wo, 9*C) scratch."""
-    c_in = xpad.shape[0]
-    ho, wo, n_out = out.shape
-    for y in range(ho):
-        for xo in range(wo):
-            p = y * wo + xo
-            for c in range(c_in):
-                for ky in range(3):
-                    for kx in range(3):
-                        col[p, (c * 3 + ky) * 3 + kx] = xpad[c, 2 * y + ky, 2 * xo + kx]
-    acc = np.dot(col, wt)                             # (Ho*Wo, O), BLAS sgemm
-    flat = out.reshape(ho * wo, n_out)
-    for p in range(ho * wo):
-        for o in range(n_out):
-            flat[p, o] = _elu(acc[p, o] + b[o])
-
-
-@njit(cache=True, nogil=True)
 def _predict(x, side, h, z, image, norm_mean, norm_std, side_mean, side_std,
-             c1w, c1b, c2wt, c2b, xpad, a1pad, a2, col1, col2, mlp_wt, mlp_b,
+             c1w, c1b, c2w, c2b, xs, a1, a2, mlp_wt, mlp_b,
              head1_wt, head1_b, head2_wt, head2_b,
              cond_h_wt, cond_z_rows, cond_b, conditioned,
              p1_wt, p1_b, p2_wt, p2_b, p3_wt, p3_b,
              pw1_wt, pw1_b, pw2_w, pw2_b, p_lo, p_hi, out):
     """x: the image (C, H, W), or for the MLP encoder the vector as (1, 1, F); side (S,);
-    h (K, D); z (K, G) class indices -> out (K,) W: p_hat_{t+k|t}, k = 1..K. The conv
-    scratch buffers (xpad, a1pad, a2, col1, col2) are reused across calls."""
+    h (K, D); z (K, G) class indices -> out (K,) W: p_hat_{t+k|t}, k = 1..K. The image
+    buffers (xs, a1, a2) are reused across calls."""
     latent = head2_wt.shape[1]
     # --- encoder
     if image:
@@ -98,10 +47,10 @@ def _predict(x, side, h, z, image, norm_mean, norm_std, side_mean, side_std,
         for c in range(c_in):
             for i in range(hgt):
                 for j in range(wid):
-                    xpad[c, i + 1, j + 1] = (x[c, i, j] - norm_mean[c]) / norm_std[c]
-        _conv1_elu(xpad, c1w, c1b, a1pad, col1)
-        _conv2_elu(a1pad, c2wt, c2b, a2, col2)
-        feat = a2.ravel()                  # (y, x, channel) order: head1_wt's rows match
+                    xs[c, i, j] = (x[c, i, j] - norm_mean[c]) / norm_std[c]
+        conv2d_elu(xs, c1w, c1b, 3, 1, 1, a1)
+        conv2d_elu(a1, c2w, c2b, 3, 2, 1, a2)
+        feat = a2.ravel()                  # (channel, y, x), as torch flattens it
     else:
         xv = x.ravel()
         xn = np.empty(xv.shape[0], dtype=np.float32)
@@ -132,10 +81,7 @@ def _predict(x, side, h, z, image, norm_mean, norm_std, side_mean, side_std,
         inp[:latent] = c
         if conditioned:
             _linear(h[k], cond_h_wt, cond_b, cond, False)
-            for g in range(z.shape[1]):
-                row = g * n_classes + z[k, g]
-                for o in range(n_cond):
-                    cond[o] += cond_z_rows[row, o]
+            add_onehot_rows(cond, cond_z_rows, z[k], n_classes, 0)
             for o in range(n_cond):
                 inp[latent + o] = _elu(cond[o])
         _linear(inp, p1_wt, p1_b, u1, True)
@@ -148,7 +94,7 @@ def _predict(x, side, h, z, image, norm_mean, norm_std, side_mean, side_std,
         s = pw2_b[0]
         for i in range(ph.shape[0]):
             s += ph[i] * pw2_w[i]
-        out[k] = p_lo + (p_hi - p_lo) * (np.float32(1.0) / (np.float32(1.0) + np.exp(-s)))
+        out[k] = p_lo + (p_hi - p_lo) * sigmoid(s)
 
 
 class FastPredictor:
@@ -171,26 +117,19 @@ class FastPredictor:
         if self.image:
             conv1, conv2 = enc.body[0], enc.body[2]
             c, hgt, wid = self.input_shape
-            h2, w2 = (hgt + 1) // 2, (wid + 1) // 2
             o1, o2 = conv1.out_channels, conv2.out_channels
             self._conv = (_f32(conv1.weight).reshape(o1, -1), _f32(conv1.bias),
-                          _f32(conv2.weight).reshape(o2, -1).T.copy(), _f32(conv2.bias),
-                          np.zeros((c, hgt + 2, wid + 2), np.float32), np.zeros((o1, hgt + 2, wid + 2), np.float32),
-                          np.zeros((h2, w2, o2), np.float32),
-                          np.zeros((9 * c, hgt * wid), np.float32), np.zeros((h2 * w2, 9 * o1), np.float32))
+                          _f32(conv2.weight).reshape(o2, -1), _f32(conv2.bias),
+                          np.zeros((c, hgt, wid), np.float32), np.zeros((o1, hgt, wid), np.float32),
+                          np.zeros((o2, (hgt + 1) // 2, (wid + 1) // 2), np.float32))
             self._mlp = (empty2, empty1)
-            # torch flattens conv2's output channel-major (o, y, x); ours is (y, x, o)
-            perm = np.arange(o2 * h2 * w2).reshape(o2, h2, w2).transpose(1, 2, 0).ravel()
         else:
             e3 = np.zeros((1, 1, 1), np.float32)
-            self._conv = (empty2, empty1, empty2, empty1, e3, e3, e3, empty2, empty2)
+            self._conv = (empty2, empty1, empty2, empty1, e3, e3, e3)
             self._mlp = (_f32(enc.body[0].weight).T.copy(), _f32(enc.body[0].bias))
-            perm = np.arange(self._mlp[1].shape[0])
         self._norm = (_f32(enc.norm.mean).ravel(), _f32(enc.norm.std).ravel(),
                       _f32(enc.side_norm.mean).ravel()[:cfg.side_dim], _f32(enc.side_norm.std).ravel()[:cfg.side_dim])
-        head1 = _f32(enc.head[0].weight).T
-        head1 = np.concatenate([head1[:perm.shape[0]][perm], head1[perm.shape[0]:]])   # side inputs stay last
-        self._head = (np.ascontiguousarray(head1), _f32(enc.head[0].bias),
+        self._head = (transposed(enc.head[0]), _f32(enc.head[0].bias),
                       _f32(enc.head[2].weight).T.copy(), _f32(enc.head[2].bias))
         wc = _f32(pred.cond[0].weight)
         self._cond = (wc[:, :cfg.deter].T.copy(), wc[:, cfg.deter:].T.copy(), _f32(pred.cond[0].bias),

@@ -204,8 +204,9 @@ class OnlineRepresentation:
 
     The spectrogram uses :class:`rfwm.StreamingSpectrogram` (a sliding DFT per channel per
     step); the persistence image uses :class:`rfwm.StreamingPersistenceImages` (the
-    newest window of every site's gain series, diagrams and images in one numba call). Output equals :func:`episode_features` row by row (same edge padding; the
-    spectrogram to the sliding DFT's rounding, ~1e-13 relative before the float32 cast).
+    newest window of every site's gain series, diagrams and images in one numba call).
+    Output equals :func:`episode_features` row by row (same edge padding; the spectrogram
+    to the sliding DFT's rounding, ~1e-13 relative before the float32 cast).
     """
 
     def __init__(self, cfg: ReprConfig, csi_shape: tuple[int, int, int]):
