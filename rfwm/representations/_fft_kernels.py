@@ -1,9 +1,20 @@
 """Numba FFT kernels vectorised over ``LANES`` independent transforms.
 
-Data for one batch of transforms lives in split real/imaginary buffers of shape
-``(n, LANES)``: row = time/frequency index, column = one transform (a channel, or a
-(channel, segment) pair). The innermost loops run over the lanes, which LLVM turns into
-SIMD code. See :mod:`rfwm.representations.fft_plan` for the stage recurrence.
+Data for one batch of transforms lives in flat split real/imaginary buffers of length
+``n * LANES``: element ``row * LANES + lane`` holds time/frequency index ``row`` of
+transform ``lane`` (a channel). See :mod:`rfwm.representations.fft_plan` for the stage
+recurrence.
+
+Each radix stage is its own function whose innermost loop runs over the contiguous
+``(sub-transform offset s, lane)`` block of one butterfly row: for a fixed twiddle index
+``k`` the ``m * LANES`` elements of every butterfly input (and output) are adjacent. That
+one long unit-stride loop is what LLVM vectorises, but only when the distances between
+the ``p`` input streams (``m * LANES``) and the output streams (``l * m * LANES``) are
+compile-time constants: then all reads of a buffer form one group and the runtime alias
+checks are few; with runtime strides LLVM gives up (too many checks) and the code is ~3x
+slower. The ``_stageP`` dispatchers therefore call each kernel with literal ``(l, m)`` for
+the stages of the common lengths (8 * 2^k, and 96, 160, 200), which LLVM inlines and
+specialises; other lengths run the same kernels with runtime strides.
 """
 from __future__ import annotations
 
@@ -11,109 +22,505 @@ import numpy as np
 from numba import njit
 
 LANES = 16
+_SQRT_HALF = 0.7071067811865476  # sqrt(0.5) rounded to float64
+_SQRT3_HALF = 0.8660254037844386  # sin(2 pi / 3)
+_COS_2PI_5 = 0.30901699437494745
+_COS_4PI_5 = -0.8090169943749475
+_SIN_2PI_5 = 0.9510565162951535
+_SIN_4PI_5 = 0.5877852522924731
+
+
+@njit(cache=True, nogil=True)
+def _radix2(sr, si, dr, di, l, m, tw_re, tw_im, to):
+    ml = m * LANES
+    lm = l * ml
+    for k in range(l):
+        w1r = tw_re[to + l + k]
+        w1i = tw_im[to + l + k]
+        ib = 2 * k * ml
+        ob = k * ml
+        for j in range(ml):
+            yr = sr[ib + ml + j]
+            yi = si[ib + ml + j]
+            x1r = yr * w1r - yi * w1i
+            x1i = yr * w1i + yi * w1r
+            x0r = sr[ib + j]
+            x0i = si[ib + j]
+            dr[ob + j] = x0r + x1r
+            di[ob + j] = x0i + x1i
+            dr[ob + lm + j] = x0r - x1r
+            di[ob + lm + j] = x0i - x1i
+
+
+@njit(cache=True, nogil=True)
+def _radix4(sr, si, dr, di, l, m, tw_re, tw_im, to):
+    ml = m * LANES
+    lm = l * ml
+    for k in range(l):
+        w1r = tw_re[to + l + k]
+        w1i = tw_im[to + l + k]
+        w2r = tw_re[to + 2 * l + k]
+        w2i = tw_im[to + 2 * l + k]
+        w3r = tw_re[to + 3 * l + k]
+        w3i = tw_im[to + 3 * l + k]
+        ib = 4 * k * ml
+        ob = k * ml
+        for j in range(ml):
+            x0r = sr[ib + j]
+            x0i = si[ib + j]
+            yr = sr[ib + ml + j]
+            yi = si[ib + ml + j]
+            x1r = yr * w1r - yi * w1i
+            x1i = yr * w1i + yi * w1r
+            yr = sr[ib + 2 * ml + j]
+            yi = si[ib + 2 * ml + j]
+            x2r = yr * w2r - yi * w2i
+            x2i = yr * w2i + yi * w2r
+            yr = sr[ib + 3 * ml + j]
+            yi = si[ib + 3 * ml + j]
+            x3r = yr * w3r - yi * w3i
+            x3i = yr * w3i + yi * w3r
+            t0r = x0r + x2r
+            t0i = x0i + x2i
+            t1r = x0r - x2r
+            t1i = x0i - x2i
+            t2r = x1r + x3r
+            t2i = x1i + x3i
+            t3r = x1i - x3i  # -i * (x1 - x3)
+            t3i = x3r - x1r
+            dr[ob + j] = t0r + t2r
+            di[ob + j] = t0i + t2i
+            dr[ob + lm + j] = t1r + t3r
+            di[ob + lm + j] = t1i + t3i
+            dr[ob + 2 * lm + j] = t0r - t2r
+            di[ob + 2 * lm + j] = t0i - t2i
+            dr[ob + 3 * lm + j] = t1r - t3r
+            di[ob + 3 * lm + j] = t1i - t3i
+
+
+@njit(cache=True, nogil=True)
+def _radix8(sr, si, dr, di, l, m, tw_re, tw_im, to):
+    """Radix-8 stage: twiddle the 8 inputs, then an 8-point DFT split as 2 x 4 (the odd
+    half rotated by w8^q = 1, (1-i)/sqrt2, -i, -(1+i)/sqrt2)."""
+    ml = m * LANES
+    lm = l * ml
+    h = _SQRT_HALF
+    for k in range(l):
+        w1r = tw_re[to + l + k]
+        w1i = tw_im[to + l + k]
+        w2r = tw_re[to + 2 * l + k]
+        w2i = tw_im[to + 2 * l + k]
+        w3r = tw_re[to + 3 * l + k]
+        w3i = tw_im[to + 3 * l + k]
+        w4r = tw_re[to + 4 * l + k]
+        w4i = tw_im[to + 4 * l + k]
+        w5r = tw_re[to + 5 * l + k]
+        w5i = tw_im[to + 5 * l + k]
+        w6r = tw_re[to + 6 * l + k]
+        w6i = tw_im[to + 6 * l + k]
+        w7r = tw_re[to + 7 * l + k]
+        w7i = tw_im[to + 7 * l + k]
+        ib = 8 * k * ml
+        ob = k * ml
+        for j in range(ml):
+            x0r = sr[ib + j]
+            x0i = si[ib + j]
+            yr = sr[ib + ml + j]
+            yi = si[ib + ml + j]
+            x1r = yr * w1r - yi * w1i
+            x1i = yr * w1i + yi * w1r
+            yr = sr[ib + 2 * ml + j]
+            yi = si[ib + 2 * ml + j]
+            x2r = yr * w2r - yi * w2i
+            x2i = yr * w2i + yi * w2r
+            yr = sr[ib + 3 * ml + j]
+            yi = si[ib + 3 * ml + j]
+            x3r = yr * w3r - yi * w3i
+            x3i = yr * w3i + yi * w3r
+            yr = sr[ib + 4 * ml + j]
+            yi = si[ib + 4 * ml + j]
+            x4r = yr * w4r - yi * w4i
+            x4i = yr * w4i + yi * w4r
+            yr = sr[ib + 5 * ml + j]
+            yi = si[ib + 5 * ml + j]
+            x5r = yr * w5r - yi * w5i
+            x5i = yr * w5i + yi * w5r
+            yr = sr[ib + 6 * ml + j]
+            yi = si[ib + 6 * ml + j]
+            x6r = yr * w6r - yi * w6i
+            x6i = yr * w6i + yi * w6r
+            yr = sr[ib + 7 * ml + j]
+            yi = si[ib + 7 * ml + j]
+            x7r = yr * w7r - yi * w7i
+            x7i = yr * w7i + yi * w7r
+            a0r = x0r + x4r
+            a0i = x0i + x4i
+            b0r = x0r - x4r
+            b0i = x0i - x4i
+            a1r = x1r + x5r
+            a1i = x1i + x5i
+            c1r = x1r - x5r
+            c1i = x1i - x5i
+            a2r = x2r + x6r
+            a2i = x2i + x6i
+            c2r = x2r - x6r
+            c2i = x2i - x6i
+            a3r = x3r + x7r
+            a3i = x3i + x7i
+            c3r = x3r - x7r
+            c3i = x3i - x7i
+            b1r = (c1r + c1i) * h
+            b1i = (c1i - c1r) * h
+            b2r = c2i
+            b2i = -c2r
+            b3r = (c3i - c3r) * h
+            b3i = -(c3r + c3i) * h
+            t0r = a0r + a2r
+            t0i = a0i + a2i
+            t1r = a0r - a2r
+            t1i = a0i - a2i
+            t2r = a1r + a3r
+            t2i = a1i + a3i
+            t3r = a1i - a3i
+            t3i = a3r - a1r
+            dr[ob + j] = t0r + t2r
+            di[ob + j] = t0i + t2i
+            dr[ob + 2 * lm + j] = t1r + t3r
+            di[ob + 2 * lm + j] = t1i + t3i
+            dr[ob + 4 * lm + j] = t0r - t2r
+            di[ob + 4 * lm + j] = t0i - t2i
+            dr[ob + 6 * lm + j] = t1r - t3r
+            di[ob + 6 * lm + j] = t1i - t3i
+            t0r = b0r + b2r
+            t0i = b0i + b2i
+            t1r = b0r - b2r
+            t1i = b0i - b2i
+            t2r = b1r + b3r
+            t2i = b1i + b3i
+            t3r = b1i - b3i
+            t3i = b3r - b1r
+            dr[ob + lm + j] = t0r + t2r
+            di[ob + lm + j] = t0i + t2i
+            dr[ob + 3 * lm + j] = t1r + t3r
+            di[ob + 3 * lm + j] = t1i + t3i
+            dr[ob + 5 * lm + j] = t0r - t2r
+            di[ob + 5 * lm + j] = t0i - t2i
+            dr[ob + 7 * lm + j] = t1r - t3r
+            di[ob + 7 * lm + j] = t1i - t3i
+
+
+@njit(cache=True, nogil=True)
+def _radix3(sr, si, dr, di, l, m, tw_re, tw_im, to):
+    ml = m * LANES
+    lm = l * ml
+    h = _SQRT3_HALF
+    for k in range(l):
+        w1r = tw_re[to + l + k]
+        w1i = tw_im[to + l + k]
+        w2r = tw_re[to + 2 * l + k]
+        w2i = tw_im[to + 2 * l + k]
+        ib = 3 * k * ml
+        ob = k * ml
+        for j in range(ml):
+            x0r = sr[ib + j]
+            x0i = si[ib + j]
+            yr = sr[ib + ml + j]
+            yi = si[ib + ml + j]
+            x1r = yr * w1r - yi * w1i
+            x1i = yr * w1i + yi * w1r
+            yr = sr[ib + 2 * ml + j]
+            yi = si[ib + 2 * ml + j]
+            x2r = yr * w2r - yi * w2i
+            x2i = yr * w2i + yi * w2r
+            t1r = x1r + x2r
+            t1i = x1i + x2i
+            t2r = x0r - 0.5 * t1r
+            t2i = x0i - 0.5 * t1i
+            t3r = h * (x1r - x2r)
+            t3i = h * (x1i - x2i)
+            dr[ob + j] = x0r + t1r
+            di[ob + j] = x0i + t1i
+            dr[ob + lm + j] = t2r + t3i
+            di[ob + lm + j] = t2i - t3r
+            dr[ob + 2 * lm + j] = t2r - t3i
+            di[ob + 2 * lm + j] = t2i + t3r
+
+
+@njit(cache=True, nogil=True)
+def _radix5(sr, si, dr, di, l, m, tw_re, tw_im, to):
+    ml = m * LANES
+    lm = l * ml
+    c1 = _COS_2PI_5
+    c2 = _COS_4PI_5
+    s1 = _SIN_2PI_5
+    s2 = _SIN_4PI_5
+    for k in range(l):
+        w1r = tw_re[to + l + k]
+        w1i = tw_im[to + l + k]
+        w2r = tw_re[to + 2 * l + k]
+        w2i = tw_im[to + 2 * l + k]
+        w3r = tw_re[to + 3 * l + k]
+        w3i = tw_im[to + 3 * l + k]
+        w4r = tw_re[to + 4 * l + k]
+        w4i = tw_im[to + 4 * l + k]
+        ib = 5 * k * ml
+        ob = k * ml
+        for j in range(ml):
+            x0r = sr[ib + j]
+            x0i = si[ib + j]
+            yr = sr[ib + ml + j]
+            yi = si[ib + ml + j]
+            x1r = yr * w1r - yi * w1i
+            x1i = yr * w1i + yi * w1r
+            yr = sr[ib + 2 * ml + j]
+            yi = si[ib + 2 * ml + j]
+            x2r = yr * w2r - yi * w2i
+            x2i = yr * w2i + yi * w2r
+            yr = sr[ib + 3 * ml + j]
+            yi = si[ib + 3 * ml + j]
+            x3r = yr * w3r - yi * w3i
+            x3i = yr * w3i + yi * w3r
+            yr = sr[ib + 4 * ml + j]
+            yi = si[ib + 4 * ml + j]
+            x4r = yr * w4r - yi * w4i
+            x4i = yr * w4i + yi * w4r
+            a1r = x1r + x4r
+            a1i = x1i + x4i
+            b1r = x1r - x4r
+            b1i = x1i - x4i
+            a2r = x2r + x3r
+            a2i = x2i + x3i
+            b2r = x2r - x3r
+            b2i = x2i - x3i
+            p1r = x0r + c1 * a1r + c2 * a2r
+            p1i = x0i + c1 * a1i + c2 * a2i
+            q1r = s1 * b1r + s2 * b2r
+            q1i = s1 * b1i + s2 * b2i
+            p2r = x0r + c2 * a1r + c1 * a2r
+            p2i = x0i + c2 * a1i + c1 * a2i
+            q2r = s2 * b1r - s1 * b2r
+            q2i = s2 * b1i - s1 * b2i
+            dr[ob + j] = x0r + a1r + a2r
+            di[ob + j] = x0i + a1i + a2i
+            # y1 = p1 - i q1, y4 = p1 + i q1, y2 = p2 - i q2, y3 = p2 + i q2
+            dr[ob + lm + j] = p1r + q1i
+            di[ob + lm + j] = p1i - q1r
+            dr[ob + 4 * lm + j] = p1r - q1i
+            di[ob + 4 * lm + j] = p1i + q1r
+            dr[ob + 2 * lm + j] = p2r + q2i
+            di[ob + 2 * lm + j] = p2i - q2r
+            dr[ob + 3 * lm + j] = p2r - q2i
+            di[ob + 3 * lm + j] = p2i + q2r
+
+
+@njit(cache=True, nogil=True)
+def _radix_any(sr, si, dr, di, l, m, p, tw_re, tw_im, to, dft_re, dft_im, do, ur, ui):
+    """Radix-``p`` stage for any ``p``: twiddled inputs into ``ur, ui`` (length >= p*m*LANES),
+    then the ``p``-point DFT as a dense sum with the plan's exact table."""
+    ml = m * LANES
+    for k in range(l):
+        ib = k * p * ml
+        for q in range(p):
+            wr = tw_re[to + q * l + k]
+            wi = tw_im[to + q * l + k]
+            src = ib + q * ml
+            dst = q * ml
+            for j in range(ml):
+                yr = sr[src + j]
+                yi = si[src + j]
+                ur[dst + j] = yr * wr - yi * wi
+                ui[dst + j] = yr * wi + yi * wr
+        for r in range(p):
+            o = (k + l * r) * ml
+            for j in range(ml):
+                dr[o + j] = 0.0
+                di[o + j] = 0.0
+            for q in range(p):
+                cr = dft_re[do + q * p + r]
+                ci = dft_im[do + q * p + r]
+                src = q * ml
+                for j in range(ml):
+                    dr[o + j] += ur[src + j] * cr - ui[src + j] * ci
+                    di[o + j] += ur[src + j] * ci + ui[src + j] * cr
+
+
+@njit(cache=True, nogil=True)
+def _stage8(sr, si, dr, di, l, m, tw_re, tw_im, to):
+    """``_radix8`` with literal ``(l, m)`` for the stages of common lengths (see module doc)."""
+    if l == 1 and m == 1:
+        _radix8(sr, si, dr, di, 1, 1, tw_re, tw_im, to)
+    elif l == 1 and m == 2:
+        _radix8(sr, si, dr, di, 1, 2, tw_re, tw_im, to)
+    elif l == 1 and m == 4:
+        _radix8(sr, si, dr, di, 1, 4, tw_re, tw_im, to)
+    elif l == 1 and m == 8:
+        _radix8(sr, si, dr, di, 1, 8, tw_re, tw_im, to)
+    elif l == 1 and m == 16:
+        _radix8(sr, si, dr, di, 1, 16, tw_re, tw_im, to)
+    elif l == 1 and m == 32:
+        _radix8(sr, si, dr, di, 1, 32, tw_re, tw_im, to)
+    elif l == 1 and m == 12:
+        _radix8(sr, si, dr, di, 1, 12, tw_re, tw_im, to)
+    elif l == 1 and m == 20:
+        _radix8(sr, si, dr, di, 1, 20, tw_re, tw_im, to)
+    elif l == 1 and m == 25:
+        _radix8(sr, si, dr, di, 1, 25, tw_re, tw_im, to)
+    elif l == 8 and m == 1:
+        _radix8(sr, si, dr, di, 8, 1, tw_re, tw_im, to)
+    elif l == 8 and m == 2:
+        _radix8(sr, si, dr, di, 8, 2, tw_re, tw_im, to)
+    elif l == 8 and m == 3:
+        _radix8(sr, si, dr, di, 8, 3, tw_re, tw_im, to)
+    elif l == 8 and m == 4:
+        _radix8(sr, si, dr, di, 8, 4, tw_re, tw_im, to)
+    else:
+        _radix8(sr, si, dr, di, l, m, tw_re, tw_im, to)
+
+
+@njit(cache=True, nogil=True)
+def _stage4(sr, si, dr, di, l, m, tw_re, tw_im, to):
+    """``_radix4`` with literal ``(l, m)`` for the stages of common lengths (see module doc)."""
+    if l == 8 and m == 1:
+        _radix4(sr, si, dr, di, 8, 1, tw_re, tw_im, to)
+    elif l == 8 and m == 3:
+        _radix4(sr, si, dr, di, 8, 3, tw_re, tw_im, to)
+    elif l == 8 and m == 5:
+        _radix4(sr, si, dr, di, 8, 5, tw_re, tw_im, to)
+    elif l == 64 and m == 1:
+        _radix4(sr, si, dr, di, 64, 1, tw_re, tw_im, to)
+    else:
+        _radix4(sr, si, dr, di, l, m, tw_re, tw_im, to)
+
+
+@njit(cache=True, nogil=True)
+def _stage2(sr, si, dr, di, l, m, tw_re, tw_im, to):
+    """``_radix2`` with literal ``(l, m)`` for the stages of common lengths (see module doc)."""
+    if l == 8 and m == 1:
+        _radix2(sr, si, dr, di, 8, 1, tw_re, tw_im, to)
+    elif l == 64 and m == 1:
+        _radix2(sr, si, dr, di, 64, 1, tw_re, tw_im, to)
+    else:
+        _radix2(sr, si, dr, di, l, m, tw_re, tw_im, to)
+
+
+@njit(cache=True, nogil=True)
+def _stage3(sr, si, dr, di, l, m, tw_re, tw_im, to):
+    """``_radix3`` with literal ``(l, m)`` for the stages of common lengths (see module doc)."""
+    if l == 32 and m == 1:
+        _radix3(sr, si, dr, di, 32, 1, tw_re, tw_im, to)
+    elif l == 64 and m == 1:
+        _radix3(sr, si, dr, di, 64, 1, tw_re, tw_im, to)
+    else:
+        _radix3(sr, si, dr, di, l, m, tw_re, tw_im, to)
+
+
+@njit(cache=True, nogil=True)
+def _stage5(sr, si, dr, di, l, m, tw_re, tw_im, to):
+    """``_radix5`` with literal ``(l, m)`` for the stages of common lengths (see module doc)."""
+    if l == 8 and m == 5:
+        _radix5(sr, si, dr, di, 8, 5, tw_re, tw_im, to)
+    elif l == 32 and m == 1:
+        _radix5(sr, si, dr, di, 32, 1, tw_re, tw_im, to)
+    elif l == 40 and m == 1:
+        _radix5(sr, si, dr, di, 40, 1, tw_re, tw_im, to)
+    else:
+        _radix5(sr, si, dr, di, l, m, tw_re, tw_im, to)
 
 
 @njit(cache=True, nogil=True)
 def fft_lanes(ar, ai, br, bi, ur, ui, n, radix, sub_len, tw_off, tw_re, tw_im, dft_off, dft_re, dft_im):
-    """Forward DFT of the ``LANES`` columns of ``(ar, ai)``.
+    """Forward DFT of the ``LANES`` transforms held in the flat ``(ar, ai)`` (length n*LANES).
 
-    ``br, bi`` are scratch buffers of the same shape, ``ur, ui`` are ``(max_radix, LANES)``
-    scratch. Returns 0 when the result ended in ``(ar, ai)`` and 1 when in ``(br, bi)``.
+    ``br, bi, ur, ui`` are scratch buffers of the same length. Returns 0 when the result
+    ended in ``(ar, ai)`` and 1 when in ``(br, bi)``.
     """
     flip = 0
     for st in range(radix.shape[0]):
-        if flip == 0:
-            sr, si, dr, di = ar, ai, br, bi
-        else:
-            sr, si, dr, di = br, bi, ar, ai
         p = radix[st]
         l = sub_len[st]
         m = n // (l * p)
         to = tw_off[st]
-        if p == 4:
-            for k in range(l):
-                w1r = tw_re[to + l + k]
-                w1i = tw_im[to + l + k]
-                w2r = tw_re[to + 2 * l + k]
-                w2i = tw_im[to + 2 * l + k]
-                w3r = tw_re[to + 3 * l + k]
-                w3i = tw_im[to + 3 * l + k]
-                for s in range(m):
-                    i0 = k * 4 * m + s
-                    i1 = i0 + m
-                    i2 = i1 + m
-                    i3 = i2 + m
-                    o0 = k * m + s
-                    o1 = o0 + l * m
-                    o2 = o1 + l * m
-                    o3 = o2 + l * m
-                    for ln in range(LANES):
-                        x0r = sr[i0, ln]
-                        x0i = si[i0, ln]
-                        x1r = sr[i1, ln] * w1r - si[i1, ln] * w1i
-                        x1i = sr[i1, ln] * w1i + si[i1, ln] * w1r
-                        x2r = sr[i2, ln] * w2r - si[i2, ln] * w2i
-                        x2i = sr[i2, ln] * w2i + si[i2, ln] * w2r
-                        x3r = sr[i3, ln] * w3r - si[i3, ln] * w3i
-                        x3i = sr[i3, ln] * w3i + si[i3, ln] * w3r
-                        t0r = x0r + x2r
-                        t0i = x0i + x2i
-                        t1r = x0r - x2r
-                        t1i = x0i - x2i
-                        t2r = x1r + x3r
-                        t2i = x1i + x3i
-                        # -i * (x1 - x3)
-                        t3r = x1i - x3i
-                        t3i = x3r - x1r
-                        dr[o0, ln] = t0r + t2r
-                        di[o0, ln] = t0i + t2i
-                        dr[o1, ln] = t1r + t3r
-                        di[o1, ln] = t1i + t3i
-                        dr[o2, ln] = t0r - t2r
-                        di[o2, ln] = t0i - t2i
-                        dr[o3, ln] = t1r - t3r
-                        di[o3, ln] = t1i - t3i
-        elif p == 2:
-            for k in range(l):
-                w1r = tw_re[to + l + k]
-                w1i = tw_im[to + l + k]
-                for s in range(m):
-                    i0 = k * 2 * m + s
-                    i1 = i0 + m
-                    o0 = k * m + s
-                    o1 = o0 + l * m
-                    for ln in range(LANES):
-                        x1r = sr[i1, ln] * w1r - si[i1, ln] * w1i
-                        x1i = sr[i1, ln] * w1i + si[i1, ln] * w1r
-                        dr[o0, ln] = sr[i0, ln] + x1r
-                        di[o0, ln] = si[i0, ln] + x1i
-                        dr[o1, ln] = sr[i0, ln] - x1r
-                        di[o1, ln] = si[i0, ln] - x1i
+        if flip == 0:
+            sr, si, dr, di = ar, ai, br, bi
         else:
-            do = dft_off[st]
-            for k in range(l):
-                for s in range(m):
-                    base = k * p * m + s
-                    for q in range(p):
-                        wr = tw_re[to + q * l + k]
-                        wi = tw_im[to + q * l + k]
-                        iq = base + q * m
-                        for ln in range(LANES):
-                            ur[q, ln] = sr[iq, ln] * wr - si[iq, ln] * wi
-                            ui[q, ln] = sr[iq, ln] * wi + si[iq, ln] * wr
-                    for r in range(p):
-                        o = (k + l * r) * m + s
-                        for ln in range(LANES):
-                            dr[o, ln] = 0.0
-                            di[o, ln] = 0.0
-                        for q in range(p):
-                            cr = dft_re[do + q * p + r]
-                            ci = dft_im[do + q * p + r]
-                            for ln in range(LANES):
-                                dr[o, ln] += ur[q, ln] * cr - ui[q, ln] * ci
-                                di[o, ln] += ur[q, ln] * ci + ui[q, ln] * cr
+            sr, si, dr, di = br, bi, ar, ai
+        if p == 8:
+            _stage8(sr, si, dr, di, l, m, tw_re, tw_im, to)
+        elif p == 4:
+            _stage4(sr, si, dr, di, l, m, tw_re, tw_im, to)
+        elif p == 2:
+            _stage2(sr, si, dr, di, l, m, tw_re, tw_im, to)
+        elif p == 3:
+            _stage3(sr, si, dr, di, l, m, tw_re, tw_im, to)
+        elif p == 5:
+            _stage5(sr, si, dr, di, l, m, tw_re, tw_im, to)
+        else:
+            _radix_any(sr, si, dr, di, l, m, p, tw_re, tw_im, to, dft_re, dft_im, dft_off[st], ur, ui)
         flip ^= 1
     return flip
+
+
+_CHUNK = 1024  # time samples of one channel block transposed at a time
+
+
+@njit(cache=True, nogil=True)
+def _transpose_block(x, c0, nl, t_lo, t_len, xr, xi):
+    """``xr[t * LANES + lane], xi[...] = x[c0 + lane, t_lo + t]`` (float64) for lanes < nl and
+    t < t_len; other lanes keep their (finite) old contents, whose results are discarded."""
+    for t in range(t_len):
+        for ln in range(nl):
+            v = x[c0 + ln, t_lo + t]
+            xr[t * LANES + ln] = v.real
+            xi[t * LANES + ln] = v.imag
+
+
+@njit(cache=True, nogil=True)
+def _lane_major(v):
+    """``out[i * LANES + lane] = v[i]``: a per-row factor repeated across the lanes."""
+    out = np.empty(v.shape[0] * LANES)
+    for i in range(v.shape[0]):
+        for ln in range(LANES):
+            out[i * LANES + ln] = v[i]
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _window_segment(xr, xi, t0, win_lanes, ar, ai):
+    """``(ar, ai)[t] = win[t] * (xr, xi)[t0 + t]`` for every lane (``win_lanes`` from
+    :func:`_lane_major`); one unit-stride loop so that it vectorises."""
+    src = t0 * LANES
+    for i in range(win_lanes.shape[0]):
+        ar[i] = xr[src + i] * win_lanes[i]
+        ai[i] = xi[src + i] * win_lanes[i]
+
+
+@njit(cache=True, nogil=True)
+def _bin_scales(n, n_freq, onesided, scale):
+    """Per-bin PSD scale in lane-major order: ``scale``, doubled for the inner one-sided
+    bins (as scipy); ``x * (2 * scale) == 2 * (x * scale)`` exactly."""
+    bs = np.full(n_freq, scale)
+    if onesided:
+        last = n_freq - 1 if n % 2 == 0 else n_freq
+        for k in range(1, last):
+            bs[k] = 2.0 * scale
+    return _lane_major(bs)
+
+
+@njit(cache=True, nogil=True)
+def _store_power(rr, ri, bin_scales, out, c0, nl, n_freq, stride_k, base):
+    """``out[(c0 + lane) * n_freq * stride_k + k * stride_k + base] = |X_k|^2 * scale_k`` for
+    lanes < nl: ``out`` is the flat (C, n_freq, stride_k) output, ``base`` the segment."""
+    per_ch = n_freq * stride_k
+    for ln in range(nl):
+        dst = (c0 + ln) * per_ch + base
+        for k in range(n_freq):
+            i = k * LANES + ln
+            out[dst + k * stride_k] = (rr[i] * rr[i] + ri[i] * ri[i]) * bin_scales[i]
+
+
+@njit(cache=True, nogil=True)
+def _scratch(n):
+    return np.zeros(n * LANES), np.zeros(n * LANES), np.zeros(n * LANES), np.zeros(n * LANES), np.zeros(n * LANES), np.zeros(n * LANES)
 
 
 @njit(cache=True, nogil=True)
@@ -123,46 +530,32 @@ def spectrogram_kernel(x, win, hop, n_freq, onesided, scale, out,
 
     x : (C, T) real or complex; win : (L,) float64; out : (C, n_freq, n_seg) float32/64,
     filled with ``|FFT(win * segment)|^2 * scale`` (one-sided bins doubled as in scipy).
-    Lanes run over the flattened (channel, segment) pairs.
+    Lanes run over ``LANES`` channels; each channel block is transposed to lane-major
+    float64 once per chunk of segments, so overlapping segments are not re-gathered.
     """
     n_ch = x.shape[0]
     n = win.shape[0]
     n_seg = out.shape[2]
-    n_items = n_ch * n_seg
-    ar = np.zeros((n, LANES))
-    ai = np.zeros((n, LANES))
-    br = np.empty((n, LANES))
-    bi = np.empty((n, LANES))
-    max_p = 1
-    for st in range(radix.shape[0]):
-        max_p = max(max_p, radix[st])
-    ur = np.empty((max_p, LANES))
-    ui = np.empty((max_p, LANES))
-    last_doubled = n_freq - 1 if (onesided and n % 2 == 0) else n_freq
-    for w0 in range(0, n_items, LANES):
-        nl = min(LANES, n_items - w0)
-        for ln in range(nl):
-            c = (w0 + ln) // n_seg
-            t0 = ((w0 + ln) % n_seg) * hop
-            for t in range(n):
-                v = x[c, t0 + t]
-                ar[t, ln] = v.real * win[t]
-                ai[t, ln] = v.imag * win[t]
-        for ln in range(nl, LANES):
-            for t in range(n):
-                ar[t, ln] = 0.0
-                ai[t, ln] = 0.0
-        flip = fft_lanes(ar, ai, br, bi, ur, ui, n, radix, sub_len, tw_off, tw_re, tw_im, dft_off, dft_re, dft_im)
-        rr = br if flip else ar
-        ri = bi if flip else ai
-        for ln in range(nl):
-            c = (w0 + ln) // n_seg
-            s = (w0 + ln) % n_seg
-            for k in range(n_freq):
-                pw = (rr[k, ln] * rr[k, ln] + ri[k, ln] * ri[k, ln]) * scale
-                if onesided and k > 0 and k < last_doubled:
-                    pw *= 2.0
-                out[c, k, s] = pw
+    bin_scales = _bin_scales(n, n_freq, onesided, scale)
+    win_lanes = _lane_major(win)
+    group = max(1, (max(_CHUNK, n) - n) // hop + 1)
+    group = min(group, n_seg)
+    span = (group - 1) * hop + n
+    xr = np.zeros(span * LANES)
+    xi = np.zeros(span * LANES)
+    flat = out.reshape(-1)
+    ar, ai, br, bi, ur, ui = _scratch(n)
+    for c0 in range(0, n_ch, LANES):
+        nl = min(LANES, n_ch - c0)
+        for s0 in range(0, n_seg, group):
+            ns = min(group, n_seg - s0)
+            _transpose_block(x, c0, nl, s0 * hop, (ns - 1) * hop + n, xr, xi)
+            for j in range(ns):
+                _window_segment(xr, xi, j * hop, win_lanes, ar, ai)
+                if fft_lanes(ar, ai, br, bi, ur, ui, n, radix, sub_len, tw_off, tw_re, tw_im, dft_off, dft_re, dft_im):
+                    _store_power(br, bi, bin_scales, flat, c0, nl, n_freq, n_seg, s0 + j)
+                else:
+                    _store_power(ar, ai, bin_scales, flat, c0, nl, n_freq, n_seg, s0 + j)
 
 
 @njit(cache=True, nogil=True)
@@ -170,7 +563,8 @@ def streaming_push_kernel(sample, raw, pos, win, n_freq, onesided, scale, seg_ri
                           radix, sub_len, tw_off, tw_re, tw_im, dft_off, dft_re, dft_im):
     """Append ``sample`` (C,) to the doubled raw ring ``raw`` (C, 2L) at ``pos`` and, when a
     full segment is available (``seg_slot >= 0``), write the PSD of the newest segment into
-    ``seg_ring[seg_slot]`` (C, n_freq). Returns nothing; the caller tracks positions."""
+    ``seg_ring[seg_slot]`` (C, n_freq), with the batch kernel's arithmetic (bit-equal).
+    Returns nothing; the caller tracks positions."""
     n_ch = raw.shape[0]
     n = win.shape[0]
     for c in range(n_ch):
@@ -178,37 +572,22 @@ def streaming_push_kernel(sample, raw, pos, win, n_freq, onesided, scale, seg_ri
         raw[c, pos + n] = sample[c]
     if seg_slot < 0:
         return
-    start = pos + 1  # the L samples ending at pos are raw[c, pos+1 : pos+1+L]
-    ar = np.zeros((n, LANES))
-    ai = np.zeros((n, LANES))
-    br = np.empty((n, LANES))
-    bi = np.empty((n, LANES))
-    max_p = 1
-    for st in range(radix.shape[0]):
-        max_p = max(max_p, radix[st])
-    ur = np.empty((max_p, LANES))
-    ui = np.empty((max_p, LANES))
-    last_doubled = n_freq - 1 if (onesided and n % 2 == 0) else n_freq
+    bin_scales = _bin_scales(n, n_freq, onesided, scale)
+    win_lanes = _lane_major(win)
+    xr = np.zeros(n * LANES)
+    xi = np.zeros(n * LANES)
+    ring = seg_ring.reshape(-1)
+    base = seg_slot * n_ch * n_freq
+    ar, ai, br, bi, ur, ui = _scratch(n)
     for c0 in range(0, n_ch, LANES):
         nl = min(LANES, n_ch - c0)
-        for ln in range(nl):
-            for t in range(n):
-                v = raw[c0 + ln, start + t]
-                ar[t, ln] = v.real * win[t]
-                ai[t, ln] = v.imag * win[t]
-        for ln in range(nl, LANES):
-            for t in range(n):
-                ar[t, ln] = 0.0
-                ai[t, ln] = 0.0
-        flip = fft_lanes(ar, ai, br, bi, ur, ui, n, radix, sub_len, tw_off, tw_re, tw_im, dft_off, dft_re, dft_im)
-        rr = br if flip else ar
-        ri = bi if flip else ai
-        for ln in range(nl):
-            for k in range(n_freq):
-                pw = (rr[k, ln] * rr[k, ln] + ri[k, ln] * ri[k, ln]) * scale
-                if onesided and k > 0 and k < last_doubled:
-                    pw *= 2.0
-                seg_ring[seg_slot, c0 + ln, k] = pw
+        # the L samples ending at pos are raw[c, pos+1 : pos+1+L]
+        _transpose_block(raw, c0, nl, pos + 1, n, xr, xi)
+        _window_segment(xr, xi, 0, win_lanes, ar, ai)
+        if fft_lanes(ar, ai, br, bi, ur, ui, n, radix, sub_len, tw_off, tw_re, tw_im, dft_off, dft_re, dft_im):
+            _store_power(br, bi, bin_scales, ring, c0, nl, n_freq, 1, base)
+        else:
+            _store_power(ar, ai, bin_scales, ring, c0, nl, n_freq, 1, base)
 
 
 @njit(cache=True, nogil=True)

@@ -1,7 +1,7 @@
 """Mixed-radix FFT plans for the numba spectrogram kernels.
 
-A plan for length ``n`` factors it as radix-4 stages first, then 2, 3, 5 and any other
-primes, and holds the twiddle tables of a self-sorting (Stockham) decimation-in-time
+A plan for length ``n`` factors it as radix-8 stages first, then one 4 or 2 for the rest of
+the power of two, then 3, 5 and any other primes, and holds the twiddle tables of a self-sorting (Stockham) decimation-in-time
 FFT. Stage ``st`` with radix ``p`` combines length-``l`` sub-transforms into length
 ``l*p`` ones; with ``m = n / (l*p)``::
 
@@ -19,11 +19,14 @@ import numpy as np
 
 
 def factorize(n: int) -> list[int]:
-    """Radices for an ``n``-point FFT: 4s, then 2, then odd primes ascending."""
+    """Radices for an ``n``-point FFT: 8s, then a 4 or a 2, then odd primes ascending."""
     if n < 1:
         raise ValueError(f"FFT length must be >= 1, got {n}")
     factors: list[int] = []
-    while n % 4 == 0:
+    while n % 8 == 0:
+        factors.append(8)
+        n //= 8
+    if n % 4 == 0:
         factors.append(4)
         n //= 4
     if n % 2 == 0:
