@@ -92,6 +92,48 @@ def test_agent_fast_path_follows_the_torch_agent(rng):
         slow.h, slow.z = fast.h.clone(), fast.z.clone()
 
 
+def test_reused_imagination_is_bit_identical_to_a_fresh_one(rng):
+    """The agent shifts its last rollout after a skipped uplink and reuses its first step
+    for the next h; an agent that forgets its rollout before every call must agree bit
+    for bit, through skips, observations, and executed actions that differ from the
+    policy's (a buffered plan during an outage)."""
+    cfg = CFGS[0]
+    m = _model(cfg, 5)
+    kept, fresh = CJEPAAgent(m), CJEPAAgent(m)
+    obs = rng.integers(0, 256, (80, 64, 64, 3), dtype=np.uint8)
+    calls = []
+    imagine_all = kept.fast.imagine_all
+    kept.fast.imagine_all = lambda *a: calls.append(a[-1]) or imagine_all(*a)
+    for t in range(80):
+        outs = []
+        for ag in (kept, fresh):
+            if ag is fresh:
+                ag._imagined = None
+            hs, zs, ent = ag.imagine_ahead(6)
+            if ag is fresh:
+                ag._imagined = None
+            if t % 4 == 0:
+                ag.observe(obs[t])
+            else:
+                ag.imagine_step()
+            a = ag.act()
+            if ag is fresh:
+                ag._imagined = None
+            plan = ag.action_plan(6)
+            if t % 7 == 3:
+                a = (a + 1) % cfg.actions                 # the robot ran something else
+            ag.set_prev_action(a)
+            outs.append((hs, zs, ent, a, plan, ag.h.numpy().copy(), ag.z.numpy().copy()))
+        (hk, zk, ek, ak, pk, hhk, zzk), (hf, zf, ef, af, pf, hhf, zzf) = outs
+        np.testing.assert_array_equal(hk, hf)
+        np.testing.assert_array_equal(zk, zf)
+        assert ek == ef and ak == af and pk == pf
+        np.testing.assert_array_equal(hhk, hhf)
+        np.testing.assert_array_equal(zzk, zzf)
+    assert calls.count(1) > 20                               # shifted rollouts did run
+    assert len(calls) < 2 * 80                               # and repeated states were reused
+
+
 def test_agent_falls_back_to_torch_for_states_set_from_outside(rng):
     cfg = CFGS[0]
     m = _model(cfg, 4)

@@ -41,6 +41,7 @@ class CJEPAAgent:
         self.post_probs = None
         # (tensor, its class indices / action index / float32 array)
         self._known_z = self._known_a = self._known_h = (None, None)
+        self._imagined = None
 
     def _fast_state(self):
         """(h (D,), z indices (G,), previous action or -1) for FastRSSM, or None."""
@@ -86,7 +87,7 @@ class CJEPAAgent:
             self.prev_action = torch.zeros(1, m.cfg.actions)     # new tensors: see _fast_state
         state = self._fast_state()
         if state is not None:
-            h = self.fast.step_deter(*state)
+            h = self._next_deter(state)
             post, prior = self.fast.posterior(h, x[0].numpy()), self.fast.prior(h)
             self.surprise = float((np.exp(post) * (post - prior)).sum())
             self.post_probs = torch.from_numpy(np.exp(post).reshape(1, -1))
@@ -105,7 +106,7 @@ class CJEPAAgent:
     def imagine_step(self) -> None:
         state = self._fast_state()
         if state is not None:
-            h = self.fast.step_deter(*state)
+            h = self._next_deter(state)
             self._set_state(h, argmax_rows(self.fast.prior(h)))
         else:
             m = self.model
@@ -134,14 +135,53 @@ class CJEPAAgent:
     def latents(self) -> tuple[np.ndarray, np.ndarray]:
         return self.h[0].numpy().copy(), self.z[0].numpy().copy()
 
+    @staticmethod
+    def _copy_state(state):
+        return state[0].copy(), state[1].copy(), state[2]
+
+    @staticmethod
+    def _same_state(state, other) -> bool:
+        return (other is not None and state[2] == other[2] and np.array_equal(state[1], other[1])
+                and np.array_equal(state[0], other[0]))
+
+    def _next_deter(self, state) -> np.ndarray:
+        """h_{t+1} = f(h_t, z_t, a_t): the last imagination's first step when it started
+        from this very state (the same numba call, so the same bits), else computed."""
+        im = self._imagined
+        if im is not None and self._same_state(state, im[0]):
+            return im[1][0].copy()
+        return self.fast.step_deter(*state)
+
+    def _fast_rollout(self, state, steps: int):
+        """FastRSSM imagination from ``state`` with reuse: the same start state returns the
+        kept rollout, and a start state equal to the kept rollout's first imagined step
+        (h, z and action: what follows a skipped uplink) shifts it by one and imagines
+        only the new last step. Every step is the same deterministic numba computation
+        from the same inputs, so the result is bit-identical to a fresh rollout."""
+        im = self._imagined
+        if im is not None and im[1].shape[0] == steps and steps > 0:
+            start, hs, zs, acts, ents = im
+            if self._same_state(state, start):
+                return im
+            if self._same_state(state, (hs[0], zs[0], int(acts[0]))):
+                h1, z1, a1, e1 = self.fast.imagine_all(hs[-1], zs[-1], int(acts[-1]), 1)
+                self._imagined = (self._copy_state(state), np.concatenate([hs[1:], h1]), np.concatenate([zs[1:], z1]),
+                                  np.concatenate([acts[1:], a1]), np.concatenate([ents[1:], e1]))
+                return self._imagined
+        hs, zs, acts, ents = self.fast.imagine_all(*state, steps)
+        self._imagined = (self._copy_state(state), hs, zs, acts, ents)
+        return self._imagined
+
     def _rollout(self, steps: int):
         """(h (steps, D), z class indices (steps, G), actions (steps,), first prior's
         entropy) of a ``steps``-step imagination from the current state with the policy's
-        modes: FastRSSM, or a frozen TorchScript trace kept per agent."""
+        modes: FastRSSM (reused across steps, see :meth:`_fast_rollout`), or a frozen
+        TorchScript trace kept per agent. The returned arrays are read-only views."""
         state = self._fast_state()
         if state is not None:
-            hs, zs, acts, entropy = self.fast.imagine(*state, steps)
-            return torch.from_numpy(hs), torch.from_numpy(zs), torch.from_numpy(acts), entropy
+            _, hs, zs, acts, ents = self._fast_rollout(state, steps)
+            return (torch.from_numpy(hs), torch.from_numpy(zs), torch.from_numpy(acts),
+                    float(ents[0]) if steps > 0 else 0.0)
         fn = self._traced.get(steps)
         if fn is None:
             import warnings

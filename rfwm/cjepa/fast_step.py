@@ -129,33 +129,30 @@ def _actor(h, z_idx, classes, w1t, b1, g1, be1, w2t, b2, g2, be2, w3t, b3):
 
 
 @njit(cache=True, nogil=True)
-def _imagine(h0, z0, a0, steps, classes, unimix, step_w, prior_w, actor_w, hs, zs, acts):
+def _imagine(h0, z0, a0, steps, classes, unimix, step_w, prior_w, actor_w, hs, zs, acts, entropies):
     """``steps`` prior steps from (h0, z0, a0) with the actor's modes: hs (steps, D), zs
-    (steps, G), acts (steps,); returns the mean entropy (nats) of the first prior."""
+    (steps, G), acts (steps,), entropies (steps,): each prior's mean entropy (nats)."""
     groups = z0.shape[0]
     h = h0.copy()
     z = z0.copy()
     a = a0
     logp = np.empty((groups, classes), dtype=np.float32)
-    entropy = 0.0
     raw = np.empty(groups * classes, dtype=np.float32)
     for k in range(steps):
         _step_deter(h, z, a, classes, *step_w, hs[k])
         h[:] = hs[k]
         _mlp1(h, *prior_w, raw)
-        if k == 0:
-            _log_probs(raw, groups, classes, unimix, logp)
-            s = 0.0
-            for g in range(groups):
-                for c in range(classes):
-                    s -= np.exp(logp[g, c]) * logp[g, c]
-            entropy = s / groups
+        _log_probs(raw, groups, classes, unimix, logp)
+        s = 0.0
+        for g in range(groups):
+            for c in range(classes):
+                s -= np.exp(logp[g, c]) * logp[g, c]
+        entropies[k] = s / groups
         # the mode: log((1 - u) softmax + u / C) is increasing in the raw logit
         _argmax_rows(raw.reshape(groups, classes), zs[k])
         z[:] = zs[k]
         a = _actor(h, z, classes, *actor_w)
         acts[k] = a
-    return entropy
 
 
 @njit(cache=True, nogil=True)
@@ -235,14 +232,21 @@ class FastRSSM:
         return int(_actor(h, z_idx, self.cfg.classes, *self.actor_w))
 
     def imagine(self, h: np.ndarray, z_idx: np.ndarray, action: int, steps: int):
-        """(hs (steps, D) float32, zs (steps, G) int64, actions (steps,) int64, first prior's entropy)."""
+        """(hs (steps, D) float32, zs (steps, G) int64, actions (steps,) int64, the first
+        prior's entropy)."""
+        hs, zs, acts, entropies = self.imagine_all(h, z_idx, action, steps)
+        return hs, zs, acts, float(entropies[0]) if steps > 0 else 0.0
+
+    def imagine_all(self, h: np.ndarray, z_idx: np.ndarray, action: int, steps: int):
+        """As :meth:`imagine`, with every prior's entropy: entropies (steps,) float64 (nats)."""
         c = self.cfg
         hs = np.empty((steps, c.deter), dtype=np.float32)
         zs = np.empty((steps, c.groups), dtype=np.int64)
         acts = np.empty(steps, dtype=np.int64)
-        entropy = _imagine(h, z_idx, int(action), int(steps), c.classes, self.unimix, self.step_w, self.prior_w,
-                           self.actor_w, hs, zs, acts)
-        return hs, zs, acts, float(entropy)
+        entropies = np.zeros(steps)
+        _imagine(h, z_idx, int(action), int(steps), c.classes, self.unimix, self.step_w, self.prior_w,
+                 self.actor_w, hs, zs, acts, entropies)
+        return hs, zs, acts, entropies
 
 
 def argmax_rows(logp: np.ndarray) -> np.ndarray:
