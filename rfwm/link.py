@@ -61,9 +61,10 @@ class Transmission:
 
 
 def uplink(csi_serving: np.ndarray, payload_bits: int, power: PowerConfig = PowerConfig(),
-           link: LinkConfig = LinkConfig()) -> Transmission:
-    """One uplink transmission of ``payload_bits`` on the serving site's CSI (M, K)."""
-    p = float(required_power(csi_serving, power))
+           link: LinkConfig = LinkConfig(), power_w: float | None = None) -> Transmission:
+    """One uplink transmission of ``payload_bits`` on the serving site's CSI (M, K), at
+    ``power_w`` = ``required_power(csi_serving, power)`` [W] (pass it when already known)."""
+    p = float(required_power(csi_serving, power)) if power_w is None else float(power_w)
     rate = float(uplink_rate(csi_serving, p, power))
     latency = payload_bits / rate if rate > 0 else float("inf")
     delivered = latency <= link.deadline_s

@@ -49,7 +49,26 @@ class PowerConfig:
 def mrc_gains(csi: np.ndarray) -> np.ndarray:
     """Per-subcarrier MRC gain ``||g_k||^2``: ``(..., M, K)`` -> ``(..., K)`` float64."""
     c = np.asarray(csi)
+    if c.ndim >= 2 and c.dtype in (np.complex64, np.complex128) and c.size:
+        flat = np.ascontiguousarray(c.reshape((-1,) + c.shape[-2:]))
+        out = np.empty((flat.shape[0], c.shape[-1]))
+        _mrc_gains_kernel(flat, out)
+        return out.reshape(c.shape[:-2] + (c.shape[-1],))
     return np.sum(np.abs(c.astype(np.complex128)) ** 2, axis=-2)
+
+
+@nb.njit(cache=True, nogil=True)
+def _mrc_gains_kernel(csi, out):
+    """out[n, k] = sum_m (re^2 + im^2) of csi[n, m, k] in float64 (within an ulp or two of
+    NumPy's ``abs(z)**2``): the per-step path of the closed loop."""
+    for n in range(csi.shape[0]):
+        for k in range(csi.shape[2]):
+            acc = 0.0
+            for m in range(csi.shape[1]):
+                re = np.float64(csi[n, m, k].real)
+                im = np.float64(csi[n, m, k].imag)
+                acc += re * re + im * im
+            out[n, k] = acc
 
 
 def required_power(csi: np.ndarray, config: PowerConfig = PowerConfig(), clip: bool = True,

@@ -275,7 +275,7 @@ def _run(env, controller, seed, max_steps, losses, link, on_step) -> dict:
         rho, reason, p_hat = controller.plan(info["csi"], p_now)
         ok, e_t, lat_ms = False, 0.0, np.nan
         if rho:
-            tx = uplink(csi_s, bits, env.power_cfg, link)
+            tx = uplink(csi_s, bits, env.power_cfg, link, power_w=p_now)
             lost = losses.count > 0 and t >= losses.start and attempts < losses.count
             if t >= losses.start:
                 attempts += 1
@@ -297,7 +297,7 @@ def _run(env, controller, seed, max_steps, losses, link, on_step) -> dict:
         env.holding = controller.holding
         delta, stat, occlusion, detected, adapting, extra_bits = controller.resilience_trace()
         if extra_bits:                        # the detector's one-off upload of the last K frames
-            tx = uplink(csi_s, extra_bits, env.power_cfg, link)
+            tx = uplink(csi_s, extra_bits, env.power_cfg, link, power_w=p_now)
             e_t += tx.energy_j
             energy += tx.energy_j
         dl = downlink_latency_s(csi_s, env.power_cfg, link)

@@ -5,6 +5,7 @@ All lengths are metres, angles radians, positions ``(x, y)`` in the world frame 
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 
 def rounded_rectangle(length: float, width: float, corner_radius: float, spacing: float = 0.05,
@@ -60,16 +61,44 @@ class Road:
         """Arc length ``(...)`` of the closest centre-line point and the signed lateral offset
         ``(...)`` [m] (positive to the left of the driving direction) for positions ``(..., 2)``."""
         xy = np.asarray(xy, dtype=np.float64)
-        flat = xy.reshape(-1, 2)
-        d = flat[:, None, :] - self.points[None, :, :]                      # (M, N, 2)
-        t = np.clip(np.einsum("mnk,nk->mn", d, self._seg) / self._seg_len ** 2, 0.0, 1.0)
-        closest = self.points[None] + t[..., None] * self._seg[None]
-        dist2 = np.sum((flat[:, None, :] - closest) ** 2, axis=2)
-        j = np.argmin(dist2, axis=1)
-        rows = np.arange(flat.shape[0])
-        s = self.cum_length[j] + t[rows, j] * self._seg_len[j]
-        rel = flat - closest[rows, j]
-        seg = self._seg[j]
-        cross = seg[:, 0] * rel[:, 1] - seg[:, 1] * rel[:, 0]
-        lateral = np.sign(cross) * np.sqrt(dist2[rows, j])
+        flat = np.ascontiguousarray(xy.reshape(-1, 2))
+        s = np.empty(flat.shape[0])
+        lateral = np.empty(flat.shape[0])
+        _project_kernel(flat, self.points, self._seg, self._seg_len, self.cum_length, s, lateral)
         return s.reshape(xy.shape[:-1]), lateral.reshape(xy.shape[:-1])
+
+
+@njit(cache=True, nogil=True)
+def _project_kernel(xy, points, seg, seg_len, cum_length, s_out, lateral_out):
+    """Closest point of the closed polyline to each of ``xy`` (M, 2): the first segment with
+    the smallest squared distance, the point clamped to the segment (repeated vertices,
+    i.e. zero-length segments, are handled). Writes the arc length
+    ``s_out`` (M,) and the signed lateral offset ``lateral_out`` (M,) [m]."""
+    n = points.shape[0]
+    for i in range(xy.shape[0]):
+        px = xy[i, 0]
+        py = xy[i, 1]
+        best = np.inf
+        bj = 0
+        bt = 0.0
+        for j in range(n):
+            sx = seg[j, 0]
+            sy = seg[j, 1]
+            l2 = seg_len[j] * seg_len[j]
+            t = 0.0                                  # a zero-length segment is its vertex
+            if l2 > 0.0:
+                t = ((px - points[j, 0]) * sx + (py - points[j, 1]) * sy) / l2
+                t = min(max(t, 0.0), 1.0)
+            dx = px - (points[j, 0] + t * sx)
+            dy = py - (points[j, 1] + t * sy)
+            d2 = dx * dx + dy * dy
+            if d2 < best:
+                best = d2
+                bj = j
+                bt = t
+        s_out[i] = cum_length[bj] + bt * seg_len[bj]
+        rx = px - (points[bj, 0] + bt * seg[bj, 0])
+        ry = py - (points[bj, 1] + bt * seg[bj, 1])
+        cross = seg[bj, 0] * ry - seg[bj, 1] * rx
+        sign = 1.0 if cross > 0 else (-1.0 if cross < 0 else 0.0)
+        lateral_out[i] = sign * np.sqrt(best)

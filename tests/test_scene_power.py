@@ -80,6 +80,53 @@ def test_road_projection_and_arc_length():
     np.testing.assert_allclose(road.project(left)[1], 0.3, atol=2e-3)
 
 
+def _project_reference(road, xy):
+    """NumPy reference of Road.project: every segment's clamped closest point, first argmin."""
+    flat = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+    d = flat[:, None, :] - road.points[None, :, :]
+    l2 = road._seg_len ** 2
+    with np.errstate(invalid="ignore", divide="ignore"):
+        t = np.where(l2 > 0, np.clip(np.einsum("mnk,nk->mn", d, road._seg) / l2, 0.0, 1.0), 0.0)
+    closest = road.points[None] + t[..., None] * road._seg[None]
+    dist2 = np.sum((flat[:, None, :] - closest) ** 2, axis=2)
+    j = np.argmin(dist2, axis=1)
+    rows = np.arange(flat.shape[0])
+    s = road.cum_length[j] + t[rows, j] * road._seg_len[j]
+    rel = flat - closest[rows, j]
+    cross = road._seg[j, 0] * rel[:, 1] - road._seg[j, 1] * rel[:, 0]
+    return s, np.sign(cross) * np.sqrt(dist2[rows, j])
+
+
+# the last: corner radius = half the width, so the straight edges collapse to repeated vertices
+@pytest.mark.parametrize("shape", [(9.0, 5.0, 1.5, 0.02), (4.0, 2.5, 0.6, 0.05), (2.0, 2.0, 1.0, 0.3)])
+def test_road_projection_kernel_equals_numpy_reference(shape, rng):
+    length, width, radius, spacing = shape
+    road = Road(rounded_rectangle(length, width, radius, spacing=spacing), 0.25)
+    xy = np.concatenate([rng.uniform(-length, length, (3000, 2)), road.points,       # on the vertices,
+                         road.points + 0.5 * road._seg, np.zeros((1, 2))])           # mid-segments, the centre
+    s, lat = road.project(xy)
+    s_ref, lat_ref = _project_reference(road, xy)
+    np.testing.assert_array_equal(s, s_ref)
+    np.testing.assert_array_equal(lat, lat_ref)
+    s1, lat1 = road.project(xy[7])                                                    # one position: scalars
+    assert s1.shape == () and s1 == s_ref[7] and lat1 == lat_ref[7]
+    assert road.project(xy[:3000].reshape(10, 300, 2))[0].shape == (10, 300)
+    assert np.all(np.isfinite(s)) and np.all(np.isfinite(lat))
+
+
+@pytest.mark.parametrize("shape, dtype", [((3, 8, 16), np.complex64), ((8, 16), np.complex128),
+                                          ((5, 3, 8, 16), np.complex64), ((1, 1), np.complex64), ((4, 0, 3), np.complex64)])
+def test_mrc_gains_kernel_equals_numpy(shape, dtype, rng):
+    from rfwm.uplink_power import mrc_gains
+    c = ((rng.standard_normal(shape) + 1j * rng.standard_normal(shape)) * 1e-4).astype(dtype)
+    got = mrc_gains(c)
+    x = c.astype(np.complex128)
+    np.testing.assert_array_equal(got, np.sum(x.real ** 2 + x.imag ** 2, axis=-2))
+    np.testing.assert_allclose(got, np.sum(np.abs(x) ** 2, axis=-2), rtol=1e-15, atol=0)
+    assert got.shape == shape[:-2] + shape[-1:] and got.dtype == np.float64
+    np.testing.assert_allclose(mrc_gains(c.real.astype(np.float64)), np.sum(c.real.astype(np.float64) ** 2, axis=-2))
+
+
 def test_box_mesh_is_closed_and_outward():
     b = Box("b", (1.0, 2.0, 0.5), (2.0, 1.0, 1.0), "wood", yaw=0.4)
     v, f = box_mesh(b)
