@@ -102,8 +102,8 @@ def test_reused_imagination_is_bit_identical_to_a_fresh_one(rng):
     kept, fresh = CJEPAAgent(m), CJEPAAgent(m)
     obs = rng.integers(0, 256, (80, 64, 64, 3), dtype=np.uint8)
     calls = []
-    imagine_all = kept.fast.imagine_all
-    kept.fast.imagine_all = lambda *a: calls.append(a[-1]) or imagine_all(*a)
+    imagine_raw = kept.fast.imagine_raw
+    kept.fast.imagine_raw = lambda *a: calls.append(a[-1]) or imagine_raw(*a)
     for t in range(80):
         outs = []
         for ag in (kept, fresh):

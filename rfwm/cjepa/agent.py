@@ -157,19 +157,20 @@ class CJEPAAgent:
         kept rollout, and a start state equal to the kept rollout's first imagined step
         (h, z and action: what follows a skipped uplink) shifts it by one and imagines
         only the new last step. Every step is the same deterministic numba computation
-        from the same inputs, so the result is bit-identical to a fresh rollout."""
+        from the same inputs, so the result is bit-identical to a fresh rollout. Returns
+        [start, hs, zs, acts, raw prior logits, first entropy or None until asked]."""
         im = self._imagined
         if im is not None and im[1].shape[0] == steps and steps > 0:
-            start, hs, zs, acts, ents = im
+            start, hs, zs, acts, raws, _ = im
             if self._same_state(state, start):
                 return im
             if self._same_state(state, (hs[0], zs[0], int(acts[0]))):
-                h1, z1, a1, e1 = self.fast.imagine_all(hs[-1], zs[-1], int(acts[-1]), 1)
-                self._imagined = (self._copy_state(state), np.concatenate([hs[1:], h1]), np.concatenate([zs[1:], z1]),
-                                  np.concatenate([acts[1:], a1]), np.concatenate([ents[1:], e1]))
+                h1, z1, a1, r1 = self.fast.imagine_raw(hs[-1], zs[-1], int(acts[-1]), 1)
+                self._imagined = [self._copy_state(state), np.concatenate([hs[1:], h1]), np.concatenate([zs[1:], z1]),
+                                  np.concatenate([acts[1:], a1]), np.concatenate([raws[1:], r1]), None]
                 return self._imagined
-        hs, zs, acts, ents = self.fast.imagine_all(*state, steps)
-        self._imagined = (self._copy_state(state), hs, zs, acts, ents)
+        hs, zs, acts, raws = self.fast.imagine_raw(*state, steps)
+        self._imagined = [self._copy_state(state), hs, zs, acts, raws, None]
         return self._imagined
 
     def _rollout(self, steps: int):
@@ -179,9 +180,10 @@ class CJEPAAgent:
         TorchScript trace kept per agent. The returned arrays are read-only views."""
         state = self._fast_state()
         if state is not None:
-            _, hs, zs, acts, ents = self._fast_rollout(state, steps)
-            return (torch.from_numpy(hs), torch.from_numpy(zs), torch.from_numpy(acts),
-                    float(ents[0]) if steps > 0 else 0.0)
+            im = self._fast_rollout(state, steps)
+            if im[5] is None:
+                im[5] = self.fast.entropy(im[4][0]) if steps > 0 else 0.0
+            return torch.from_numpy(im[1]), torch.from_numpy(im[2]), torch.from_numpy(im[3]), im[5]
         fn = self._traced.get(steps)
         if fn is None:
             import warnings

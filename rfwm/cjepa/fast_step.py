@@ -129,30 +129,35 @@ def _actor(h, z_idx, classes, w1t, b1, g1, be1, w2t, b2, g2, be2, w3t, b3):
 
 
 @njit(cache=True, nogil=True)
-def _imagine(h0, z0, a0, steps, classes, unimix, step_w, prior_w, actor_w, hs, zs, acts, entropies):
+def _imagine(h0, z0, a0, steps, classes, unimix, step_w, prior_w, actor_w, hs, zs, acts, raws):
     """``steps`` prior steps from (h0, z0, a0) with the actor's modes: hs (steps, D), zs
-    (steps, G), acts (steps,), entropies (steps,): each prior's mean entropy (nats)."""
+    (steps, G), acts (steps,), raws (steps, G*C): each prior's raw logits (for
+    :func:`_mean_entropy`, evaluated only where asked: it costs ~2 exp per logit)."""
     groups = z0.shape[0]
     h = h0.copy()
     z = z0.copy()
     a = a0
-    logp = np.empty((groups, classes), dtype=np.float32)
-    raw = np.empty(groups * classes, dtype=np.float32)
     for k in range(steps):
         _step_deter(h, z, a, classes, *step_w, hs[k])
         h[:] = hs[k]
-        _mlp1(h, *prior_w, raw)
-        _log_probs(raw, groups, classes, unimix, logp)
-        s = 0.0
-        for g in range(groups):
-            for c in range(classes):
-                s -= np.exp(logp[g, c]) * logp[g, c]
-        entropies[k] = s / groups
+        _mlp1(h, *prior_w, raws[k])
         # the mode: log((1 - u) softmax + u / C) is increasing in the raw logit
-        _argmax_rows(raw.reshape(groups, classes), zs[k])
+        _argmax_rows(raws[k].reshape(groups, classes), zs[k])
         z[:] = zs[k]
         a = _actor(h, z, classes, *actor_w)
         acts[k] = a
+
+
+@njit(cache=True, nogil=True)
+def _mean_entropy(raw, groups, classes, unimix):
+    """Mean entropy (nats) over the groups of the prior with raw logits ``raw`` (G*C,)."""
+    logp = np.empty((groups, classes), dtype=np.float32)
+    _log_probs(raw, groups, classes, unimix, logp)
+    s = 0.0
+    for g in range(groups):
+        for c in range(classes):
+            s -= np.exp(logp[g, c]) * logp[g, c]
+    return s / groups
 
 
 @njit(cache=True, nogil=True)
@@ -233,20 +238,25 @@ class FastRSSM:
 
     def imagine(self, h: np.ndarray, z_idx: np.ndarray, action: int, steps: int):
         """(hs (steps, D) float32, zs (steps, G) int64, actions (steps,) int64, the first
-        prior's entropy)."""
-        hs, zs, acts, entropies = self.imagine_all(h, z_idx, action, steps)
-        return hs, zs, acts, float(entropies[0]) if steps > 0 else 0.0
+        prior's mean entropy (nats))."""
+        hs, zs, acts, raws = self.imagine_raw(h, z_idx, action, steps)
+        return hs, zs, acts, self.entropy(raws[0]) if steps > 0 else 0.0
 
-    def imagine_all(self, h: np.ndarray, z_idx: np.ndarray, action: int, steps: int):
-        """As :meth:`imagine`, with every prior's entropy: entropies (steps,) float64 (nats)."""
+    def imagine_raw(self, h: np.ndarray, z_idx: np.ndarray, action: int, steps: int):
+        """As :meth:`imagine`, with each prior's raw logits raws (steps, G*C) float32 in
+        place of the entropy (see :meth:`entropy`)."""
         c = self.cfg
         hs = np.empty((steps, c.deter), dtype=np.float32)
         zs = np.empty((steps, c.groups), dtype=np.int64)
         acts = np.empty(steps, dtype=np.int64)
-        entropies = np.zeros(steps)
+        raws = np.empty((steps, c.groups * c.classes), dtype=np.float32)
         _imagine(h, z_idx, int(action), int(steps), c.classes, self.unimix, self.step_w, self.prior_w,
-                 self.actor_w, hs, zs, acts, entropies)
-        return hs, zs, acts, entropies
+                 self.actor_w, hs, zs, acts, raws)
+        return hs, zs, acts, raws
+
+    def entropy(self, raw: np.ndarray) -> float:
+        """Mean entropy (nats) over the groups of a prior given its raw logits (G*C,)."""
+        return float(_mean_entropy(raw, self.cfg.groups, self.cfg.classes, self.unimix))
 
 
 def argmax_rows(logp: np.ndarray) -> np.ndarray:
