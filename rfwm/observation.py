@@ -12,6 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from .errors import InputError
 
@@ -63,8 +64,54 @@ def road_mask(rgb: np.ndarray, theta: TransformParams = TransformParams()) -> np
 
 
 def transform(rgb: np.ndarray, theta: TransformParams = TransformParams()) -> np.ndarray:
-    """T_theta: uint8 RGB ``(..., H, W, 3)`` -> CarRacing-style uint8 ``(..., H, W, 3)``."""
+    """T_theta: uint8 RGB ``(..., H, W, 3)`` -> CarRacing-style uint8 ``(..., H, W, 3)``.
+
+    One image with ``gamma == 1`` and no majority filter (the camera's per-step case) goes
+    through one numba pass with the same float32 arithmetic as the NumPy path below (equal
+    bit for bit, tested); everything else through NumPy."""
+    img = np.asarray(rgb)
+    if img.dtype == np.uint8 and img.ndim == 3 and img.shape[-1] == 3 and theta.gamma == 1.0 and theta.majority <= 1:
+        h, w = img.shape[:2]
+        out = np.empty((h, w, 3), dtype=np.uint8)
+        r0, r1, c0, c1 = _car_box(h, w) if theta.car else (0, 0, 0, 0)
+        _transform_kernel(np.ascontiguousarray(img), np.float32(theta.road_s_max), np.float32(theta.road_v_min),
+                          np.float32(theta.road_v_max), np.float32(theta.gain), r0, r1, c0, c1, out)
+        return out
     return render_mask(road_mask(rgb, theta), theta.car)
+
+
+def _car_box(h: int, w: int) -> tuple[int, int, int, int]:
+    """Rows r0:r1 and columns c0:c1 of the car marker in an ``h x w`` image."""
+    ch, cw = max(h // 10, 2), max(w // 16, 2)
+    r0, c0 = h - ch - max(h // 32, 1), w // 2 - cw // 2
+    return r0, r0 + ch, c0, c0 + cw
+
+
+@njit(cache=True, nogil=True)
+def _transform_kernel(rgb, s_max, v_min, v_max, gain, r0, r1, c0, c1, out):
+    """Fused rgb_to_sv -> thresholds -> render_mask for one (H, W, 3) uint8 image, in the
+    NumPy path's float32 operations (thresholds and gain already float32, gamma == 1)."""
+    one = np.float32(1.0)
+    inv255 = np.float32(1 / 255)
+    for i in range(rgb.shape[0]):
+        for j in range(rgb.shape[1]):
+            r = rgb[i, j, 0]
+            g = rgb[i, j, 1]
+            b = rgb[i, j, 2]
+            hi = max(max(r, g), b)
+            lo = min(min(r, g), b)
+            v = np.float32(hi)
+            s = (v - np.float32(lo)) / max(v, one)
+            vv = min(one, gain * (v * inv255))
+            color = CARRACING_ROAD if (s <= s_max and vv >= v_min and vv <= v_max) else CARRACING_GRASS
+            out[i, j, 0] = color[0]
+            out[i, j, 1] = color[1]
+            out[i, j, 2] = color[2]
+    for i in range(r0, r1):
+        for j in range(c0, c1):
+            out[i, j, 0] = CARRACING_CAR[0]
+            out[i, j, 1] = CARRACING_CAR[1]
+            out[i, j, 2] = CARRACING_CAR[2]
 
 
 def render_mask(mask: np.ndarray, car: bool = True) -> np.ndarray:
@@ -75,10 +122,8 @@ def render_mask(mask: np.ndarray, car: bool = True) -> np.ndarray:
     out[...] = CARRACING_GRASS
     out[mask] = CARRACING_ROAD
     if car:
-        h, w = mask.shape[-2:]
-        ch, cw = max(h // 10, 2), max(w // 16, 2)
-        r0, c0 = h - ch - max(h // 32, 1), w // 2 - cw // 2
-        out[..., r0:r0 + ch, c0:c0 + cw, :] = CARRACING_CAR
+        r0, r1, c0, c1 = _car_box(*mask.shape[-2:])
+        out[..., r0:r1, c0:c1, :] = CARRACING_CAR
     return out
 
 

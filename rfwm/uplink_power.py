@@ -88,8 +88,8 @@ def required_power(csi: np.ndarray, config: PowerConfig = PowerConfig(), clip: b
     lead = beta.shape[:-1]
     flat = np.ascontiguousarray(beta.reshape(-1, n_sub))
     p = _solve_power(flat, float(need), int(iterations)).reshape(lead)
-    if clip:
-        p = np.clip(p, config.p_min_w, config.p_max_w)
+    if clip:                        # == np.clip (p is never NaN), without its wrapper's cost
+        p = np.minimum(np.maximum(p, config.p_min_w), config.p_max_w)
     return p
 
 
@@ -130,8 +130,19 @@ def uplink_rate(csi: np.ndarray, power_w: np.ndarray | float, config: PowerConfi
     """Achievable rate [bit/s] at power ``power_w``: CSI ``(..., M, K)`` -> ``(...)``."""
     c = np.asarray(csi)
     beta = mrc_gains(c) / (config.noise_power_w * 10 ** (config.link_margin_db / 10))
-    p = np.asarray(power_w, dtype=np.float64)[..., None]
-    return config.bandwidth_hz / c.shape[-1] * np.sum(np.log2(1.0 + p * beta), axis=-1)
+    p = np.asarray(power_w, dtype=np.float64)
+    if beta.ndim == 1 and p.ndim == 0:                      # one link: the per-step case
+        return np.float64(config.bandwidth_hz / c.shape[-1] * _log2_rate_sum(beta, float(p)))
+    return config.bandwidth_hz / c.shape[-1] * np.sum(np.log2(1.0 + p[..., None] * beta), axis=-1)
+
+
+@nb.njit(cache=True, nogil=True)
+def _log2_rate_sum(beta, p):
+    """sum_k log2(1 + p beta_k) for one link (beta (K,))."""
+    acc = 0.0
+    for k in range(beta.shape[0]):
+        acc += np.log2(1.0 + p * beta[k])
+    return acc
 
 
 def site_gains_db(csi: np.ndarray) -> np.ndarray:

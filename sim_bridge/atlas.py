@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Callable
 
 import numpy as np
+from numba import njit
 
 from rfwm.errors import InputError
 from rfwm.io import cache_root, save_json, save_npz
@@ -129,11 +130,12 @@ class ChannelAtlas:
         return idx.reshape(self.shape).astype(np.int32)
 
     def nearest_node(self, xy: np.ndarray) -> np.ndarray:
-        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
-        ij = np.rint((xy - self.origin) / self.spacing).astype(np.int64)
-        ij[:, 0] = np.clip(ij[:, 0], 0, self.shape[0] - 1)
-        ij[:, 1] = np.clip(ij[:, 1], 0, self.shape[1] - 1)
-        return self._lookup[ij[:, 0], ij[:, 1]]
+        """Node index ``(Q,)`` nearest to each position ``(2,)`` / ``(Q, 2)`` [m] (grid cells
+        clamped to the atlas)."""
+        xy = np.ascontiguousarray(np.asarray(xy, dtype=np.float64).reshape(-1, 2))
+        out = np.empty(xy.shape[0], dtype=self._lookup.dtype)
+        _nearest_nodes(xy, float(self.origin[0]), float(self.origin[1]), float(self.spacing), self._lookup, out)
+        return out
 
     def csi(self, xy: np.ndarray) -> np.ndarray:
         """CSI at robot positions ``(2,)`` or ``(Q, 2)`` [m] -> ``(S, M, K)`` or ``(Q, S, M, K)`` complex64."""
@@ -238,3 +240,16 @@ def list_cached() -> list[dict]:
         meta["size_bytes"] = npz.stat().st_size
         out.append(meta)
     return out
+
+
+@njit(cache=True, nogil=True)
+def _nearest_nodes(xy, x0, y0, spacing, lookup, out):
+    """out[q] = lookup[i, j] for the grid cell (i, j) = rint((xy[q] - origin) / spacing),
+    clamped to the grid (NaN positions map to cell 0)."""
+    nx, ny = lookup.shape
+    for q in range(xy.shape[0]):
+        fi = np.rint((xy[q, 0] - x0) / spacing)
+        fj = np.rint((xy[q, 1] - y0) / spacing)
+        i = int(min(max(fi, 0.0), nx - 1.0)) if fi == fi else 0
+        j = int(min(max(fj, 0.0), ny - 1.0)) if fj == fj else 0
+        out[q] = lookup[i, j]

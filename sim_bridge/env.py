@@ -81,6 +81,7 @@ class RoadLoopEnv(gym.Env):
                                            np.array([robot.v_max, robot.omega_max], dtype=np.float32))
         self._steps = 0
         self._last_camera = None
+        self._pose = None
 
     # -- helpers ---------------------------------------------------------------------------
     def camera_observation(self) -> tuple[np.ndarray, np.ndarray]:
@@ -88,7 +89,7 @@ class RoadLoopEnv(gym.Env):
         step (the image step/reset return, or, with ``defer_camera``, the one they skipped)."""
         if self._frame is None:
             p = self.perturbation
-            camera = p.camera(self.world.render(p.lighting(self._steps).render_kwargs()), self._steps)
+            camera = p.camera(self.world.render(p.lighting(self._steps).render_kwargs(), self._pose), self._steps)
             obs = transform(camera, self.theta) if self.observation_kind == "transformed" else camera
             self._frame = (obs, camera)
             self._last_camera = camera
@@ -98,9 +99,10 @@ class RoadLoopEnv(gym.Env):
         """Camera, transformed observation and the channel at this instant; ``pose`` and
         ``velocity`` are passed in when the caller already read them this step."""
         self._frame = None
-        obs, camera = (None, None) if self.defer_camera else self.camera_observation()
         pose = self.world.pose() if pose is None else pose
         velocity = self.world.velocity() if velocity is None else velocity
+        self._pose = tuple(float(v) for v in pose)        # the camera's pose until the next step
+        obs, camera = (None, None) if self.defer_camera else self.camera_observation()
         csi = self.atlas.csi(pose[:2])
         serving = self.serving.update(site_gains_db(csi))
         info = {"pose": pose, "velocity": velocity, "csi": csi,
@@ -142,10 +144,8 @@ class RoadLoopEnv(gym.Env):
             v, omega = self.filter.continuous(float(a[0]), float(a[1]))
         self.world.step(v, omega)
         self._steps += 1
-        vel = self.world.velocity()
-        pose = self.world.pose()
-        reward, terminated, reason, lateral = self.tracker.update(pose[:2], float(vel[0]), self.world.tilt(),
-                                                                  holding=self.holding)
+        pose, vel, tilt = self.world.state()
+        reward, terminated, reason, lateral = self.tracker.update(pose[:2], float(vel[0]), tilt, holding=self.holding)
         truncated = not terminated and self._steps >= self.max_steps
         obs, info = self._observe(pose, vel)
         info.update(lateral=lateral, command=np.array([v, omega]), total_reward=self.tracker.total)

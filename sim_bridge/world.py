@@ -171,21 +171,33 @@ class RobotWorld:
     def tilt(self) -> float:
         """Angle between the chassis' up axis and the world's [rad] (overturn detection)."""
         _, orn = self.client.getBasePositionAndOrientation(self.robot)
+        return self._tilt(orn)
+
+    def _tilt(self, orn) -> float:
         m = self.client.getMatrixFromQuaternion(orn)
-        return float(np.arccos(np.clip(m[8], -1.0, 1.0)))
+        return float(np.arccos(min(max(m[8], -1.0), 1.0)))
 
     def velocity(self) -> np.ndarray:
         """(forward speed [m/s], yaw rate [rad/s]) in the robot frame."""
+        return self._velocity(self.pose()[2])
+
+    def _velocity(self, yaw: float) -> np.ndarray:
         lin, ang = self.client.getBaseVelocity(self.robot)
-        yaw = self.pose()[2]
         return np.array([lin[0] * np.cos(yaw) + lin[1] * np.sin(yaw), ang[2]])
 
-    def render(self, light: dict | None = None) -> np.ndarray:
+    def state(self) -> tuple[np.ndarray, np.ndarray, float]:
+        """(pose, velocity, tilt) as :meth:`pose`, :meth:`velocity` and :meth:`tilt` give
+        them, from one read of the base state (the per-step path)."""
+        pos, orn = self.client.getBasePositionAndOrientation(self.robot)
+        yaw = self.client.getEulerFromQuaternion(orn)[2]
+        return np.array([pos[0], pos[1], yaw]), self._velocity(yaw), self._tilt(orn)
+
+    def render(self, light: dict | None = None, pose: np.ndarray | None = None) -> np.ndarray:
         """Camera RGB ``(H, W, 3)`` uint8; image up = robot forward. ``light``: TinyRenderer
         light keywords (:meth:`sim_bridge.perturbations.Lighting.render_kwargs`); none = the
-        renderer's default light."""
+        renderer's default light. ``pose``: the current :meth:`pose`, when already read."""
         cam, c = self.camera_cfg, self.client
-        x, y, yaw = self.pose()
+        x, y, yaw = self.pose() if pose is None else pose
         fwd = np.array([np.cos(yaw), np.sin(yaw)])
         eye = [x + cam.ahead * fwd[0], y + cam.ahead * fwd[1], cam.height]
         target = [eye[0], eye[1], 0.0]

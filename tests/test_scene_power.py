@@ -127,6 +127,29 @@ def test_mrc_gains_kernel_equals_numpy(shape, dtype, rng):
     np.testing.assert_allclose(mrc_gains(c.real.astype(np.float64)), np.sum(c.real.astype(np.float64) ** 2, axis=-2))
 
 
+def test_nearest_node_kernel_equals_numpy(rng):
+    from sim_bridge.atlas import _nearest_nodes
+    lookup = rng.integers(0, 10_000, (37, 23)).astype(np.int32)
+    origin, spacing = np.array([-2.7, -1.1]), 0.15
+    xy = np.concatenate([rng.uniform(-5, 5, (5000, 2)),                                   # inside and outside
+                         origin + spacing * (np.arange(40)[:, None] + 0.5), [[np.nan, 0.3]]])  # exact .5 ties, NaN
+    ij = np.rint((xy - origin) / spacing)
+    ij = np.where(np.isnan(ij), 0, ij).astype(np.int64)
+    ref = lookup[np.clip(ij[:, 0], 0, 36), np.clip(ij[:, 1], 0, 22)]
+    out = np.empty(len(xy), np.int32)
+    _nearest_nodes(xy, origin[0], origin[1], spacing, lookup, out)
+    np.testing.assert_array_equal(out, ref)
+
+
+def test_single_link_rate_equals_the_batched_formula(rng):
+    csi = ((rng.standard_normal((6, 8, 16)) + 1j * rng.standard_normal((6, 8, 16))) * 1e-4).astype(np.complex64)
+    cfg = PowerConfig()
+    batched = uplink_rate(csi, np.full(6, 0.2), cfg)
+    for i in range(6):
+        np.testing.assert_allclose(uplink_rate(csi[i], 0.2, cfg), batched[i], rtol=1e-13)
+    assert np.ndim(uplink_rate(csi[0], 0.2, cfg)) == 0
+
+
 def test_box_mesh_is_closed_and_outward():
     b = Box("b", (1.0, 2.0, 0.5), (2.0, 1.0, 1.0), "wood", yaw=0.4)
     v, f = box_mesh(b)

@@ -10,7 +10,7 @@ from gymnasium.utils.env_checker import check_env
 import sim_bridge
 from cli.main import main
 from rfwm.controllers import PIDLaneFollower, discretize, road_offsets
-from rfwm.observation import CARRACING_GRASS, CARRACING_ROAD, TransformParams, road_mask, transform
+from rfwm.observation import CARRACING_GRASS, CARRACING_ROAD, TransformParams, render_mask, road_mask, transform
 from sim_bridge.atlas import GridConfig
 from sim_bridge.env import RoadLoopEnv
 from sim_bridge.reward import ProgressTracker, RewardConfig
@@ -169,6 +169,22 @@ def test_transform_maps_road_and_grass():
     assert road_mask(dark, TransformParams(gain=1 / 0.3))[:, 20:44].all()
     with pytest.raises(Exception):
         road_mask(img.astype(np.float32))
+
+
+@pytest.mark.parametrize("theta", [TransformParams(), TransformParams(car=False), TransformParams(gain=1 / 0.3),
+                                   TransformParams(gain=0.7, road_s_max=0.3, road_v_min=0.4, road_v_max=0.9),
+                                   TransformParams(gain=2.5, road_s_max=0.0, road_v_min=0.0)])
+def test_fused_transform_equals_the_numpy_path(theta, rng):
+    """The per-frame numba pass of T_theta against render_mask(road_mask(...)) bit for bit:
+    random images, every grey and every value near the thresholds, odd sizes."""
+    grey = np.repeat(np.arange(256, dtype=np.uint8)[:, None], 3, axis=1)
+    near = np.stack([np.arange(256), np.arange(256), np.clip(np.arange(256) + 1, 0, 255)], 1).astype(np.uint8)
+    images = [rng.integers(0, 256, (64, 64, 3), dtype=np.uint8), grey.reshape(16, 16, 3), near.reshape(16, 16, 3),
+              rng.integers(90, 130, (37, 23, 3), dtype=np.uint8), np.zeros((5, 7, 3), np.uint8)]
+    for img in images:
+        np.testing.assert_array_equal(transform(img, theta), render_mask(road_mask(img, theta), theta.car))
+    batch = rng.integers(0, 256, (3, 20, 20, 3), dtype=np.uint8)         # batches take the NumPy path
+    np.testing.assert_array_equal(transform(batch, theta)[1], transform(batch[1], theta))
 
 
 def test_road_offsets_sign():
