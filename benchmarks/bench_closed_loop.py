@@ -6,7 +6,11 @@ the per-step parts are medians over the same steps: the environment step (physic
 atlas CSI, p_t, reward), the camera frame (render + T_theta; the loop renders only the
 frames that are sent, or all of them when a robot-side pipeline watches the camera), the
 controller's planning (W-JEPA representation update + C-JEPA imagination + W-JEPA
-forecast + scheduler) and acting (C-JEPA filter + actor, or DQN / PID).
+forecast + scheduler) and acting (C-JEPA filter + actor, or DQN / PID). Before its timed
+run each controller drives a 20-step warm-up run in the same process, so one-off costs
+(loading numba's compiled-code cache, first allocations) are not spread over the lap; the
+process CPU time per step is reported beside the wall time because this VM's vCPU is
+sometimes descheduled by the host (steal time), which inflates wall time only.
 Run: ``.venv/bin/python benchmarks/bench_closed_loop.py``.
 """
 from __future__ import annotations
@@ -112,7 +116,8 @@ def main():
     torch.set_num_threads(1)
     cj = model_from_checkpoint(ROOT / "models" / "cjepa_e1.pt")[0]
     rows = []
-    for name in ("proposed", "always", "dqn", "pid"):
+
+    def make(name):
         env = _make_env("E1", None, "pid" if name == "pid" else "pid-discrete", STEPS, None)
         if name == "proposed":
             ctrl = LatentController(cj, load_wjepa(ROOT / "models" / "wjepa_csi.pt"), PredictiveScheduler(SchedulerConfig()))
@@ -122,22 +127,30 @@ def main():
             ctrl = HoldingController("dqn", env, load_dqn(ROOT / "models" / "dqn_e1.pt"))
         else:
             ctrl = HoldingController("pid", env)
+        return env, ctrl
+
+    for name in ("proposed", "always", "dqn", "pid"):
+        env, ctrl = make(name)
+        run_closed_loop(env, ctrl, seed=0, max_steps=20)          # warm-up (see the module docstring)
+        env.close()
+        env, ctrl = make(name)
         timed, tenv = Timed(ctrl), TimedEnv(env)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         out = run_closed_loop(tenv, timed, seed=0, max_steps=STEPS)
-        wall = time.perf_counter() - t0
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
         steps = out["metrics"]["steps"]
         med = lambda v: 1e3 * float(np.median(v))  # noqa: E731
-        rows.append((name, 1e3 * wall / steps, med(tenv.t_step), med(tenv.t_camera), len(tenv.t_camera) / steps,
-                     med(timed.t_plan), med(timed.t_act), steps * 0.035 / wall))
+        rows.append((name, 1e3 * wall / steps, 1e3 * cpu / steps, med(tenv.t_step), med(tenv.t_camera),
+                     len(tenv.t_camera) / steps, med(timed.t_plan), med(timed.t_act), steps * 0.035 / wall))
         env.close()
     print(f"{time.strftime('%Y-%m-%d')}, {platform.machine()}, Python {platform.python_version()}, "
           f"torch {torch.__version__}; 1 thread; {STEPS} steps of an E1 lap, seed 0.\n")
-    print("| controller | ms per step (whole loop, mean) | env step (median) | camera frame (median) | frames rendered | "
-          "plan (median) | act (median) | ratio vs real time (35 ms) |")
-    print("|---|---|---|---|---|---|---|---|")
-    for name, ms, env_ms, cam_ms, frac, plan_ms, act_ms, rt in rows:
-        print(f"| {name} | {ms:.2f} | {env_ms:.2f} | {cam_ms:.2f} | {100 * frac:.0f} % | {plan_ms:.2f} | {act_ms:.2f} | {rt:.1f}x |")
+    print("| controller | ms per step (whole loop, mean) | CPU ms per step | env step (median) | camera frame (median) | "
+          "frames rendered | plan (median) | act (median) | ratio vs real time (35 ms) |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for name, ms, cpu_ms, env_ms, cam_ms, frac, plan_ms, act_ms, rt in rows:
+        print(f"| {name} | {ms:.2f} | {cpu_ms:.2f} | {env_ms:.2f} | {cam_ms:.2f} | {100 * frac:.0f} % | {plan_ms:.2f} | "
+              f"{act_ms:.2f} | {rt:.1f}x |")
 
 
 if __name__ == "__main__":

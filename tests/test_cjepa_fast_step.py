@@ -123,8 +123,9 @@ def test_reused_imagination_is_bit_identical_to_a_fresh_one(rng):
             if t % 7 == 3:
                 a = (a + 1) % cfg.actions                 # the robot ran something else
             ag.set_prev_action(a)
-            outs.append((hs, zs, ent, a, plan, ag.h.numpy().copy(), ag.z.numpy().copy()))
-        (hk, zk, ek, ak, pk, hhk, zzk), (hf, zf, ef, af, pf, hhf, zzf) = outs
+            outs.append((hs, zs, ent, a, plan, ag.h.numpy().copy(), ag.z.numpy().copy(), ag.surprise))
+        (hk, zk, ek, ak, pk, hhk, zzk, sk), (hf, zf, ef, af, pf, hhf, zzf, sf) = outs
+        assert sk == sf                                      # the prior at h_t came from the rollout
         np.testing.assert_array_equal(hk, hf)
         np.testing.assert_array_equal(zk, zf)
         assert ek == ef and ak == af and pk == pf

@@ -7,7 +7,7 @@ import torch.nn.functional as F
 
 from rfwm.observation import normalize
 
-from .fast_step import FastEncoder, FastRSSM, argmax_rows, onehot_indices
+from .fast_step import FastEncoder, FastRSSM, argmax_rows, onehot_indices, same_state
 from .networks import CJEPA
 
 
@@ -87,8 +87,8 @@ class CJEPAAgent:
             self.prev_action = torch.zeros(1, m.cfg.actions)     # new tensors: see _fast_state
         state = self._fast_state()
         if state is not None:
-            h = self._next_deter(state)
-            post, prior = self.fast.posterior(h, x[0].numpy()), self.fast.prior(h)
+            h, prior = self._next_step(state)
+            post = self.fast.posterior(h, x[0].numpy())
             self.surprise = float((np.exp(post) * (post - prior)).sum())
             self.post_probs = torch.from_numpy(np.exp(post).reshape(1, -1))
             self._set_state(h, argmax_rows(post))
@@ -106,8 +106,8 @@ class CJEPAAgent:
     def imagine_step(self) -> None:
         state = self._fast_state()
         if state is not None:
-            h = self._next_deter(state)
-            self._set_state(h, argmax_rows(self.fast.prior(h)))
+            h, prior = self._next_step(state)
+            self._set_state(h, argmax_rows(prior))
         else:
             m = self.model
             self.h = m.rssm.step_deter(self.h, self.z, self.prev_action)
@@ -141,16 +141,17 @@ class CJEPAAgent:
 
     @staticmethod
     def _same_state(state, other) -> bool:
-        return (other is not None and state[2] == other[2] and np.array_equal(state[1], other[1])
-                and np.array_equal(state[0], other[0]))
+        return other is not None and state[2] == other[2] and same_state(state[0], state[1], other[0], other[1])
 
-    def _next_deter(self, state) -> np.ndarray:
-        """h_{t+1} = f(h_t, z_t, a_t): the last imagination's first step when it started
-        from this very state (the same numba call, so the same bits), else computed."""
+    def _next_step(self, state) -> tuple[np.ndarray, np.ndarray]:
+        """h_{t+1} = f(h_t, z_t, a_t) and the prior's log-probabilities (G, C) at it: from the
+        last imagination's first step when it started from this very state (the same numba
+        operations on the same inputs, so the same bits), else computed."""
         im = self._imagined
-        if im is not None and self._same_state(state, im[0]):
-            return im[1][0].copy()
-        return self.fast.step_deter(*state)
+        if im is not None and im[1].shape[0] > 0 and self._same_state(state, im[0]):
+            return im[1][0].copy(), self.fast.log_probs(im[4][0])
+        h = self.fast.step_deter(*state)
+        return h, self.fast.prior(h)
 
     def _fast_rollout(self, state, steps: int):
         """FastRSSM imagination from ``state`` with reuse: the same start state returns the

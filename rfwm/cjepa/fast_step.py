@@ -254,9 +254,30 @@ class FastRSSM:
                  self.actor_w, hs, zs, acts, raws)
         return hs, zs, acts, raws
 
+    def log_probs(self, raw: np.ndarray) -> np.ndarray:
+        """log-probabilities (G, C) of the prior with raw logits ``raw`` (G*C,): equal to
+        :meth:`prior` of the h that gave them (the same float32 operations)."""
+        logp = np.empty((self.cfg.groups, self.cfg.classes), dtype=np.float32)
+        _log_probs(raw, self.cfg.groups, self.cfg.classes, self.unimix, logp)
+        return logp
+
     def entropy(self, raw: np.ndarray) -> float:
         """Mean entropy (nats) over the groups of a prior given its raw logits (G*C,)."""
         return float(_mean_entropy(raw, self.cfg.groups, self.cfg.classes, self.unimix))
+
+
+@njit(cache=True, nogil=True)
+def same_state(h1, z1, h2, z2) -> bool:
+    """h1 == h2 and z1 == z2 element for element (equal shapes assumed; NaN != NaN)."""
+    if h1.shape[0] != h2.shape[0] or z1.shape[0] != z2.shape[0]:
+        return False
+    for i in range(h1.shape[0]):
+        if h1[i] != h2[i]:
+            return False
+    for i in range(z1.shape[0]):
+        if z1[i] != z2[i]:
+            return False
+    return True
 
 
 def argmax_rows(logp: np.ndarray) -> np.ndarray:
