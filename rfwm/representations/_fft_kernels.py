@@ -14,7 +14,9 @@ compile-time constants: then all reads of a buffer form one group and the runtim
 checks are few; with runtime strides LLVM gives up (too many checks) and the code is ~3x
 slower. The ``_stageP`` dispatchers therefore call each kernel with literal ``(l, m)`` for
 the stages of the common lengths (8 * 2^k, and 96, 160, 200), which LLVM inlines and
-specialises; other lengths run the same kernels with runtime strides.
+specialises; other lengths run the same kernels with runtime strides (several times
+slower). The literal cases cost compile time: ~35 s for the set, once per install (numba
+caches the machine code).
 """
 from __future__ import annotations
 
