@@ -114,6 +114,8 @@ def _solve_power(beta, need, iterations):
         hi = need * ln2 - np.log(bmax) + 1.0
         for _ in range(iterations):
             mid = 0.5 * (lo + hi)
+            if mid == lo or mid == hi:      # lo, hi adjacent floats: no later step changes hi
+                break
             pm = np.exp(mid)
             rate = 0.0
             for j in range(k):
@@ -148,6 +150,8 @@ def _log2_rate_sum(beta, p):
 def site_gains_db(csi: np.ndarray) -> np.ndarray:
     """Mean MRC gain per AP site in dB: ``(..., S, M, K)`` -> ``(..., S)``."""
     g = mrc_gains(csi).mean(axis=-1)
+    if np.all(g > 0):                 # the usual case, without errstate's cost
+        return 10 * np.log10(g)
     with np.errstate(divide="ignore"):
         return 10 * np.log10(g)
 

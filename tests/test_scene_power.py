@@ -150,6 +150,36 @@ def test_single_link_rate_equals_the_batched_formula(rng):
     assert np.ndim(uplink_rate(csi[0], 0.2, cfg)) == 0
 
 
+def test_power_bisection_stops_early_without_changing_the_result(rng):
+    """_solve_power stops once lo and hi are adjacent floats; every further step of the full
+    bisection would keep hi, so the result is the same bits as all iterations."""
+    from rfwm.uplink_power import _solve_power
+
+    def full(beta, need, iterations):
+        out = []
+        for row in beta:
+            bmax = row.max()
+            if bmax <= 0:
+                out.append(np.inf)
+                continue
+            lo = np.log(np.expm1(need / len(row) * np.log(2.0))) - np.log(bmax) - 1e-9
+            hi = need * np.log(2.0) - np.log(bmax) + 1.0
+            for _ in range(iterations):
+                mid = 0.5 * (lo + hi)
+                if np.sum(np.log1p(np.exp(mid) * row)) / np.log(2.0) >= need:
+                    hi = mid
+                else:
+                    lo = mid
+            out.append(np.exp(hi))
+        return np.array(out)
+
+    beta = 10 ** rng.uniform(-2, 6, (200, 16))
+    beta[0] = 0.0
+    for need in (0.5, 4.9, 40.0):
+        np.testing.assert_allclose(_solve_power(beta, need, 100), full(beta, need, 100), rtol=1e-12)
+        assert np.array_equal(_solve_power(beta, need, 100), _solve_power(beta, need, 300))
+
+
 def test_box_mesh_is_closed_and_outward():
     b = Box("b", (1.0, 2.0, 0.5), (2.0, 1.0, 1.0), "wood", yaw=0.4)
     v, f = box_mesh(b)
