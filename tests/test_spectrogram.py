@@ -187,3 +187,12 @@ def test_many_lane_blocks(rng):
         _check(rfwm.spectrogram(x, L, hop), x, L, hop)
         xr = _signal(rng, shape, np.float64)
         _check(rfwm.spectrogram(xr, L, hop), xr, L, hop)
+
+
+def test_long_series_span_several_transpose_chunks(rng):
+    """More segments than one transposed chunk holds (the kernel transposes ~1024 samples of
+    a channel block at a time): chunk edges, a partial lane block, real and complex input."""
+    for shape, L, hop in (((17, 4000), 16, 1), ((2, 3000), 256, 3), ((5, 2500), 64, 7)):
+        for dtype in (np.complex128, np.float64, np.complex64):
+            x = _signal(rng, shape, dtype)
+            _check(rfwm.spectrogram(x, L, hop), x, L, hop)

@@ -178,7 +178,8 @@ class CJEPAAgent:
         """(h (steps, D), z class indices (steps, G), actions (steps,), first prior's
         entropy) of a ``steps``-step imagination from the current state with the policy's
         modes: FastRSSM (reused across steps, see :meth:`_fast_rollout`), or a frozen
-        TorchScript trace kept per agent. The returned arrays are read-only views."""
+        TorchScript trace kept per agent. The returned tensors share memory with the kept
+        rollout: callers copy before changing them (imagine_ahead does)."""
         state = self._fast_state()
         if state is not None:
             im = self._fast_rollout(state, steps)
