@@ -74,6 +74,8 @@ def transform(rgb: np.ndarray, theta: TransformParams = TransformParams()) -> np
         h, w = img.shape[:2]
         out = np.empty((h, w, 3), dtype=np.uint8)
         r0, r1, c0, c1 = _car_box(h, w) if theta.car else (0, 0, 0, 0)
+        r0, r1, _ = slice(r0, r1).indices(h)         # NumPy's slice bounds (tiny images)
+        c0, c1, _ = slice(c0, c1).indices(w)
         _transform_kernel(np.ascontiguousarray(img), np.float32(theta.road_s_max), np.float32(theta.road_v_min),
                           np.float32(theta.road_v_max), np.float32(theta.gain), r0, r1, c0, c1, out)
         return out

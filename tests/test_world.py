@@ -180,7 +180,8 @@ def test_fused_transform_equals_the_numpy_path(theta, rng):
     grey = np.repeat(np.arange(256, dtype=np.uint8)[:, None], 3, axis=1)
     near = np.stack([np.arange(256), np.arange(256), np.clip(np.arange(256) + 1, 0, 255)], 1).astype(np.uint8)
     images = [rng.integers(0, 256, (64, 64, 3), dtype=np.uint8), grey.reshape(16, 16, 3), near.reshape(16, 16, 3),
-              rng.integers(90, 130, (37, 23, 3), dtype=np.uint8), np.zeros((5, 7, 3), np.uint8)]
+              rng.integers(90, 130, (37, 23, 3), dtype=np.uint8), np.zeros((5, 7, 3), np.uint8),
+              rng.integers(0, 256, (2, 2, 3), dtype=np.uint8), rng.integers(0, 256, (1, 3, 3), dtype=np.uint8)]
     for img in images:
         np.testing.assert_array_equal(transform(img, theta), render_mask(road_mask(img, theta), theta.car))
     batch = rng.integers(0, 256, (3, 20, 20, 3), dtype=np.uint8)         # batches take the NumPy path
