@@ -66,28 +66,20 @@ class Timed:
         return self.inner.action_plan(steps)
 
 
+def _forwarded(name: str) -> property:
+    """An attribute the loop sets on the env as well as reads (``__getattr__`` only reads)."""
+    return property(lambda self: getattr(self.env, name), lambda self, value: setattr(self.env, name, value))
+
+
 class TimedEnv:
+    holding = _forwarded("holding")
+    defer_camera = _forwarded("defer_camera")
+
     def __init__(self, env):
         self.env, self.t_step, self.t_camera = env, [], []
 
     def __getattr__(self, name):
         return getattr(self.env, name)
-
-    @property
-    def holding(self):
-        return self.env.holding
-
-    @holding.setter
-    def holding(self, value):
-        self.env.holding = value
-
-    @property
-    def defer_camera(self):
-        return self.env.defer_camera
-
-    @defer_camera.setter
-    def defer_camera(self, value):
-        self.env.defer_camera = value
 
     def camera_observation(self):
         t0 = time.perf_counter()

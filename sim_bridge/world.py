@@ -18,7 +18,7 @@ import numpy as np
 from rfwm.io import atomic_path, cache_root
 
 from .ground_texture import layout_for, render_ground
-from .robot import RobotConfig, robot_urdf, wheel_speeds
+from .robot import RobotConfig, _clip, robot_urdf, wheel_speeds
 from .scene import SceneDescription
 
 
@@ -175,7 +175,7 @@ class RobotWorld:
 
     def _tilt(self, orn) -> float:
         m = self.client.getMatrixFromQuaternion(orn)
-        return float(np.arccos(min(max(m[8], -1.0), 1.0)))
+        return float(np.arccos(_clip(m[8], -1.0, 1.0)))
 
     def velocity(self) -> np.ndarray:
         """(forward speed [m/s], yaw rate [rad/s]) in the robot frame."""

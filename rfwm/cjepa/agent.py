@@ -89,8 +89,9 @@ class CJEPAAgent:
         if state is not None:
             h, prior = self._next_step(state)
             post = self.fast.posterior(h, x[0].numpy())
-            self.surprise = float((np.exp(post) * (post - prior)).sum())
-            self.post_probs = torch.from_numpy(np.exp(post).reshape(1, -1))
+            probs = np.exp(post)
+            self.surprise = float((probs * (post - prior)).sum())
+            self.post_probs = torch.from_numpy(probs.reshape(1, -1))
             self._set_state(h, argmax_rows(post))
             self.first = False
             return
