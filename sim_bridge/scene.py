@@ -103,8 +103,13 @@ class SceneDescription:
         return json.dumps(_plain(dataclasses.asdict(self), digits=9), sort_keys=True, separators=(",", ":"))
 
     def hash(self) -> str:
-        """SHA-256 hex digest of the canonical JSON; any change of geometry or material changes it."""
-        return hashlib.sha256(self.canonical_json().encode()).hexdigest()
+        """SHA-256 hex digest of the canonical JSON; any change of geometry or material changes it.
+        Computed once per (immutable) scene: every world rebuild asks for it."""
+        digest = self.__dict__.get("_hash")
+        if digest is None:
+            digest = hashlib.sha256(self.canonical_json().encode()).hexdigest()
+            object.__setattr__(self, "_hash", digest)
+        return digest
 
     @classmethod
     def from_dict(cls, d: dict, where: str = "scene") -> "SceneDescription":

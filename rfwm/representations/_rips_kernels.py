@@ -290,15 +290,22 @@ def _next_set_bit(bits, summary, start):
 
 
 @njit(cache=True, nogil=True)
+def _lowest_common(x, y, n_words):
+    """The lowest bit set in both bitsets (``n_words`` uint64 words each), or -1."""
+    for k in range(n_words):
+        w = x[k] & y[k]
+        if w != 0:
+            return k * 64 + _lowest_bit(w)
+    return -1
+
+
+@njit(cache=True, nogil=True)
 def _smallest_cofacet(rank, a, b, r, n, kb):
     """The smallest key of the triangles {a, b, v} in the complex (edge (a, b) has rank r),
-    or -1 when there is none; stops at the first v with both other edges earlier than r
-    (that key, (r << kb) | v, is the smallest possible)."""
+    or -1 when there is none, for a column that is not apparent (no v has both other
+    edges earlier than r)."""
     ra_row = rank[a]
     rb_row = rank[b]
-    for v in range(n):
-        if ra_row[v] < r and rb_row[v] < r:
-            return (r << kb) | v
     best = np.int64(2**62)
     for v in range(n):
         ra = ra_row[v]
@@ -467,21 +474,34 @@ def rips_diagrams(dist, threshold, maxdim, max_bitmap_bits=BITMAP_MAX_BITS):
     work_v = np.empty(64, dtype=np.int64)
     h1 = np.empty((16, 2), dtype=np.float64)
     n1 = 0
-    for r in range(n_edges - 1, -1, -1):
-        if is_tree[r]:
-            continue
+    # earlier[v] = bitset of the vertices u with rank(u, v) < r for the column r being
+    # reduced: columns run in decreasing rank, so each column first drops its own edge
+    n_words = (n + 63) >> 6
+    earlier = np.zeros((n, n_words), dtype=np.uint64)
+    for r in range(n_edges):
         a = sa[r]
         b = sb[r]
-        # The pivot of the unreduced column is its smallest cofacet key. Apparent pair: the
-        # smallest v with both other edges earlier than e gives a triangle whose max edge
-        # is e, the smallest key possible; its key cannot be owned yet (owners so far are
-        # later edges, whose pivots have larger max-edge ranks). Otherwise one scan finds
-        # the smallest key; if no column owns it the column is already reduced too
-        # (ripser's emergent pair) and only owned pivots need a reduction.
-        piv = _smallest_cofacet(rank, a, b, r, n, kb)
-        if piv >= 0 and (piv >> kb) == r:           # apparent: zero persistence, no pair
-            self_v[r] = piv & vmask
+        earlier[a, b >> 6] |= np.uint64(1) << np.uint64(b & 63)
+        earlier[b, a >> 6] |= np.uint64(1) << np.uint64(a & 63)
+    for r in range(n_edges - 1, -1, -1):
+        a = sa[r]
+        b = sb[r]
+        earlier[a, b >> 6] &= ~(np.uint64(1) << np.uint64(b & 63))
+        earlier[b, a >> 6] &= ~(np.uint64(1) << np.uint64(a & 63))
+        if is_tree[r]:
             continue
+        # The pivot of the unreduced column is its smallest cofacet key. Apparent pair: the
+        # smallest v with both other edges earlier than e (the lowest common bit of the
+        # two bitsets) gives a triangle whose max edge is e, the smallest key possible;
+        # its key cannot be owned yet (owners so far are later edges, whose pivots have
+        # larger max-edge ranks). Otherwise one scan finds the smallest key; if no column
+        # owns it the column is already reduced too (ripser's emergent pair) and only
+        # owned pivots need a reduction.
+        v = _lowest_common(earlier[a], earlier[b], n_words)
+        if v >= 0:                                   # apparent: zero persistence, no pair
+            self_v[r] = v
+            continue
+        piv = _smallest_cofacet(rank, a, b, r, n, kb)
         if piv >= 0 and _owner(piv, kb, self_v, tkeys, towner, mask, shift) < 0:     # emergent
             _claim(piv, r, kb, self_v, tkeys, towner, mask, shift)
             if sd[piv >> kb] > sd[r]:

@@ -38,8 +38,14 @@ def _predict(x, side, h, z, image, norm_mean, norm_std, side_mean, side_std,
              p1_wt, p1_b, p2_wt, p2_b, p3_wt, p3_b,
              pw1_wt, pw1_b, pw2_w, pw2_b, p_lo, p_hi, out):
     """x: the image (C, H, W), or for the MLP encoder the vector as (1, 1, F); side (S,);
-    h (K, D); z (K, G) class indices -> out (K,) W: p_hat_{t+k|t}, k = 1..K. The image
-    buffers (xs, a1, a2) are reused across calls."""
+    h (K, D); z (K, G) class indices (any integer dtype) -> out (K,) W: p_hat_{t+k|t},
+    k = 1..K. The image buffers (xs, a1, a2) are reused across calls. Returns False (out
+    untouched) when a class index is outside 0..classes-1, else True."""
+    n_classes = cond_z_rows.shape[0] // z.shape[1] if z.shape[1] > 0 else 1
+    for k in range(z.shape[0]):
+        for g in range(z.shape[1]):
+            if z[k, g] < 0 or z[k, g] >= n_classes:
+                return False
     latent = head2_wt.shape[1]
     # --- encoder
     if image:
@@ -70,7 +76,6 @@ def _predict(x, side, h, z, image, norm_mean, norm_std, side_mean, side_std,
     _layer_norm(c)
     # --- predictor rollout and power head
     n_cond = cond_b.shape[0]
-    n_classes = cond_z_rows.shape[0] // z.shape[1] if z.shape[1] > 0 else 1
     inp = np.empty(latent + (n_cond if conditioned else 0), dtype=np.float32)
     cond = np.empty(n_cond, dtype=np.float32)
     u1 = np.empty(p1_b.shape[0], dtype=np.float32)
@@ -94,7 +99,8 @@ def _predict(x, side, h, z, image, norm_mean, norm_std, side_mean, side_std,
         s = pw2_b[0]
         for i in range(ph.shape[0]):
             s += ph[i] * pw2_w[i]
-        out[k] = p_lo + (p_hi - p_lo) * sigmoid(s)
+        out[k] = p_lo + (p_hi - p_lo) * sigmoid(s)       # float32 arithmetic, stored exactly in float64
+    return True
 
 
 class FastPredictor:
@@ -140,26 +146,36 @@ class FastPredictor:
         self._power = (_f32(head.net[0].weight).T.copy(), _f32(head.net[0].bias), _f32(head.net[2].weight).ravel(),
                        _f32(head.net[2].bias), np.float32(cfg.p_min_w), np.float32(cfg.p_max_w))
         self._no_side = np.zeros(0, np.float32)
+        self._n_in = int(np.prod(self.input_shape))
+        self._x_shape = self.input_shape if self.image else (1, 1, self._n_in)
 
     def __call__(self, x, side, h, z) -> np.ndarray:
         cfg = self.cfg
-        x = np.ascontiguousarray(x, dtype=np.float32)
-        if x.size != int(np.prod(self.input_shape)):
-            raise InputError(f"q_t must have {int(np.prod(self.input_shape))} values {self.input_shape}, got shape {x.shape}")
-        x = x.reshape(self.input_shape) if self.image else x.reshape(1, 1, -1)
+        x = _as_f32(x)
+        if x.size != self._n_in:
+            raise InputError(f"q_t must have {self._n_in} values {self.input_shape}, got shape {x.shape}")
+        x = x.reshape(self._x_shape)
         if cfg.side_dim:
             if side is None or np.size(side) != cfg.side_dim:
                 raise InputError(f"side vector must have {cfg.side_dim} values, got {None if side is None else np.shape(side)}")
-            side = np.ascontiguousarray(side, np.float32).ravel()
+            side = _as_f32(side).reshape(-1)
         else:
             side = self._no_side
-        h = np.ascontiguousarray(h, dtype=np.float32)
-        z = np.ascontiguousarray(z, dtype=np.int64)
+        h = _as_f32(h)
+        z = np.asarray(z)
+        if z.dtype.kind not in "iu":
+            z = z.astype(np.int64)
         if h.ndim != 2 or h.shape[1] != cfg.deter or z.shape != (h.shape[0], cfg.groups):
             raise InputError(f"imagined latents must be h (K, {cfg.deter}) and z (K, {cfg.groups}), got {h.shape} and {z.shape}")
-        if z.size and (z.min() < 0 or z.max() >= cfg.classes):
+        out = np.empty(h.shape[0])
+        if not _predict(x, side, h, np.ascontiguousarray(z), self.image, *self._norm, *self._conv, *self._mlp,
+                        *self._head, *self._cond, *self._pred, *self._power, out):
             raise InputError(f"z class indices must be in 0..{cfg.classes - 1}")
-        out = np.empty(h.shape[0], dtype=np.float32)
-        _predict(x, side, h, z, self.image, *self._norm, *self._conv, *self._mlp,
-                 *self._head, *self._cond, *self._pred, *self._power, out)
-        return out.astype(np.float64)
+        return out
+
+
+def _as_f32(a) -> np.ndarray:
+    """``a`` as a C-contiguous float32 array, without a copy when it already is one."""
+    if type(a) is np.ndarray and a.dtype == np.float32 and a.flags.c_contiguous:
+        return a
+    return np.ascontiguousarray(a, dtype=np.float32)
