@@ -10,7 +10,11 @@ forecast + scheduler) and acting (C-JEPA filter + actor, or DQN / PID). Before i
 run each controller drives a 20-step warm-up run in the same process, so one-off costs
 (loading numba's compiled-code cache, first allocations) are not spread over the lap; the
 process CPU time per step is reported beside the wall time because this VM's vCPU is
-sometimes descheduled by the host (steal time), which inflates wall time only.
+sometimes descheduled by the host (steal time), which inflates wall time only. Each
+controller's timed run is repeated 3 times (fresh env and controller each, same seed, so
+the same trajectory); the table shows the fastest run (the timeit convention: slower runs
+carry other tenants' interference, the host's speed drifts ~1.6x within an hour) and the
+median ratio of the three.
 Run: ``.venv/bin/python benchmarks/bench_closed_loop.py``.
 """
 from __future__ import annotations
@@ -29,6 +33,7 @@ import torch  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 STEPS = 600
+ROUNDS = 3                  # timed runs per controller (the host's speed drifts; see the docstring)
 
 
 class Timed:
@@ -125,24 +130,29 @@ def main():
         env, ctrl = make(name)
         run_closed_loop(env, ctrl, seed=0, max_steps=20)          # warm-up (see the module docstring)
         env.close()
-        env, ctrl = make(name)
-        timed, tenv = Timed(ctrl), TimedEnv(env)
-        t0, c0 = time.perf_counter(), time.process_time()
-        out = run_closed_loop(tenv, timed, seed=0, max_steps=STEPS)
-        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-        steps = out["metrics"]["steps"]
-        med = lambda v: 1e3 * float(np.median(v))  # noqa: E731
-        rows.append((name, 1e3 * wall / steps, 1e3 * cpu / steps, med(tenv.t_step), med(tenv.t_camera),
-                     len(tenv.t_camera) / steps, med(timed.t_plan), med(timed.t_act), steps * 0.035 / wall))
-        env.close()
+        laps = []
+        for _ in range(ROUNDS):
+            env, ctrl = make(name)
+            timed, tenv = Timed(ctrl), TimedEnv(env)
+            t0, c0 = time.perf_counter(), time.process_time()
+            out = run_closed_loop(tenv, timed, seed=0, max_steps=STEPS)
+            wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+            steps = out["metrics"]["steps"]
+            med = lambda v: 1e3 * float(np.median(v))  # noqa: E731
+            laps.append((1e3 * wall / steps, 1e3 * cpu / steps, med(tenv.t_step), med(tenv.t_camera),
+                         len(tenv.t_camera) / steps, med(timed.t_plan), med(timed.t_act), steps * 0.035 / wall))
+            env.close()
+        best = min(laps)
+        rows.append((name,) + best + (float(np.median([lap[-1] for lap in laps])),))
     print(f"{time.strftime('%Y-%m-%d')}, {platform.machine()}, Python {platform.python_version()}, "
-          f"torch {torch.__version__}; 1 thread; {STEPS} steps of an E1 lap, seed 0.\n")
+          f"torch {torch.__version__}; 1 thread; {STEPS} steps of an E1 lap, seed 0; the fastest of {ROUNDS} runs "
+          f"per controller (and the median ratio of the {ROUNDS}).\n")
     print("| controller | ms per step (whole loop, mean) | CPU ms per step | env step (median) | camera frame (median) | "
-          "frames rendered | plan (median) | act (median) | ratio vs real time (35 ms) |")
-    print("|---|---|---|---|---|---|---|---|---|")
-    for name, ms, cpu_ms, env_ms, cam_ms, frac, plan_ms, act_ms, rt in rows:
+          f"frames rendered | plan (median) | act (median) | ratio vs real time (35 ms) | median ratio of {ROUNDS} runs |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    for name, ms, cpu_ms, env_ms, cam_ms, frac, plan_ms, act_ms, rt, rt_med in rows:
         print(f"| {name} | {ms:.2f} | {cpu_ms:.2f} | {env_ms:.2f} | {cam_ms:.2f} | {100 * frac:.0f} % | {plan_ms:.2f} | "
-              f"{act_ms:.2f} | {rt:.1f}x |")
+              f"{act_ms:.2f} | {rt:.1f}x | {rt_med:.1f}x |")
 
 
 if __name__ == "__main__":

@@ -7,7 +7,10 @@ per site); for the network part (encode + H = 5 forecast, one numba call), the s
 model's eager PyTorch forward; for the whole step, the 35 ms control step and the issue's
 1 ms budget.
 Per-step rows: median over 300 consecutive steps of a collected E1 lap (synthetic CSI if
-`data/e1_pid_eps` is absent), 1 thread, the shipped models (fresh ones if absent).
+`data/e1_pid_eps` is absent), 1 thread, the shipped models (fresh ones if absent), in 5
+rounds (each with its own freshly warmed state): the table gives the best round's median
+(the timeit convention: slower rounds are interference from the VM's host, which drifts
+~1.6x within an hour here) and, beside it, the median over all rounds' steps.
 Training: median seconds per update (batch 100, H = 5) x updates per epoch of the
 shipped training set (16 laps, 2 held out for validation).
 Run: ``.venv/bin/python benchmarks/bench_wjepa.py``.
@@ -50,6 +53,9 @@ def _csi_and_latents():
     return csi, rng.standard_normal((n, 5, 200)).astype(np.float32), rng.integers(0, 32, (n, 5, 32)).astype(np.uint8)
 
 
+ROUNDS = 5
+
+
 def _median_ms(fn, items) -> float:
     ts = []
     for it in items:
@@ -57,6 +63,22 @@ def _median_ms(fn, items) -> float:
         fn(it)
         ts.append(time.perf_counter() - t0)
     return 1e3 * float(np.median(ts))
+
+
+def _rounds_ms(make, items, rounds: int = ROUNDS) -> tuple[float, float]:
+    """(best round's median, median over all rounds) in ms of ``fn(item)`` over ``items``,
+    with a fresh ``fn = make()`` per round (stateful steps start each round alike)."""
+    meds, every = [], []
+    for _ in range(rounds):
+        fn = make()
+        ts = []
+        for it in items:
+            t0 = time.perf_counter()
+            fn(it)
+            ts.append(time.perf_counter() - t0)
+        meds.append(float(np.median(ts)))
+        every += ts
+    return 1e3 * min(meds), 1e3 * float(np.median(every))
 
 
 def _eager_step(model, q, h, z):
@@ -117,29 +139,37 @@ def main():
             if kind == "pi":
                 cfg = fit_pi_grid([csi], cfg)
             model = build_model(cfg, csi.shape[1:])
-        rep = OnlineRepresentation(cfg, csi.shape[1:])
-        for t in range(steps.start):
-            q = rep.push(csi[t])
-        upd_ms = _median_ms(lambda t: rep.push(csi[t]), steps)
-        rep2 = OnlineRepresentation(cfg, csi.shape[1:])
-        for t in range(steps.start):
-            rep2.push(csi[t])
+        def warmed():
+            rep = OnlineRepresentation(cfg, csi.shape[1:])
+            for t in range(steps.start):
+                rep.push(csi[t])
+            return rep
+
+        def update_fn():
+            rep = warmed()
+            return lambda t: rep.push(csi[t])
+
+        def step_fn():
+            rep = warmed()
+            return lambda t: predict_step(model, rep.push(csi[t]), h[t], z[t])
+        upd_ms = _rounds_ms(update_fn, steps)
         with torch.no_grad():
-            step_ms = _median_ms(lambda t: predict_step(model, rep2.push(csi[t]), h[t], z[t]), steps)
+            step_ms = _rounds_ms(step_fn, steps)
         if kind != "csi":
             ref = _reference_update(kind, cfg, csi)
-            ref_ms = _median_ms(ref, list(steps)[:100])
+            ref_ms = _rounds_ms(lambda: ref, list(steps)[:100])
             rows.append((f"{kind}: q_t update", "recompute window (scipy / ripser+persim)", ref_ms, upd_ms))
         else:
-            rows.append((f"{kind}: q_t update", "35 ms control step", STEP_MS, upd_ms))
+            rows.append((f"{kind}: q_t update", "35 ms control step", (STEP_MS, STEP_MS), upd_ms))
         # the network part alone: the numba step against the same model's eager PyTorch forward
+        rep2 = warmed()
         qs = {t: rep2.push(csi[t]) for t in steps}
         with torch.no_grad():
-            net_ms = _median_ms(lambda t: predict_step(model, qs[t], h[t], z[t]), steps)
-            eager_ms = _median_ms(lambda t: _eager_step(model, qs[t], h[t], z[t]), steps)
+            net_ms = _rounds_ms(lambda: (lambda t: predict_step(model, qs[t], h[t], z[t])), steps)
+            eager_ms = _rounds_ms(lambda: (lambda t: _eager_step(model, qs[t], h[t], z[t])), steps)
         rows.append((f"{kind}: encode + H=5 prediction (numba step)", "PyTorch eager forward, same model", eager_ms, net_ms))
-        rows.append((f"{kind}: q_t update + encode + H=5 prediction", "35 ms control step", STEP_MS, step_ms))
-        rows.append((f"{kind}: q_t update + encode + H=5 prediction", "1 ms budget", 1.0, step_ms))
+        rows.append((f"{kind}: q_t update + encode + H=5 prediction", "35 ms control step", (STEP_MS, STEP_MS), step_ms))
+        rows.append((f"{kind}: q_t update + encode + H=5 prediction", "1 ms budget", (1.0, 1.0), step_ms))
         # training: one update on a batch of real-shaped inputs
         from rfwm.wjepa.features import episode_features
         feats = episode_features(csi[:300], cfg)
@@ -164,10 +194,10 @@ def main():
         train_rows.append((kind, upd, upd * n_updates / 1e3))
     print(f"{time.strftime('%Y-%m-%d')}, {platform.machine()}, Python {platform.python_version()}, "
           f"torch {torch.__version__}; 1 thread; medians; CSI: {SOURCE}.\n")
-    print("| case | anchor | anchor ms | rfwm ms | ratio |")
-    print("|---|---|---|---|---|")
-    for case, anchor, a, r in rows:
-        print(f"| {case} | {anchor} | {a:.3f} | {r:.3f} | {a / r:.1f}x |")
+    print(f"| case | anchor | anchor ms | rfwm ms (best of {ROUNDS} rounds) | ratio | rfwm ms (all rounds) | ratio (all rounds) |")
+    print("|---|---|---|---|---|---|---|")
+    for case, anchor, (a, a_all), (r, r_all) in rows:
+        print(f"| {case} | {anchor} | {a:.3f} | {r:.3f} | {a / r:.1f}x | {r_all:.3f} | {a_all / r_all:.1f}x |")
     print("\n| representation | ms per update (batch 100, H=5) | s per epoch (230 updates) |")
     print("|---|---|---|")
     for kind, upd, ep in train_rows:

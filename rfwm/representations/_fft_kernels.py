@@ -489,11 +489,14 @@ def _lane_major(v):
 @njit(cache=True, nogil=True)
 def _window_segment(xr, xi, t0, win_lanes, ar, ai):
     """``(ar, ai)[t] = win[t] * (xr, xi)[t0 + t]`` for every lane (``win_lanes`` from
-    :func:`_lane_major`); one unit-stride loop so that it vectorises."""
-    src = t0 * LANES
-    for i in range(win_lanes.shape[0]):
-        ar[i] = xr[src + i] * win_lanes[i]
-        ai[i] = xi[src + i] * win_lanes[i]
+    :func:`_lane_major`); one unit-stride loop over views so that it vectorises (indexing
+    ``xr[src + i]`` directly kept numba's negative-index check, which blocked that: 2.3x)."""
+    n = win_lanes.shape[0]
+    sr = xr[t0 * LANES:t0 * LANES + n]
+    si = xi[t0 * LANES:t0 * LANES + n]
+    for i in range(n):
+        ar[i] = sr[i] * win_lanes[i]
+        ai[i] = si[i] * win_lanes[i]
 
 
 @njit(cache=True, nogil=True)
