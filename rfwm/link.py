@@ -61,17 +61,20 @@ class Transmission:
 
 
 def uplink(csi_serving: np.ndarray, payload_bits: int, power: PowerConfig = PowerConfig(),
-           link: LinkConfig = LinkConfig(), power_w: float | None = None) -> Transmission:
+           link: LinkConfig = LinkConfig(), power_w: float | None = None,
+           gains: np.ndarray | None = None) -> Transmission:
     """One uplink transmission of ``payload_bits`` on the serving site's CSI (M, K), at
-    ``power_w`` = ``required_power(csi_serving, power)`` [W] (pass it when already known)."""
+    ``power_w`` = ``required_power(csi_serving, power)`` [W] (pass it when already known;
+    likewise ``gains``, the CSI's :func:`rfwm.uplink_power.mrc_gains` (K,))."""
     p = float(required_power(csi_serving, power)) if power_w is None else float(power_w)
-    rate = float(uplink_rate(csi_serving, p, power))
+    rate = float(uplink_rate(csi_serving, p, power, gains))
     latency = payload_bits / rate if rate > 0 else float("inf")
     delivered = latency <= link.deadline_s
     return Transmission(p, rate, latency, p * min(latency, link.deadline_s), delivered)
 
 
 def downlink_latency_s(csi_serving: np.ndarray, power: PowerConfig = PowerConfig(),
-                       link: LinkConfig = LinkConfig()) -> float:
-    rate = float(uplink_rate(csi_serving, link.downlink_power_w, power))
+                       link: LinkConfig = LinkConfig(), gains: np.ndarray | None = None) -> float:
+    """Latency [s] of the downlink action message (``gains`` as in :func:`uplink`)."""
+    rate = float(uplink_rate(csi_serving, link.downlink_power_w, power, gains))
     return link.downlink_bits / rate if rate > 0 else float("inf")

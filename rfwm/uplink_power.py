@@ -82,8 +82,19 @@ def required_power(csi: np.ndarray, config: PowerConfig = PowerConfig(), clip: b
         raise InputError(f"csi: expected shape (..., antennas, subcarriers), got {c.shape}")
     if not np.all(np.isfinite(c)):
         raise InputError("csi: contains NaN/Inf")
-    n_sub = c.shape[-1]
-    beta = mrc_gains(c) / (config.noise_power_w * 10 ** (config.link_margin_db / 10))   # SNR per watt
+    return required_power_from_gains(mrc_gains(c), config, clip, iterations)
+
+
+def required_power_from_gains(gains: np.ndarray, config: PowerConfig = PowerConfig(), clip: bool = True,
+                              iterations: int = 100) -> np.ndarray:
+    """:func:`required_power` from MRC gains ``(..., K)`` (:func:`mrc_gains`) already computed
+    (the closed loop's per-step path: one gains pass serves the serving choice, p_t and
+    the link's rates)."""
+    g = np.asarray(gains, dtype=np.float64)
+    if g.ndim < 1 or g.shape[-1] < 1 or not np.all(np.isfinite(g)):
+        raise InputError(f"MRC gains: expected finite (..., subcarriers), got shape {g.shape}")
+    n_sub = g.shape[-1]
+    beta = g / (config.noise_power_w * 10 ** (config.link_margin_db / 10))                 # SNR per watt
     need = config.target_rate_bps * n_sub / config.bandwidth_hz                         # sum_k log2(1+p b_k)
     lead = beta.shape[:-1]
     flat = np.ascontiguousarray(beta.reshape(-1, n_sub))
@@ -128,14 +139,18 @@ def _solve_power(beta, need, iterations):
     return out
 
 
-def uplink_rate(csi: np.ndarray, power_w: np.ndarray | float, config: PowerConfig = PowerConfig()) -> np.ndarray:
-    """Achievable rate [bit/s] at power ``power_w``: CSI ``(..., M, K)`` -> ``(...)``."""
-    c = np.asarray(csi)
-    beta = mrc_gains(c) / (config.noise_power_w * 10 ** (config.link_margin_db / 10))
+def uplink_rate(csi: np.ndarray, power_w: np.ndarray | float, config: PowerConfig = PowerConfig(),
+                gains: np.ndarray | None = None) -> np.ndarray:
+    """Achievable rate [bit/s] at power ``power_w``: CSI ``(..., M, K)`` -> ``(...)``.
+    ``gains``: its :func:`mrc_gains` ``(..., K)``, when already computed (``csi`` is then
+    not read)."""
+    g = mrc_gains(np.asarray(csi)) if gains is None else gains
+    beta = g / (config.noise_power_w * 10 ** (config.link_margin_db / 10))
     p = np.asarray(power_w, dtype=np.float64)
+    n_sub = beta.shape[-1]
     if beta.ndim == 1 and p.ndim == 0:                      # one link: the per-step case
-        return np.float64(config.bandwidth_hz / c.shape[-1] * _log2_rate_sum(beta, float(p)))
-    return config.bandwidth_hz / c.shape[-1] * np.sum(np.log2(1.0 + p[..., None] * beta), axis=-1)
+        return np.float64(config.bandwidth_hz / n_sub * _log2_rate_sum(beta, float(p)))
+    return config.bandwidth_hz / n_sub * np.sum(np.log2(1.0 + p[..., None] * beta), axis=-1)
 
 
 @nb.njit(cache=True, nogil=True)
@@ -149,7 +164,12 @@ def _log2_rate_sum(beta, p):
 
 def site_gains_db(csi: np.ndarray) -> np.ndarray:
     """Mean MRC gain per AP site in dB: ``(..., S, M, K)`` -> ``(..., S)``."""
-    g = mrc_gains(csi).mean(axis=-1)
+    return site_gains_db_from_gains(mrc_gains(csi))
+
+
+def site_gains_db_from_gains(gains: np.ndarray) -> np.ndarray:
+    """:func:`site_gains_db` from the MRC gains ``(..., S, K)`` already computed."""
+    g = gains.mean(axis=-1)
     if np.all(g > 0):                 # the usual case, without errstate's cost
         return 10 * np.log10(g)
     with np.errstate(divide="ignore"):

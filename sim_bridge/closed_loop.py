@@ -271,11 +271,12 @@ def _run(env, controller, seed, max_steps, losses, link, on_step) -> dict:
         prev_serving = serving
         outage = t < outage_until
         csi_s = info["csi"][serving]
+        gains_s = info["mrc_gains"][serving]
         p_now = float(info["target_power"])
         rho, reason, p_hat = controller.plan(info["csi"], p_now)
         ok, e_t, lat_ms = False, 0.0, np.nan
         if rho:
-            tx = uplink(csi_s, bits, env.power_cfg, link, power_w=p_now)
+            tx = uplink(csi_s, bits, env.power_cfg, link, power_w=p_now, gains=gains_s)
             lost = losses.count > 0 and t >= losses.start and attempts < losses.count
             if t >= losses.start:
                 attempts += 1
@@ -297,10 +298,10 @@ def _run(env, controller, seed, max_steps, losses, link, on_step) -> dict:
         env.holding = controller.holding
         delta, stat, occlusion, detected, adapting, extra_bits = controller.resilience_trace()
         if extra_bits:                        # the detector's one-off upload of the last K frames
-            tx = uplink(csi_s, extra_bits, env.power_cfg, link, power_w=p_now)
+            tx = uplink(csi_s, extra_bits, env.power_cfg, link, power_w=p_now, gains=gains_s)
             e_t += tx.energy_j
             energy += tx.energy_j
-        dl = downlink_latency_s(csi_s, env.power_cfg, link)
+        dl = downlink_latency_s(csi_s, env.power_cfg, link, gains_s)
         dl_lat.append(dl)
         p_hat_1 = preds[-1][0] if preds else np.nan                 # made at t-1 for t
         h_pred = preds[-H][H - 1] if len(preds) >= H else np.nan     # made at t-H for t

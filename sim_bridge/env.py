@@ -7,7 +7,8 @@ default) or the raw camera RGB (``"raw"``), uint8 (64, 64, 3). Actions: ``Discre
 ``Box([0, -omega_max], [v_max, omega_max])`` = requested (v [m/s], omega [rad/s]). One step
 is 35 ms. ``info`` carries, for the same instant as the observation: ``pose`` (x, y, yaw),
 ``velocity`` (forward m/s, yaw rate rad/s), ``csi`` (3, 8, 16) complex64 from the channel
-atlas, ``target_power`` [W], ``serving_ap``, ``camera`` (raw RGB), ``lateral`` [m],
+atlas, ``mrc_gains`` (3, 16) its per-subcarrier MRC gains (:func:`rfwm.uplink_power.mrc_gains`),
+``target_power`` [W], ``serving_ap``, ``camera`` (raw RGB), ``lateral`` [m],
 ``lap_completion``, ``markers_crossed`` and, at the end, ``termination``.
 
 With ``env.defer_camera = True`` (what the closed loop sets) step and reset skip the camera:
@@ -24,7 +25,8 @@ import numpy as np
 from gymnasium import spaces
 
 from rfwm.observation import TransformParams, transform
-from rfwm.uplink_power import PowerConfig, ServingSelector, required_power, site_gains_db
+from rfwm.uplink_power import (PowerConfig, ServingSelector, mrc_gains, required_power_from_gains,
+                               site_gains_db_from_gains)
 
 from .atlas import GridConfig, get_atlas
 from .channel import CONTROL_STEP_S
@@ -104,9 +106,11 @@ class RoadLoopEnv(gym.Env):
         self._pose = tuple(float(v) for v in pose)        # the camera's pose until the next step
         obs, camera = (None, None) if self.defer_camera else self.camera_observation()
         csi = self.atlas.csi(pose[:2])
-        serving = self.serving.update(site_gains_db(csi))
-        info = {"pose": pose, "velocity": velocity, "csi": csi,
-                "target_power": float(required_power(csi[serving], self.power_cfg)), "serving_ap": int(serving),
+        gains = mrc_gains(csi)                                  # (S, K), shared by everything below
+        serving = self.serving.update(site_gains_db_from_gains(gains))
+        info = {"pose": pose, "velocity": velocity, "csi": csi, "mrc_gains": gains,
+                "target_power": float(required_power_from_gains(gains[serving], self.power_cfg)),
+                "serving_ap": int(serving),
                 "lap_completion": self.tracker.lap_completion,
                 "markers_crossed": int(self.tracker.crossed), "time_s": self._steps * CONTROL_STEP_S}
         if camera is not None:

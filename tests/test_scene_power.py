@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 
 from rfwm.errors import InputError
-from rfwm.uplink_power import (PowerConfig, required_power, select_serving, site_gains_db, target_power,
-                               uplink_rate)
+from rfwm.link import downlink_latency_s, uplink
+from rfwm.uplink_power import (PowerConfig, mrc_gains, required_power, required_power_from_gains, select_serving,
+                               site_gains_db, site_gains_db_from_gains, target_power, uplink_rate)
 from sim_bridge import drjit_setup
 from sim_bridge.mitsuba_export import box_mesh, export_mitsuba
 from sim_bridge.road import Road, rounded_rectangle
@@ -47,6 +48,10 @@ def test_scene_json_round_trip_and_hash(tmp_path):
     changed = dataclasses.replace(sc, boxes=(dataclasses.replace(sc.boxes[0], material="concrete"),) + sc.boxes[1:])
     assert changed.hash() != sc.hash()
     assert get_scenario("E2").scene.hash() != sc.hash()
+    # the digest is kept on the (immutable) scene after the first call, equal to a fresh one
+    fresh = SceneDescription.from_dict(sc.to_dict())
+    assert sc.hash() == sc.hash() == fresh.hash() and "_hash" in sc.__dict__
+    assert dataclasses.replace(sc, name="other").hash() != sc.hash()
 
 
 def test_scene_rejects_bad_descriptions(tmp_path):
@@ -148,6 +153,25 @@ def test_single_link_rate_equals_the_batched_formula(rng):
     for i in range(6):
         np.testing.assert_allclose(uplink_rate(csi[i], 0.2, cfg), batched[i], rtol=1e-13)
     assert np.ndim(uplink_rate(csi[0], 0.2, cfg)) == 0
+
+
+def test_precomputed_gains_give_the_same_power_rates_and_site_gains(rng):
+    """The closed loop's per-step path computes the MRC gains once and passes them on."""
+    cfg = PowerConfig()
+    for scale in (1e-5, 1e-4, 1e-3):
+        csi = ((rng.standard_normal((3, 8, 16)) + 1j * rng.standard_normal((3, 8, 16))) * scale).astype(np.complex64)
+        g = mrc_gains(csi)
+        np.testing.assert_array_equal(site_gains_db_from_gains(g), site_gains_db(csi))
+        for s in range(3):
+            p = required_power(csi[s], cfg)
+            assert required_power_from_gains(g[s], cfg) == p
+            assert uplink_rate(csi[s], float(p), cfg, gains=g[s]) == uplink_rate(csi[s], float(p), cfg)
+            assert uplink(csi[s], 4096, cfg, power_w=float(p), gains=g[s]) == uplink(csi[s], 4096, cfg)
+            assert downlink_latency_s(csi[s], cfg, gains=g[s]) == downlink_latency_s(csi[s], cfg)
+    with pytest.raises(InputError, match="MRC gains"):
+        required_power_from_gains(np.array([1e-9, np.nan]), cfg)
+    with pytest.raises(InputError, match="MRC gains"):
+        required_power_from_gains(np.zeros(0), cfg)
 
 
 def test_power_bisection_stops_early_without_changing_the_result(rng):
