@@ -33,6 +33,7 @@ import torch  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 STEPS = 600
+LAP_LIMIT = 4000            # steps: far more than one E1 lap needs (~1 650)
 ROUNDS = 3                  # timed runs per controller (the host's speed drifts; see the docstring)
 
 
@@ -114,8 +115,8 @@ def main():
     cj = model_from_checkpoint(ROOT / "models" / "cjepa_e1.pt")[0]
     rows = []
 
-    def make(name):
-        env = _make_env("E1", None, "pid" if name == "pid" else "pid-discrete", STEPS, None)
+    def make(name, max_steps=STEPS):
+        env = _make_env("E1", None, "pid" if name == "pid" else "pid-discrete", max_steps, None)
         if name == "proposed":
             ctrl = LatentController(cj, load_wjepa(ROOT / "models" / "wjepa_csi.pt"), PredictiveScheduler(SchedulerConfig()))
         elif name == "always":
@@ -144,6 +145,16 @@ def main():
             env.close()
         best = min(laps)
         rows.append((name,) + best + (float(np.median([lap[-1] for lap in laps])),))
+    # the goal's own case: one whole E1 lap (until the lap is completed) with every model in the loop
+    full = []
+    for _ in range(ROUNDS):
+        env, ctrl = make("proposed", max_steps=LAP_LIMIT)
+        t0 = time.perf_counter()
+        out = run_closed_loop(env, ctrl, seed=0, max_steps=LAP_LIMIT)
+        wall = time.perf_counter() - t0
+        env.close()
+        m = out["metrics"]
+        full.append((m["steps"] * 0.035 / wall, 1e3 * wall / m["steps"], m["steps"], m["completion_time_s"]))
     print(f"{time.strftime('%Y-%m-%d')}, {platform.machine()}, Python {platform.python_version()}, "
           f"torch {torch.__version__}; 1 thread; {STEPS} steps of an E1 lap, seed 0; the fastest of {ROUNDS} runs "
           f"per controller (and the median ratio of the {ROUNDS}).\n")
@@ -153,6 +164,11 @@ def main():
     for name, ms, cpu_ms, env_ms, cam_ms, frac, plan_ms, act_ms, rt, rt_med in rows:
         print(f"| {name} | {ms:.2f} | {cpu_ms:.2f} | {env_ms:.2f} | {cam_ms:.2f} | {100 * frac:.0f} % | {plan_ms:.2f} | "
               f"{act_ms:.2f} | {rt:.1f}x | {rt_med:.1f}x |")
+    best = max(full)
+    print(f"\nOne whole E1 lap, proposed controller (seed 0, until the lap is completed: {best[2]} steps, "
+          f"completion {best[3]} s): fastest of {ROUNDS} runs {best[1]:.2f} ms per step = {best[0]:.1f}x real time; "
+          f"median {float(np.median([f[0] for f in full])):.1f}x; all runs "
+          + ", ".join(f"{f[0]:.1f}x" for f in full) + ".")
 
 
 if __name__ == "__main__":

@@ -1,7 +1,12 @@
 """rfwm: structured RF representations, wireless world models and communication-aware robot control."""
-from .errors import InputError
-from .representations import (StreamingPersistenceImages, StreamingSpectrogram, delay_embedding, fit_image_ranges,
-                              persistence_diagrams, persistence_image, persistence_images, spectrogram, windowed_diagrams)
+from ._numba_cache import configure as _configure_numba_cache
+
+_configure_numba_cache()      # before any kernel module is imported (see rfwm._numba_cache)
+
+from .errors import InputError  # noqa: E402
+from .representations import (StreamingPersistenceImages, StreamingSpectrogram,  # noqa: E402
+                              delay_embedding, fit_image_ranges, persistence_diagrams, persistence_image,
+                              persistence_images, spectrogram, windowed_diagrams)
 
 __version__ = "0.1.0"
 __all__ = ["InputError", "spectrogram", "StreamingSpectrogram", "delay_embedding", "persistence_diagrams",

@@ -112,9 +112,11 @@ def conv2d_elu(x, w, b, k, stride, pad, out):
             for kx in range(k):
                 row = col[(c * k + ky) * k + kx]
                 for y in range(ho):
-                    src = xp[c, y * stride + ky]
+                    # views indexed by the loop counter: no negative-index checks in the copy
+                    src = xp[c, y * stride + ky, kx::stride]
+                    dst = row[y * wo:(y + 1) * wo]
                     for xo in range(wo):
-                        row[y * wo + xo] = src[xo * stride + kx]
+                        dst[xo] = src[xo]
     acc = np.dot(w, col)
     flat = out.reshape(n_out, ho * wo)
     for o in range(n_out):

@@ -4,6 +4,8 @@ Importing the package registers the gymnasium environment ``rfwm/RoadLoop-v0``, 
 ``gymnasium.make("sim_bridge:rfwm/RoadLoop-v0")`` works without a separate import.
 """
 
+import rfwm._numba_cache  # noqa: F401,E402  (importing rfwm points numba's cache at the source-keyed directory)
+
 ENV_ID = "rfwm/RoadLoop-v0"
 
 

@@ -18,7 +18,11 @@ Rips filtration; the diagram, read back in lengths, is that of the Rips filtrati
   keyed ``rank(max edge) << kb | (vertex opposite that edge)`` (``2**kb >= N``), so the
   pivot (the earliest triangle) is the smallest key. Most columns are *apparent pairs*: the smallest ``v``
   with both other edges earlier than ``e`` gives a triangle whose max edge is ``e``; that
-  pivot cannot be owned yet, so the column is already reduced (zero persistence). When
+  pivot cannot be owned yet, so the column is already reduced (zero persistence). That
+  ``v`` is the lowest common bit of two per-vertex bitsets of the vertices joined to
+  ``a`` (and to ``b``) by an edge earlier than ``e``; the columns run in decreasing rank,
+  so each column first clears its own edge from the two bitsets (one AND per 64 vertices
+  instead of a scan over them). When
   there is no such ``v``, one scan finds the smallest key; if no column owns it the
   column is reduced as well (ripser's *emergent pair*). Such columns are not stored.
   Only columns whose pivot is owned are reduced: while the pivot is owned by an earlier
