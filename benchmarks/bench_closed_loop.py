@@ -166,7 +166,7 @@ def main():
               f"{act_ms:.2f} | {rt:.1f}x | {rt_med:.1f}x |")
     best = max(full)
     print(f"\nOne whole E1 lap, proposed controller (seed 0, until the lap is completed: {best[2]} steps, "
-          f"completion {best[3]} s): fastest of {ROUNDS} runs {best[1]:.2f} ms per step = {best[0]:.1f}x real time; "
+          f"completion {best[3]:.2f} s): fastest of {ROUNDS} runs {best[1]:.2f} ms per step = {best[0]:.1f}x real time; "
           f"median {float(np.median([f[0] for f in full])):.1f}x; all runs "
           + ", ".join(f"{f[0]:.1f}x" for f in full) + ".")
 

@@ -57,7 +57,7 @@ def test_elu_matches_expm1():
     x = np.concatenate([-np.logspace(-12, 3, 5000), np.logspace(-12, 3, 500), [0.0, -0.0]]).astype(np.float32)
     out = np.empty_like(x)
     apply(x, out)
-    exact = np.where(x > 0, x.astype(np.float64), np.expm1(np.maximum(x.astype(np.float64), -100)))
+    exact = np.where(x > 0, x.astype(np.float64), np.expm1(np.clip(x.astype(np.float64), -100, 0)))
     np.testing.assert_allclose(out, exact, rtol=1.2e-7, atol=0)
 
 
