@@ -564,26 +564,32 @@ def spectrogram_kernel(x, win, hop, n_freq, onesided, scale, out,
 
 
 @njit(cache=True, nogil=True)
-def streaming_push_kernel(sample, raw, pos, win, n_freq, onesided, scale, seg_ring, seg_slot,
+def streaming_buffers(n, n_freq, onesided, scale, win):
+    """The tables and scratch :func:`streaming_push_kernel` reuses on every push: (bin
+    scales, lane-major window, xr, xi, ar, ai, br, bi, ur, ui)."""
+    ar, ai, br, bi, ur, ui = _scratch(n)
+    return (_bin_scales(n, n_freq, onesided, scale), _lane_major(win), np.zeros(n * LANES), np.zeros(n * LANES),
+            ar, ai, br, bi, ur, ui)
+
+
+@njit(cache=True, nogil=True)
+def streaming_push_kernel(sample, raw, pos, n_freq, seg_ring, seg_slot, bufs,
                           radix, sub_len, tw_off, tw_re, tw_im, dft_off, dft_re, dft_im):
     """Append ``sample`` (C,) to the doubled raw ring ``raw`` (C, 2L) at ``pos`` and, when a
     full segment is available (``seg_slot >= 0``), write the PSD of the newest segment into
     ``seg_ring[seg_slot]`` (C, n_freq), with the batch kernel's arithmetic (bit-equal).
-    Returns nothing; the caller tracks positions."""
+    ``bufs`` from :func:`streaming_buffers` (prepared once per stream). Returns nothing;
+    the caller tracks positions."""
     n_ch = raw.shape[0]
-    n = win.shape[0]
+    n = raw.shape[1] // 2
     for c in range(n_ch):
         raw[c, pos] = sample[c]
         raw[c, pos + n] = sample[c]
     if seg_slot < 0:
         return
-    bin_scales = _bin_scales(n, n_freq, onesided, scale)
-    win_lanes = _lane_major(win)
-    xr = np.zeros(n * LANES)
-    xi = np.zeros(n * LANES)
+    bin_scales, win_lanes, xr, xi, ar, ai, br, bi, ur, ui = bufs
     ring = seg_ring.reshape(-1)
     base = seg_slot * n_ch * n_freq
-    ar, ai, br, bi, ur, ui = _scratch(n)
     for c0 in range(0, n_ch, LANES):
         nl = min(LANES, n_ch - c0)
         # the L samples ending at pos are raw[c, pos+1 : pos+1+L]

@@ -167,6 +167,7 @@ class StreamingSpectrogram:
         self.method = "fft" if (method == "fft" or taps is None) else "sliding"
         if self.method == "fft":
             self._plan = _plan_args(self.segment_length)
+            self._bufs = K.streaming_buffers(self.segment_length, self.n_freq, self.onesided, self.scale, self.win)
         if isinstance(anchor_every, bool) or not isinstance(anchor_every, (int, np.integer)) or anchor_every < 1:
             raise InputError(f"anchor_every must be a positive integer, got {anchor_every!r}")
         self.anchor_every = int(anchor_every)
@@ -221,8 +222,7 @@ class StreamingSpectrogram:
         if self.method == "fft":
             if not np.all(np.isfinite(flat)):
                 raise InputError("sample contains NaN/Inf")
-            K.streaming_push_kernel(flat, self._raw, pos, self.win, self.n_freq, self.onesided, self.scale,
-                                    self._seg_ring, slot, *self._plan)
+            K.streaming_push_kernel(flat, self._raw, pos, self.n_freq, self._seg_ring, slot, self._bufs, *self._plan)
         else:
             anchor = slot >= 0 and (t - L + 1) % self.anchor_every == 0
             if S.sliding_push_kernel(flat, self._raw, pos, self._xr, self._xi, self._pad, self._rot_re, self._rot_im,
