@@ -45,6 +45,8 @@ def test_fast_step_equals_the_model(kind, conditioned):
             got = fast(x[0], None if side is None else side[0], h[0], z[0])
             assert got.shape == (k_steps,) and got.dtype == np.float64
             np.testing.assert_allclose(got, ref, rtol=2e-5, atol=1e-7)
+            # the agent hands z over as uint8 class indices: the same numbers
+            np.testing.assert_array_equal(fast(x[0], None if side is None else side[0], h[0], z[0].astype(np.uint8)), got)
 
 
 def test_elu_matches_expm1():
@@ -75,3 +77,8 @@ def test_fast_step_rejects_bad_inputs():
         fast(x, side, h[:, :10], z)
     with pytest.raises(InputError, match="class indices"):
         fast(x, side, h, z + 32)
+    with pytest.raises(InputError, match="class indices"):
+        fast(x, side, h, z - 1)
+    with pytest.raises(InputError, match="class indices"):
+        fast(x, side, h, (z + 32).astype(np.uint8))
+    assert np.all(np.isfinite(fast(x, side, h, z.astype(np.float64))))      # integral floats are converted

@@ -462,7 +462,6 @@ def rips_diagrams(dist, threshold, maxdim, max_bitmap_bits=BITMAP_MAX_BITS):
     kb = 1                                           # keys: (rank << kb) | vertex, 2**kb >= n
     while (np.int64(1) << kb) < n:
         kb += 1
-    vmask = (np.int64(1) << kb) - 1
     self_v = np.full(n_edges, -1, dtype=np.int64)    # pivots owned by their own edge's column
     towner = np.empty(size, dtype=np.int64)
     v_start = np.full(n_edges, -1, dtype=np.int64)  # -1: apparent column, V = {itself}
