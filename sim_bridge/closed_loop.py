@@ -271,7 +271,8 @@ def _run(env, controller, seed, max_steps, losses, link, on_step) -> dict:
         prev_serving = serving
         outage = t < outage_until
         csi_s = info["csi"][serving]
-        gains_s = info["mrc_gains"][serving]
+        gains_all = info.get("mrc_gains")              # RoadLoopEnv's; another env: computed from the CSI
+        gains_s = None if gains_all is None else gains_all[serving]
         p_now = float(info["target_power"])
         rho, reason, p_hat = controller.plan(info["csi"], p_now)
         ok, e_t, lat_ms = False, 0.0, np.nan

@@ -170,3 +170,34 @@ def test_report_builds_tables(tmp_path):
     assert (tmp_path / "rep" / "energy_time.png").stat().st_size > 1000
     res = CliRunner().invoke(main, ["report", str(tmp_path / "empty"), "-o", str(tmp_path / "rep2")])
     assert res.exit_code == 2 and "no metrics.json" in res.output
+
+
+@pytest.mark.slow
+def test_closed_loop_without_precomputed_gains_gives_the_same_run(cache):
+    """The loop reuses the env's per-step MRC gains for the link rates; an env that does not
+    provide them (``info`` without ``mrc_gains``) gives the very same run."""
+    from rfwm.cjepa.trainer import model_from_checkpoint
+    from rfwm.wjepa.model_io import load_wjepa
+    from sim_bridge.atlas import GridConfig
+    from sim_bridge.closed_loop import LatentController, run_closed_loop
+    from sim_bridge.env import RoadLoopEnv
+    models = Path(__file__).resolve().parent.parent / "models"
+    cj, wj = model_from_checkpoint(models / "cjepa_e1.pt")[0], load_wjepa(models / "wjepa_csi.pt")
+
+    def run(strip):
+        env = RoadLoopEnv("E1", grid=GridConfig(spacing=0.4))
+        if strip:
+            observe = env._observe
+
+            def without_gains(*a, **k):
+                obs, info = observe(*a, **k)
+                info.pop("mrc_gains")
+                return obs, info
+            env._observe = without_gains
+        out = run_closed_loop(env, LatentController(cj, wj, PredictiveScheduler(SchedulerConfig())), seed=3, max_steps=40)
+        env.close()
+        return out
+    a, b = run(False), run(True)
+    assert a["metrics"] == b["metrics"]
+    for k in a["trace"]:
+        np.testing.assert_array_equal(a["trace"][k], b["trace"][k])
