@@ -54,13 +54,13 @@ def configure() -> str | None:
     if os.environ.get("NUMBA_CACHE_DIR"):
         return None
     root = Path(__file__).resolve().parent.parent
-    base = Path(os.environ.get("RFWM_NUMBA_CACHE_DIR", Path.home() / ".cache" / "rfwm-numba"))
-    current = base / source_digest(root)
     try:
+        base = Path(os.environ.get("RFWM_NUMBA_CACHE_DIR") or Path.home() / ".cache" / "rfwm-numba")
+        current = base / source_digest(root)
         fresh = not current.exists()
         current.mkdir(parents=True, exist_ok=True)
         os.utime(current)
-    except OSError:               # unwritable home: keep numba's default (next to the sources)
+    except (OSError, RuntimeError):   # no or unwritable home: keep numba's default (next to the sources)
         return None
     if fresh:
         _prune(base, current)

@@ -63,3 +63,11 @@ def test_old_directories_are_pruned_but_recent_ones_kept(clean_numba_env):
     current = Path(NC.configure())
     # the KEEP newest survive (the current one included); older ones go once a day unused
     assert {d.name for d in base.iterdir()} == {current.name, "recent", "old5", "old4"}
+
+
+def test_an_unusable_cache_root_keeps_numbas_default(clean_numba_env, tmp_path, monkeypatch):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("not a directory")
+    monkeypatch.setenv("RFWM_NUMBA_CACHE_DIR", str(blocker / "nb"))     # mkdir under a file fails
+    assert NC.configure() is None
+    assert "NUMBA_CACHE_DIR" not in os.environ
