@@ -15,6 +15,12 @@ controller's timed run is repeated 3 times (fresh env and controller each, same 
 the same trajectory); the table shows the fastest run (the timeit convention: slower runs
 carry other tenants' interference, the host's speed drifts ~1.6x within an hour) and the
 median ratio of the three.
+
+"proposed" runs with its default overlap: C-JEPA's imagination for the next forecast runs
+on a second thread during the physics step (:class:`sim_bridge.closed_loop.LatentController`);
+"proposed, no overlap" is the same controller on one thread (the same run, bit for bit).
+With the overlap, the process CPU time also counts that thread, polling included, so it
+exceeds the wall time. The whole-lap rows alternate the two.
 Run: ``.venv/bin/python benchmarks/bench_closed_loop.py``.
 """
 from __future__ import annotations
@@ -117,8 +123,9 @@ def main():
 
     def make(name, max_steps=STEPS):
         env = _make_env("E1", None, "pid" if name == "pid" else "pid-discrete", max_steps, None)
-        if name == "proposed":
-            ctrl = LatentController(cj, load_wjepa(ROOT / "models" / "wjepa_csi.pt"), PredictiveScheduler(SchedulerConfig()))
+        if name.startswith("proposed"):
+            ctrl = LatentController(cj, load_wjepa(ROOT / "models" / "wjepa_csi.pt"), PredictiveScheduler(SchedulerConfig()),
+                                    overlap=name == "proposed")
         elif name == "always":
             ctrl = LatentController(cj)
         elif name == "dqn":
@@ -127,7 +134,7 @@ def main():
             ctrl = HoldingController("pid", env)
         return env, ctrl
 
-    for name in ("proposed", "always", "dqn", "pid"):
+    for name in ("proposed", "proposed, no overlap", "always", "dqn", "pid"):
         env, ctrl = make(name)
         run_closed_loop(env, ctrl, seed=0, max_steps=20)          # warm-up (see the module docstring)
         env.close()
@@ -146,15 +153,16 @@ def main():
         best = min(laps)
         rows.append((name,) + best + (float(np.median([lap[-1] for lap in laps])),))
     # the goal's own case: one whole E1 lap (until the lap is completed) with every model in the loop
-    full = []
+    full = {"proposed": [], "proposed, no overlap": []}
     for _ in range(ROUNDS):
-        env, ctrl = make("proposed", max_steps=LAP_LIMIT)
-        t0 = time.perf_counter()
-        out = run_closed_loop(env, ctrl, seed=0, max_steps=LAP_LIMIT)
-        wall = time.perf_counter() - t0
-        env.close()
-        m = out["metrics"]
-        full.append((m["steps"] * 0.035 / wall, 1e3 * wall / m["steps"], m["steps"], m["completion_time_s"]))
+        for name, runs in full.items():
+            env, ctrl = make(name, max_steps=LAP_LIMIT)
+            t0 = time.perf_counter()
+            out = run_closed_loop(env, ctrl, seed=0, max_steps=LAP_LIMIT)
+            wall = time.perf_counter() - t0
+            env.close()
+            m = out["metrics"]
+            runs.append((m["steps"] * 0.035 / wall, 1e3 * wall / m["steps"], m["steps"], m["completion_time_s"]))
     print(f"{time.strftime('%Y-%m-%d')}, {platform.machine()}, Python {platform.python_version()}, "
           f"torch {torch.__version__}; 1 thread; {STEPS} steps of an E1 lap, seed 0; the fastest of {ROUNDS} runs "
           f"per controller (and the median ratio of the {ROUNDS}).\n")
@@ -164,11 +172,12 @@ def main():
     for name, ms, cpu_ms, env_ms, cam_ms, frac, plan_ms, act_ms, rt, rt_med in rows:
         print(f"| {name} | {ms:.2f} | {cpu_ms:.2f} | {env_ms:.2f} | {cam_ms:.2f} | {100 * frac:.0f} % | {plan_ms:.2f} | "
               f"{act_ms:.2f} | {rt:.1f}x | {rt_med:.1f}x |")
-    best = max(full)
-    print(f"\nOne whole E1 lap, proposed controller (seed 0, until the lap is completed: {best[2]} steps, "
-          f"completion {best[3]:.2f} s): fastest of {ROUNDS} runs {best[1]:.2f} ms per step = {best[0]:.1f}x real time; "
-          f"median {float(np.median([f[0] for f in full])):.1f}x; all runs "
-          + ", ".join(f"{f[0]:.1f}x" for f in full) + ".")
+    for name, runs in full.items():
+        best = max(runs)
+        print(f"\nOne whole E1 lap, {name} (seed 0, until the lap is completed: {best[2]} steps, "
+              f"completion {best[3]:.2f} s): fastest of {ROUNDS} runs {best[1]:.2f} ms per step = {best[0]:.1f}x real "
+              f"time; median {float(np.median([f[0] for f in runs])):.1f}x; all runs "
+              + ", ".join(f"{f[0]:.1f}x" for f in runs) + ".")
 
 
 if __name__ == "__main__":

@@ -159,9 +159,11 @@ def _plot_resilience(trace: dict, threshold: float, events: list[dict], onset: i
     plt.close(fig)
 
 
-def execute_closed_loop(spec: LoopSpec, output: Path, progress: bool = True) -> dict:
+def execute_closed_loop(spec: LoopSpec, output: Path, progress: bool = True, overlap: bool = True) -> dict:
     """Run one closed loop and write OUTPUT/{config.json, metrics.json, trace.csv,
-    trajectory.png, power.png}; returns the metrics."""
+    trajectory.png, power.png}; returns the metrics. ``overlap``: the proposed
+    controller's imagination runs on a second thread during the physics step (same
+    results; see :class:`sim_bridge.closed_loop.LatentController`)."""
     import torch
     from tqdm import tqdm
 
@@ -202,7 +204,7 @@ def execute_closed_loop(spec: LoopSpec, output: Path, progress: bool = True) -> 
             wjepa_path = Path(s.wjepa_path or MODELS / f"wjepa_{s.kind}.pt")
             wj = load_wjepa(wjepa_path)
             models["wjepa"] = str(wjepa_path)
-            ctrl = LatentController(cj, wj, PredictiveScheduler(sched_cfg))
+            ctrl = LatentController(cj, wj, PredictiveScheduler(sched_cfg), overlap=overlap)
         else:
             ctrl = LatentController(cj)
         if make_resilience is not None:
@@ -237,6 +239,7 @@ def execute_closed_loop(spec: LoopSpec, output: Path, progress: bool = True) -> 
     m = out["metrics"]
     m["wall_s"] = wall
     m["realtime_factor"] = m["steps"] * CONTROL_STEP_S / wall
+    m["overlap"] = bool(overlap and s.controller == "proposed")
     m["power_prediction_L1_W"] = power_prediction_error(out["trace"])
     m["scenario"], m["controller"], m["repr"], m["seed"] = sc_key, s.controller, config["repr"], s.seed
     m["losses"] = losses
@@ -332,12 +335,15 @@ def _prepare_resilience(s: LoopSpec, models: dict):
 @click.option("--dqn", "dqn_path", type=click.Path(path_type=Path), default=None, help="[default: models/dqn_e1.pt]")
 @click.option("--vit", "vit_path", type=click.Path(path_type=Path), default=None, help="[default: models/vit_e1.pt]")
 @click.option("--spacing", type=float, default=None, help="Channel atlas grid spacing in m [default: 0.15].")
+@click.option("--overlap/--no-overlap", default=True, show_default=True,
+              help="Proposed controller: imagine the next forecast on a second CPU thread while the robot's physics "
+                   "step runs (identical results, ~15 % faster on 2 cores). Turn off when several runs share the CPUs.")
 @click.option("-o", "--output", type=click.Path(path_type=Path), required=True, help="Run directory.")
 @seed_option
 @user_errors
 def closed_loop_cmd(scenario, carrier, controller, kind, laps, max_steps, min_skips, max_skips, losses, loss_start,
                     adapt, mode, ratio, epochs, onset, vae_path, detector_path, cjepa_path, wjepa_path, dqn_path,
-                    vit_path, spacing, output, seed):
+                    vit_path, spacing, overlap, output, seed):
     """Run the synchronized closed loop: robot, ray-traced channel, remote controller, link.
 
     Writes OUTPUT/metrics.json (completion_time_s, total_reward, uplink_rounds,
@@ -360,7 +366,7 @@ def closed_loop_cmd(scenario, carrier, controller, kind, laps, max_steps, min_sk
     spec = LoopSpec(scenario, carrier, controller, kind, laps, max_steps, min_skips, max_skips, losses, loss_start,
                     cjepa_path, wjepa_path, dqn_path, spacing, vit_path, seed, adapt, mode, ratio, epochs, onset,
                     vae_path, detector_path)
-    m = execute_closed_loop(spec, output)
+    m = execute_closed_loop(spec, output, overlap=overlap)
     done = f"lap in {m['completion_time_s']:.1f} s" if m["completion_time_s"] else \
         f"{100 * m['lap_completion']:.0f}% of the lap ({m['termination']})"
     extra = ""

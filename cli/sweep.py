@@ -32,12 +32,18 @@ def loop_spec(config: dict):
     return LoopSpec(**kw)
 
 
-def run_cell(config: dict, out_dir: str) -> dict:
+def run_cell(config: dict, out_dir: str, overlap: bool = True) -> dict:
     """One grid cell = one closed-loop run into ``out_dir`` (runs in a worker process)."""
     from .closed_loop import execute_closed_loop
-    m = execute_closed_loop(loop_spec(config), Path(out_dir), progress=False)
+    m = execute_closed_loop(loop_spec(config), Path(out_dir), progress=False, overlap=overlap)
     m.pop("_title", None)
     return m
+
+
+def run_cell_one_thread(config: dict, out_dir: str) -> dict:
+    """:func:`run_cell` without the controller's background thread: for several cells
+    at once, which already keep every CPU busy."""
+    return run_cell(config, out_dir, overlap=False)
 
 
 _TRAIN_SKIP = {"output", "resume"}
@@ -219,8 +225,11 @@ def sweep_cmd(grid_file, output, engine, address, workers, retries, seed):
                         running=states.count("running"), refresh=False)
         bar.refresh()
 
+    runner = RUNNERS[grid.kind]
+    if runner is run_cell and (engine != "local" or workers > 1):
+        runner = run_cell_one_thread              # the cells already share the CPUs
     t0 = time.perf_counter()
-    status = run_grid(cells, output, RUNNERS[grid.kind], grid.kind, engine, workers, address, retries, update)
+    status = run_grid(cells, output, runner, grid.kind, engine, workers, address, retries, update)
     bar.close()
     rows = [{"name": s.name, "state": s.state, "attempts": s.attempts, "error": s.error,
              "hash": c.hash, "config": c.config} for c, s in zip(cells, status.values())]

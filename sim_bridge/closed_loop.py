@@ -65,7 +65,14 @@ class LossSchedule:
 class LatentController:
     """The proposed controller (C-JEPA + W-JEPA + predictive scheduler), or with
     ``scheduler=AlwaysTransmit()`` and no W-JEPA the always-transmit reference. Payload:
-    C-JEPA's image embedding x_t (the robot runs the encoder)."""
+    C-JEPA's image embedding x_t (the robot runs the encoder).
+
+    ``overlap``: as soon as the robot has its action (:meth:`executed`), the imagination
+    of the next step's forecast starts on a second thread
+    (:meth:`rfwm.cjepa.agent.CJEPAAgent.prefetch_imagination`) and runs while the
+    robot's physics step does, as it would on the controller's own machine; :meth:`plan`
+    takes it. Bit-identical to ``overlap=False``. :meth:`finish` stops the thread.
+    """
 
     payload = "latent"
 
@@ -74,9 +81,11 @@ class LatentController:
         """The robot-side resilience pipeline looks at every frame, sent or not."""
         return self.resilience is not None
 
-    def __init__(self, cjepa, wjepa=None, scheduler=None, csi_shape: tuple[int, int, int] = (3, 8, 16)):
+    def __init__(self, cjepa, wjepa=None, scheduler=None, csi_shape: tuple[int, int, int] = (3, 8, 16),
+                 overlap: bool = True):
         from rfwm.cjepa.agent import CJEPAAgent
         self.agent = CJEPAAgent(cjepa)
+        self.overlap = bool(overlap)
         self.wjepa = wjepa
         self.scheduler = scheduler if scheduler is not None else AlwaysTransmit()
         self.rep = None
@@ -90,6 +99,10 @@ class LatentController:
         """``make(agent)`` -> :class:`rfwm.resilience.mechanism.AdaptiveResilience`: the
         robot then encodes its camera through that pipeline and the detector runs."""
         self.resilience = make(self.agent)
+
+    def finish(self) -> None:
+        """Stop the background imagination thread (a later run starts a new one)."""
+        self.agent.close_background()
 
     def reset(self) -> None:
         self.agent.reset()
@@ -108,7 +121,7 @@ class LatentController:
         if self.wjepa is not None:
             from rfwm.wjepa.model_io import predict_step
             q = self.rep.push(csi)
-            h, z, _ = self.agent.imagine_ahead(self.horizon + 1)
+            h, z, _ = self.agent.imagine_ahead(self.horizon + 1, entropy=False)
             p_hat = predict_step(self.wjepa.model, q, h[1:], z[1:])
             uncertainty = self.agent.surprise
         rho, reason = self.scheduler.decide(p_now, p_hat, uncertainty)
@@ -138,11 +151,14 @@ class LatentController:
 
     def executed(self, action) -> None:
         """The action the robot actually ran (from its buffered plan during a link outage):
-        C-JEPA's next state is conditioned on it."""
+        C-JEPA's next state is conditioned on it; with ``overlap`` the next forecast's
+        imagination starts from that state in the background."""
         self.agent.set_prev_action(int(action))
         if self.resilience is not None:
             self.resilience.after_step(self.agent, self.agent.prev_action, self._observed, self._t)
         self._t += 1
+        if self.overlap and self.wjepa is not None:
+            self.agent.prefetch_imagination(self.horizon + 1)
 
     def resilience_trace(self) -> tuple[float, float, float, int, int, int]:
         """(Delta_t, detector statistic, lens occlusion share, detected, braking for an
@@ -239,6 +255,9 @@ def run_closed_loop(env, controller, seed: int, max_steps: int | None = None, lo
         return _run(env, controller, seed, max_steps, losses, link, on_step)
     finally:
         env.defer_camera = deferred
+        finish = getattr(controller, "finish", None)
+        if finish is not None:
+            finish()
 
 
 def _run(env, controller, seed, max_steps, losses, link, on_step) -> dict:

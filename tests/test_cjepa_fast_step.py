@@ -170,3 +170,20 @@ def test_encoder_equals_torch(depth, rng):
         got = fast(obs)
         assert got.shape == ref.shape and got.dtype == np.float32
         np.testing.assert_allclose(got, ref, rtol=1e-4, atol=1e-5 * float(np.abs(ref).max()))
+
+
+def test_imagine_ahead_without_entropy(rng):
+    """``entropy=False`` skips only the entropy: same states, and a later call that asks
+    for it gets the value a fresh agent computes."""
+    m = _model(CFGS[0], 6)
+    a, b = CJEPAAgent(m), CJEPAAgent(m)
+    obs = rng.integers(0, 256, (64, 64, 3), dtype=np.uint8)
+    for ag in (a, b):
+        ag.observe(obs)
+    ha, za, ea = a.imagine_ahead(5, entropy=False)
+    hb, zb, eb = b.imagine_ahead(5)
+    np.testing.assert_array_equal(ha, hb)
+    np.testing.assert_array_equal(za, zb)
+    assert ea is None and isinstance(eb, float)
+    assert a.imagine_ahead(5)[2] == eb
+    assert a.imagine_ahead(5, entropy=False)[2] == eb          # once computed, it is kept

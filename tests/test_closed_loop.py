@@ -89,7 +89,7 @@ def test_scheduler_rules():
 @pytest.mark.parametrize("scenario,controller,extra", [
     ("E1", "proposed", []), ("E1", "always", []), ("E1", "dqn", []), ("E1", "pid", []),
     ("E2", "proposed", []), ("E3", "proposed", []), ("E4", "proposed", ["--carrier", "2.6e9"]),
-    ("E5", "proposed", ["--repr", "pi"]), ("E5", "proposed", ["--repr", "spectrogram"]),
+    ("E5", "proposed", ["--repr", "pi"]), ("E5", "proposed", ["--repr", "spectrogram", "--no-overlap"]),
     ("E6", "proposed", ["--losses", "3", "--loss-start", "5"]), ("E6", "vit", ["--losses", "3", "--loss-start", "5"])])
 def test_short_closed_loop_runs(cache, tmp_path, scenario, controller, extra):
     out = tmp_path / "run"
@@ -114,6 +114,7 @@ def test_short_closed_loop_runs(cache, tmp_path, scenario, controller, extra):
         assert m["delivered_rounds"] <= m["uplink_rounds"] - 3
     if controller == "proposed":
         assert np.isfinite(trace["p_hat_1"][1:]).all() and m["power_prediction_L1_W"] is not None
+    assert m["overlap"] is (controller == "proposed" and "--no-overlap" not in extra)
     for png in ("trajectory.png", "power.png"):
         assert (out / png).stat().st_size > 1000
 
@@ -201,3 +202,36 @@ def test_closed_loop_without_precomputed_gains_gives_the_same_run(cache):
     assert a["metrics"] == b["metrics"]
     for k in a["trace"]:
         np.testing.assert_array_equal(a["trace"][k], b["trace"][k])
+
+
+@pytest.mark.slow
+def test_overlapped_imagination_gives_the_same_run(cache):
+    """The proposed controller's background imagination (the default) changes nothing in
+    the run, takes the forecast from the worker, and leaves no thread behind."""
+    import threading
+
+    from rfwm.cjepa.trainer import model_from_checkpoint
+    from rfwm.wjepa.model_io import load_wjepa
+    from sim_bridge.atlas import GridConfig
+    from sim_bridge.closed_loop import LatentController, run_closed_loop
+    from sim_bridge.env import RoadLoopEnv
+    models = Path(__file__).resolve().parent.parent / "models"
+    cj, wj = model_from_checkpoint(models / "cjepa_e1.pt")[0], load_wjepa(models / "wjepa_csi.pt")
+
+    def run(overlap):
+        env = RoadLoopEnv("E1", grid=GridConfig(spacing=0.4))
+        ctrl = LatentController(cj, wj, PredictiveScheduler(SchedulerConfig()), overlap=overlap)
+        calls = []
+        imagine_raw = ctrl.agent.fast.imagine_raw
+        ctrl.agent.fast.imagine_raw = lambda *a: calls.append(1) or imagine_raw(*a)
+        out = run_closed_loop(env, ctrl, seed=3, max_steps=50)
+        env.close()
+        return out, len(calls), ctrl
+    (a, calls_a, _), (b, calls_b, ctrl) = run(False), run(True)
+    assert a["metrics"] == b["metrics"] and a["reasons"] == b["reasons"]
+    np.testing.assert_array_equal(a["p_hat"], b["p_hat"])
+    for k in a["trace"]:
+        np.testing.assert_array_equal(a["trace"][k], b["trace"][k])
+    assert calls_a >= 50 and calls_b <= 2                  # the overlapped run's rollouts came from the worker
+    assert ctrl.agent._worker is None
+    assert not any(t.name == "rfwm-cjepa-imagination" for t in threading.enumerate())

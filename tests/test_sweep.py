@@ -17,7 +17,7 @@ from cli.sweep import grid_kinds
 from rfwm.errors import InputError
 from rfwm.sweep.grid import load_grid
 
-TIMING = {"wall_s", "realtime_factor"}
+TIMING = {"wall_s", "realtime_factor", "overlap"}
 
 
 def write_grid(path: Path, fixed: str, axes: str) -> Path:
@@ -166,3 +166,28 @@ def test_train_wjepa_cells(tmp_path, monkeypatch):
     (tmp_path / "u.toml").write_text('kind = "train-wjepa"\n[axes]\nmax_steps = [1]\n')
     with pytest.raises(InputError, match="unknown option"):        # a closed-loop option in a training grid
         load_grid(tmp_path / "u.toml", grid_kinds())
+
+
+@pytest.mark.parametrize("workers,engine,one_thread", [("1", "local", False), ("2", "local", True),
+                                                        ("1", "ray", True)])
+def test_parallel_cells_run_without_the_background_thread(tmp_path, monkeypatch, workers, engine, one_thread):
+    """Several cells at once already keep the CPUs busy: their proposed controllers run
+    without the overlapped imagination thread (``--no-overlap``); one local cell keeps it."""
+    import cli.closed_loop
+    import cli.sweep
+    import rfwm.sweep.engine
+    seen = []
+    monkeypatch.setattr(cli.sweep, "prebuild_caches", lambda cells, progress=True: 0)
+    monkeypatch.setattr(rfwm.sweep.engine, "run_grid", lambda cells, root, runner, *a: seen.append(runner) or
+                        {c.name: rfwm.sweep.engine.CellStatus(c.name, state="done") for c in cells})
+    grid = write_grid(tmp_path / "g.toml", "max_steps = 5", "seed = [0]")
+    res = CliRunner().invoke(main, ["sweep", str(grid), "-o", str(tmp_path / "o"), "--workers", workers,
+                                    "--engine", engine])
+    assert res.exit_code == 0, res.output
+    assert seen == [cli.sweep.run_cell_one_thread if one_thread else cli.sweep.run_cell]
+    calls = []
+    monkeypatch.setattr(cli.closed_loop, "execute_closed_loop", lambda spec, out, progress=True, overlap=True:
+                        calls.append(overlap) or {})
+    cli.sweep.run_cell({"seed": 0}, str(tmp_path / "c"))
+    cli.sweep.run_cell_one_thread({"seed": 0}, str(tmp_path / "c"))
+    assert calls == [True, False]

@@ -29,6 +29,7 @@ class CJEPAAgent:
         self._traced: dict[int, torch.jit.ScriptModule] = {}
         self.fast = FastRSSM(model) if deterministic else None
         self._encoder = FastEncoder(model)
+        self._worker = None                   # ImaginationWorker, made by prefetch_imagination
         n_act = model.cfg.actions
         self._onehot_actions = [F.one_hot(torch.tensor([a]), n_act).float() for a in range(n_act)]
         self.reset()
@@ -42,6 +43,9 @@ class CJEPAAgent:
         # (tensor, its class indices / action index / float32 array)
         self._known_z = self._known_a = self._known_h = (None, None)
         self._imagined = None
+        if getattr(self, "_prefetched", None) is not None:
+            self._worker.result()            # never taken: drop it
+        self._prefetched = None
 
     def _fast_state(self):
         """(h (D,), z indices (G,), previous action or -1) for FastRSSM, or None."""
@@ -154,6 +158,30 @@ class CJEPAAgent:
         h = self.fast.step_deter(*state)
         return h, self.fast.prior(h)
 
+    def _rollout_request(self, state, steps: int):
+        """What :meth:`_fast_rollout` has to imagine from ``state``: None when the kept
+        rollout is the answer as it is, else (h, z, action, n) for ``imagine_raw`` and
+        whether it only extends the kept rollout by its new last step."""
+        im = self._imagined
+        if im is not None and im[1].shape[0] == steps and steps > 0:
+            start, hs, zs, acts, _, _ = im
+            if self._same_state(state, start):
+                return None
+            if self._same_state(state, (hs[0], zs[0], int(acts[0]))):
+                return (hs[-1], zs[-1], int(acts[-1]), 1), True
+        return (state[0], state[1], state[2], steps), False
+
+    def _imagine_raw(self, request):
+        """``imagine_raw(*request)``: the background result when it was started for these
+        very inputs (:meth:`prefetch_imagination`), else computed here."""
+        pending, self._prefetched = self._prefetched, None
+        if pending is not None:
+            result = self._worker.result()
+            h, z, a, n = request
+            if pending[2:] == (a, n) and same_state(pending[0], pending[1], h, z):
+                return result
+        return self.fast.imagine_raw(*request)
+
     def _fast_rollout(self, state, steps: int):
         """FastRSSM imagination from ``state`` with reuse: the same start state returns the
         kept rollout, and a start state equal to the kept rollout's first imagined step
@@ -161,30 +189,59 @@ class CJEPAAgent:
         only the new last step. Every step is the same deterministic numba computation
         from the same inputs, so the result is bit-identical to a fresh rollout. Returns
         [start, hs, zs, acts, raw prior logits, first entropy or None until asked]."""
-        im = self._imagined
-        if im is not None and im[1].shape[0] == steps and steps > 0:
-            start, hs, zs, acts, raws, _ = im
-            if self._same_state(state, start):
-                return im
-            if self._same_state(state, (hs[0], zs[0], int(acts[0]))):
-                h1, z1, a1, r1 = self.fast.imagine_raw(hs[-1], zs[-1], int(acts[-1]), 1)
-                self._imagined = [self._copy_state(state), np.concatenate([hs[1:], h1]), np.concatenate([zs[1:], z1]),
-                                  np.concatenate([acts[1:], a1]), np.concatenate([raws[1:], r1]), None]
-                return self._imagined
-        hs, zs, acts, raws = self.fast.imagine_raw(*state, steps)
-        self._imagined = [self._copy_state(state), hs, zs, acts, raws, None]
+        todo = self._rollout_request(state, steps)
+        if todo is None:
+            return self._imagined
+        request, shift = todo
+        h1, z1, a1, r1 = self._imagine_raw(request)
+        if shift:
+            _, hs, zs, acts, raws, _ = self._imagined
+            h1, z1, a1, r1 = (np.concatenate([hs[1:], h1]), np.concatenate([zs[1:], z1]),
+                              np.concatenate([acts[1:], a1]), np.concatenate([raws[1:], r1]))
+        self._imagined = [self._copy_state(state), h1, z1, a1, r1, None]
         return self._imagined
 
-    def _rollout(self, steps: int):
+    def prefetch_imagination(self, steps: int) -> None:
+        """Start, on a background thread, the imagination that ``imagine_ahead(steps)``
+        from the current state will need; it runs while the caller goes on, and the next
+        rollout of these very inputs takes its result (any other waits for it and drops
+        it). A no-op for a PyTorch-path agent or when the kept rollout already answers.
+        The thread stays until :meth:`close_background`."""
+        state = self._fast_state()
+        if state is None or steps <= 0:
+            return
+        todo = self._rollout_request(state, steps)
+        if todo is None:
+            return
+        if self._prefetched is not None:                 # never taken: drop it
+            self._prefetched = None
+            self._worker.result()
+        if self._worker is None or self._worker.max_steps < steps or self._worker.fast is not self.fast:
+            self.close_background()
+            from .imagination_worker import ImaginationWorker
+            self._worker = ImaginationWorker(self.fast, max(steps, 8))
+        h, z, a, n = todo[0]
+        self._worker.start(h, z, a, n)
+        self._prefetched = (h.copy(), z.copy(), a, n)
+
+    def close_background(self) -> None:
+        """Stop the background imagination thread, if any (a pending result is dropped)."""
+        if self._worker is not None:
+            self._worker.close()
+            self._worker = None
+        self._prefetched = None
+
+    def _rollout(self, steps: int, entropy: bool = True):
         """(h (steps, D), z class indices (steps, G), actions (steps,), first prior's
         entropy) of a ``steps``-step imagination from the current state with the policy's
         modes: FastRSSM (reused across steps, see :meth:`_fast_rollout`), or a frozen
         TorchScript trace kept per agent. The returned tensors share memory with the kept
-        rollout: callers copy before changing them (imagine_ahead does)."""
+        rollout: callers copy before changing them (imagine_ahead does). ``entropy=False``:
+        the FastRSSM path skips the entropy (None unless an earlier call computed it)."""
         state = self._fast_state()
         if state is not None:
             im = self._fast_rollout(state, steps)
-            if im[5] is None:
+            if im[5] is None and entropy:
                 im[5] = self.fast.entropy(im[4][0]) if steps > 0 else 0.0
             return torch.from_numpy(im[1]), torch.from_numpy(im[2]), torch.from_numpy(im[3]), im[5]
         fn = self._traced.get(steps)
@@ -199,19 +256,20 @@ class CJEPAAgent:
             hs, zs, acts, entropy = fn(self.h, self.z, self.prev_action)
         return hs, zs, acts, float(entropy)
 
-    def imagine_ahead(self, steps: int) -> tuple[np.ndarray, np.ndarray, float]:
+    def imagine_ahead(self, steps: int, entropy: bool = True) -> tuple[np.ndarray, np.ndarray, float | None]:
         """The controller's own forecast from the current state, without changing it: the
         next ``steps`` states (h, z)_{t+k}, k = 1..steps, imagined with the previous action
         first and then the policy's own (deterministic) actions. Returns h (steps, D)
         float32, z class indices (steps, groups) uint8, and the mean entropy (nats) of the
-        first imagined prior's categoricals."""
-        hs, zs, _, entropy = self._rollout(steps)
+        first imagined prior's categoricals (``entropy=False``: not computed where that
+        saves work, then it may be None)."""
+        hs, zs, _, entropy = self._rollout(steps, entropy)
         return hs.numpy().copy(), zs.numpy().astype(np.uint8), entropy
 
     def action_plan(self, steps: int) -> list[int]:
         """After :meth:`act`: the actions the policy would take in the next ``steps`` steps
         in imagination (a_{t+1}, ..), what the robot runs if the downlink drops."""
-        return [int(a) for a in self._rollout(steps)[2]] if steps > 0 else []
+        return [int(a) for a in self._rollout(steps, entropy=False)[2]] if steps > 0 else []
 
 
 class _Imagination(torch.nn.Module):
