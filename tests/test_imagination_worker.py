@@ -178,3 +178,15 @@ def test_prefetched_imagination_is_bit_identical(rng):
     finally:
         pre.close_background()
     assert pre._worker is None
+
+
+def test_dropped_worker_stops_its_thread(rng):
+    import gc
+    worker = W.ImaginationWorker(FastRSSM(_model(4)), 2)
+    thread = worker._thread
+    worker.start(rng.standard_normal(CFG.deter).astype(np.float32), np.zeros(CFG.groups, dtype=np.int64), 1, 2)
+    worker.result()
+    del worker
+    gc.collect()
+    thread.join(timeout=10)
+    assert not thread.is_alive()

@@ -15,6 +15,7 @@ kernel on the same float32 data; no thread shares the computation).
 from __future__ import annotations
 
 import threading
+import weakref
 
 import numpy as np
 from numba import njit
@@ -66,6 +67,11 @@ def _worker_main(flags, wake, args, errors) -> None:
         py_exchange(flags, DONE, flags[SEQ])
 
 
+def _stop_worker(flags, wake) -> None:
+    if py_exchange(flags, CMD, STOP) == SLEEP:     # a parked worker is woken to see STOP
+        wake.release()
+
+
 class ImaginationWorker:
     """One background imagination at a time for one :class:`FastRSSM`.
 
@@ -95,6 +101,9 @@ class ImaginationWorker:
         self._thread = threading.Thread(target=_worker_main, args=(self._flags, self._wake, args, self._errors),
                                         name="rfwm-cjepa-imagination", daemon=True)
         self._thread.start()
+        # a worker that is dropped without close() (or still running at exit) stops too:
+        # the thread holds its buffers, not this object
+        self._stop = weakref.finalize(self, _stop_worker, self._flags, self._wake)
 
     def _check_alive(self) -> None:
         if self._errors:
@@ -138,6 +147,5 @@ class ImaginationWorker:
         if self.pending:
             spin_until(self._flags, DONE, self._seq, 1 << 62)
             self.pending = False
-        if py_exchange(self._flags, CMD, STOP) == SLEEP:
-            self._wake.release()
+        self._stop()
         self._thread.join()
