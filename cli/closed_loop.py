@@ -239,7 +239,7 @@ def execute_closed_loop(spec: LoopSpec, output: Path, progress: bool = True, ove
     m = out["metrics"]
     m["wall_s"] = wall
     m["realtime_factor"] = m["steps"] * CONTROL_STEP_S / wall
-    m["overlap"] = bool(overlap and s.controller == "proposed")
+    m["overlap"] = bool(getattr(ctrl, "overlap", False) and s.controller == "proposed")
     m["power_prediction_L1_W"] = power_prediction_error(out["trace"])
     m["scenario"], m["controller"], m["repr"], m["seed"] = sc_key, s.controller, config["repr"], s.seed
     m["losses"] = losses

@@ -62,6 +62,15 @@ class LossSchedule:
         return asdict(self)
 
 
+def usable_cpus() -> int:
+    """CPUs this process may run on (its affinity set where the OS tells it)."""
+    import os
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
+
+
 class LatentController:
     """The proposed controller (C-JEPA + W-JEPA + predictive scheduler), or with
     ``scheduler=AlwaysTransmit()`` and no W-JEPA the always-transmit reference. Payload:
@@ -71,7 +80,9 @@ class LatentController:
     of the next step's forecast starts on a second thread
     (:meth:`rfwm.cjepa.agent.CJEPAAgent.prefetch_imagination`) and runs while the
     robot's physics step does, as it would on the controller's own machine; :meth:`plan`
-    takes it. Bit-identical to ``overlap=False``. :meth:`finish` stops the thread.
+    takes it. Bit-identical to ``overlap=False``. :meth:`finish` stops the thread. On a
+    machine (or CPU set) with a single CPU ``overlap`` is off: the threads would only take
+    turns.
     """
 
     payload = "latent"
@@ -85,7 +96,7 @@ class LatentController:
                  overlap: bool = True):
         from rfwm.cjepa.agent import CJEPAAgent
         self.agent = CJEPAAgent(cjepa)
-        self.overlap = bool(overlap)
+        self.overlap = bool(overlap) and usable_cpus() >= 2
         self.wjepa = wjepa
         self.scheduler = scheduler if scheduler is not None else AlwaysTransmit()
         self.rep = None

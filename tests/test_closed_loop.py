@@ -235,3 +235,15 @@ def test_overlapped_imagination_gives_the_same_run(cache):
     assert calls_a >= 50 and calls_b <= 2                  # the overlapped run's rollouts came from the worker
     assert ctrl.agent._worker is None
     assert not any(t.name == "rfwm-cjepa-imagination" for t in threading.enumerate())
+
+
+def test_overlap_needs_two_cpus(monkeypatch):
+    import sim_bridge.closed_loop as cl
+    from rfwm.cjepa.networks import CJEPA, CJEPAConfig
+    model = CJEPA(CJEPAConfig(depth=4, embed=32, deter=24, hidden=24, groups=4, classes=4))
+    monkeypatch.setattr(cl, "usable_cpus", lambda: 1)
+    assert cl.LatentController(model, overlap=True).overlap is False
+    monkeypatch.setattr(cl, "usable_cpus", lambda: 2)
+    assert cl.LatentController(model, overlap=True).overlap is True
+    assert cl.LatentController(model, overlap=False).overlap is False
+    assert cl.usable_cpus() >= 1
