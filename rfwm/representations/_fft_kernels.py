@@ -18,11 +18,14 @@ specialises; other lengths run the same kernels with runtime strides (several ti
 slower). The literal cases cost compile time: ~35 s for the set, once per install (numba
 caches the machine code).
 
-A segment's transform starts from the channel block transposed once to lane-major
-float64: a leading radix-8 stage applies the window as it loads (its twiddles are all 1,
-so it multiplies by none), and the powers are computed lane-major in one vectorised loop
-before they are scattered into the (C, n_freq, n_seg) output; both are bit-identical to
-a separate window pass and a scalar power loop, and together 10-20 % faster.
+A segment's transform starts from the channel block transposed once to lane-major order
+in the input's own precision (float32 holds complex64 samples exactly, and the smaller
+block leaves the L1 cache to the FFT buffers; the window product is float64 either way):
+a leading radix-8 stage applies the window as it loads (its twiddles are all 1, so it
+multiplies by none), and the powers are computed lane-major in one vectorised loop before
+they are scattered into the (C, n_freq, n_seg) output. All three are bit-identical to the
+float64 block, a separate window pass and a scalar power loop, and together 20-30 %
+faster (interleaved A/B, session 9).
 """
 from __future__ import annotations
 
@@ -537,7 +540,7 @@ _CHUNK = 1024  # time samples of one channel block transposed at a time
 
 @njit(cache=True, nogil=True)
 def _transpose_block(x, c0, nl, t_lo, t_len, xr, xi):
-    """``xr[t * LANES + lane], xi[...] = x[c0 + lane, t_lo + t]`` (float64) for lanes < nl and
+    """``xr[t * LANES + lane], xi[...] = x[c0 + lane, t_lo + t]`` (xr's dtype) for lanes < nl and
     t < t_len; other lanes keep their (finite) old contents, whose results are discarded."""
     for t in range(t_len):
         for ln in range(nl):
@@ -620,8 +623,8 @@ def spectrogram_kernel(x, win, hop, n_freq, onesided, scale, out,
     group = max(1, (max(_CHUNK, n) - n) // hop + 1)
     group = min(group, n_seg)
     span = (group - 1) * hop + n
-    xr = np.zeros(span * LANES)
-    xi = np.zeros(span * LANES)
+    xr = np.zeros(span * LANES, dtype=x.real.dtype)
+    xi = np.zeros(span * LANES, dtype=x.real.dtype)
     flat = out.reshape(-1)
     ar, ai, br, bi, ur, ui = _scratch(n)
     pw = np.empty(n_freq * LANES, dtype=out.dtype)
