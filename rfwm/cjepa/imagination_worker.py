@@ -50,9 +50,9 @@ def _serve(flags, idle_polls, h0, z0, classes, unimix, step_w, prior_w, actor_w,
             else:
                 cpu_yield()
                 cmd = load(flags, CMD)
-        if cmd == STOP:
+        if cmd == STOP or compare_exchange(flags, CMD, GO, IDLE) != GO:   # STOP, maybe just now
+            store(flags, DONE, flags[SEQ])
             return STOP
-        store(flags, CMD, IDLE)
         n = flags[STEPS]
         _imagine(h0, z0, flags[ACTION], n, classes, unimix, step_w, prior_w, actor_w, hs[:n], zs[:n], acts[:n], raws[:n])
         store(flags, DONE, flags[SEQ])
