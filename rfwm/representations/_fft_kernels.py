@@ -642,12 +642,13 @@ def spectrogram_kernel(x, win, hop, n_freq, onesided, scale, out,
 
 
 @njit(cache=True, nogil=True)
-def streaming_buffers(n, n_freq, onesided, scale, win):
+def streaming_buffers(n, n_freq, onesided, scale, win, seg_ring):
     """The tables and scratch :func:`streaming_push_kernel` reuses on every push: (bin
-    scales, lane-major window, xr, xi, ar, ai, br, bi, ur, ui)."""
+    scales, lane-major window, xr, xi, ar, ai, br, bi, ur, ui, powers in ``seg_ring``'s
+    dtype)."""
     ar, ai, br, bi, ur, ui = _scratch(n)
     return (_bin_scales(n, n_freq, onesided, scale), _lane_major(win), np.zeros(n * LANES), np.zeros(n * LANES),
-            ar, ai, br, bi, ur, ui)
+            ar, ai, br, bi, ur, ui, np.empty(n_freq * LANES, dtype=seg_ring.dtype))
 
 
 @njit(cache=True, nogil=True)
@@ -665,10 +666,9 @@ def streaming_push_kernel(sample, raw, pos, n_freq, seg_ring, seg_slot, bufs,
         raw[c, pos + n] = sample[c]
     if seg_slot < 0:
         return
-    bin_scales, win_lanes, xr, xi, ar, ai, br, bi, ur, ui = bufs
+    bin_scales, win_lanes, xr, xi, ar, ai, br, bi, ur, ui, pw = bufs
     ring = seg_ring.reshape(-1)
     base = seg_slot * n_ch * n_freq
-    pw = np.empty(n_freq * LANES, dtype=seg_ring.dtype)
     for c0 in range(0, n_ch, LANES):
         nl = min(LANES, n_ch - c0)
         # the L samples ending at pos are raw[c, pos+1 : pos+1+L]

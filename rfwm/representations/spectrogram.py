@@ -165,15 +165,16 @@ class StreamingSpectrogram:
         if method == "sliding" and taps is None:
             raise InputError(f"method='sliding' needs a cosine-sum window (hann, hamming, blackman, ...), got {window!r}")
         self.method = "fft" if (method == "fft" or taps is None) else "sliding"
-        if self.method == "fft":
-            self._plan = _plan_args(self.segment_length)
-            self._bufs = K.streaming_buffers(self.segment_length, self.n_freq, self.onesided, self.scale, self.win)
         if isinstance(anchor_every, bool) or not isinstance(anchor_every, (int, np.integer)) or anchor_every < 1:
             raise InputError(f"anchor_every must be a positive integer, got {anchor_every!r}")
         self.anchor_every = int(anchor_every)
         # segment powers, rounded once to the output dtype (as the batch kernel rounds them)
         ring_shape = (n_ring, self.n_channels, self.n_freq) if self.method == "fft" else (n_ring, self.n_freq, self.n_channels)
         self._seg_ring = np.zeros(ring_shape, dtype=self.out_dtype)
+        if self.method == "fft":
+            self._plan = _plan_args(self.segment_length)
+            self._bufs = K.streaming_buffers(self.segment_length, self.n_freq, self.onesided, self.scale, self.win,
+                                             self._seg_ring)
         if self.method == "sliding":
             L = self.segment_length
             self._tap_off, self._tap_a = taps
