@@ -151,17 +151,17 @@ class FastPredictor:
 
     def __call__(self, x, side, h, z) -> np.ndarray:
         cfg = self.cfg
-        x = _as_f32(x)
+        x = np.ascontiguousarray(x, dtype=np.float32)       # no copy when it already is
         if x.size != self._n_in:
             raise InputError(f"q_t must have {self._n_in} values {self.input_shape}, got shape {x.shape}")
         x = x.reshape(self._x_shape)
         if cfg.side_dim:
             if side is None or np.size(side) != cfg.side_dim:
                 raise InputError(f"side vector must have {cfg.side_dim} values, got {None if side is None else np.shape(side)}")
-            side = _as_f32(side).reshape(-1)
+            side = np.ascontiguousarray(side, dtype=np.float32).reshape(-1)
         else:
             side = self._no_side
-        h = _as_f32(h)
+        h = np.ascontiguousarray(h, dtype=np.float32)
         z = np.asarray(z)
         if z.dtype.kind not in "iu":
             z = z.astype(np.int64)
@@ -172,10 +172,3 @@ class FastPredictor:
                         *self._head, *self._cond, *self._pred, *self._power, out):
             raise InputError(f"z class indices must be in 0..{cfg.classes - 1}")
         return out
-
-
-def _as_f32(a) -> np.ndarray:
-    """``a`` as a C-contiguous float32 array, without a copy when it already is one."""
-    if type(a) is np.ndarray and a.dtype == np.float32 and a.flags.c_contiguous:
-        return a
-    return np.ascontiguousarray(a, dtype=np.float32)
