@@ -12,20 +12,34 @@ one long unit-stride loop is what LLVM vectorises, but only when the distances b
 the ``p`` input streams (``m * LANES``) and the output streams (``l * m * LANES``) are
 compile-time constants: then all reads of a buffer form one group and the runtime alias
 checks are few; with runtime strides LLVM gives up (too many checks) and the code is ~3x
-slower. The ``_stageP`` dispatchers therefore call each kernel with literal ``(l, m)`` for
-the stages of the common lengths (8 * 2^k, and 96, 160, 200), which LLVM inlines and
-specialises; other lengths run the same kernels with runtime strides (several times
-slower). The literal cases cost compile time: ~35 s for the set, once per install (numba
-caches the machine code).
+slower. :func:`_common_length_fft` therefore runs the stages of the common lengths
+(8 * 2^k up to 256, and 96, 160, 192, 200) as fixed call sequences with literal
+``(l, m)``, which LLVM inlines and specialises; other lengths loop over the plan with
+runtime strides (several times slower). The literal cases cost compile time, once per
+install (numba caches the machine code). (A runtime dispatch on ``(l, m)`` inside the
+stage loop, session 9, left ~0.4 us per transform on the table.)
 
 A segment's transform starts from the channel block transposed once to lane-major order
 in the input's own precision (float32 holds complex64 samples exactly, and the smaller
 block leaves the L1 cache to the FFT buffers; the window product is float64 either way):
 a leading radix-8 stage applies the window as it loads (its twiddles are all 1, so it
 multiplies by none), and the powers are computed lane-major in one vectorised loop before
-they are scattered into the (C, n_freq, n_seg) output. All three are bit-identical to the
-float64 block, a separate window pass and a scalar power loop, and together 20-30 %
-faster (interleaved A/B, session 9).
+they are scattered into the (C, n_freq, n_seg) output. All of it is bit-identical to the
+plain float64 transform of each windowed segment.
+
+What LLVM vectorises here, measured (session 10):
+
+* numba compiles with the loop vectoriser only (no SLP): a short loop with a literal trip
+  count is fully unrolled first and then stays scalar, so the work runs in long loops;
+* numba's negative-index check on an index with a runtime offset (``a[off + i]``) blocks
+  vectorisation: the kernels index views, or check the offsets' sign up front so that
+  LLVM can drop the check;
+* numba reference-counts every array argument of a call (~16 ns of atomics each): the
+  hot helpers are compiled with ``_nrt=False`` (they never allocate; their arrays are
+  owned by the caller for the whole call), which took ~0.5 us off every 16-lane
+  transform;
+* LLVM forms interleaved access groups of at most 8 members: the 16-lane transpose runs
+  as two 8-lane ones (shuffles and vector stores) into separate scratch arrays.
 """
 from __future__ import annotations
 
@@ -41,7 +55,7 @@ _SIN_2PI_5 = 0.9510565162951535
 _SIN_4PI_5 = 0.5877852522924731
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def _radix2(sr, si, dr, di, l, m, tw_re, tw_im, to):
     ml = m * LANES
     lm = l * ml
@@ -63,7 +77,7 @@ def _radix2(sr, si, dr, di, l, m, tw_re, tw_im, to):
             di[ob + lm + j] = x0i - x1i
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def _radix4(sr, si, dr, di, l, m, tw_re, tw_im, to):
     ml = m * LANES
     lm = l * ml
@@ -109,7 +123,7 @@ def _radix4(sr, si, dr, di, l, m, tw_re, tw_im, to):
             di[ob + 3 * lm + j] = t1i - t3i
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True, inline="always", _nrt=False)
 def _dft8_store(dr, di, o, lm, x0r, x0i, x1r, x1i, x2r, x2i, x3r, x3i, x4r, x4i, x5r, x5i, x6r, x6i, x7r, x7i):
     """The 8-point DFT of (x0..x7) into ``d[o + r*lm]``, r = 0..7, split as 2 x 4 (the odd
     half rotated by w8^q = 1, (1-i)/sqrt2, -i, -(1+i)/sqrt2)."""
@@ -170,7 +184,7 @@ def _dft8_store(dr, di, o, lm, x0r, x0i, x1r, x1i, x2r, x2i, x3r, x3i, x4r, x4i,
     di[o + 7 * lm] = t1i - t3i
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def _radix8(sr, si, dr, di, l, m, tw_re, tw_im, to):
     """Radix-8 stage: twiddle the 8 inputs, then :func:`_dft8_store`."""
     ml = m * LANES
@@ -225,7 +239,7 @@ def _radix8(sr, si, dr, di, l, m, tw_re, tw_im, to):
                         x5r, x5i, x6r, x6i, x7r, x7i)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def _first8(xr, xi, t0, win_lanes, dr, di, m):
     """The first radix-8 stage (l = 1: every twiddle is 1) of the windowed segment that
     starts at row ``t0`` of the lane-major ``(xr, xi)``: the window pass and the stage in
@@ -247,7 +261,7 @@ def _first8(xr, xi, t0, win_lanes, dr, di, m):
                     sr[7 * ml + j] * w[7 * ml + j], si[7 * ml + j] * w[7 * ml + j])
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def _radix3(sr, si, dr, di, l, m, tw_re, tw_im, to):
     ml = m * LANES
     lm = l * ml
@@ -284,7 +298,7 @@ def _radix3(sr, si, dr, di, l, m, tw_re, tw_im, to):
             di[ob + 2 * lm + j] = t2i + t3r
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def _radix5(sr, si, dr, di, l, m, tw_re, tw_im, to):
     ml = m * LANES
     lm = l * ml
@@ -351,7 +365,7 @@ def _radix5(sr, si, dr, di, l, m, tw_re, tw_im, to):
             di[ob + 3 * lm + j] = p2i + q2r
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def _radix_any(sr, si, dr, di, l, m, p, tw_re, tw_im, to, dft_re, dft_im, do, ur, ui):
     """Radix-``p`` stage for any ``p``: twiddled inputs into ``ur, ui`` (length >= p*m*LANES),
     then the ``p``-point DFT as a dense sum with the plan's exact table."""
@@ -382,115 +396,61 @@ def _radix_any(sr, si, dr, di, l, m, p, tw_re, tw_im, to, dft_re, dft_im, do, ur
                     di[o + j] += ur[src + j] * ci + ui[src + j] * cr
 
 
-@njit(cache=True, nogil=True)
-def _stage8(sr, si, dr, di, l, m, tw_re, tw_im, to):
-    """``_radix8`` with literal ``(l, m)`` for the stages of common lengths (see module doc)."""
-    if l == 1 and m == 1:
-        _radix8(sr, si, dr, di, 1, 1, tw_re, tw_im, to)
-    elif l == 1 and m == 2:
-        _radix8(sr, si, dr, di, 1, 2, tw_re, tw_im, to)
-    elif l == 1 and m == 4:
-        _radix8(sr, si, dr, di, 1, 4, tw_re, tw_im, to)
-    elif l == 1 and m == 8:
-        _radix8(sr, si, dr, di, 1, 8, tw_re, tw_im, to)
-    elif l == 1 and m == 16:
-        _radix8(sr, si, dr, di, 1, 16, tw_re, tw_im, to)
-    elif l == 1 and m == 32:
-        _radix8(sr, si, dr, di, 1, 32, tw_re, tw_im, to)
-    elif l == 1 and m == 12:
-        _radix8(sr, si, dr, di, 1, 12, tw_re, tw_im, to)
-    elif l == 1 and m == 20:
-        _radix8(sr, si, dr, di, 1, 20, tw_re, tw_im, to)
-    elif l == 1 and m == 25:
-        _radix8(sr, si, dr, di, 1, 25, tw_re, tw_im, to)
-    elif l == 8 and m == 1:
-        _radix8(sr, si, dr, di, 8, 1, tw_re, tw_im, to)
-    elif l == 8 and m == 2:
-        _radix8(sr, si, dr, di, 8, 2, tw_re, tw_im, to)
-    elif l == 8 and m == 3:
-        _radix8(sr, si, dr, di, 8, 3, tw_re, tw_im, to)
-    elif l == 8 and m == 4:
-        _radix8(sr, si, dr, di, 8, 4, tw_re, tw_im, to)
-    else:
-        _radix8(sr, si, dr, di, l, m, tw_re, tw_im, to)
+@njit(cache=True, nogil=True, _nrt=False)
+def _common_length_fft(xr, xi, t0, win_lanes, ar, ai, br, bi, n, tw_re, tw_im, tw_off):
+    """The windowed transform for the common lengths (8 * 2^k up to 256, and 96, 160, 192,
+    200) as a fixed sequence of stage calls with literal ``(l, m)`` (see module doc); the
+    stages and twiddles are :func:`fft_plan`'s. Returns 0/1 as :func:`_run_stages` (where
+    the result is), or -1 for any other length."""
+    if n == 64:
+        _first8(xr, xi, t0, win_lanes, ar, ai, 8)
+        _radix8(ar, ai, br, bi, 8, 1, tw_re, tw_im, tw_off[1])
+        return 1
+    if n == 128:
+        _first8(xr, xi, t0, win_lanes, ar, ai, 16)
+        _radix8(ar, ai, br, bi, 8, 2, tw_re, tw_im, tw_off[1])
+        _radix2(br, bi, ar, ai, 64, 1, tw_re, tw_im, tw_off[2])
+        return 0
+    if n == 32:
+        _first8(xr, xi, t0, win_lanes, ar, ai, 4)
+        _radix4(ar, ai, br, bi, 8, 1, tw_re, tw_im, tw_off[1])
+        return 1
+    if n == 256:
+        _first8(xr, xi, t0, win_lanes, ar, ai, 32)
+        _radix8(ar, ai, br, bi, 8, 4, tw_re, tw_im, tw_off[1])
+        _radix4(br, bi, ar, ai, 64, 1, tw_re, tw_im, tw_off[2])
+        return 0
+    if n == 16:
+        _first8(xr, xi, t0, win_lanes, ar, ai, 2)
+        _radix2(ar, ai, br, bi, 8, 1, tw_re, tw_im, tw_off[1])
+        return 1
+    if n == 8:
+        _first8(xr, xi, t0, win_lanes, ar, ai, 1)
+        return 0
+    if n == 96:
+        _first8(xr, xi, t0, win_lanes, ar, ai, 12)
+        _radix4(ar, ai, br, bi, 8, 3, tw_re, tw_im, tw_off[1])
+        _radix3(br, bi, ar, ai, 32, 1, tw_re, tw_im, tw_off[2])
+        return 0
+    if n == 160:
+        _first8(xr, xi, t0, win_lanes, ar, ai, 20)
+        _radix4(ar, ai, br, bi, 8, 5, tw_re, tw_im, tw_off[1])
+        _radix5(br, bi, ar, ai, 32, 1, tw_re, tw_im, tw_off[2])
+        return 0
+    if n == 192:
+        _first8(xr, xi, t0, win_lanes, ar, ai, 24)
+        _radix8(ar, ai, br, bi, 8, 3, tw_re, tw_im, tw_off[1])
+        _radix3(br, bi, ar, ai, 64, 1, tw_re, tw_im, tw_off[2])
+        return 0
+    if n == 200:
+        _first8(xr, xi, t0, win_lanes, ar, ai, 25)
+        _radix5(ar, ai, br, bi, 8, 5, tw_re, tw_im, tw_off[1])
+        _radix5(br, bi, ar, ai, 40, 1, tw_re, tw_im, tw_off[2])
+        return 0
+    return -1
 
 
-@njit(cache=True, nogil=True)
-def _stage4(sr, si, dr, di, l, m, tw_re, tw_im, to):
-    """``_radix4`` with literal ``(l, m)`` for the stages of common lengths (see module doc)."""
-    if l == 8 and m == 1:
-        _radix4(sr, si, dr, di, 8, 1, tw_re, tw_im, to)
-    elif l == 8 and m == 3:
-        _radix4(sr, si, dr, di, 8, 3, tw_re, tw_im, to)
-    elif l == 8 and m == 5:
-        _radix4(sr, si, dr, di, 8, 5, tw_re, tw_im, to)
-    elif l == 64 and m == 1:
-        _radix4(sr, si, dr, di, 64, 1, tw_re, tw_im, to)
-    else:
-        _radix4(sr, si, dr, di, l, m, tw_re, tw_im, to)
-
-
-@njit(cache=True, nogil=True)
-def _stage2(sr, si, dr, di, l, m, tw_re, tw_im, to):
-    """``_radix2`` with literal ``(l, m)`` for the stages of common lengths (see module doc)."""
-    if l == 8 and m == 1:
-        _radix2(sr, si, dr, di, 8, 1, tw_re, tw_im, to)
-    elif l == 64 and m == 1:
-        _radix2(sr, si, dr, di, 64, 1, tw_re, tw_im, to)
-    else:
-        _radix2(sr, si, dr, di, l, m, tw_re, tw_im, to)
-
-
-@njit(cache=True, nogil=True)
-def _stage3(sr, si, dr, di, l, m, tw_re, tw_im, to):
-    """``_radix3`` with literal ``(l, m)`` for the stages of common lengths (see module doc)."""
-    if l == 32 and m == 1:
-        _radix3(sr, si, dr, di, 32, 1, tw_re, tw_im, to)
-    elif l == 64 and m == 1:
-        _radix3(sr, si, dr, di, 64, 1, tw_re, tw_im, to)
-    else:
-        _radix3(sr, si, dr, di, l, m, tw_re, tw_im, to)
-
-
-@njit(cache=True, nogil=True)
-def _stage5(sr, si, dr, di, l, m, tw_re, tw_im, to):
-    """``_radix5`` with literal ``(l, m)`` for the stages of common lengths (see module doc)."""
-    if l == 8 and m == 5:
-        _radix5(sr, si, dr, di, 8, 5, tw_re, tw_im, to)
-    elif l == 32 and m == 1:
-        _radix5(sr, si, dr, di, 32, 1, tw_re, tw_im, to)
-    elif l == 40 and m == 1:
-        _radix5(sr, si, dr, di, 40, 1, tw_re, tw_im, to)
-    else:
-        _radix5(sr, si, dr, di, l, m, tw_re, tw_im, to)
-
-
-@njit(cache=True, nogil=True)
-def _first_stage8(xr, xi, t0, win_lanes, dr, di, m):
-    """:func:`_first8` with literal ``m`` for the common lengths (see module doc)."""
-    if m == 8:
-        _first8(xr, xi, t0, win_lanes, dr, di, 8)
-    elif m == 16:
-        _first8(xr, xi, t0, win_lanes, dr, di, 16)
-    elif m == 32:
-        _first8(xr, xi, t0, win_lanes, dr, di, 32)
-    elif m == 12:
-        _first8(xr, xi, t0, win_lanes, dr, di, 12)
-    elif m == 20:
-        _first8(xr, xi, t0, win_lanes, dr, di, 20)
-    elif m == 25:
-        _first8(xr, xi, t0, win_lanes, dr, di, 25)
-    elif m == 4:
-        _first8(xr, xi, t0, win_lanes, dr, di, 4)
-    elif m == 2:
-        _first8(xr, xi, t0, win_lanes, dr, di, 2)
-    elif m == 1:
-        _first8(xr, xi, t0, win_lanes, dr, di, 1)
-    else:
-        _first8(xr, xi, t0, win_lanes, dr, di, m)
-
-
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def _run_stages(ar, ai, br, bi, ur, ui, n, first, radix, sub_len, tw_off, tw_re, tw_im, dft_off, dft_re, dft_im):
     """Stages ``first..`` of the plan on the data in ``(ar, ai)``; returns 0 when the
     result ended in ``(ar, ai)`` and 1 when in ``(br, bi)``."""
@@ -505,31 +465,34 @@ def _run_stages(ar, ai, br, bi, ur, ui, n, first, radix, sub_len, tw_off, tw_re,
         else:
             sr, si, dr, di = br, bi, ar, ai
         if p == 8:
-            _stage8(sr, si, dr, di, l, m, tw_re, tw_im, to)
+            _radix8(sr, si, dr, di, l, m, tw_re, tw_im, to)
         elif p == 4:
-            _stage4(sr, si, dr, di, l, m, tw_re, tw_im, to)
+            _radix4(sr, si, dr, di, l, m, tw_re, tw_im, to)
         elif p == 2:
-            _stage2(sr, si, dr, di, l, m, tw_re, tw_im, to)
+            _radix2(sr, si, dr, di, l, m, tw_re, tw_im, to)
         elif p == 3:
-            _stage3(sr, si, dr, di, l, m, tw_re, tw_im, to)
+            _radix3(sr, si, dr, di, l, m, tw_re, tw_im, to)
         elif p == 5:
-            _stage5(sr, si, dr, di, l, m, tw_re, tw_im, to)
+            _radix5(sr, si, dr, di, l, m, tw_re, tw_im, to)
         else:
             _radix_any(sr, si, dr, di, l, m, p, tw_re, tw_im, to, dft_re, dft_im, dft_off[st], ur, ui)
         flip ^= 1
     return flip
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def windowed_fft_lanes(xr, xi, t0, win_lanes, ar, ai, br, bi, ur, ui, n,
                        radix, sub_len, tw_off, tw_re, tw_im, dft_off, dft_re, dft_im):
     """Forward DFT of the windowed length-n segments starting at row ``t0`` of the
     lane-major ``(xr, xi)`` (``win_lanes`` from :func:`_lane_major`); ``ar ... ui`` scratch
     of length n*LANES. Returns 0 when the result is in ``(ar, ai)``, 1 when in ``(br, bi)``.
     A leading radix-8 stage takes the window as it loads (:func:`_first8`); otherwise the
-    window pass runs first."""
+    window pass runs first. The common lengths take :func:`_common_length_fft`."""
+    done = _common_length_fft(xr, xi, t0, win_lanes, ar, ai, br, bi, n, tw_re, tw_im, tw_off)
+    if done >= 0:
+        return done
     if radix.shape[0] > 0 and radix[0] == 8:
-        _first_stage8(xr, xi, t0, win_lanes, ar, ai, n // 8)
+        _first8(xr, xi, t0, win_lanes, ar, ai, n // 8)
         return _run_stages(ar, ai, br, bi, ur, ui, n, 1, radix, sub_len, tw_off, tw_re, tw_im, dft_off, dft_re, dft_im)
     _window_segment(xr, xi, t0, win_lanes, ar, ai)
     return _run_stages(ar, ai, br, bi, ur, ui, n, 0, radix, sub_len, tw_off, tw_re, tw_im, dft_off, dft_re, dft_im)
@@ -538,10 +501,67 @@ def windowed_fft_lanes(xr, xi, t0, win_lanes, ar, ai, br, bi, ur, ui, n,
 _CHUNK = 1024  # time samples of one channel block transposed at a time
 
 
-@njit(cache=True, nogil=True)
-def _transpose_block(x, c0, nl, t_lo, t_len, xr, xi):
+_HALF = LANES // 2  # the fast transposes move 8 lanes at a time (LLVM's largest interleave group)
+
+
+@njit(cache=True, nogil=True, _nrt=False)
+def _transpose8(x, c0, t_lo, t_len, hr, hi):
+    """``hr[t * 8 + lane], hi[...] = x[c0 + lane, t_lo + t]`` for 8 lanes and t < t_len. With
+    the literal lane count LLVM vectorises this as an interleaved store group (loads of 8
+    samples per channel, an 8 x 8 shuffle transpose, vector stores): ~4x faster than a
+    16-lane loop, which exceeds the largest group it forms. The sign guard lets LLVM drop
+    numba's negative-index check on ``t_lo + t``, which otherwise blocks vectorisation."""
+    if c0 < 0 or t_lo < 0:
+        return
+    for t in range(t_len):
+        for ln in range(_HALF):
+            v = x[c0 + ln, t_lo + t]
+            hr[t * _HALF + ln] = v.real
+            hi[t * _HALF + ln] = v.imag
+
+
+@njit(cache=True, nogil=True, _nrt=False, inline="always")
+def _copy8(src, s, dst, d):
+    """``dst[d:d+8] = src[s:s+8]``, all loads before the stores: 3-4x faster here than the
+    same copy as a loop, which LLVM unrolls with each load after the previous store (it
+    must assume the arrays alias)."""
+    a0 = src[s]
+    a1 = src[s + 1]
+    a2 = src[s + 2]
+    a3 = src[s + 3]
+    a4 = src[s + 4]
+    a5 = src[s + 5]
+    a6 = src[s + 6]
+    a7 = src[s + 7]
+    dst[d] = a0
+    dst[d + 1] = a1
+    dst[d + 2] = a2
+    dst[d + 3] = a3
+    dst[d + 4] = a4
+    dst[d + 5] = a5
+    dst[d + 6] = a6
+    dst[d + 7] = a7
+
+
+@njit(cache=True, nogil=True, _nrt=False)
+def _transpose_block(x, c0, nl, t_lo, t_len, xr, xi, lr, li, hr, hi):
     """``xr[t * LANES + lane], xi[...] = x[c0 + lane, t_lo + t]`` (xr's dtype) for lanes < nl and
-    t < t_len; other lanes keep their (finite) old contents, whose results are discarded."""
+    t < t_len; other lanes keep their (finite) old contents, whose results are discarded.
+    A full block of 4-byte values (complex64/float32 input; 8-byte ones do not gain) goes
+    through :func:`_transpose8` for each half of the lanes into the
+    scratch ``lr, li`` (lanes 0-7) and ``hr, hi`` (8-15), each >= t_len * 8 of xr's dtype,
+    and is then interleaved with :func:`_copy8` (2x faster than the direct 16-lane loop).
+    The four must be separate arrays: rows of one 2-D array defeat the vectoriser's
+    alias checks (5x slower)."""
+    if nl == LANES and xr.itemsize == 4:
+        _transpose8(x, c0, t_lo, t_len, lr, li)
+        _transpose8(x, c0 + _HALF, t_lo, t_len, hr, hi)
+        for t in range(t_len):
+            _copy8(lr, t * _HALF, xr, t * LANES)
+            _copy8(li, t * _HALF, xi, t * LANES)
+            _copy8(hr, t * _HALF, xr, t * LANES + _HALF)
+            _copy8(hi, t * _HALF, xi, t * LANES + _HALF)
+        return
     for t in range(t_len):
         for ln in range(nl):
             v = x[c0 + ln, t_lo + t]
@@ -559,7 +579,7 @@ def _lane_major(v):
     return out
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def _window_segment(xr, xi, t0, win_lanes, ar, ai):
     """``(ar, ai)[t] = win[t] * (xr, xi)[t0 + t]`` for every lane (``win_lanes`` from
     :func:`_lane_major`); one unit-stride loop over views so that it vectorises (indexing
@@ -584,20 +604,30 @@ def _bin_scales(n, n_freq, onesided, scale):
     return _lane_major(bs)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def _store_power(rr, ri, bin_scales, out, c0, nl, n_freq, stride_k, base, pw):
     """``out[(c0 + lane) * n_freq * stride_k + k * stride_k + base] = |X_k|^2 * scale_k`` for
     lanes < nl: ``out`` is the flat (C, n_freq, stride_k) output, ``base`` the segment.
     The powers are computed lane-major into ``pw`` (n_freq * LANES, out's dtype: the same
     single rounding as storing them directly), one unit-stride loop that vectorises, and
-    then scattered per lane (1.4x faster than computing them in the scatter loop)."""
+    then scattered per lane. The sign guard and the per-lane view let LLVM drop numba's
+    negative-index checks in the scatter (1.6x)."""
     for i in range(n_freq * LANES):
         pw[i] = (rr[i] * rr[i] + ri[i] * ri[i]) * bin_scales[i]
+    if c0 < 0 or stride_k < 1 or base < 0:
+        return
     per_ch = n_freq * stride_k
     for ln in range(nl):
-        dst = (c0 + ln) * per_ch + base
+        row = out[(c0 + ln) * per_ch + base:]
         for k in range(n_freq):
-            out[dst + k * stride_k] = pw[k * LANES + ln]
+            row[k * stride_k] = pw[k * LANES + ln]
+
+
+@njit(cache=True, nogil=True)
+def _transpose_halves(t_len, dtype):
+    """Scratch for :func:`_transpose_block`: four separate arrays of t_len * 8."""
+    return (np.empty(t_len * _HALF, dtype=dtype), np.empty(t_len * _HALF, dtype=dtype),
+            np.empty(t_len * _HALF, dtype=dtype), np.empty(t_len * _HALF, dtype=dtype))
 
 
 @njit(cache=True, nogil=True)
@@ -625,6 +655,7 @@ def spectrogram_kernel(x, win, hop, n_freq, onesided, scale, out,
     span = (group - 1) * hop + n
     xr = np.zeros(span * LANES, dtype=x.real.dtype)
     xi = np.zeros(span * LANES, dtype=x.real.dtype)
+    lr, li, hr, hi = _transpose_halves(span, x.real.dtype)
     flat = out.reshape(-1)
     ar, ai, br, bi, ur, ui = _scratch(n)
     pw = np.empty(n_freq * LANES, dtype=out.dtype)
@@ -632,7 +663,7 @@ def spectrogram_kernel(x, win, hop, n_freq, onesided, scale, out,
         nl = min(LANES, n_ch - c0)
         for s0 in range(0, n_seg, group):
             ns = min(group, n_seg - s0)
-            _transpose_block(x, c0, nl, s0 * hop, (ns - 1) * hop + n, xr, xi)
+            _transpose_block(x, c0, nl, s0 * hop, (ns - 1) * hop + n, xr, xi, lr, li, hr, hi)
             for j in range(ns):
                 if windowed_fft_lanes(xr, xi, j * hop, win_lanes, ar, ai, br, bi, ur, ui, n,
                                       radix, sub_len, tw_off, tw_re, tw_im, dft_off, dft_re, dft_im):
@@ -645,10 +676,10 @@ def spectrogram_kernel(x, win, hop, n_freq, onesided, scale, out,
 def streaming_buffers(n, n_freq, onesided, scale, win, seg_ring):
     """The tables and scratch :func:`streaming_push_kernel` reuses on every push: (bin
     scales, lane-major window, xr, xi, ar, ai, br, bi, ur, ui, powers in ``seg_ring``'s
-    dtype)."""
+    dtype, transpose halves)."""
     ar, ai, br, bi, ur, ui = _scratch(n)
     return (_bin_scales(n, n_freq, onesided, scale), _lane_major(win), np.zeros(n * LANES), np.zeros(n * LANES),
-            ar, ai, br, bi, ur, ui, np.empty(n_freq * LANES, dtype=seg_ring.dtype))
+            ar, ai, br, bi, ur, ui, np.empty(n_freq * LANES, dtype=seg_ring.dtype), _transpose_halves(n, np.float64))
 
 
 @njit(cache=True, nogil=True)
@@ -666,13 +697,13 @@ def streaming_push_kernel(sample, raw, pos, n_freq, seg_ring, seg_slot, bufs,
         raw[c, pos + n] = sample[c]
     if seg_slot < 0:
         return
-    bin_scales, win_lanes, xr, xi, ar, ai, br, bi, ur, ui, pw = bufs
+    bin_scales, win_lanes, xr, xi, ar, ai, br, bi, ur, ui, pw, (lr, li, hr, hi) = bufs
     ring = seg_ring.reshape(-1)
     base = seg_slot * n_ch * n_freq
     for c0 in range(0, n_ch, LANES):
         nl = min(LANES, n_ch - c0)
         # the L samples ending at pos are raw[c, pos+1 : pos+1+L]
-        _transpose_block(raw, c0, nl, pos + 1, n, xr, xi)
+        _transpose_block(raw, c0, nl, pos + 1, n, xr, xi, lr, li, hr, hi)
         if windowed_fft_lanes(xr, xi, 0, win_lanes, ar, ai, br, bi, ur, ui, n,
                               radix, sub_len, tw_off, tw_re, tw_im, dft_off, dft_re, dft_im):
             _store_power(br, bi, bin_scales, ring, c0, nl, n_freq, 1, base, pw)
