@@ -24,8 +24,9 @@ in the input's own precision (float32 holds complex64 samples exactly, and the s
 block leaves the L1 cache to the FFT buffers; the window product is float64 either way):
 a leading radix-8 stage applies the window as it loads (its twiddles are all 1, so it
 multiplies by none), and the powers are computed lane-major in one vectorised loop before
-they are scattered into the (C, n_freq, n_seg) output. All of it is bit-identical to the
-plain float64 transform of each windowed segment.
+they are scattered into the (C, n_freq, n_seg) output; for L = 64 the last radix-8 stage
+writes the powers itself (:func:`_radix8_power`, one pass less). All of it is
+bit-identical to the plain float64 transform of each windowed segment.
 
 What LLVM vectorises here, measured (session 10):
 
@@ -124,8 +125,8 @@ def _radix4(sr, si, dr, di, l, m, tw_re, tw_im, to):
 
 
 @njit(cache=True, nogil=True, inline="always", _nrt=False)
-def _dft8_store(dr, di, o, lm, x0r, x0i, x1r, x1i, x2r, x2i, x3r, x3i, x4r, x4i, x5r, x5i, x6r, x6i, x7r, x7i):
-    """The 8-point DFT of (x0..x7) into ``d[o + r*lm]``, r = 0..7, split as 2 x 4 (the odd
+def _dft8(x0r, x0i, x1r, x1i, x2r, x2i, x3r, x3i, x4r, x4i, x5r, x5i, x6r, x6i, x7r, x7i):
+    """The 8-point DFT of (x0..x7) as (y0r, y0i, ..., y7r, y7i), split as 2 x 4 (the odd
     half rotated by w8^q = 1, (1-i)/sqrt2, -i, -(1+i)/sqrt2)."""
     h = _SQRT_HALF
     a0r = x0r + x4r
@@ -158,14 +159,14 @@ def _dft8_store(dr, di, o, lm, x0r, x0i, x1r, x1i, x2r, x2i, x3r, x3i, x4r, x4i,
     t2i = a1i + a3i
     t3r = a1i - a3i
     t3i = a3r - a1r
-    dr[o] = t0r + t2r
-    di[o] = t0i + t2i
-    dr[o + 2 * lm] = t1r + t3r
-    di[o + 2 * lm] = t1i + t3i
-    dr[o + 4 * lm] = t0r - t2r
-    di[o + 4 * lm] = t0i - t2i
-    dr[o + 6 * lm] = t1r - t3r
-    di[o + 6 * lm] = t1i - t3i
+    y0r = t0r + t2r
+    y0i = t0i + t2i
+    y2r = t1r + t3r
+    y2i = t1i + t3i
+    y4r = t0r - t2r
+    y4i = t0i - t2i
+    y6r = t1r - t3r
+    y6i = t1i - t3i
     t0r = b0r + b2r
     t0i = b0i + b2i
     t1r = b0r - b2r
@@ -174,19 +175,60 @@ def _dft8_store(dr, di, o, lm, x0r, x0i, x1r, x1i, x2r, x2i, x3r, x3i, x4r, x4i,
     t2i = b1i + b3i
     t3r = b1i - b3i
     t3i = b3r - b1r
-    dr[o + lm] = t0r + t2r
-    di[o + lm] = t0i + t2i
-    dr[o + 3 * lm] = t1r + t3r
-    di[o + 3 * lm] = t1i + t3i
-    dr[o + 5 * lm] = t0r - t2r
-    di[o + 5 * lm] = t0i - t2i
-    dr[o + 7 * lm] = t1r - t3r
-    di[o + 7 * lm] = t1i - t3i
+    y1r = t0r + t2r
+    y1i = t0i + t2i
+    y3r = t1r + t3r
+    y3i = t1i + t3i
+    y5r = t0r - t2r
+    y5i = t0i - t2i
+    y7r = t1r - t3r
+    y7i = t1i - t3i
+    return (y0r, y0i, y1r, y1i, y2r, y2i, y3r, y3i, y4r, y4i, y5r, y5i, y6r, y6i, y7r, y7i)
 
 
-@njit(cache=True, nogil=True, _nrt=False)
-def _radix8(sr, si, dr, di, l, m, tw_re, tw_im, to):
-    """Radix-8 stage: twiddle the 8 inputs, then :func:`_dft8_store`."""
+@njit(cache=True, nogil=True, inline="always", _nrt=False)
+def _dft8_store(dr, di, o, lm, x0r, x0i, x1r, x1i, x2r, x2i, x3r, x3i, x4r, x4i, x5r, x5i, x6r, x6i, x7r, x7i):
+    """:func:`_dft8` into ``d[o + r*lm]``, r = 0..7."""
+    (y0r, y0i, y1r, y1i, y2r, y2i, y3r, y3i, y4r, y4i, y5r, y5i, y6r, y6i, y7r, y7i) = _dft8(
+        x0r, x0i, x1r, x1i, x2r, x2i, x3r, x3i, x4r, x4i, x5r, x5i, x6r, x6i, x7r, x7i)
+    dr[o] = y0r
+    di[o] = y0i
+    dr[o + lm] = y1r
+    di[o + lm] = y1i
+    dr[o + 2 * lm] = y2r
+    di[o + 2 * lm] = y2i
+    dr[o + 3 * lm] = y3r
+    di[o + 3 * lm] = y3i
+    dr[o + 4 * lm] = y4r
+    di[o + 4 * lm] = y4i
+    dr[o + 5 * lm] = y5r
+    di[o + 5 * lm] = y5i
+    dr[o + 6 * lm] = y6r
+    di[o + 6 * lm] = y6i
+    dr[o + 7 * lm] = y7r
+    di[o + 7 * lm] = y7i
+
+
+@njit(cache=True, nogil=True, inline="always", _nrt=False)
+def _dft8_power(pw, bin_scales, o, lm, x0r, x0i, x1r, x1i, x2r, x2i, x3r, x3i, x4r, x4i, x5r, x5i, x6r, x6i, x7r, x7i):
+    """``|_dft8|^2 * scale`` into ``pw[o + r*lm]`` (pw's dtype), r = 0..7: the power the
+    separate pass of :func:`_store_power` would compute from the stored transform."""
+    (y0r, y0i, y1r, y1i, y2r, y2i, y3r, y3i, y4r, y4i, y5r, y5i, y6r, y6i, y7r, y7i) = _dft8(
+        x0r, x0i, x1r, x1i, x2r, x2i, x3r, x3i, x4r, x4i, x5r, x5i, x6r, x6i, x7r, x7i)
+    pw[o] = (y0r * y0r + y0i * y0i) * bin_scales[o]
+    pw[o + lm] = (y1r * y1r + y1i * y1i) * bin_scales[o + lm]
+    pw[o + 2 * lm] = (y2r * y2r + y2i * y2i) * bin_scales[o + 2 * lm]
+    pw[o + 3 * lm] = (y3r * y3r + y3i * y3i) * bin_scales[o + 3 * lm]
+    pw[o + 4 * lm] = (y4r * y4r + y4i * y4i) * bin_scales[o + 4 * lm]
+    pw[o + 5 * lm] = (y5r * y5r + y5i * y5i) * bin_scales[o + 5 * lm]
+    pw[o + 6 * lm] = (y6r * y6r + y6i * y6i) * bin_scales[o + 6 * lm]
+    pw[o + 7 * lm] = (y7r * y7r + y7i * y7i) * bin_scales[o + 7 * lm]
+
+
+@njit(cache=True, nogil=True, _nrt=False, inline="always")
+def _radix8_body(sr, si, dr, di, pw, bin_scales, power, l, m, tw_re, tw_im, to):
+    """Radix-8 stage: twiddle the 8 inputs, then :func:`_dft8_store` into ``(dr, di)``, or
+    with ``power`` (a constant at each call site) :func:`_dft8_power` into ``pw``."""
     ml = m * LANES
     lm = l * ml
     for k in range(l):
@@ -235,8 +277,24 @@ def _radix8(sr, si, dr, di, l, m, tw_re, tw_im, to):
             yi = si[ib + 7 * ml + j]
             x7r = yr * w7r - yi * w7i
             x7i = yr * w7i + yi * w7r
-            _dft8_store(dr, di, ob + j, lm, sr[ib + j], si[ib + j], x1r, x1i, x2r, x2i, x3r, x3i, x4r, x4i,
-                        x5r, x5i, x6r, x6i, x7r, x7i)
+            if power:
+                _dft8_power(pw, bin_scales, ob + j, lm, sr[ib + j], si[ib + j], x1r, x1i, x2r, x2i, x3r, x3i,
+                            x4r, x4i, x5r, x5i, x6r, x6i, x7r, x7i)
+            else:
+                _dft8_store(dr, di, ob + j, lm, sr[ib + j], si[ib + j], x1r, x1i, x2r, x2i, x3r, x3i, x4r, x4i,
+                            x5r, x5i, x6r, x6i, x7r, x7i)
+
+
+@njit(cache=True, nogil=True, _nrt=False)
+def _radix8(sr, si, dr, di, l, m, tw_re, tw_im, to):
+    """Radix-8 stage into ``(dr, di)``."""
+    _radix8_body(sr, si, dr, di, dr, dr, False, l, m, tw_re, tw_im, to)
+
+
+@njit(cache=True, nogil=True, _nrt=False)
+def _radix8_power(sr, si, pw, bin_scales, l, m, tw_re, tw_im, to):
+    """A last radix-8 stage that writes the bins' scaled powers into ``pw`` (one pass less)."""
+    _radix8_body(sr, si, sr, si, pw, bin_scales, True, l, m, tw_re, tw_im, to)
 
 
 @njit(cache=True, nogil=True, _nrt=False)
@@ -397,15 +455,15 @@ def _radix_any(sr, si, dr, di, l, m, p, tw_re, tw_im, to, dft_re, dft_im, do, ur
 
 
 @njit(cache=True, nogil=True, _nrt=False)
-def _common_length_fft(xr, xi, t0, win_lanes, ar, ai, br, bi, n, tw_re, tw_im, tw_off):
+def _common_length_fft(xr, xi, t0, win_lanes, ar, ai, br, bi, n, tw_re, tw_im, tw_off, pw, bin_scales):
     """The windowed transform for the common lengths (8 * 2^k up to 256, and 96, 160, 192,
     200) as a fixed sequence of stage calls with literal ``(l, m)`` (see module doc); the
     stages and twiddles are :func:`fft_plan`'s. Returns 0/1 as :func:`_run_stages` (where
     the result is), or -1 for any other length."""
     if n == 64:
         _first8(xr, xi, t0, win_lanes, ar, ai, 8)
-        _radix8(ar, ai, br, bi, 8, 1, tw_re, tw_im, tw_off[1])
-        return 1
+        _radix8_power(ar, ai, pw, bin_scales, 8, 1, tw_re, tw_im, tw_off[1])
+        return 2
     if n == 128:
         _first8(xr, xi, t0, win_lanes, ar, ai, 16)
         _radix8(ar, ai, br, bi, 8, 2, tw_re, tw_im, tw_off[1])
@@ -482,13 +540,13 @@ def _run_stages(ar, ai, br, bi, ur, ui, n, first, radix, sub_len, tw_off, tw_re,
 
 @njit(cache=True, nogil=True, _nrt=False)
 def windowed_fft_lanes(xr, xi, t0, win_lanes, ar, ai, br, bi, ur, ui, n,
-                       radix, sub_len, tw_off, tw_re, tw_im, dft_off, dft_re, dft_im):
+                       radix, sub_len, tw_off, tw_re, tw_im, dft_off, dft_re, dft_im, pw, bin_scales):
     """Forward DFT of the windowed length-n segments starting at row ``t0`` of the
     lane-major ``(xr, xi)`` (``win_lanes`` from :func:`_lane_major`); ``ar ... ui`` scratch
     of length n*LANES. Returns 0 when the result is in ``(ar, ai)``, 1 when in ``(br, bi)``.
     A leading radix-8 stage takes the window as it loads (:func:`_first8`); otherwise the
     window pass runs first. The common lengths take :func:`_common_length_fft`."""
-    done = _common_length_fft(xr, xi, t0, win_lanes, ar, ai, br, bi, n, tw_re, tw_im, tw_off)
+    done = _common_length_fft(xr, xi, t0, win_lanes, ar, ai, br, bi, n, tw_re, tw_im, tw_off, pw, bin_scales)
     if done >= 0:
         return done
     if radix.shape[0] > 0 and radix[0] == 8:
@@ -594,9 +652,11 @@ def _window_segment(xr, xi, t0, win_lanes, ar, ai):
 
 @njit(cache=True, nogil=True)
 def _bin_scales(n, n_freq, onesided, scale):
-    """Per-bin PSD scale in lane-major order: ``scale``, doubled for the inner one-sided
-    bins (as scipy); ``x * (2 * scale) == 2 * (x * scale)`` exactly."""
-    bs = np.full(n_freq, scale)
+    """Per-bin PSD scale in lane-major order for all n bins: ``scale``, doubled for the
+    inner one-sided bins (as scipy; ``x * (2 * scale) == 2 * (x * scale)`` exactly). A fused
+    last stage (:func:`_radix8_power`) scales every bin, so bins past ``n_freq`` (the
+    one-sided spectrum drops them) are covered too."""
+    bs = np.full(n, scale)
     if onesided:
         last = n_freq - 1 if n % 2 == 0 else n_freq
         for k in range(1, last):
@@ -605,15 +665,11 @@ def _bin_scales(n, n_freq, onesided, scale):
 
 
 @njit(cache=True, nogil=True, _nrt=False)
-def _store_power(rr, ri, bin_scales, out, c0, nl, n_freq, stride_k, base, pw):
-    """``out[(c0 + lane) * n_freq * stride_k + k * stride_k + base] = |X_k|^2 * scale_k`` for
-    lanes < nl: ``out`` is the flat (C, n_freq, stride_k) output, ``base`` the segment.
-    The powers are computed lane-major into ``pw`` (n_freq * LANES, out's dtype: the same
-    single rounding as storing them directly), one unit-stride loop that vectorises, and
-    then scattered per lane. The sign guard and the per-lane view let LLVM drop numba's
-    negative-index checks in the scatter (1.6x)."""
-    for i in range(n_freq * LANES):
-        pw[i] = (rr[i] * rr[i] + ri[i] * ri[i]) * bin_scales[i]
+def _scatter_power(pw, out, c0, nl, n_freq, stride_k, base):
+    """``out[(c0 + lane) * n_freq * stride_k + k * stride_k + base] = pw[k * LANES + lane]``
+    for lanes < nl: ``out`` is the flat (C, n_freq, stride_k) output, ``base`` the segment.
+    The sign guard and the per-lane view let LLVM drop numba's negative-index checks
+    (1.6x)."""
     if c0 < 0 or stride_k < 1 or base < 0:
         return
     per_ch = n_freq * stride_k
@@ -621,6 +677,21 @@ def _store_power(rr, ri, bin_scales, out, c0, nl, n_freq, stride_k, base, pw):
         row = out[(c0 + ln) * per_ch + base:]
         for k in range(n_freq):
             row[k * stride_k] = pw[k * LANES + ln]
+
+
+@njit(cache=True, nogil=True, _nrt=False)
+def _store_power(done, ar, ai, br, bi, bin_scales, out, c0, nl, n_freq, stride_k, base, pw):
+    """Scatter the powers of the transform :func:`windowed_fft_lanes` left where ``done``
+    says: 0/1 in ``(ar, ai)``/``(br, bi)``, computed here lane-major into ``pw`` (n_freq *
+    LANES, out's dtype: the same single rounding as storing them directly) in one
+    unit-stride loop that vectorises; 2 already in ``pw`` (n * LANES: all n bins)."""
+    if done == 0:
+        for i in range(n_freq * LANES):
+            pw[i] = (ar[i] * ar[i] + ai[i] * ai[i]) * bin_scales[i]
+    elif done == 1:
+        for i in range(n_freq * LANES):
+            pw[i] = (br[i] * br[i] + bi[i] * bi[i]) * bin_scales[i]
+    _scatter_power(pw, out, c0, nl, n_freq, stride_k, base)
 
 
 @njit(cache=True, nogil=True)
@@ -658,18 +729,16 @@ def spectrogram_kernel(x, win, hop, n_freq, onesided, scale, out,
     lr, li, hr, hi = _transpose_halves(span, x.real.dtype)
     flat = out.reshape(-1)
     ar, ai, br, bi, ur, ui = _scratch(n)
-    pw = np.empty(n_freq * LANES, dtype=out.dtype)
+    pw = np.empty(n * LANES, dtype=out.dtype)  # n bins: a fused last stage writes them all
     for c0 in range(0, n_ch, LANES):
         nl = min(LANES, n_ch - c0)
         for s0 in range(0, n_seg, group):
             ns = min(group, n_seg - s0)
             _transpose_block(x, c0, nl, s0 * hop, (ns - 1) * hop + n, xr, xi, lr, li, hr, hi)
             for j in range(ns):
-                if windowed_fft_lanes(xr, xi, j * hop, win_lanes, ar, ai, br, bi, ur, ui, n,
-                                      radix, sub_len, tw_off, tw_re, tw_im, dft_off, dft_re, dft_im):
-                    _store_power(br, bi, bin_scales, flat, c0, nl, n_freq, n_seg, s0 + j, pw)
-                else:
-                    _store_power(ar, ai, bin_scales, flat, c0, nl, n_freq, n_seg, s0 + j, pw)
+                done = windowed_fft_lanes(xr, xi, j * hop, win_lanes, ar, ai, br, bi, ur, ui, n, radix, sub_len,
+                                          tw_off, tw_re, tw_im, dft_off, dft_re, dft_im, pw, bin_scales)
+                _store_power(done, ar, ai, br, bi, bin_scales, flat, c0, nl, n_freq, n_seg, s0 + j, pw)
 
 
 @njit(cache=True, nogil=True)
@@ -679,7 +748,7 @@ def streaming_buffers(n, n_freq, onesided, scale, win, seg_ring):
     dtype, transpose halves)."""
     ar, ai, br, bi, ur, ui = _scratch(n)
     return (_bin_scales(n, n_freq, onesided, scale), _lane_major(win), np.zeros(n * LANES), np.zeros(n * LANES),
-            ar, ai, br, bi, ur, ui, np.empty(n_freq * LANES, dtype=seg_ring.dtype), _transpose_halves(n, np.float64))
+            ar, ai, br, bi, ur, ui, np.empty(n * LANES, dtype=seg_ring.dtype), _transpose_halves(n, np.float64))
 
 
 @njit(cache=True, nogil=True)
@@ -704,11 +773,9 @@ def streaming_push_kernel(sample, raw, pos, n_freq, seg_ring, seg_slot, bufs,
         nl = min(LANES, n_ch - c0)
         # the L samples ending at pos are raw[c, pos+1 : pos+1+L]
         _transpose_block(raw, c0, nl, pos + 1, n, xr, xi, lr, li, hr, hi)
-        if windowed_fft_lanes(xr, xi, 0, win_lanes, ar, ai, br, bi, ur, ui, n,
-                              radix, sub_len, tw_off, tw_re, tw_im, dft_off, dft_re, dft_im):
-            _store_power(br, bi, bin_scales, ring, c0, nl, n_freq, 1, base, pw)
-        else:
-            _store_power(ar, ai, bin_scales, ring, c0, nl, n_freq, 1, base, pw)
+        done = windowed_fft_lanes(xr, xi, 0, win_lanes, ar, ai, br, bi, ur, ui, n, radix, sub_len,
+                                  tw_off, tw_re, tw_im, dft_off, dft_re, dft_im, pw, bin_scales)
+        _store_power(done, ar, ai, br, bi, bin_scales, ring, c0, nl, n_freq, 1, base, pw)
 
 
 @njit(cache=True, nogil=True)
