@@ -1,8 +1,9 @@
 """Representation generation cost: rfwm kernels against scipy / torch / ripser / persim / giotto-ph.
 
 Every row is measured in this one run, single-threaded (OMP/OpenBLAS/MKL/torch pinned to 1
-thread), as the median of repeated calls after a warm-up (numba compiled beforehand), and
-carries a correctness check of that very case. Run: ``make bench`` or
+thread), after a warm-up (numba compiled beforehand): the anchor and the rfwm call are timed
+in alternating blocks of ~10 ms, so that both see the same phases of this shared, noisy
+host, and each side's median is reported (:func:`paired_ms`). Every row carries a correctness check of that very case. Run: ``make bench`` or
 ``.venv/bin/python benchmarks/bench_representations.py [--quick]``.
 """
 from __future__ import annotations
@@ -25,15 +26,25 @@ import rfwm  # noqa: E402
 warnings.filterwarnings("ignore")
 
 
-def median_ms(fn, min_time=0.3, max_reps=400):
-    fn()
-    ts = []
-    start = time.perf_counter()
-    while len(ts) < 5 or (time.perf_counter() - start < min_time and len(ts) < max_reps):
+def paired_ms(anchor, ours, min_time=0.6, block_s=0.01):
+    """Medians (ms) of ``anchor`` and ``ours``, timed in alternating blocks of ~10 ms: both
+    sides see the same phases of the host, and each runs warm (the first call of every
+    block, which finds the caches holding the other side's data, is not counted)."""
+    def block_len(fn):
         t = time.perf_counter()
         fn()
-        ts.append(time.perf_counter() - t)
-    return 1e3 * float(np.median(ts))
+        return max(3, int(block_s / max(time.perf_counter() - t, 1e-7)))
+    na, no = block_len(anchor), block_len(ours)
+    ta, to = [], []
+    start = time.perf_counter()
+    while len(ta) < 20 or time.perf_counter() - start < min_time:
+        for fn, n, ts in ((anchor, na, ta), (ours, no, to)):
+            fn()
+            for _ in range(n - 1):
+                t = time.perf_counter()
+                fn()
+                ts.append(time.perf_counter() - t)
+    return 1e3 * float(np.median(ta)), 1e3 * float(np.median(to))
 
 
 def row(case, anchor_name, t_anchor, t_ours, ok):
@@ -68,20 +79,19 @@ def bench_spectrogram(rng, quick):
             ref = ss.spectrogram(x, window="hann", nperseg=L, noverlap=L - hop, detrend=False, return_onesided=False)[2]
             exact = ss.spectrogram(x.astype(np.complex128), window="hann", nperseg=L, noverlap=L - hop, detrend=False, return_onesided=False)[2]
             ok = np.allclose(got, exact, rtol=1e-5, atol=0) and np.all(np.abs(got - ref) <= 1e-5 * ref + 1e-6 * ref.max(axis=-2, keepdims=True))
-            t_ours = median_ms(ours)
             case = f"tau={tau} L={L}"
-            row(case, "scipy.signal.stft (defaults)", median_ms(lambda: ss.stft(x, nperseg=L, noverlap=L - hop, return_onesided=False)), t_ours, ok)
-            row(case, "scipy.signal.stft (same segments)", median_ms(lambda: ss.stft(x, nperseg=L, noverlap=L - hop, return_onesided=False, boundary=None, padded=False)), t_ours, ok)
-            row(case, "scipy.signal.spectrogram", median_ms(lambda: ss.spectrogram(x, window="hann", nperseg=L, noverlap=L - hop, detrend=False, return_onesided=False)), t_ours, ok)
+            row(case, "scipy.signal.stft (defaults)", *paired_ms(lambda: ss.stft(x, nperseg=L, noverlap=L - hop, return_onesided=False), ours), ok)
+            row(case, "scipy.signal.stft (same segments)", *paired_ms(lambda: ss.stft(x, nperseg=L, noverlap=L - hop, return_onesided=False, boundary=None, padded=False), ours), ok)
+            row(case, "scipy.signal.spectrogram", *paired_ms(lambda: ss.spectrogram(x, window="hann", nperseg=L, noverlap=L - hop, detrend=False, return_onesided=False), ours), ok)
             xt = torch.from_numpy(x)
             w = torch.hann_window(L)
-            row(case, "torch.stft (1 thread) + abs^2", median_ms(lambda: torch.stft(xt, L, hop, window=w, center=False, return_complex=True).abs() ** 2), t_ours, ok)
+            row(case, "torch.stft (1 thread) + abs^2", *paired_ms(lambda: torch.stft(xt, L, hop, window=w, center=False, return_complex=True).abs() ** 2, ours), ok)
     # streaming vs recompute: the sliding DFT (default) and the bit-exact FFT path
     tau, L = 128, 64
     x = (rng.standard_normal((3, 8, 16, tau + 400)) + 1j * rng.standard_normal((3, 8, 16, tau + 400))).astype(np.complex64)
-    t_rfwm = median_ms(lambda: rfwm.spectrogram(x[..., :tau], L))
-    t_scipy = median_ms(lambda: ss.spectrogram(x[..., :tau], window="hann", nperseg=L, noverlap=L // 2, detrend=False,
-                                               return_onesided=False, axis=-1))
+    recompute_rfwm = lambda: rfwm.spectrogram(x[..., :tau], L)  # noqa: E731
+    recompute_scipy = lambda: ss.spectrogram(x[..., :tau], window="hann", nperseg=L, noverlap=L // 2,  # noqa: E731
+                                             detrend=False, return_onesided=False, axis=-1)
     for method in ("sliding", "fft"):
         st = rfwm.StreamingSpectrogram((3, 8, 16), tau, L, dtype=np.complex64, method=method)
         ok = True
@@ -95,9 +105,8 @@ def bench_spectrogram(rng, quick):
         def push():
             st.push(x[..., k[0] % x.shape[-1]])
             k[0] += 1
-        t_push = median_ms(push)
-        row(f"streaming push tau=128 L=64 ({method})", "recompute window (rfwm.spectrogram)", t_rfwm, t_push, ok)
-        row(f"streaming push tau=128 L=64 ({method})", "recompute window (scipy.signal.spectrogram)", t_scipy, t_push, ok)
+        row(f"streaming push tau=128 L=64 ({method})", "recompute window (rfwm.spectrogram)", *paired_ms(recompute_rfwm, push), ok)
+        row(f"streaming push tau=128 L=64 ({method})", "recompute window (scipy.signal.spectrogram)", *paired_ms(recompute_scipy, push), ok)
 
 
 def bench_persistence(rng, quick):
@@ -122,13 +131,13 @@ def bench_persistence(rng, quick):
             got = rfwm.persistence_diagrams(pts)
             ref = ripser.ripser(pts, maxdim=1)["dgms"]
             ok = same_dgm(got[0], ref[0]) and same_dgm(got[1], ref[1])
-            t_ours = median_ms(lambda: rfwm.persistence_diagrams(pts))
+            ours = lambda: rfwm.persistence_diagrams(pts)  # noqa: E731
             case = f"diagrams tau={tau} m={m} (N={pts.shape[0]})"
-            row(case, "ripser.ripser", median_ms(lambda: ripser.ripser(pts, maxdim=1)), t_ours, ok)
+            row(case, "ripser.ripser", *paired_ms(lambda: ripser.ripser(pts, maxdim=1), ours), ok)
             if ripser_parallel is not None:
                 g = ripser_parallel(pts, maxdim=1, n_threads=1)["dgms"]
                 okg = ok and same_dgm(got[1], g[1], 1e-5)
-                row(case, "giotto-ph ripser_parallel (1 thread)", median_ms(lambda: ripser_parallel(pts, maxdim=1, n_threads=1)), t_ours, okg)
+                row(case, "giotto-ph ripser_parallel (1 thread)", *paired_ms(lambda: ripser_parallel(pts, maxdim=1, n_threads=1), ours), okg)
             # persistence image of H1, 20x20
             h1 = got[1]
             hi = float(max((h1[:, 1] - h1[:, 0]).max(initial=0), h1[:, 0].max(initial=0))) + 1e-3
@@ -137,11 +146,11 @@ def bench_persistence(rng, quick):
             ref_img = pim.transform(h1)
             got_img = rfwm.persistence_image(h1, br, pr, ps, sigma=sg)
             row(f"PI 20x20 tau={tau} m={m} ({h1.shape[0]} pts)", "persim.PersistenceImager.transform",
-                median_ms(lambda: pim.transform(h1)), median_ms(lambda: rfwm.persistence_image(h1, br, pr, ps, sigma=sg)),
+                *paired_ms(lambda: pim.transform(h1), lambda: rfwm.persistence_image(h1, br, pr, ps, sigma=sg)),
                 got_img.shape == ref_img.shape and np.allclose(got_img, ref_img, rtol=1e-9, atol=0))
             full_ref = lambda: pim.transform(ripser.ripser(rfwm.delay_embedding(win, m), maxdim=1)["dgms"][1])  # noqa: E731
             full = lambda: rfwm.persistence_images(win, tau, m, 1, birth_range=br, pers_range=pr, pixel_size=ps, sigma=sg)  # noqa: E731
-            row(f"window -> PI tau={tau} m={m}", "ripser + persim", median_ms(full_ref), median_ms(full),
+            row(f"window -> PI tau={tau} m={m}", "ripser + persim", *paired_ms(full_ref, full),
                 np.allclose(full()[0, 0], ref_img, rtol=1e-9, atol=1e-12))
 
 
