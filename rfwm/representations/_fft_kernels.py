@@ -703,7 +703,9 @@ def _transpose_halves(t_len, dtype):
 
 @njit(cache=True, nogil=True)
 def _scratch(n):
-    return np.zeros(n * LANES), np.zeros(n * LANES), np.zeros(n * LANES), np.zeros(n * LANES), np.zeros(n * LANES), np.zeros(n * LANES)
+    """The transform buffers (ar, ai, br, bi, ur, ui): every stage writes all of its output
+    before anything reads it, so they need no clearing."""
+    return np.empty(n * LANES), np.empty(n * LANES), np.empty(n * LANES), np.empty(n * LANES), np.empty(n * LANES), np.empty(n * LANES)
 
 
 @njit(cache=True, nogil=True)
