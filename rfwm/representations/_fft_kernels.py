@@ -39,8 +39,9 @@ What LLVM vectorises here, measured (session 10):
   hot helpers are compiled with ``_nrt=False`` (they never allocate; their arrays are
   owned by the caller for the whole call), which took ~0.5 us off every 16-lane
   transform;
-* LLVM forms interleaved access groups of at most 8 members: the 16-lane transpose runs
-  as two 8-lane ones (shuffles and vector stores) into separate scratch arrays.
+* LLVM forms interleaved access groups of at most 8 members: the transposed block is two
+  8-lane halves (each transposed with shuffles and vector stores), which the first stage
+  reads directly.
 """
 from __future__ import annotations
 
@@ -298,25 +299,47 @@ def _radix8_power(sr, si, pw, bin_scales, l, m, tw_re, tw_im, to):
 
 
 @njit(cache=True, nogil=True, _nrt=False)
-def _first8(xr, xi, t0, win_lanes, dr, di, m):
+def _first8(blk, t0, win, nl, dr, di, m):
     """The first radix-8 stage (l = 1: every twiddle is 1) of the windowed segment that
-    starts at row ``t0`` of the lane-major ``(xr, xi)``: the window pass and the stage in
-    one sweep. ``x * 1 - y * 0`` is ``x`` (up to the sign of a zero, which a power does
-    not see), so the powers equal the unfused path's bit for bit."""
+    starts at row ``t0`` of the transposed block ``blk`` (:func:`_transpose_block`): the
+    window pass and the stage in one sweep, for lanes < ``nl`` (the others keep their old,
+    finite, outputs, which are discarded). ``x * 1 - y * 0`` is ``x`` (up to the sign of a
+    zero, which a power does not see), so the powers equal the unfused path's bit for bit.
+    The loop over a half's lanes runs to the runtime ``nl``: with a literal 8 LLVM unrolls
+    it and leaves it scalar (numba runs no SLP vectoriser)."""
     ml = m * LANES
-    n = 8 * ml
-    sr = xr[t0 * LANES:t0 * LANES + n]
-    si = xi[t0 * LANES:t0 * LANES + n]
-    w = win_lanes
-    for j in range(ml):
-        _dft8_store(dr, di, j, ml,
-                    sr[j] * w[j], si[j] * w[j], sr[ml + j] * w[ml + j], si[ml + j] * w[ml + j],
-                    sr[2 * ml + j] * w[2 * ml + j], si[2 * ml + j] * w[2 * ml + j],
-                    sr[3 * ml + j] * w[3 * ml + j], si[3 * ml + j] * w[3 * ml + j],
-                    sr[4 * ml + j] * w[4 * ml + j], si[4 * ml + j] * w[4 * ml + j],
-                    sr[5 * ml + j] * w[5 * ml + j], si[5 * ml + j] * w[5 * ml + j],
-                    sr[6 * ml + j] * w[6 * ml + j], si[6 * ml + j] * w[6 * ml + j],
-                    sr[7 * ml + j] * w[7 * ml + j], si[7 * ml + j] * w[7 * ml + j])
+    m8 = m * _HALF
+    for h in range(2):
+        hl = min(_HALF, nl - h * _HALF)
+        if hl <= 0:
+            break
+        if h == 0:
+            sr = blk[0][t0 * _HALF:]
+            si = blk[1][t0 * _HALF:]
+        else:
+            sr = blk[2][t0 * _HALF:]
+            si = blk[3][t0 * _HALF:]
+        for s in range(m):
+            w0 = win[s]
+            w1 = win[m + s]
+            w2 = win[2 * m + s]
+            w3 = win[3 * m + s]
+            w4 = win[4 * m + s]
+            w5 = win[5 * m + s]
+            w6 = win[6 * m + s]
+            w7 = win[7 * m + s]
+            o = s * LANES + h * _HALF
+            for l8 in range(hl):
+                i = s * _HALF + l8
+                _dft8_store(dr, di, o + l8, ml,
+                            sr[i] * w0, si[i] * w0,
+                            sr[m8 + i] * w1, si[m8 + i] * w1,
+                            sr[2 * m8 + i] * w2, si[2 * m8 + i] * w2,
+                            sr[3 * m8 + i] * w3, si[3 * m8 + i] * w3,
+                            sr[4 * m8 + i] * w4, si[4 * m8 + i] * w4,
+                            sr[5 * m8 + i] * w5, si[5 * m8 + i] * w5,
+                            sr[6 * m8 + i] * w6, si[6 * m8 + i] * w6,
+                            sr[7 * m8 + i] * w7, si[7 * m8 + i] * w7)
 
 
 @njit(cache=True, nogil=True, _nrt=False)
@@ -455,53 +478,53 @@ def _radix_any(sr, si, dr, di, l, m, p, tw_re, tw_im, to, dft_re, dft_im, do, ur
 
 
 @njit(cache=True, nogil=True, _nrt=False)
-def _common_length_fft(xr, xi, t0, win_lanes, ar, ai, br, bi, n, tw_re, tw_im, tw_off, pw, bin_scales):
+def _common_length_fft(blk, t0, win, nl, ar, ai, br, bi, n, tw_re, tw_im, tw_off, pw, bin_scales):
     """The windowed transform for the common lengths (8 * 2^k up to 256, and 96, 160, 192,
     200) as a fixed sequence of stage calls with literal ``(l, m)`` (see module doc); the
     stages and twiddles are :func:`fft_plan`'s. Returns 0/1 as :func:`_run_stages` (where
     the result is), or -1 for any other length."""
     if n == 64:
-        _first8(xr, xi, t0, win_lanes, ar, ai, 8)
+        _first8(blk, t0, win, nl, ar, ai, 8)
         _radix8_power(ar, ai, pw, bin_scales, 8, 1, tw_re, tw_im, tw_off[1])
         return 2
     if n == 128:
-        _first8(xr, xi, t0, win_lanes, ar, ai, 16)
+        _first8(blk, t0, win, nl, ar, ai, 16)
         _radix8(ar, ai, br, bi, 8, 2, tw_re, tw_im, tw_off[1])
         _radix2(br, bi, ar, ai, 64, 1, tw_re, tw_im, tw_off[2])
         return 0
     if n == 32:
-        _first8(xr, xi, t0, win_lanes, ar, ai, 4)
+        _first8(blk, t0, win, nl, ar, ai, 4)
         _radix4(ar, ai, br, bi, 8, 1, tw_re, tw_im, tw_off[1])
         return 1
     if n == 256:
-        _first8(xr, xi, t0, win_lanes, ar, ai, 32)
+        _first8(blk, t0, win, nl, ar, ai, 32)
         _radix8(ar, ai, br, bi, 8, 4, tw_re, tw_im, tw_off[1])
         _radix4(br, bi, ar, ai, 64, 1, tw_re, tw_im, tw_off[2])
         return 0
     if n == 16:
-        _first8(xr, xi, t0, win_lanes, ar, ai, 2)
+        _first8(blk, t0, win, nl, ar, ai, 2)
         _radix2(ar, ai, br, bi, 8, 1, tw_re, tw_im, tw_off[1])
         return 1
     if n == 8:
-        _first8(xr, xi, t0, win_lanes, ar, ai, 1)
+        _first8(blk, t0, win, nl, ar, ai, 1)
         return 0
     if n == 96:
-        _first8(xr, xi, t0, win_lanes, ar, ai, 12)
+        _first8(blk, t0, win, nl, ar, ai, 12)
         _radix4(ar, ai, br, bi, 8, 3, tw_re, tw_im, tw_off[1])
         _radix3(br, bi, ar, ai, 32, 1, tw_re, tw_im, tw_off[2])
         return 0
     if n == 160:
-        _first8(xr, xi, t0, win_lanes, ar, ai, 20)
+        _first8(blk, t0, win, nl, ar, ai, 20)
         _radix4(ar, ai, br, bi, 8, 5, tw_re, tw_im, tw_off[1])
         _radix5(br, bi, ar, ai, 32, 1, tw_re, tw_im, tw_off[2])
         return 0
     if n == 192:
-        _first8(xr, xi, t0, win_lanes, ar, ai, 24)
+        _first8(blk, t0, win, nl, ar, ai, 24)
         _radix8(ar, ai, br, bi, 8, 3, tw_re, tw_im, tw_off[1])
         _radix3(br, bi, ar, ai, 64, 1, tw_re, tw_im, tw_off[2])
         return 0
     if n == 200:
-        _first8(xr, xi, t0, win_lanes, ar, ai, 25)
+        _first8(blk, t0, win, nl, ar, ai, 25)
         _radix5(ar, ai, br, bi, 8, 5, tw_re, tw_im, tw_off[1])
         _radix5(br, bi, ar, ai, 40, 1, tw_re, tw_im, tw_off[2])
         return 0
@@ -539,20 +562,21 @@ def _run_stages(ar, ai, br, bi, ur, ui, n, first, radix, sub_len, tw_off, tw_re,
 
 
 @njit(cache=True, nogil=True, _nrt=False)
-def windowed_fft_lanes(xr, xi, t0, win_lanes, ar, ai, br, bi, ur, ui, n,
+def windowed_fft_lanes(blk, t0, win, nl, ar, ai, br, bi, ur, ui, n,
                        radix, sub_len, tw_off, tw_re, tw_im, dft_off, dft_re, dft_im, pw, bin_scales):
-    """Forward DFT of the windowed length-n segments starting at row ``t0`` of the
-    lane-major ``(xr, xi)`` (``win_lanes`` from :func:`_lane_major`); ``ar ... ui`` scratch
-    of length n*LANES. Returns 0 when the result is in ``(ar, ai)``, 1 when in ``(br, bi)``.
+    """Forward DFT of the windowed (``win``, (n,) float64) length-n segments starting at row
+    ``t0`` of the transposed block ``blk`` (:func:`_transpose_block`), lanes < nl; ``ar ...
+    ui`` scratch of length n*LANES. Returns 0 when the result is in ``(ar, ai)``, 1 when in
+    ``(br, bi)``, 2 when its scaled powers are already in ``pw`` (n*LANES).
     A leading radix-8 stage takes the window as it loads (:func:`_first8`); otherwise the
     window pass runs first. The common lengths take :func:`_common_length_fft`."""
-    done = _common_length_fft(xr, xi, t0, win_lanes, ar, ai, br, bi, n, tw_re, tw_im, tw_off, pw, bin_scales)
+    done = _common_length_fft(blk, t0, win, nl, ar, ai, br, bi, n, tw_re, tw_im, tw_off, pw, bin_scales)
     if done >= 0:
         return done
     if radix.shape[0] > 0 and radix[0] == 8:
-        _first8(xr, xi, t0, win_lanes, ar, ai, n // 8)
+        _first8(blk, t0, win, nl, ar, ai, n // 8)
         return _run_stages(ar, ai, br, bi, ur, ui, n, 1, radix, sub_len, tw_off, tw_re, tw_im, dft_off, dft_re, dft_im)
-    _window_segment(xr, xi, t0, win_lanes, ar, ai)
+    _window_segment(blk, t0, win, nl, ar, ai)
     return _run_stages(ar, ai, br, bi, ur, ui, n, 0, radix, sub_len, tw_off, tw_re, tw_im, dft_off, dft_re, dft_im)
 
 
@@ -578,53 +602,33 @@ def _transpose8(x, c0, t_lo, t_len, hr, hi):
             hi[t * _HALF + ln] = v.imag
 
 
-@njit(cache=True, nogil=True, _nrt=False, inline="always")
-def _copy8(src, s, dst, d):
-    """``dst[d:d+8] = src[s:s+8]``, all loads before the stores: 3-4x faster here than the
-    same copy as a loop, which LLVM unrolls with each load after the previous store (it
-    must assume the arrays alias)."""
-    a0 = src[s]
-    a1 = src[s + 1]
-    a2 = src[s + 2]
-    a3 = src[s + 3]
-    a4 = src[s + 4]
-    a5 = src[s + 5]
-    a6 = src[s + 6]
-    a7 = src[s + 7]
-    dst[d] = a0
-    dst[d + 1] = a1
-    dst[d + 2] = a2
-    dst[d + 3] = a3
-    dst[d + 4] = a4
-    dst[d + 5] = a5
-    dst[d + 6] = a6
-    dst[d + 7] = a7
-
-
 @njit(cache=True, nogil=True, _nrt=False)
-def _transpose_block(x, c0, nl, t_lo, t_len, xr, xi, lr, li, hr, hi):
-    """``xr[t * LANES + lane], xi[...] = x[c0 + lane, t_lo + t]`` (xr's dtype) for lanes < nl and
-    t < t_len; other lanes keep their (finite) old contents, whose results are discarded.
-    A full block of 4-byte values (complex64/float32 input; 8-byte ones do not gain) goes
-    through :func:`_transpose8` for each half of the lanes into the
-    scratch ``lr, li`` (lanes 0-7) and ``hr, hi`` (8-15), each >= t_len * 8 of xr's dtype,
-    and is then interleaved with :func:`_copy8` (2x faster than the direct 16-lane loop).
-    The four must be separate arrays: rows of one 2-D array defeat the vectoriser's
-    alias checks (5x slower)."""
-    if nl == LANES and xr.itemsize == 4:
-        _transpose8(x, c0, t_lo, t_len, lr, li)
-        _transpose8(x, c0 + _HALF, t_lo, t_len, hr, hi)
-        for t in range(t_len):
-            _copy8(lr, t * _HALF, xr, t * LANES)
-            _copy8(li, t * _HALF, xi, t * LANES)
-            _copy8(hr, t * _HALF, xr, t * LANES + _HALF)
-            _copy8(hi, t * _HALF, xi, t * LANES + _HALF)
+def _transpose_block(x, c0, nl, t_lo, t_len, blk):
+    """The channel block ``x[c0 : c0 + nl, t_lo : t_lo + t_len]`` transposed into
+    ``blk = (lr, li, hr, hi)`` (:func:`_transpose_halves`): two 8-lane halves, ``lr[t * 8 +
+    lane] = x[c0 + lane, t_lo + t].real`` for lanes 0-7, ``hr`` likewise for lanes 8-15, in
+    their own dtype. Lanes >= nl keep their (finite) old contents, whose results are
+    discarded. A full block takes :func:`_transpose8` per half; the first stage reads the
+    halves directly, so the 16-lane interleave (LLVM forms no 16-member group) never runs."""
+    if nl == LANES:
+        _transpose8(x, c0, t_lo, t_len, blk[0], blk[1])
+        _transpose8(x, c0 + _HALF, t_lo, t_len, blk[2], blk[3])
         return
-    for t in range(t_len):
-        for ln in range(nl):
-            v = x[c0 + ln, t_lo + t]
-            xr[t * LANES + ln] = v.real
-            xi[t * LANES + ln] = v.imag
+    for h in range(2):
+        hl = min(_HALF, nl - h * _HALF)
+        if hl <= 0:
+            break
+        if h == 0:
+            dr = blk[0]
+            di = blk[1]
+        else:
+            dr = blk[2]
+            di = blk[3]
+        for t in range(t_len):
+            for ln in range(hl):
+                v = x[c0 + h * _HALF + ln, t_lo + t]
+                dr[t * _HALF + ln] = v.real
+                di[t * _HALF + ln] = v.imag
 
 
 @njit(cache=True, nogil=True)
@@ -638,16 +642,26 @@ def _lane_major(v):
 
 
 @njit(cache=True, nogil=True, _nrt=False)
-def _window_segment(xr, xi, t0, win_lanes, ar, ai):
-    """``(ar, ai)[t] = win[t] * (xr, xi)[t0 + t]`` for every lane (``win_lanes`` from
-    :func:`_lane_major`); one unit-stride loop over views so that it vectorises (indexing
-    ``xr[src + i]`` directly kept numba's negative-index check, which blocked that: 2.3x)."""
-    n = win_lanes.shape[0]
-    sr = xr[t0 * LANES:t0 * LANES + n]
-    si = xi[t0 * LANES:t0 * LANES + n]
-    for i in range(n):
-        ar[i] = sr[i] * win_lanes[i]
-        ai[i] = si[i] * win_lanes[i]
+def _window_segment(blk, t0, win, nl, ar, ai):
+    """``(ar, ai)[t * LANES + lane] = win[t] * sample t0 + t of the lane`` from the transposed
+    block ``blk``, lanes < nl (a lane loop with a runtime count, as in :func:`_first8`)."""
+    n = win.shape[0]
+    for h in range(2):
+        hl = min(_HALF, nl - h * _HALF)
+        if hl <= 0:
+            break
+        if h == 0:
+            sr = blk[0][t0 * _HALF:]
+            si = blk[1][t0 * _HALF:]
+        else:
+            sr = blk[2][t0 * _HALF:]
+            si = blk[3][t0 * _HALF:]
+        for t in range(n):
+            wt = win[t]
+            o = t * LANES + h * _HALF
+            for ln in range(hl):
+                ar[o + ln] = sr[t * _HALF + ln] * wt
+                ai[o + ln] = si[t * _HALF + ln] * wt
 
 
 @njit(cache=True, nogil=True)
@@ -696,16 +710,17 @@ def _store_power(done, ar, ai, br, bi, bin_scales, out, c0, nl, n_freq, stride_k
 
 @njit(cache=True, nogil=True)
 def _transpose_halves(t_len, dtype):
-    """Scratch for :func:`_transpose_block`: four separate arrays of t_len * 8."""
-    return (np.empty(t_len * _HALF, dtype=dtype), np.empty(t_len * _HALF, dtype=dtype),
-            np.empty(t_len * _HALF, dtype=dtype), np.empty(t_len * _HALF, dtype=dtype))
+    """A transposed block for :func:`_transpose_block`: four separate zeroed arrays of
+    t_len * 8 (rows of one 2-D array defeat the vectoriser's alias checks: 5x slower)."""
+    return (np.zeros(t_len * _HALF, dtype=dtype), np.zeros(t_len * _HALF, dtype=dtype),
+            np.zeros(t_len * _HALF, dtype=dtype), np.zeros(t_len * _HALF, dtype=dtype))
 
 
 @njit(cache=True, nogil=True)
 def _scratch(n):
-    """The transform buffers (ar, ai, br, bi, ur, ui): every stage writes all of its output
-    before anything reads it, so they need no clearing."""
-    return np.empty(n * LANES), np.empty(n * LANES), np.empty(n * LANES), np.empty(n * LANES), np.empty(n * LANES), np.empty(n * LANES)
+    """The transform buffers (ar, ai, br, bi, ur, ui), zeroed: the first stage skips lanes
+    past a partial block's channels, and later stages must find finite values there."""
+    return np.zeros(n * LANES), np.zeros(n * LANES), np.zeros(n * LANES), np.zeros(n * LANES), np.zeros(n * LANES), np.zeros(n * LANES)
 
 
 @njit(cache=True, nogil=True)
@@ -722,13 +737,10 @@ def spectrogram_kernel(x, win, hop, n_freq, onesided, scale, out,
     n = win.shape[0]
     n_seg = out.shape[2]
     bin_scales = _bin_scales(n, n_freq, onesided, scale)
-    win_lanes = _lane_major(win)
     group = max(1, (max(_CHUNK, n) - n) // hop + 1)
     group = min(group, n_seg)
     span = (group - 1) * hop + n
-    xr = np.zeros(span * LANES, dtype=x.real.dtype)
-    xi = np.zeros(span * LANES, dtype=x.real.dtype)
-    lr, li, hr, hi = _transpose_halves(span, x.real.dtype)
+    blk = _transpose_halves(span, x.real.dtype)
     flat = out.reshape(-1)
     ar, ai, br, bi, ur, ui = _scratch(n)
     pw = np.empty(n * LANES, dtype=out.dtype)  # n bins: a fused last stage writes them all
@@ -736,9 +748,9 @@ def spectrogram_kernel(x, win, hop, n_freq, onesided, scale, out,
         nl = min(LANES, n_ch - c0)
         for s0 in range(0, n_seg, group):
             ns = min(group, n_seg - s0)
-            _transpose_block(x, c0, nl, s0 * hop, (ns - 1) * hop + n, xr, xi, lr, li, hr, hi)
+            _transpose_block(x, c0, nl, s0 * hop, (ns - 1) * hop + n, blk)
             for j in range(ns):
-                done = windowed_fft_lanes(xr, xi, j * hop, win_lanes, ar, ai, br, bi, ur, ui, n, radix, sub_len,
+                done = windowed_fft_lanes(blk, j * hop, win, nl, ar, ai, br, bi, ur, ui, n, radix, sub_len,
                                           tw_off, tw_re, tw_im, dft_off, dft_re, dft_im, pw, bin_scales)
                 _store_power(done, ar, ai, br, bi, bin_scales, flat, c0, nl, n_freq, n_seg, s0 + j, pw)
 
@@ -746,11 +758,11 @@ def spectrogram_kernel(x, win, hop, n_freq, onesided, scale, out,
 @njit(cache=True, nogil=True)
 def streaming_buffers(n, n_freq, onesided, scale, win, seg_ring):
     """The tables and scratch :func:`streaming_push_kernel` reuses on every push: (bin
-    scales, lane-major window, xr, xi, ar, ai, br, bi, ur, ui, powers in ``seg_ring``'s
-    dtype, transpose halves)."""
+    scales, window, transposed block, ar, ai, br, bi, ur, ui, powers in ``seg_ring``'s
+    dtype)."""
     ar, ai, br, bi, ur, ui = _scratch(n)
-    return (_bin_scales(n, n_freq, onesided, scale), _lane_major(win), np.zeros(n * LANES), np.zeros(n * LANES),
-            ar, ai, br, bi, ur, ui, np.empty(n * LANES, dtype=seg_ring.dtype), _transpose_halves(n, np.float64))
+    return (_bin_scales(n, n_freq, onesided, scale), win, _transpose_halves(n, np.float64),
+            ar, ai, br, bi, ur, ui, np.empty(n * LANES, dtype=seg_ring.dtype))
 
 
 @njit(cache=True, nogil=True)
@@ -768,14 +780,14 @@ def streaming_push_kernel(sample, raw, pos, n_freq, seg_ring, seg_slot, bufs,
         raw[c, pos + n] = sample[c]
     if seg_slot < 0:
         return
-    bin_scales, win_lanes, xr, xi, ar, ai, br, bi, ur, ui, pw, (lr, li, hr, hi) = bufs
+    bin_scales, win, blk, ar, ai, br, bi, ur, ui, pw = bufs
     ring = seg_ring.reshape(-1)
     base = seg_slot * n_ch * n_freq
     for c0 in range(0, n_ch, LANES):
         nl = min(LANES, n_ch - c0)
         # the L samples ending at pos are raw[c, pos+1 : pos+1+L]
-        _transpose_block(raw, c0, nl, pos + 1, n, xr, xi, lr, li, hr, hi)
-        done = windowed_fft_lanes(xr, xi, 0, win_lanes, ar, ai, br, bi, ur, ui, n, radix, sub_len,
+        _transpose_block(raw, c0, nl, pos + 1, n, blk)
+        done = windowed_fft_lanes(blk, 0, win, nl, ar, ai, br, bi, ur, ui, n, radix, sub_len,
                                   tw_off, tw_re, tw_im, dft_off, dft_re, dft_im, pw, bin_scales)
         _store_power(done, ar, ai, br, bi, bin_scales, ring, c0, nl, n_freq, 1, base, pw)
 
