@@ -482,7 +482,9 @@ def _common_length_fft(blk, t0, win, nl, ar, ai, br, bi, n, tw_re, tw_im, tw_off
     """The windowed transform for the common lengths (8 * 2^k up to 256, and 96, 160, 192,
     200) as a fixed sequence of stage calls with literal ``(l, m)`` (see module doc); the
     stages and twiddles are :func:`fft_plan`'s. Returns 0/1 as :func:`_run_stages` (where
-    the result is), or -1 for any other length."""
+    the result is), 2 when the last stage wrote the scaled powers into ``pw`` (L = 64), or
+    -1 for any other length. Each branch spells out its constants on purpose: a table
+    read at run time would leave LLVM the runtime strides."""
     if n == 64:
         _first8(blk, t0, win, nl, ar, ai, 8)
         _radix8_power(ar, ai, pw, bin_scales, 8, 1, tw_re, tw_im, tw_off[1])
