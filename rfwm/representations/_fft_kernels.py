@@ -19,7 +19,7 @@ runtime strides (several times slower). The literal cases cost compile time, onc
 install (numba caches the machine code). (A runtime dispatch on ``(l, m)`` inside the
 stage loop, session 9, left ~0.4 us per transform on the table.)
 
-A segment's transform starts from the channel block transposed once to lane-major order
+A segment's transform starts from the channel block transposed once (two 8-lane halves)
 in the input's own precision (float32 holds complex64 samples exactly, and the smaller
 block leaves the L1 cache to the FFT buffers; the window product is float64 either way):
 a leading radix-8 stage applies the window as it loads (its twiddles are all 1, so it
@@ -698,7 +698,7 @@ def _scatter_power(pw, out, c0, nl, n_freq, stride_k, base):
 @njit(cache=True, nogil=True, _nrt=False)
 def _store_power(done, ar, ai, br, bi, bin_scales, out, c0, nl, n_freq, stride_k, base, pw):
     """Scatter the powers of the transform :func:`windowed_fft_lanes` left where ``done``
-    says: 0/1 in ``(ar, ai)``/``(br, bi)``, computed here lane-major into ``pw`` (n_freq *
+    says: 0/1 in ``(ar, ai)``/``(br, bi)``, computed here lane-major into ``pw`` (n *
     LANES, out's dtype: the same single rounding as storing them directly) in one
     unit-stride loop that vectorises; 2 already in ``pw`` (n * LANES: all n bins)."""
     if done == 0:
@@ -732,8 +732,9 @@ def spectrogram_kernel(x, win, hop, n_freq, onesided, scale, out,
 
     x : (C, T) real or complex; win : (L,) float64; out : (C, n_freq, n_seg) float32/64,
     filled with ``|FFT(win * segment)|^2 * scale`` (one-sided bins doubled as in scipy).
-    Lanes run over ``LANES`` channels; each channel block is transposed to lane-major
-    float64 once per chunk of segments, so overlapping segments are not re-gathered.
+    Lanes run over ``LANES`` channels; each channel block is transposed (two 8-lane
+    halves, the input's precision) once per chunk of segments, so overlapping segments are
+    not re-gathered.
     """
     n_ch = x.shape[0]
     n = win.shape[0]
