@@ -30,6 +30,7 @@ class CJEPAAgent:
         self.fast = FastRSSM(model) if deterministic else None
         self._encoder = FastEncoder(model)
         self._worker = None                   # ImaginationWorker, made by prefetch_imagination
+        self._prefetched = None               # the inputs of the worker's pending job
         n_act = model.cfg.actions
         self._onehot_actions = [F.one_hot(torch.tensor([a]), n_act).float() for a in range(n_act)]
         self.reset()
@@ -43,9 +44,7 @@ class CJEPAAgent:
         # (tensor, its class indices / action index / float32 array)
         self._known_z = self._known_a = self._known_h = (None, None)
         self._imagined = None
-        if getattr(self, "_prefetched", None) is not None:
-            self._worker.result()            # never taken: drop it
-        self._prefetched = None
+        self._drop_prefetched()
 
     def _fast_state(self):
         """(h (D,), z indices (G,), previous action or -1) for FastRSSM, or None."""
@@ -171,6 +170,12 @@ class CJEPAAgent:
                 return (hs[-1], zs[-1], int(acts[-1]), 1), True
         return (state[0], state[1], state[2], steps), False
 
+    def _drop_prefetched(self) -> None:
+        """Wait for a background result that will never be taken, and drop it."""
+        if self._prefetched is not None:
+            self._prefetched = None
+            self._worker.result()
+
     def _imagine_raw(self, request):
         """``imagine_raw(*request)``: the background result when it was started for these
         very inputs (:meth:`prefetch_imagination`), else computed here."""
@@ -213,9 +218,7 @@ class CJEPAAgent:
         todo = self._rollout_request(state, steps)
         if todo is None:
             return
-        if self._prefetched is not None:                 # never taken: drop it
-            self._prefetched = None
-            self._worker.result()
+        self._drop_prefetched()
         if self._worker is None or self._worker.max_steps < steps or self._worker.fast is not self.fast:
             self.close_background()
             from .imagination_worker import ImaginationWorker
