@@ -313,12 +313,8 @@ def _first8(blk, t0, win, nl, dr, di, m):
         hl = min(_HALF, nl - h * _HALF)
         if hl <= 0:
             break
-        if h == 0:
-            sr = blk[0][t0 * _HALF:]
-            si = blk[1][t0 * _HALF:]
-        else:
-            sr = blk[2][t0 * _HALF:]
-            si = blk[3][t0 * _HALF:]
+        sr = blk[2 * h][t0 * _HALF:]
+        si = blk[2 * h + 1][t0 * _HALF:]
         for s in range(m):
             w0 = win[s]
             w1 = win[m + s]
@@ -620,12 +616,8 @@ def _transpose_block(x, c0, nl, t_lo, t_len, blk):
         hl = min(_HALF, nl - h * _HALF)
         if hl <= 0:
             break
-        if h == 0:
-            dr = blk[0]
-            di = blk[1]
-        else:
-            dr = blk[2]
-            di = blk[3]
+        dr = blk[2 * h]
+        di = blk[2 * h + 1]
         for t in range(t_len):
             for ln in range(hl):
                 v = x[c0 + h * _HALF + ln, t_lo + t]
@@ -652,12 +644,8 @@ def _window_segment(blk, t0, win, nl, ar, ai):
         hl = min(_HALF, nl - h * _HALF)
         if hl <= 0:
             break
-        if h == 0:
-            sr = blk[0][t0 * _HALF:]
-            si = blk[1][t0 * _HALF:]
-        else:
-            sr = blk[2][t0 * _HALF:]
-            si = blk[3][t0 * _HALF:]
+        sr = blk[2 * h][t0 * _HALF:]
+        si = blk[2 * h + 1][t0 * _HALF:]
         for t in range(n):
             wt = win[t]
             o = t * LANES + h * _HALF
@@ -701,12 +689,11 @@ def _store_power(done, ar, ai, br, bi, bin_scales, out, c0, nl, n_freq, stride_k
     says: 0/1 in ``(ar, ai)``/``(br, bi)``, computed here lane-major into ``pw`` (n *
     LANES, out's dtype: the same single rounding as storing them directly) in one
     unit-stride loop that vectorises; 2 already in ``pw`` (n * LANES: all n bins)."""
-    if done == 0:
+    if done != 2:
+        rr = ar if done == 0 else br
+        ri = ai if done == 0 else bi
         for i in range(n_freq * LANES):
-            pw[i] = (ar[i] * ar[i] + ai[i] * ai[i]) * bin_scales[i]
-    elif done == 1:
-        for i in range(n_freq * LANES):
-            pw[i] = (br[i] * br[i] + bi[i] * bi[i]) * bin_scales[i]
+            pw[i] = (rr[i] * rr[i] + ri[i] * ri[i]) * bin_scales[i]
     _scatter_power(pw, out, c0, nl, n_freq, stride_k, base)
 
 
