@@ -159,7 +159,7 @@ def _write_cells_csv(path: Path, cells, status, axes: list[str]) -> None:
 @click.option("--engine", type=click.Choice(("local", "ray")), default="local", show_default=True,
               help="local: a process pool on this machine; ray: Ray tasks (a local instance without --address).")
 @click.option("--address", default=None, help="Ray cluster: auto or HOST:PORT [default: start a local instance].")
-@click.option("--workers", type=int, default=None, help="Parallel cells [default: the CPU count].")
+@click.option("--workers", type=int, default=None, help="Parallel cells [default: the CPUs this process may use (its affinity set)].")
 @click.option("--retries", type=int, default=1, show_default=True, help="Extra attempts for a failed cell.")
 @seed_option
 @user_errors
@@ -194,10 +194,9 @@ def sweep_cmd(grid_file, output, engine, address, workers, retries, seed):
       rfwm sweep grid.toml -o runs/study --workers 2 --retries 2
       rfwm sweep grid.toml -o /shared/study --engine ray --address auto
     """
-    import os
-
     from tqdm import tqdm
 
+    from rfwm.cpus import usable_cpus
     from rfwm.io import save_json
     from rfwm.sweep.engine import run_grid
     from rfwm.sweep.grid import load_grid
@@ -209,7 +208,7 @@ def sweep_cmd(grid_file, output, engine, address, workers, retries, seed):
     if grid.kind == "closed-loop":
         for c in cells:
             loop_spec(c.config)                   # options that LoopSpec rejects fail here, before any run
-    workers = (os.cpu_count() or 1) if workers is None else workers
+    workers = usable_cpus() if workers is None else workers
     if workers < 1 or retries < 0:
         raise InputError(f"--workers must be >= 1 and --retries >= 0, got {workers}, {retries}")
     output.mkdir(parents=True, exist_ok=True)

@@ -23,6 +23,7 @@ from typing import Callable
 import numpy as np
 
 from rfwm.controllers import PIDLaneFollower
+from rfwm.cpus import usable_cpus
 from rfwm.errors import InputError
 from rfwm.link import PAYLOAD_BITS, LinkConfig, downlink_latency_s, uplink
 from rfwm.scheduling import AlwaysTransmit
@@ -60,15 +61,6 @@ class LossSchedule:
 
     def to_dict(self) -> dict:
         return asdict(self)
-
-
-def usable_cpus() -> int:
-    """CPUs this process may run on (its affinity set where the OS tells it)."""
-    import os
-    try:
-        return len(os.sched_getaffinity(0))
-    except (AttributeError, OSError):
-        return os.cpu_count() or 1
 
 
 class LatentController:

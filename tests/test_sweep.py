@@ -58,6 +58,26 @@ def test_grid_cells_and_errors(tmp_path):
     assert res.exit_code == 2 and "--engine ray" in res.output
 
 
+def test_default_workers_follow_the_affinity_set(tmp_path, monkeypatch):
+    """Without --workers a sweep uses the CPUs the process may run on, not the machine's count."""
+    import os
+
+    import rfwm.cpus as cpus
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 3, 5}, raising=False)
+    assert cpus.usable_cpus() == 3
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: set(), raising=False)
+    assert cpus.usable_cpus() == 1
+
+    def no_affinity(pid):
+        raise OSError("not supported")
+    monkeypatch.setattr(os, "sched_getaffinity", no_affinity, raising=False)
+    assert cpus.usable_cpus() == (os.cpu_count() or 1)
+    monkeypatch.setattr(cpus, "usable_cpus", lambda: 3)
+    write_grid(tmp_path / "l.toml", "max_steps = 5\nspacing = 0.4", 'controller = ["pid"]')
+    res = CliRunner().invoke(main, ["sweep", str(tmp_path / "l.toml"), "-o", str(tmp_path / "o"), "--retries", "-1"])
+    assert res.exit_code == 2 and "got 3, -1" in res.output     # the resolved default, before any cell runs
+
+
 @pytest.mark.slow
 def test_local_engine_then_ray_identical_and_rerun_skips(cache, tmp_path):
     grid = write_grid(tmp_path / "g.toml", "max_steps = 25\nspacing = 0.4",
