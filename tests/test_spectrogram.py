@@ -72,6 +72,39 @@ def test_default_hop_windows_and_structured_inputs(rng):
     assert np.argmax(s[:, 0]) == 10
 
 
+def test_window_forms_and_repeated_calls(rng):
+    """Named windows are set up once and cached: repeated calls, and every other form of
+    window (tuple, unhashable tuple, array), give scipy's result."""
+    x = rng.standard_normal((3, 120)) + 1j * rng.standard_normal((3, 120))
+    for _ in range(3):
+        _check(rfwm.spectrogram(x, 32, 8), x, 32, 8)
+        _check(rfwm.spectrogram(x, 32, 8, window="hamming"), x, 32, 8, "hamming")
+    for w in (("general_cosine", (0.5, 0.5)), ("general_cosine", [0.54, 0.46]), ss.get_window("bohman", 32)):
+        _check(rfwm.spectrogram(x, 32, 8, window=w), x, 32, 8, w)
+    with pytest.raises(rfwm.InputError, match="unknown window"):
+        rfwm.spectrogram(x, 32, 8, window="no-such-window")
+    with pytest.raises(rfwm.InputError, match="shape"):
+        rfwm.spectrogram(x, 32, 8, window=np.ones(31))
+
+
+def test_each_input_dtype(rng):
+    """Every numeric dtype, also after the per-dtype set-up is memoised (second pass)."""
+    base = rng.integers(-4, 5, size=(2, 96))
+    for _ in range(2):
+        for dt, out_dt in ((np.int8, np.float64), (np.uint16, np.float64), (np.int64, np.float64),
+                           (np.float16, np.float64), (np.float32, np.float32), (np.float64, np.float64),
+                           (np.complex64, np.float32), (np.complex128, np.float64)):
+            x = base.astype(dt)
+            got = rfwm.spectrogram(x, 32)
+            assert got.dtype == out_dt
+            ref_in = x.astype(np.complex128 if np.iscomplexobj(x) else np.float64)
+            np.testing.assert_allclose(got, scipy_ref(ref_in, 32, 16), rtol=1e-5 if out_dt == np.float32 else 1e-10,
+                                       atol=1e-12 * float(scipy_ref(ref_in, 32, 16).max()))
+        for bad in (np.array([True, False] * 40), np.array(["a"] * 80), np.array([object()] * 80)):
+            with pytest.raises(rfwm.InputError, match="numeric"):
+                rfwm.spectrogram(bad, 16)
+
+
 def test_integer_input_and_csi_shape(rng):
     x = rng.integers(-5, 5, size=(3, 8, 16, 128))
     got = rfwm.spectrogram(x, 64)
@@ -91,10 +124,17 @@ def test_factorization_covers_lengths():
     ((np.zeros(100), 16, 17), "hop must be in"),
     ((np.zeros(100), 0), "segment_length must be >= 1"),
     ((np.zeros(100), 2.5), "segment_length must be an integer"),
+    ((np.zeros(100), True), "segment_length must be an integer"),
+    ((np.zeros(100), 16, True), "hop must be an integer"),
+    ((np.zeros(100), 16, 4.0), "hop must be an integer"),
+    ((np.zeros(100), np.int64(16), np.int32(4)), None),
     ((np.array(["a", "b"]), 1), "numeric"),
     ((np.float64(1.0), 1), "at least one"),
 ])
 def test_bad_arguments(args, match):
+    if match is None:       # numpy integers are accepted as lengths
+        np.testing.assert_array_equal(rfwm.spectrogram(*args), rfwm.spectrogram(args[0], int(args[1]), int(args[2])))
+        return
     with pytest.raises(rfwm.InputError, match=match):
         rfwm.spectrogram(*args)
 

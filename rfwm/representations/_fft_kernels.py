@@ -25,8 +25,11 @@ block leaves the L1 cache to the FFT buffers; the window product is float64 eith
 a leading radix-8 stage applies the window as it loads (its twiddles are all 1, so it
 multiplies by none), and the powers are computed lane-major in one vectorised loop before
 they are scattered into the (C, n_freq, n_seg) output; for L = 64 the last radix-8 stage
-writes the powers itself (:func:`_radix8_power`, one pass less). All of it is
-bit-identical to the plain float64 transform of each windowed segment.
+writes the powers itself (:func:`_radix8_power`, one pass less). All of it is the plain
+float64 transform of each windowed segment, except that the hot helpers let LLVM fuse
+``a * b + c`` into one FMA (``fastmath={"contract"}``, nothing else of fast-math: 5-8 %
+at L = 64; the results move by rounding only, ~1e-13 relative in float64, and the batch
+and streaming paths share these helpers, so they still agree bit for bit).
 
 What LLVM vectorises here, measured (session 10):
 
@@ -49,6 +52,7 @@ import numpy as np
 from numba import njit
 
 LANES = 16
+_CONTRACT = {"contract"}  # fast-math flag set of the hot helpers: FMA fusion only (module doc)
 _SQRT_HALF = 0.7071067811865476  # sqrt(0.5) rounded to float64
 _SQRT3_HALF = 0.8660254037844386  # sin(2 pi / 3)
 _COS_2PI_5 = 0.30901699437494745
@@ -57,7 +61,7 @@ _SIN_2PI_5 = 0.9510565162951535
 _SIN_4PI_5 = 0.5877852522924731
 
 
-@njit(cache=True, nogil=True, _nrt=False)
+@njit(cache=True, nogil=True, _nrt=False, fastmath=_CONTRACT)
 def _radix2(sr, si, dr, di, l, m, tw_re, tw_im, to):
     ml = m * LANES
     lm = l * ml
@@ -79,7 +83,7 @@ def _radix2(sr, si, dr, di, l, m, tw_re, tw_im, to):
             di[ob + lm + j] = x0i - x1i
 
 
-@njit(cache=True, nogil=True, _nrt=False)
+@njit(cache=True, nogil=True, _nrt=False, fastmath=_CONTRACT)
 def _radix4(sr, si, dr, di, l, m, tw_re, tw_im, to):
     ml = m * LANES
     lm = l * ml
@@ -125,7 +129,7 @@ def _radix4(sr, si, dr, di, l, m, tw_re, tw_im, to):
             di[ob + 3 * lm + j] = t1i - t3i
 
 
-@njit(cache=True, nogil=True, inline="always", _nrt=False)
+@njit(cache=True, nogil=True, inline="always", _nrt=False, fastmath=_CONTRACT)
 def _dft8(x0r, x0i, x1r, x1i, x2r, x2i, x3r, x3i, x4r, x4i, x5r, x5i, x6r, x6i, x7r, x7i):
     """The 8-point DFT of (x0..x7) as (y0r, y0i, ..., y7r, y7i), split as 2 x 4 (the odd
     half rotated by w8^q = 1, (1-i)/sqrt2, -i, -(1+i)/sqrt2)."""
@@ -187,7 +191,7 @@ def _dft8(x0r, x0i, x1r, x1i, x2r, x2i, x3r, x3i, x4r, x4i, x5r, x5i, x6r, x6i, 
     return (y0r, y0i, y1r, y1i, y2r, y2i, y3r, y3i, y4r, y4i, y5r, y5i, y6r, y6i, y7r, y7i)
 
 
-@njit(cache=True, nogil=True, inline="always", _nrt=False)
+@njit(cache=True, nogil=True, inline="always", _nrt=False, fastmath=_CONTRACT)
 def _dft8_store(dr, di, o, lm, x0r, x0i, x1r, x1i, x2r, x2i, x3r, x3i, x4r, x4i, x5r, x5i, x6r, x6i, x7r, x7i):
     """:func:`_dft8` into ``d[o + r*lm]``, r = 0..7."""
     (y0r, y0i, y1r, y1i, y2r, y2i, y3r, y3i, y4r, y4i, y5r, y5i, y6r, y6i, y7r, y7i) = _dft8(
@@ -210,7 +214,7 @@ def _dft8_store(dr, di, o, lm, x0r, x0i, x1r, x1i, x2r, x2i, x3r, x3i, x4r, x4i,
     di[o + 7 * lm] = y7i
 
 
-@njit(cache=True, nogil=True, inline="always", _nrt=False)
+@njit(cache=True, nogil=True, inline="always", _nrt=False, fastmath=_CONTRACT)
 def _dft8_power(pw, bin_scales, o, lm, x0r, x0i, x1r, x1i, x2r, x2i, x3r, x3i, x4r, x4i, x5r, x5i, x6r, x6i, x7r, x7i):
     """``|_dft8|^2 * scale`` into ``pw[o + r*lm]`` (pw's dtype), r = 0..7: the power the
     separate pass of :func:`_store_power` would compute from the stored transform."""
@@ -226,7 +230,7 @@ def _dft8_power(pw, bin_scales, o, lm, x0r, x0i, x1r, x1i, x2r, x2i, x3r, x3i, x
     pw[o + 7 * lm] = (y7r * y7r + y7i * y7i) * bin_scales[o + 7 * lm]
 
 
-@njit(cache=True, nogil=True, _nrt=False, inline="always")
+@njit(cache=True, nogil=True, _nrt=False, inline="always", fastmath=_CONTRACT)
 def _radix8_body(sr, si, dr, di, pw, bin_scales, power, l, m, tw_re, tw_im, to):
     """Radix-8 stage: twiddle the 8 inputs, then :func:`_dft8_store` into ``(dr, di)``, or
     with ``power`` (a constant at each call site) :func:`_dft8_power` into ``pw``."""
@@ -286,25 +290,25 @@ def _radix8_body(sr, si, dr, di, pw, bin_scales, power, l, m, tw_re, tw_im, to):
                             x5r, x5i, x6r, x6i, x7r, x7i)
 
 
-@njit(cache=True, nogil=True, _nrt=False)
+@njit(cache=True, nogil=True, _nrt=False, fastmath=_CONTRACT)
 def _radix8(sr, si, dr, di, l, m, tw_re, tw_im, to):
     """Radix-8 stage into ``(dr, di)``."""
     _radix8_body(sr, si, dr, di, dr, dr, False, l, m, tw_re, tw_im, to)
 
 
-@njit(cache=True, nogil=True, _nrt=False)
+@njit(cache=True, nogil=True, _nrt=False, fastmath=_CONTRACT)
 def _radix8_power(sr, si, pw, bin_scales, l, m, tw_re, tw_im, to):
     """A last radix-8 stage that writes the bins' scaled powers into ``pw`` (one pass less)."""
     _radix8_body(sr, si, sr, si, pw, bin_scales, True, l, m, tw_re, tw_im, to)
 
 
-@njit(cache=True, nogil=True, _nrt=False)
+@njit(cache=True, nogil=True, _nrt=False, fastmath=_CONTRACT)
 def _first8(blk, t0, win, nl, dr, di, m):
     """The first radix-8 stage (l = 1: every twiddle is 1) of the windowed segment that
     starts at row ``t0`` of the transposed block ``blk`` (:func:`_transpose_block`): the
     window pass and the stage in one sweep, for lanes < ``nl`` (the others keep their old,
     finite, outputs, which are discarded). ``x * 1 - y * 0`` is ``x`` (up to the sign of a
-    zero, which a power does not see), so the powers equal the unfused path's bit for bit.
+    zero, which a power does not see), so skipping those twiddles changes no power.
     The loop over a half's lanes runs to the runtime ``nl``: with a literal 8 LLVM unrolls
     it and leaves it scalar (numba runs no SLP vectoriser)."""
     ml = m * LANES
@@ -338,7 +342,7 @@ def _first8(blk, t0, win, nl, dr, di, m):
                             sr[7 * m8 + i] * w7, si[7 * m8 + i] * w7)
 
 
-@njit(cache=True, nogil=True, _nrt=False)
+@njit(cache=True, nogil=True, _nrt=False, fastmath=_CONTRACT)
 def _radix3(sr, si, dr, di, l, m, tw_re, tw_im, to):
     ml = m * LANES
     lm = l * ml
@@ -375,7 +379,7 @@ def _radix3(sr, si, dr, di, l, m, tw_re, tw_im, to):
             di[ob + 2 * lm + j] = t2i + t3r
 
 
-@njit(cache=True, nogil=True, _nrt=False)
+@njit(cache=True, nogil=True, _nrt=False, fastmath=_CONTRACT)
 def _radix5(sr, si, dr, di, l, m, tw_re, tw_im, to):
     ml = m * LANES
     lm = l * ml
@@ -442,7 +446,7 @@ def _radix5(sr, si, dr, di, l, m, tw_re, tw_im, to):
             di[ob + 3 * lm + j] = p2i + q2r
 
 
-@njit(cache=True, nogil=True, _nrt=False)
+@njit(cache=True, nogil=True, _nrt=False, fastmath=_CONTRACT)
 def _radix_any(sr, si, dr, di, l, m, p, tw_re, tw_im, to, dft_re, dft_im, do, ur, ui):
     """Radix-``p`` stage for any ``p``: twiddled inputs into ``ur, ui`` (length >= p*m*LANES),
     then the ``p``-point DFT as a dense sum with the plan's exact table."""
@@ -473,7 +477,7 @@ def _radix_any(sr, si, dr, di, l, m, p, tw_re, tw_im, to, dft_re, dft_im, do, ur
                     di[o + j] += ur[src + j] * ci + ui[src + j] * cr
 
 
-@njit(cache=True, nogil=True, _nrt=False)
+@njit(cache=True, nogil=True, _nrt=False, fastmath=_CONTRACT)
 def _common_length_fft(blk, t0, win, nl, ar, ai, br, bi, n, tw_re, tw_im, tw_off, pw, bin_scales):
     """The windowed transform for the common lengths (8 * 2^k up to 256, and 96, 160, 192,
     200) as a fixed sequence of stage calls with literal ``(l, m)`` (see module doc); the
@@ -529,7 +533,7 @@ def _common_length_fft(blk, t0, win, nl, ar, ai, br, bi, n, tw_re, tw_im, tw_off
     return -1
 
 
-@njit(cache=True, nogil=True, _nrt=False)
+@njit(cache=True, nogil=True, _nrt=False, fastmath=_CONTRACT)
 def _run_stages(ar, ai, br, bi, ur, ui, n, first, radix, sub_len, tw_off, tw_re, tw_im, dft_off, dft_re, dft_im):
     """Stages ``first..`` of the plan on the data in ``(ar, ai)``; returns 0 when the
     result ended in ``(ar, ai)`` and 1 when in ``(br, bi)``."""
@@ -559,7 +563,7 @@ def _run_stages(ar, ai, br, bi, ur, ui, n, first, radix, sub_len, tw_off, tw_re,
     return flip
 
 
-@njit(cache=True, nogil=True, _nrt=False)
+@njit(cache=True, nogil=True, _nrt=False, fastmath=_CONTRACT)
 def windowed_fft_lanes(blk, t0, win, nl, ar, ai, br, bi, ur, ui, n,
                        radix, sub_len, tw_off, tw_re, tw_im, dft_off, dft_re, dft_im, pw, bin_scales):
     """Forward DFT of the windowed (``win``, (n,) float64) length-n segments starting at row
@@ -584,7 +588,7 @@ _CHUNK = 1024  # time samples of one channel block transposed at a time
 _HALF = LANES // 2  # the fast transposes move 8 lanes at a time (LLVM's largest interleave group)
 
 
-@njit(cache=True, nogil=True, _nrt=False)
+@njit(cache=True, nogil=True, _nrt=False, fastmath=_CONTRACT)
 def _transpose8(x, c0, t_lo, t_len, hr, hi):
     """``hr[t * 8 + lane], hi[...] = x[c0 + lane, t_lo + t]`` for 8 lanes and t < t_len. With
     the literal lane count LLVM vectorises this as an interleaved store group (loads of 8
@@ -600,7 +604,7 @@ def _transpose8(x, c0, t_lo, t_len, hr, hi):
             hi[t * _HALF + ln] = v.imag
 
 
-@njit(cache=True, nogil=True, _nrt=False)
+@njit(cache=True, nogil=True, _nrt=False, fastmath=_CONTRACT)
 def _transpose_block(x, c0, nl, t_lo, t_len, blk):
     """The channel block ``x[c0 : c0 + nl, t_lo : t_lo + t_len]`` transposed into
     ``blk = (lr, li, hr, hi)`` (:func:`_transpose_halves`): two 8-lane halves, ``lr[t * 8 +
@@ -635,7 +639,7 @@ def _lane_major(v):
     return out
 
 
-@njit(cache=True, nogil=True, _nrt=False)
+@njit(cache=True, nogil=True, _nrt=False, fastmath=_CONTRACT)
 def _window_segment(blk, t0, win, nl, ar, ai):
     """``(ar, ai)[t * LANES + lane] = win[t] * sample t0 + t of the lane`` from the transposed
     block ``blk``, lanes < nl (a lane loop with a runtime count, as in :func:`_first8`)."""
@@ -668,7 +672,7 @@ def _bin_scales(n, n_freq, onesided, scale):
     return _lane_major(bs)
 
 
-@njit(cache=True, nogil=True, _nrt=False)
+@njit(cache=True, nogil=True, _nrt=False, fastmath=_CONTRACT)
 def _scatter_power(pw, out, c0, nl, n_freq, stride_k, base):
     """``out[(c0 + lane) * n_freq * stride_k + k * stride_k + base] = pw[k * LANES + lane]``
     for lanes < nl: ``out`` is the flat (C, n_freq, stride_k) output, ``base`` the segment.
@@ -683,7 +687,7 @@ def _scatter_power(pw, out, c0, nl, n_freq, stride_k, base):
             row[k * stride_k] = pw[k * LANES + ln]
 
 
-@njit(cache=True, nogil=True, _nrt=False)
+@njit(cache=True, nogil=True, _nrt=False, fastmath=_CONTRACT)
 def _store_power(done, ar, ai, br, bi, bin_scales, out, c0, nl, n_freq, stride_k, base, pw):
     """Scatter the powers of the transform :func:`windowed_fft_lanes` left where ``done``
     says: 0/1 in ``(ar, ai)``/``(br, bi)``, computed here lane-major into ``pw`` (n *

@@ -37,7 +37,11 @@ def resolve_window(window, n: int) -> np.ndarray:
     """The length-``n`` window scipy would use for ``window`` (name, tuple or array)."""
     if isinstance(window, (str, tuple)):
         try:
-            return _window_cached(window, n)
+            try:
+                return _window_cached(window, n)
+            except TypeError:           # an unhashable tuple, e.g. ("general_cosine", [..])
+                from scipy.signal import get_window
+                return np.ascontiguousarray(get_window(window, n), dtype=np.float64)
         except (ValueError, TypeError) as exc:
             raise InputError(f"unknown window {window!r}: {exc}") from None
     w = np.asarray(window, dtype=np.float64)
@@ -46,7 +50,23 @@ def resolve_window(window, n: int) -> np.ndarray:
     return np.ascontiguousarray(w)
 
 
+@lru_cache(maxsize=128)
+def _named_window_setup(window, n: int):
+    win = resolve_window(window, n)
+    return win, 1.0 / float(np.dot(win, win)), _plan_args(n)
+
+
+def _window_setup(window, n: int):
+    """(window (n,) float64, PSD scale 1 / sum(w^2), FFT plan arrays), cached for named windows."""
+    if isinstance(window, str):
+        return _named_window_setup(window, n)
+    win = resolve_window(window, n)
+    return win, 1.0 / float(np.dot(win, win)), _plan_args(n)
+
+
 def _check_params(n_time: int, segment_length, hop) -> tuple[int, int]:
+    if type(segment_length) is int and type(hop) is int and 1 <= hop <= segment_length <= n_time:
+        return segment_length, hop      # the common, valid call (bool is not ``int`` here)
     if isinstance(segment_length, bool) or not isinstance(segment_length, (int, np.integer)):
         raise InputError(f"segment_length must be an integer, got {segment_length!r}")
     seg = int(segment_length)
@@ -67,6 +87,22 @@ def _out_dtype(dt: np.dtype) -> np.dtype:
     return np.dtype(np.float32) if dt in (np.float32, np.complex64, np.float16) else np.dtype(np.float64)
 
 
+_INPUT_DTYPES: dict = {}
+
+
+def _input_dtype_info(dt: np.dtype):
+    """(dtype the kernel reads, output dtype, one-sided) for input dtype ``dt``, memoised:
+    integers and float16 are read as float64."""
+    info = _INPUT_DTYPES.get(dt)
+    if info is None:
+        if not np.issubdtype(dt, np.number) or dt.hasobject:
+            raise InputError(f"spectrogram input must be numeric, got dtype {dt}")
+        work = np.dtype(np.float64) if (np.issubdtype(dt, np.integer) or dt == np.float16) else dt
+        info = (work, _out_dtype(work), work.kind != "c")
+        _INPUT_DTYPES[dt] = info
+    return info
+
+
 def spectrogram(x, segment_length: int, hop: int | None = None, window="hann") -> np.ndarray:
     """PSD spectrogram of ``x`` along its last axis.
 
@@ -85,21 +121,17 @@ def spectrogram(x, segment_length: int, hop: int | None = None, window="hann") -
     x = np.asarray(x)
     if x.ndim == 0:
         raise InputError("spectrogram input must have at least one (time) axis, got a scalar")
-    if not (np.issubdtype(x.dtype, np.number)) or x.dtype.hasobject:
-        raise InputError(f"spectrogram input must be numeric, got dtype {x.dtype}")
+    work_dtype, out_dtype, onesided = _input_dtype_info(x.dtype)
     seg, h = _check_params(x.shape[-1], segment_length, hop)
-    if np.issubdtype(x.dtype, np.integer) or x.dtype == np.float16:
-        x = x.astype(np.float64)
-    out_dtype = _out_dtype(x.dtype)
-    onesided = bool(np.isrealobj(x))
-    win = resolve_window(window, seg)
+    if work_dtype != x.dtype:
+        x = x.astype(work_dtype)
+    win, scale, plan = _window_setup(window, seg)
     n_freq = seg // 2 + 1 if onesided else seg
     n_seg = (x.shape[-1] - seg) // h + 1
     lead = x.shape[:-1]
     x2 = np.ascontiguousarray(x.reshape(-1, x.shape[-1]))
     out = np.empty((x2.shape[0], n_freq, n_seg), dtype=out_dtype)
-    scale = 1.0 / float(np.dot(win, win))
-    K.spectrogram_kernel(x2, win, h, n_freq, onesided, scale, out, *_plan_args(seg))
+    K.spectrogram_kernel(x2, win, h, n_freq, onesided, scale, out, *plan)
     return out.reshape(lead + (n_freq, n_seg))
 
 
