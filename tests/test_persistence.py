@@ -188,8 +188,28 @@ def test_persistence_image_infinite_and_h0():
                       (dict(sigma=[[1, 0.5], [0.5, 1]]), "correlated"), (dict(weight="cubic"), "unknown weight"),
                       (dict(infinite="keep"), "infinite")]:
         args = dict(birth_range=(0, 1), pers_range=(0, 1), pixel_size=0.1) | kw
-        with pytest.raises(rfwm.InputError, match=match):
-            rfwm.persistence_image(h0, **args)
+        for _ in range(2):      # the memoised set-up caches results, never errors
+            with pytest.raises(rfwm.InputError, match=match):
+                rfwm.persistence_image(h0, **args)
+
+
+def test_repeated_images_with_memoised_setup(rng):
+    """Hashable parameters are set up once per parameter set; every call still equals persim
+    for its own parameters, and list/array/dict parameters (set up per call) agree."""
+    dgm = np.c_[rng.uniform(0, 1, 12), np.zeros(12)]
+    dgm[:, 1] = dgm[:, 0] + rng.exponential(0.4, 12)
+    for _ in range(2):
+        for sigma in (0.01, 0.02, np.float64(0.01)):
+            for ps in (0.1, 0.05):
+                ref = _persim(dgm, (0.0, 1.5), (0.0, 1.5), ps, float(sigma))
+                np.testing.assert_allclose(rfwm.persistence_image(dgm, (0.0, 1.5), (0.0, 1.5), ps, sigma=sigma), ref,
+                                           rtol=1e-9, atol=0)
+                np.testing.assert_array_equal(rfwm.persistence_image(dgm, [0.0, 1.5], np.array([0.0, 1.5]), ps,
+                                                                     sigma=np.array(float(sigma))),
+                                              rfwm.persistence_image(dgm, (0.0, 1.5), (0.0, 1.5), ps, sigma=sigma))
+    squared = rfwm.persistence_image(dgm, (0.0, 1.5), (0.0, 1.5), 0.1, sigma=0.01, weight_params={"n": 2.0})
+    np.testing.assert_allclose(squared, _persim(dgm, (0.0, 1.5), (0.0, 1.5), 0.1, 0.01, "persistence", {"n": 2.0}),
+                               rtol=1e-9, atol=0)
 
 
 def test_batched_images_equal_per_window(rng):

@@ -259,15 +259,33 @@ def rasterize(points_bp: np.ndarray, image_index: np.ndarray, n_images: int, gri
     return out
 
 
+def _image_setup(birth_range, pers_range, pixel_size, sigma, weight, weight_params, infinite):
+    """(grid, kernel plan or None for a weight other than 'persistence'), validated."""
+    grid = image_grid(birth_range, pers_range, pixel_size)
+    n_exp = persistence_exponent(weight, weight_params)
+    if n_exp is None:
+        kernel_stddevs(sigma)
+        if infinite not in ("drop", "clip"):
+            raise InputError(f"infinite must be 'drop' or 'clip', got {infinite!r}")
+        return grid, None
+    plan = kernel_plan(sigma, n_exp, infinite, grid.pers_range[1])
+    plan.flags.writeable = False                # shared by the cache below
+    return grid, plan
+
+
+_cached_image_setup = lru_cache(maxsize=256)(_image_setup)
+
+
 def persistence_image(diagram, birth_range, pers_range, pixel_size, sigma=1.0, weight: str = "persistence",
                       weight_params: dict | None = None, infinite: str = "drop") -> np.ndarray:
     """Persistence image of one (n, 2) birth/death diagram; shape (n_birth_px, n_pers_px)."""
-    grid = image_grid(birth_range, pers_range, pixel_size)
-    n_exp = persistence_exponent(weight, weight_params)
-    if n_exp is None:                                   # other weights: the general path
+    try:        # hashable parameters (tuples, floats, no weight_params): set up once
+        grid, plan = _cached_image_setup(birth_range, pers_range, pixel_size, sigma, weight, weight_params, infinite)
+    except TypeError:                           # a list, an array, a dict: set up per call
+        grid, plan = _image_setup(birth_range, pers_range, pixel_size, sigma, weight, weight_params, infinite)
+    if plan is None:                                    # other weights: the general path
         bp = birth_persistence(diagram, grid.pers_range[1], infinite)
         return rasterize(bp, np.zeros(bp.shape[0], dtype=np.int64), 1, grid, sigma, weight, weight_params)[0]
-    plan = kernel_plan(sigma, n_exp, infinite, grid.pers_range[1])
     d = np.asarray(diagram, dtype=np.float64)
     if d.size == 0:
         d = np.zeros((0, 2))
