@@ -5,6 +5,14 @@ thread), after a warm-up (numba compiled beforehand): the anchor and the rfwm ca
 in alternating blocks of ~10 ms, so that both see the same phases of this shared, noisy
 host, and each side's median is reported (:func:`paired_ms`). Every row carries a correctness check of that very case. Run: ``make bench`` or
 ``.venv/bin/python benchmarks/bench_representations.py [--quick]``.
+
+The heap: by default glibc hands large freed blocks back to the kernel, so an anchor that
+allocates megabytes of temporaries per call (``scipy.signal.stft`` with its padded segments:
+~5 MB, ~1 400 page faults a call) pays for fresh pages on every call, and how often depends
+on what the process allocated before (the thresholds adapt). The tables therefore run with a
+warm heap (:func:`keep_freed_memory`: no side pays page faults), which is the anchors' best
+case; the spectrogram goal row is also measured in a fresh interpreter with glibc's
+defaults, the way a user's script calls ``stft``, with the page faults of each side counted.
 """
 from __future__ import annotations
 
@@ -14,7 +22,12 @@ for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ[_v] = "1"
 
 import argparse  # noqa: E402
+import ctypes  # noqa: E402
+import ctypes.util  # noqa: E402
 import platform  # noqa: E402
+import resource  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
 import time  # noqa: E402
 import warnings  # noqa: E402
 
@@ -24,6 +37,27 @@ import scipy.signal as ss  # noqa: E402
 import rfwm  # noqa: E402
 
 warnings.filterwarnings("ignore")
+
+
+def keep_freed_memory() -> bool:
+    """Tell glibc's malloc to keep freed memory in the heap (``mallopt``: mmap threshold
+    64 MiB, trim threshold 256 MiB), so that repeated calls reuse warm pages instead of
+    page-faulting fresh ones. False where the C library has no ``mallopt`` (not glibc)."""
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c"))
+        mallopt = libc.mallopt
+    except (OSError, AttributeError, TypeError):
+        return False
+    m_trim_threshold, m_mmap_threshold = -1, -3
+    return bool(mallopt(m_mmap_threshold, 64 << 20)) and bool(mallopt(m_trim_threshold, 256 << 20))
+
+
+def minor_faults_per_call(fn, n=50) -> float:
+    fn()
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+    for _ in range(n):
+        fn()
+    return (resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before) / n
 
 
 def paired_ms(anchor, ours, min_time=0.6, block_s=0.01):
@@ -109,6 +143,29 @@ def bench_spectrogram(rng, quick):
         row(f"streaming push tau=128 L=64 ({method})", "recompute window (scipy.signal.spectrogram)", *paired_ms(recompute_scipy, push), ok)
 
 
+def goal_case():
+    """The spectrogram goal's case: a 384-channel complex64 window, tau = 128, L = 64, and
+    its two calls (``scipy.signal.stft`` with its defaults, ``rfwm.spectrogram``)."""
+    rng = np.random.default_rng(0)
+    x = (rng.standard_normal((384, 128)) + 1j * rng.standard_normal((384, 128))).astype(np.complex64)
+    return (lambda: ss.stft(x, nperseg=64, noverlap=32, return_onesided=False)), (lambda: rfwm.spectrogram(x, 64, 32))
+
+
+def goal_row(heap):
+    anchor, ours = goal_case()
+    t_anchor, t_ours = paired_ms(anchor, ours)
+    faults = f"{minor_faults_per_call(anchor):.0f} / {minor_faults_per_call(ours):.0f}"
+    print(f"| {heap} | {t_anchor:.3f} | {t_ours:.3f} | {t_anchor / t_ours:.1f}x | {faults} |", flush=True)
+
+
+def bench_spectrogram_goal():
+    print("\n### Spectrogram goal (tau=128, L=64, 384 channels) vs `scipy.signal.stft` defaults, by heap state\n")
+    print("| heap | stft ms | rfwm ms | ratio | page faults per call (stft / rfwm) |\n|---|---|---|---|---|")
+    goal_row("warm (this run: freed memory kept)")
+    out = subprocess.run([sys.executable, os.path.abspath(__file__), "--goal-row-fresh"], capture_output=True, text=True)
+    print(out.stdout.strip() if out.returncode == 0 else f"| fresh interpreter | failed: {out.stderr.strip()[-200:]} |", flush=True)
+
+
 def bench_persistence(rng, quick):
     import persim
     import ripser
@@ -157,11 +214,18 @@ def bench_persistence(rng, quick):
 def main():
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--quick", action="store_true", help="only tau=128")
+    ap.add_argument("--goal-row-fresh", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.goal_row_fresh:     # the subprocess of bench_spectrogram_goal: glibc's defaults
+        goal_row("fresh interpreter, glibc defaults")
+        return
+    warm = keep_freed_memory()
     rng = np.random.default_rng(0)
     print(f"# rfwm representation benchmark\n\n{time.strftime('%Y-%m-%d')}, {platform.processor() or platform.machine()}, "
           f"{os.cpu_count()} vCPU, Python {platform.python_version()}, numpy {np.__version__}; 1 thread; medians.")
+    print("Heap: " + ("warm (glibc keeps freed memory; see the module doc)." if warm else "the C library's defaults (no mallopt)."))
     bench_spectrogram(rng, args.quick)
+    bench_spectrogram_goal()
     bench_persistence(rng, args.quick)
 
 
