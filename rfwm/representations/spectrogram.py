@@ -50,18 +50,21 @@ def resolve_window(window, n: int) -> np.ndarray:
     return np.ascontiguousarray(w)
 
 
-@lru_cache(maxsize=128)
-def _named_window_setup(window, n: int):
+def _window_setup_uncached(window, n: int):
     win = resolve_window(window, n)
     return win, 1.0 / float(np.dot(win, win)), _plan_args(n)
+
+
+_window_setup_cached = lru_cache(maxsize=128)(_window_setup_uncached)
 
 
 def _window_setup(window, n: int):
-    """(window (n,) float64, PSD scale 1 / sum(w^2), FFT plan arrays), cached for named windows."""
-    if isinstance(window, str):
-        return _named_window_setup(window, n)
-    win = resolve_window(window, n)
-    return win, 1.0 / float(np.dot(win, win)), _plan_args(n)
+    """(window (n,) float64, PSD scale 1 / sum(w^2), FFT plan arrays), set up once per
+    hashable window (a name or a tuple of hashables) and per call for arrays and lists."""
+    try:
+        return _window_setup_cached(window, n)
+    except TypeError:
+        return _window_setup_uncached(window, n)
 
 
 def _check_params(n_time: int, segment_length, hop) -> tuple[int, int]:
