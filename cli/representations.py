@@ -64,9 +64,13 @@ def spectrogram_cmd(csi, output, tau, L, hop, stride, taper, reduce_, plot, seed
     if x.ndim == 1 and reduce_ == "ap":
         raise InputError(f"{csi}: --reduce ap needs a (T, sites, ...) array, got shape {x.shape}")
     n_win = _n_windows(x.shape[0], tau, stride, csi)
-    series = np.moveaxis(x, 0, -1)  # (..., T)
+    # (..., T) with time contiguous: each window is then whole rows, which the spectrogram
+    # reads without a strided gather (0.14 instead of 0.18 ms per (3, 8, 16) window)
+    series = np.ascontiguousarray(np.moveaxis(x, 0, -1))
+    t_warm = time.perf_counter()
+    first = rfwm.spectrogram(series[..., :tau], L, hop, taper)  # validates L/hop; loads the compiled kernel
     t0 = time.perf_counter()
-    first = rfwm.spectrogram(series[..., :tau], L, hop, taper)  # validates L/hop
+    warmup = t0 - t_warm
     imgs = []
     for w in tqdm(range(n_win), desc="spectrogram", unit="win", disable=n_win < 200, leave=False):
         s = first if w == 0 else rfwm.spectrogram(series[..., w * stride:w * stride + tau], L, hop, taper)
@@ -80,12 +84,13 @@ def spectrogram_cmd(csi, output, tau, L, hop, stride, taper, reduce_, plot, seed
     save_npy(output, out)
     params = dict(input=str(csi), window_length=tau, segment_length=L, hop=hop if hop is not None else max(L // 2, 1),
                   stride=stride, window=taper, reduce=reduce_, seed=seed, onesided=bool(np.isrealobj(x)))
-    write_sidecar(output, "spectrogram", params, dict(shape=list(out.shape), n_windows=n_win, seconds=elapsed,
-                                                      ms_per_window=1e3 * elapsed / n_win))
+    per_window = 1e3 * (elapsed / (n_win - 1) if n_win > 1 else warmup)   # the first window is the warm-up call
+    write_sidecar(output, "spectrogram", params, dict(shape=list(out.shape), n_windows=n_win, seconds=elapsed + warmup,
+                                                      first_call_seconds=warmup, ms_per_window=per_window))
     if plot is not None:
         shown = out if np.isrealobj(x) else np.fft.fftshift(out, axes=-2)  # two-sided: centre 0 Hz
         _plot_images(shown, plot, "spectrogram", "segment", "frequency bin (0 Hz centred)" if np.iscomplexobj(x) else "frequency bin", log=True)
-    click.echo(f"wrote {output} {tuple(out.shape)} ({1e3 * elapsed / n_win:.3f} ms/window)")
+    click.echo(f"wrote {output} {tuple(out.shape)} ({per_window:.3f} ms/window after a first call of {warmup:.2f} s)")
 
 
 def csi_series(x: np.ndarray, kind: str, path: Path) -> np.ndarray:
@@ -148,26 +153,32 @@ def persistence_image_cmd(csi, output, tau, dim, delay, stride, pixels, sigma, h
     x = _load_csi(csi)
     series = csi_series(x, series_kind, csi)
     n_win = _n_windows(series.shape[0], tau, stride, csi)
+    from rfwm.representations.windows import images_from_diagrams
+
+    t_warm = time.perf_counter()        # the first window alone: loads the compiled kernels
+    first = rfwm.windowed_diagrams(series[:tau], tau, dim, delay, 1, maxdim=max(hom))
+    images_from_diagrams(first, hom, *rfwm.fit_image_ranges(first, hom, pixels))
     t0 = time.perf_counter()
+    warmup = t0 - t_warm
     wd = rfwm.windowed_diagrams(series, tau, dim, delay, stride, maxdim=max(hom))
     t_dgm = time.perf_counter() - t0
     birth_range, pers_range, pixel = rfwm.fit_image_ranges(wd, hom, pixels)
     var = pixel ** 2 if sigma is None else sigma
     if not (var > 0):
         raise InputError(f"--sigma must be > 0, got {sigma}")
-    from rfwm.representations.windows import images_from_diagrams
-
     out = images_from_diagrams(wd, hom, birth_range, pers_range, pixel, sigma=var)
     elapsed = time.perf_counter() - t0
+    per_window = 1e3 * elapsed / n_win
     save_npy(output, out)
     params = dict(input=str(csi), window_length=tau, dim=dim, delay=delay, stride=stride, pixels=pixels,
                   sigma=var, homology=list(hom), series=series_kind, seed=seed, birth_range=list(birth_range),
                   pers_range=list(pers_range), pixel_size=pixel, infinite="drop")
     write_sidecar(output, "persistence-image", params, dict(shape=list(out.shape), n_windows=n_win, seconds=elapsed,
-                                                            diagram_seconds=t_dgm, ms_per_window=1e3 * elapsed / n_win))
+                                                            diagram_seconds=t_dgm, first_call_seconds=warmup,
+                                                            ms_per_window=per_window))
     if plot is not None:
         _plot_images(out, plot, "persistence image", "persistence", "birth", log=False, pi=True)
-    click.echo(f"wrote {output} {tuple(out.shape)} ({1e3 * elapsed / n_win:.3f} ms/window)")
+    click.echo(f"wrote {output} {tuple(out.shape)} ({per_window:.3f} ms/window after a first call of {warmup:.2f} s)")
 
 
 def _plot_images(out: np.ndarray, path: Path, title: str, xlabel: str, ylabel: str, log: bool, pi: bool = False) -> None:

@@ -47,10 +47,16 @@ def test_spectrogram_round_trip(csi_file, tmp_path):
     np.testing.assert_array_equal(spec[2], ref)
     meta = json.loads((tmp_path / "spec.json").read_text())
     assert meta["params"]["hop"] == 16 and meta["results"]["n_windows"] == n_win
+    assert meta["results"]["first_call_seconds"] >= 0 and meta["results"]["ms_per_window"] > 0
+    assert "ms/window after a first call of" in res.output
     assert (tmp_path / "spec.png").read_bytes()[:4] == b"\x89PNG"
     res = run("spectrogram", csi_file, "-o", tmp_path / "ap.npy", "--window-length", 64, "--segment-length", 32,
               "--reduce", "ap", "--stride", 50)
     assert res.exit_code == 0 and np.load(tmp_path / "ap.npy").shape == (3, 3, 32, 3)
+    res = run("spectrogram", csi_file, "-o", tmp_path / "one.npy", "--window-length", 200, "--segment-length", 32)
+    assert res.exit_code == 0, res.output                       # a single window: its time is the first call's
+    one = json.loads((tmp_path / "one.json").read_text())["results"]
+    assert one["n_windows"] == 1 and one["ms_per_window"] == pytest.approx(1e3 * one["first_call_seconds"])
     ref0 = rfwm.spectrogram(np.moveaxis(csi[0:64], 0, -1), 32)
     np.testing.assert_allclose(np.load(tmp_path / "ap.npy")[0], ref0.reshape(3, -1, 32, 3).mean(axis=1), rtol=1e-5)
 
@@ -62,7 +68,10 @@ def test_persistence_image_round_trip(csi_file, tmp_path):
     assert res.exit_code == 0, res.output
     pi = np.load(out)
     assert pi.shape == ((200 - 64) // 20 + 1, 2, 12, 12) and np.all(np.isfinite(pi)) and pi.sum() > 0
-    p = json.loads((tmp_path / "pi.json").read_text())["params"]
+    meta = json.loads((tmp_path / "pi.json").read_text())
+    p = meta["params"]
+    assert meta["results"]["first_call_seconds"] >= 0 and meta["results"]["ms_per_window"] > 0
+    assert "ms/window after a first call of" in res.output
     csi = np.load(csi_file)["csi"].astype(np.complex128)
     gain = 10 * np.log10((np.abs(csi) ** 2).reshape(200, -1).mean(axis=1))
     dg = rfwm.persistence_diagrams(rfwm.delay_embedding(gain[40:104], 5))
