@@ -173,8 +173,9 @@ def persistence_image_cmd(csi, output, tau, dim, delay, stride, pixels, sigma, h
     params = dict(input=str(csi), window_length=tau, dim=dim, delay=delay, stride=stride, pixels=pixels,
                   sigma=var, homology=list(hom), series=series_kind, seed=seed, birth_range=list(birth_range),
                   pers_range=list(pers_range), pixel_size=pixel, infinite="drop")
-    write_sidecar(output, "persistence-image", params, dict(shape=list(out.shape), n_windows=n_win, seconds=elapsed,
-                                                            diagram_seconds=t_dgm, first_call_seconds=warmup,
+    write_sidecar(output, "persistence-image", params, dict(shape=list(out.shape), n_windows=n_win,
+                                                            seconds=elapsed + warmup, diagram_seconds=t_dgm,
+                                                            first_call_seconds=warmup,
                                                             ms_per_window=per_window))
     if plot is not None:
         _plot_images(out, plot, "persistence image", "persistence", "birth", log=False, pi=True)
