@@ -83,6 +83,20 @@ def _radix2(sr, si, dr, di, l, m, tw_re, tw_im, to):
             di[ob + lm + j] = x0i - x1i
 
 
+@njit(cache=True, nogil=True, inline="always", _nrt=False, fastmath=_CONTRACT)
+def _dft4(x0r, x0i, x1r, x1i, x2r, x2i, x3r, x3i):
+    """The 4-point DFT of (x0..x3) as (y0r, y0i, ..., y3r, y3i)."""
+    t0r = x0r + x2r
+    t0i = x0i + x2i
+    t1r = x0r - x2r
+    t1i = x0i - x2i
+    t2r = x1r + x3r
+    t2i = x1i + x3i
+    t3r = x1i - x3i  # -i * (x1 - x3)
+    t3i = x3r - x1r
+    return (t0r + t2r, t0i + t2i, t1r + t3r, t1i + t3i, t0r - t2r, t0i - t2i, t1r - t3r, t1i - t3i)
+
+
 @njit(cache=True, nogil=True, _nrt=False, fastmath=_CONTRACT)
 def _radix4(sr, si, dr, di, l, m, tw_re, tw_im, to):
     ml = m * LANES
@@ -111,22 +125,15 @@ def _radix4(sr, si, dr, di, l, m, tw_re, tw_im, to):
             yi = si[ib + 3 * ml + j]
             x3r = yr * w3r - yi * w3i
             x3i = yr * w3i + yi * w3r
-            t0r = x0r + x2r
-            t0i = x0i + x2i
-            t1r = x0r - x2r
-            t1i = x0i - x2i
-            t2r = x1r + x3r
-            t2i = x1i + x3i
-            t3r = x1i - x3i  # -i * (x1 - x3)
-            t3i = x3r - x1r
-            dr[ob + j] = t0r + t2r
-            di[ob + j] = t0i + t2i
-            dr[ob + lm + j] = t1r + t3r
-            di[ob + lm + j] = t1i + t3i
-            dr[ob + 2 * lm + j] = t0r - t2r
-            di[ob + 2 * lm + j] = t0i - t2i
-            dr[ob + 3 * lm + j] = t1r - t3r
-            di[ob + 3 * lm + j] = t1i - t3i
+            (y0r, y0i, y1r, y1i, y2r, y2i, y3r, y3i) = _dft4(x0r, x0i, x1r, x1i, x2r, x2i, x3r, x3i)
+            dr[ob + j] = y0r
+            di[ob + j] = y0i
+            dr[ob + lm + j] = y1r
+            di[ob + lm + j] = y1i
+            dr[ob + 2 * lm + j] = y2r
+            di[ob + 2 * lm + j] = y2i
+            dr[ob + 3 * lm + j] = y3r
+            di[ob + 3 * lm + j] = y3i
 
 
 @njit(cache=True, nogil=True, inline="always", _nrt=False, fastmath=_CONTRACT)
@@ -156,38 +163,8 @@ def _dft8(x0r, x0i, x1r, x1i, x2r, x2i, x3r, x3i, x4r, x4i, x5r, x5i, x6r, x6i, 
     b2i = -c2r
     b3r = (c3i - c3r) * h
     b3i = -(c3r + c3i) * h
-    t0r = a0r + a2r
-    t0i = a0i + a2i
-    t1r = a0r - a2r
-    t1i = a0i - a2i
-    t2r = a1r + a3r
-    t2i = a1i + a3i
-    t3r = a1i - a3i
-    t3i = a3r - a1r
-    y0r = t0r + t2r
-    y0i = t0i + t2i
-    y2r = t1r + t3r
-    y2i = t1i + t3i
-    y4r = t0r - t2r
-    y4i = t0i - t2i
-    y6r = t1r - t3r
-    y6i = t1i - t3i
-    t0r = b0r + b2r
-    t0i = b0i + b2i
-    t1r = b0r - b2r
-    t1i = b0i - b2i
-    t2r = b1r + b3r
-    t2i = b1i + b3i
-    t3r = b1i - b3i
-    t3i = b3r - b1r
-    y1r = t0r + t2r
-    y1i = t0i + t2i
-    y3r = t1r + t3r
-    y3i = t1i + t3i
-    y5r = t0r - t2r
-    y5i = t0i - t2i
-    y7r = t1r - t3r
-    y7i = t1i - t3i
+    (y0r, y0i, y2r, y2i, y4r, y4i, y6r, y6i) = _dft4(a0r, a0i, a1r, a1i, a2r, a2i, a3r, a3i)
+    (y1r, y1i, y3r, y3i, y5r, y5i, y7r, y7i) = _dft4(b0r, b0i, b1r, b1i, b2r, b2i, b3r, b3i)
     return (y0r, y0i, y1r, y1i, y2r, y2i, y3r, y3i, y4r, y4i, y5r, y5i, y6r, y6i, y7r, y7i)
 
 
