@@ -23,6 +23,7 @@ from numba import njit, types
 from numba.extending import get_cython_function_address
 
 from ..errors import InputError
+from ._memo import memoised_when_hashable
 
 WEIGHTS = ("persistence", "linear_ramp")
 
@@ -259,8 +260,10 @@ def rasterize(points_bp: np.ndarray, image_index: np.ndarray, n_images: int, gri
     return out
 
 
+@memoised_when_hashable(maxsize=256)
 def _image_setup(birth_range, pers_range, pixel_size, sigma, weight, weight_params, infinite):
-    """(grid, kernel plan or None for a weight other than 'persistence'), validated."""
+    """(grid, kernel plan or None for a weight other than 'persistence'), validated; set up
+    once per hashable parameter set (tuples, numbers, no weight_params), else per call."""
     grid = image_grid(birth_range, pers_range, pixel_size)
     n_exp = persistence_exponent(weight, weight_params)
     if n_exp is None:
@@ -269,20 +272,14 @@ def _image_setup(birth_range, pers_range, pixel_size, sigma, weight, weight_para
             raise InputError(f"infinite must be 'drop' or 'clip', got {infinite!r}")
         return grid, None
     plan = kernel_plan(sigma, n_exp, infinite, grid.pers_range[1])
-    plan.flags.writeable = False                # shared by the cache below
+    plan.flags.writeable = False                # shared by the cache
     return grid, plan
-
-
-_cached_image_setup = lru_cache(maxsize=256)(_image_setup)
 
 
 def persistence_image(diagram, birth_range, pers_range, pixel_size, sigma=1.0, weight: str = "persistence",
                       weight_params: dict | None = None, infinite: str = "drop") -> np.ndarray:
     """Persistence image of one (n, 2) birth/death diagram; shape (n_birth_px, n_pers_px)."""
-    try:        # hashable parameters (tuples, floats, no weight_params): set up once
-        grid, plan = _cached_image_setup(birth_range, pers_range, pixel_size, sigma, weight, weight_params, infinite)
-    except TypeError:                           # a list, an array, a dict: set up per call
-        grid, plan = _image_setup(birth_range, pers_range, pixel_size, sigma, weight, weight_params, infinite)
+    grid, plan = _image_setup(birth_range, pers_range, pixel_size, sigma, weight, weight_params, infinite)
     if plan is None:                                    # other weights: the general path
         bp = birth_persistence(diagram, grid.pers_range[1], infinite)
         return rasterize(bp, np.zeros(bp.shape[0], dtype=np.int64), 1, grid, sigma, weight, weight_params)[0]

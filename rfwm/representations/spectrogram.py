@@ -9,13 +9,12 @@ result is float32 for float32/complex64 input and float64 otherwise.
 """
 from __future__ import annotations
 
-from functools import lru_cache
-
 import numpy as np
 
 from ..errors import InputError
 from . import _fft_kernels as K
 from . import _sliding_kernels as S
+from ._memo import memoised_when_hashable
 from .fft_plan import fft_plan
 
 
@@ -24,8 +23,8 @@ def _plan_args(n: int):
     return (p.radix, p.sub_len, p.tw_off, p.tw_re, p.tw_im, p.dft_off, p.dft_re, p.dft_im)
 
 
-@lru_cache(maxsize=128)
-def _window_cached(window, n: int) -> np.ndarray:
+@memoised_when_hashable(maxsize=128)
+def _scipy_window(window, n: int) -> np.ndarray:
     from scipy.signal import get_window
 
     w = np.ascontiguousarray(get_window(window, n), dtype=np.float64)
@@ -37,11 +36,7 @@ def resolve_window(window, n: int) -> np.ndarray:
     """The length-``n`` window scipy would use for ``window`` (name, tuple or array)."""
     if isinstance(window, (str, tuple)):
         try:
-            try:
-                return _window_cached(window, n)
-            except TypeError:           # an unhashable tuple, e.g. ("general_cosine", [..])
-                from scipy.signal import get_window
-                return np.ascontiguousarray(get_window(window, n), dtype=np.float64)
+            return _scipy_window(window, n)
         except (ValueError, TypeError) as exc:
             raise InputError(f"unknown window {window!r}: {exc}") from None
     w = np.asarray(window, dtype=np.float64)
@@ -50,21 +45,12 @@ def resolve_window(window, n: int) -> np.ndarray:
     return np.ascontiguousarray(w)
 
 
-def _window_setup_uncached(window, n: int):
-    win = resolve_window(window, n)
-    return win, 1.0 / float(np.dot(win, win)), _plan_args(n)
-
-
-_window_setup_cached = lru_cache(maxsize=128)(_window_setup_uncached)
-
-
+@memoised_when_hashable(maxsize=128)
 def _window_setup(window, n: int):
     """(window (n,) float64, PSD scale 1 / sum(w^2), FFT plan arrays), set up once per
     hashable window (a name or a tuple of hashables) and per call for arrays and lists."""
-    try:
-        return _window_setup_cached(window, n)
-    except TypeError:
-        return _window_setup_uncached(window, n)
+    win = resolve_window(window, n)
+    return win, 1.0 / float(np.dot(win, win)), _plan_args(n)
 
 
 def _check_params(n_time: int, segment_length, hop) -> tuple[int, int]:
