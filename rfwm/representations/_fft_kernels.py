@@ -44,7 +44,14 @@ What LLVM vectorises here, measured (session 10):
   transform;
 * LLVM forms interleaved access groups of at most 8 members: the transposed block is two
   8-lane halves (each transposed with shuffles and vector stores), which the first stage
-  reads directly.
+  reads directly;
+* a loop whose trip count LLVM can bound to a few vectors (``range(min(8, n))``) is left
+  scalar by its cost model, which does not think 2 vector iterations worth the runtime
+  alias checks; found in session 12 by counting the vector instructions of every
+  specialisation (``cres.library.get_asm_str()``): the first stage's 8-lane loops had
+  never vectorised. They now read their lane counts from a small array
+  (:func:`_half_lanes`), which LLVM cannot bound: 1.3-1.5x on the whole spectrogram at
+  L = 32-200, bit-identical results.
 """
 from __future__ import annotations
 
@@ -280,18 +287,24 @@ def _radix8_power(sr, si, pw, bin_scales, l, m, tw_re, tw_im, to):
 
 
 @njit(cache=True, nogil=True, _nrt=False, fastmath=_CONTRACT)
-def _first8(blk, t0, win, nl, dr, di, m):
+def _first8(blk, t0, win, half_lanes, dr, di, m):
     """The first radix-8 stage (l = 1: every twiddle is 1) of the windowed segment that
     starts at row ``t0`` of the transposed block ``blk`` (:func:`_transpose_block`): the
-    window pass and the stage in one sweep, for lanes < ``nl`` (the others keep their old,
-    finite, outputs, which are discarded). ``x * 1 - y * 0`` is ``x`` (up to the sign of a
-    zero, which a power does not see), so skipping those twiddles changes no power.
-    The loop over a half's lanes runs to the runtime ``nl``: with a literal 8 LLVM unrolls
-    it and leaves it scalar (numba runs no SLP vectoriser)."""
+    window pass and the stage in one sweep, for the first ``half_lanes[h]`` lanes of each
+    8-lane half h (the others keep their old, finite, outputs, which are discarded).
+    ``x * 1 - y * 0`` is ``x`` (up to the sign of a zero, which a power does not see), so
+    skipping those twiddles changes no power.
+
+    The loop over a half's lanes runs to a count read from memory (:func:`_half_lanes`):
+    with a literal 8 LLVM unrolls it and leaves it scalar (numba runs no SLP vectoriser),
+    and with a count it can bound to <= 8 (``min(8, ...)``) its cost model finds 2-vector
+    loops not worth their alias checks and leaves them scalar too (session 12: 1.3x on the
+    whole spectrogram at L = 64). For m = 1 (L = 8) the scalar loop is the faster one, so
+    that case keeps the bound."""
     ml = m * LANES
     m8 = m * _HALF
     for h in range(2):
-        hl = min(_HALF, nl - h * _HALF)
+        hl = min(_HALF, half_lanes[h]) if m == 1 else half_lanes[h]
         if hl <= 0:
             break
         sr = blk[2 * h][t0 * _HALF:]
@@ -455,7 +468,7 @@ def _radix_any(sr, si, dr, di, l, m, p, tw_re, tw_im, to, dft_re, dft_im, do, ur
 
 
 @njit(cache=True, nogil=True, _nrt=False, fastmath=_CONTRACT)
-def _common_length_fft(blk, t0, win, nl, ar, ai, br, bi, n, tw_re, tw_im, tw_off, pw, bin_scales):
+def _common_length_fft(blk, t0, win, half_lanes, ar, ai, br, bi, n, tw_re, tw_im, tw_off, pw, bin_scales):
     """The windowed transform for the common lengths (8 * 2^k up to 256, and 96, 160, 192,
     200) as a fixed sequence of stage calls with literal ``(l, m)`` (see module doc); the
     stages and twiddles are :func:`fft_plan`'s. Returns 0/1 as :func:`_run_stages` (where
@@ -463,47 +476,47 @@ def _common_length_fft(blk, t0, win, nl, ar, ai, br, bi, n, tw_re, tw_im, tw_off
     -1 for any other length. Each branch spells out its constants on purpose: a table
     read at run time would leave LLVM the runtime strides."""
     if n == 64:
-        _first8(blk, t0, win, nl, ar, ai, 8)
+        _first8(blk, t0, win, half_lanes, ar, ai, 8)
         _radix8_power(ar, ai, pw, bin_scales, 8, 1, tw_re, tw_im, tw_off[1])
         return 2
     if n == 128:
-        _first8(blk, t0, win, nl, ar, ai, 16)
+        _first8(blk, t0, win, half_lanes, ar, ai, 16)
         _radix8(ar, ai, br, bi, 8, 2, tw_re, tw_im, tw_off[1])
         _radix2(br, bi, ar, ai, 64, 1, tw_re, tw_im, tw_off[2])
         return 0
     if n == 32:
-        _first8(blk, t0, win, nl, ar, ai, 4)
+        _first8(blk, t0, win, half_lanes, ar, ai, 4)
         _radix4(ar, ai, br, bi, 8, 1, tw_re, tw_im, tw_off[1])
         return 1
     if n == 256:
-        _first8(blk, t0, win, nl, ar, ai, 32)
+        _first8(blk, t0, win, half_lanes, ar, ai, 32)
         _radix8(ar, ai, br, bi, 8, 4, tw_re, tw_im, tw_off[1])
         _radix4(br, bi, ar, ai, 64, 1, tw_re, tw_im, tw_off[2])
         return 0
     if n == 16:
-        _first8(blk, t0, win, nl, ar, ai, 2)
+        _first8(blk, t0, win, half_lanes, ar, ai, 2)
         _radix2(ar, ai, br, bi, 8, 1, tw_re, tw_im, tw_off[1])
         return 1
     if n == 8:
-        _first8(blk, t0, win, nl, ar, ai, 1)
+        _first8(blk, t0, win, half_lanes, ar, ai, 1)
         return 0
     if n == 96:
-        _first8(blk, t0, win, nl, ar, ai, 12)
+        _first8(blk, t0, win, half_lanes, ar, ai, 12)
         _radix4(ar, ai, br, bi, 8, 3, tw_re, tw_im, tw_off[1])
         _radix3(br, bi, ar, ai, 32, 1, tw_re, tw_im, tw_off[2])
         return 0
     if n == 160:
-        _first8(blk, t0, win, nl, ar, ai, 20)
+        _first8(blk, t0, win, half_lanes, ar, ai, 20)
         _radix4(ar, ai, br, bi, 8, 5, tw_re, tw_im, tw_off[1])
         _radix5(br, bi, ar, ai, 32, 1, tw_re, tw_im, tw_off[2])
         return 0
     if n == 192:
-        _first8(blk, t0, win, nl, ar, ai, 24)
+        _first8(blk, t0, win, half_lanes, ar, ai, 24)
         _radix8(ar, ai, br, bi, 8, 3, tw_re, tw_im, tw_off[1])
         _radix3(br, bi, ar, ai, 64, 1, tw_re, tw_im, tw_off[2])
         return 0
     if n == 200:
-        _first8(blk, t0, win, nl, ar, ai, 25)
+        _first8(blk, t0, win, half_lanes, ar, ai, 25)
         _radix5(ar, ai, br, bi, 8, 5, tw_re, tw_im, tw_off[1])
         _radix5(br, bi, ar, ai, 40, 1, tw_re, tw_im, tw_off[2])
         return 0
@@ -541,21 +554,22 @@ def _run_stages(ar, ai, br, bi, ur, ui, n, first, radix, sub_len, tw_off, tw_re,
 
 
 @njit(cache=True, nogil=True, _nrt=False, fastmath=_CONTRACT)
-def windowed_fft_lanes(blk, t0, win, nl, ar, ai, br, bi, ur, ui, n,
+def windowed_fft_lanes(blk, t0, win, half_lanes, ar, ai, br, bi, ur, ui, n,
                        radix, sub_len, tw_off, tw_re, tw_im, dft_off, dft_re, dft_im, pw, bin_scales):
     """Forward DFT of the windowed (``win``, (n,) float64) length-n segments starting at row
-    ``t0`` of the transposed block ``blk`` (:func:`_transpose_block`), lanes < nl; ``ar ...
+    ``t0`` of the transposed block ``blk`` (:func:`_transpose_block`), for the lanes
+    ``half_lanes`` counts (:func:`_half_lanes`); ``ar ...
     ui`` scratch of length n*LANES. Returns 0 when the result is in ``(ar, ai)``, 1 when in
     ``(br, bi)``, 2 when its scaled powers are already in ``pw`` (n*LANES).
     A leading radix-8 stage takes the window as it loads (:func:`_first8`); otherwise the
     window pass runs first. The common lengths take :func:`_common_length_fft`."""
-    done = _common_length_fft(blk, t0, win, nl, ar, ai, br, bi, n, tw_re, tw_im, tw_off, pw, bin_scales)
+    done = _common_length_fft(blk, t0, win, half_lanes, ar, ai, br, bi, n, tw_re, tw_im, tw_off, pw, bin_scales)
     if done >= 0:
         return done
     if radix.shape[0] > 0 and radix[0] == 8:
-        _first8(blk, t0, win, nl, ar, ai, n // 8)
+        _first8(blk, t0, win, half_lanes, ar, ai, n // 8)
         return _run_stages(ar, ai, br, bi, ur, ui, n, 1, radix, sub_len, tw_off, tw_re, tw_im, dft_off, dft_re, dft_im)
-    _window_segment(blk, t0, win, nl, ar, ai)
+    _window_segment(blk, t0, win, half_lanes, ar, ai)
     return _run_stages(ar, ai, br, bi, ur, ui, n, 0, radix, sub_len, tw_off, tw_re, tw_im, dft_off, dft_re, dft_im)
 
 
@@ -606,6 +620,14 @@ def _transpose_block(x, c0, nl, t_lo, t_len, blk):
                 di[t * _HALF + ln] = v.imag
 
 
+@njit(cache=True, nogil=True, _nrt=False)
+def _half_lanes(nl, out):
+    """``out[h]`` = the lanes of an ``nl``-lane block in 8-lane half h. The first stage's
+    lane loops read their counts from this array on purpose (:func:`_first8`)."""
+    out[0] = min(_HALF, nl)
+    out[1] = nl - out[0]
+
+
 @njit(cache=True, nogil=True)
 def _lane_major(v):
     """``out[i * LANES + lane] = v[i]``: a per-row factor repeated across the lanes."""
@@ -617,12 +639,13 @@ def _lane_major(v):
 
 
 @njit(cache=True, nogil=True, _nrt=False, fastmath=_CONTRACT)
-def _window_segment(blk, t0, win, nl, ar, ai):
+def _window_segment(blk, t0, win, half_lanes, ar, ai):
     """``(ar, ai)[t * LANES + lane] = win[t] * sample t0 + t of the lane`` from the transposed
-    block ``blk``, lanes < nl (a lane loop with a runtime count, as in :func:`_first8`)."""
+    block ``blk``, for the lanes ``half_lanes`` counts (a lane loop with a count read from
+    memory, as in :func:`_first8`)."""
     n = win.shape[0]
     for h in range(2):
-        hl = min(_HALF, nl - h * _HALF)
+        hl = half_lanes[h]
         if hl <= 0:
             break
         sr = blk[2 * h][t0 * _HALF:]
@@ -715,13 +738,15 @@ def spectrogram_kernel(x, win, hop, n_freq, onesided, scale, out,
     flat = out.reshape(-1)
     ar, ai, br, bi, ur, ui = _scratch(n)
     pw = np.empty(n * LANES, dtype=out.dtype)  # n bins: a fused last stage writes them all
+    half_lanes = np.empty(2, dtype=np.int64)
     for c0 in range(0, n_ch, LANES):
         nl = min(LANES, n_ch - c0)
+        _half_lanes(nl, half_lanes)
         for s0 in range(0, n_seg, group):
             ns = min(group, n_seg - s0)
             _transpose_block(x, c0, nl, s0 * hop, (ns - 1) * hop + n, blk)
             for j in range(ns):
-                done = windowed_fft_lanes(blk, j * hop, win, nl, ar, ai, br, bi, ur, ui, n, radix, sub_len,
+                done = windowed_fft_lanes(blk, j * hop, win, half_lanes, ar, ai, br, bi, ur, ui, n, radix, sub_len,
                                           tw_off, tw_re, tw_im, dft_off, dft_re, dft_im, pw, bin_scales)
                 _store_power(done, ar, ai, br, bi, bin_scales, flat, c0, nl, n_freq, n_seg, s0 + j, pw)
 
@@ -730,10 +755,10 @@ def spectrogram_kernel(x, win, hop, n_freq, onesided, scale, out,
 def streaming_buffers(n, n_freq, onesided, scale, win, seg_ring):
     """The tables and scratch :func:`streaming_push_kernel` reuses on every push: (bin
     scales, window, transposed block, ar, ai, br, bi, ur, ui, powers in ``seg_ring``'s
-    dtype)."""
+    dtype, lanes per half)."""
     ar, ai, br, bi, ur, ui = _scratch(n)
     return (_bin_scales(n, n_freq, onesided, scale), win, _transpose_halves(n, np.float64),
-            ar, ai, br, bi, ur, ui, np.empty(n * LANES, dtype=seg_ring.dtype))
+            ar, ai, br, bi, ur, ui, np.empty(n * LANES, dtype=seg_ring.dtype), np.empty(2, dtype=np.int64))
 
 
 @njit(cache=True, nogil=True)
@@ -751,29 +776,30 @@ def streaming_push_kernel(sample, raw, pos, n_freq, seg_ring, seg_slot, bufs,
         raw[c, pos + n] = sample[c]
     if seg_slot < 0:
         return
-    bin_scales, win, blk, ar, ai, br, bi, ur, ui, pw = bufs
+    bin_scales, win, blk, ar, ai, br, bi, ur, ui, pw, half_lanes = bufs
     ring = seg_ring.reshape(-1)
     base = seg_slot * n_ch * n_freq
     for c0 in range(0, n_ch, LANES):
         nl = min(LANES, n_ch - c0)
+        _half_lanes(nl, half_lanes)
         # the L samples ending at pos are raw[c, pos+1 : pos+1+L]
         _transpose_block(raw, c0, nl, pos + 1, n, blk)
-        done = windowed_fft_lanes(blk, 0, win, nl, ar, ai, br, bi, ur, ui, n, radix, sub_len,
+        done = windowed_fft_lanes(blk, 0, win, half_lanes, ar, ai, br, bi, ur, ui, n, radix, sub_len,
                                   tw_off, tw_re, tw_im, dft_off, dft_re, dft_im, pw, bin_scales)
         _store_power(done, ar, ai, br, bi, bin_scales, ring, c0, nl, n_freq, 1, base, pw)
 
 
 @njit(cache=True, nogil=True)
 def gather_window_kernel(seg_ring, first_start, hop, out):
-    """out[c, k, j] = seg_ring[(first_start + j*hop) % R, c, k] for the window's segments."""
+    """out[c, k, j] = seg_ring[(first_start + j*hop) % R, c, k] for the window's segments.
+    One pass per segment over its contiguous (C, n_freq) slot, writing every n_seg-th
+    element of the flat output (4x faster than a (c, k, j) loop nest, session 12)."""
     n_ring = seg_ring.shape[0]
-    n_ch = seg_ring.shape[1]
-    n_freq = seg_ring.shape[2]
     n_seg = out.shape[2]
-    slots = np.empty(n_seg, dtype=np.int64)
+    n = out.shape[0] * out.shape[1]
+    flat = out.reshape(-1)
     for j in range(n_seg):
-        slots[j] = (first_start + j * hop) % n_ring
-    for c in range(n_ch):
-        for k in range(n_freq):
-            for j in range(n_seg):
-                out[c, k, j] = seg_ring[slots[j], c, k]
+        src = seg_ring[(first_start + j * hop) % n_ring].reshape(-1)
+        dst = flat[j:]
+        for i in range(n):
+            dst[i * n_seg] = src[i]
