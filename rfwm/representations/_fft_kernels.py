@@ -298,7 +298,7 @@ def _first8(blk, t0, win, half_lanes, dr, di, m):
     The loop over a half's lanes runs to a count read from memory (:func:`_half_lanes`):
     with a literal 8 LLVM unrolls it and leaves it scalar (numba runs no SLP vectoriser),
     and with a count it can bound to <= 8 (``min(8, ...)``) its cost model finds 2-vector
-    loops not worth their alias checks and leaves them scalar too (session 12: 1.3x on the
+    loops not worth their alias checks and leaves them scalar too (session 12: 1.5x on the
     whole spectrogram at L = 64). For m = 1 (L = 8) the scalar loop is the faster one, so
     that case keeps the bound."""
     ml = m * LANES
