@@ -2,7 +2,9 @@
 reference counting (``_nrt=False``); numba checks no bounds by default, so a buffer sized
 one bin short corrupts the heap silently. This runs every kernel path once with
 ``NUMBA_BOUNDSCHECK=1`` (a fresh process and cache: the checks are compiled in), where any
-out-of-range index raises."""
+out-of-range index raises. It compiles at ``NUMBA_OPT=0``: the checks are inserted when
+numba lowers each index, before LLVM optimises, so they are the same at any level, and
+unoptimised compilation takes ~80 s here instead of ~190 s."""
 import os
 import subprocess
 import sys
@@ -33,6 +35,6 @@ SCRIPT = textwrap.dedent("""
 
 @pytest.mark.slow
 def test_fft_kernels_stay_in_bounds(tmp_path):
-    env = dict(os.environ, NUMBA_BOUNDSCHECK="1", NUMBA_CACHE_DIR=str(tmp_path / "numba-cache"))
+    env = dict(os.environ, NUMBA_BOUNDSCHECK="1", NUMBA_OPT="0", NUMBA_CACHE_DIR=str(tmp_path / "numba-cache"))
     run = subprocess.run([sys.executable, "-c", SCRIPT], env=env, capture_output=True, text=True, timeout=1200)
     assert run.returncode == 0 and run.stdout.strip().endswith("ok"), run.stderr[-3000:]
