@@ -60,20 +60,32 @@ def minor_faults_per_call(fn, n=50) -> float:
     return (resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before) / n
 
 
-def paired_ms(anchor, ours, min_time=0.6, block_s=0.01):
+def paired_ms(anchor, ours, min_time=0.6, block_s=0.01, ours_cycle=None):
     """Medians (ms) of ``anchor`` and ``ours``, timed in alternating blocks of ~10 ms: both
     sides see the same phases of the host, and each runs warm (the first call of every
-    block, which finds the caches holding the other side's data, is not counted)."""
+    block, which finds the caches holding the other side's data, is not counted).
+
+    ``ours_cycle``: ``ours`` has a periodic extra cost (a streaming push re-anchors every
+    ``ours_cycle`` calls), which a median of single calls would leave out. Its blocks then
+    time whole cycles, and its figure is the median over blocks of the mean per call."""
     def block_len(fn):
         t = time.perf_counter()
         fn()
         return max(3, int(block_s / max(time.perf_counter() - t, 1e-7)))
     na, no = block_len(anchor), block_len(ours)
+    if ours_cycle:
+        no = 1 + ours_cycle * max(1, round((no - 1) / ours_cycle))
     ta, to = [], []
     start = time.perf_counter()
-    while len(ta) < 20 or time.perf_counter() - start < min_time:
+    while len(ta) < 20 or len(to) < 20 or time.perf_counter() - start < min_time:
         for fn, n, ts in ((anchor, na, ta), (ours, no, to)):
             fn()
+            if fn is ours and ours_cycle:
+                t = time.perf_counter()
+                for _ in range(n - 1):
+                    fn()
+                ts.append((time.perf_counter() - t) / (n - 1))
+                continue
             for _ in range(n - 1):
                 t = time.perf_counter()
                 fn()
@@ -139,8 +151,11 @@ def bench_spectrogram(rng, quick):
         def push():
             st.push(x[..., k[0] % x.shape[-1]])
             k[0] += 1
-        row(f"streaming push tau=128 L=64 ({method})", "recompute window (rfwm.spectrogram)", *paired_ms(recompute_rfwm, push), ok)
-        row(f"streaming push tau=128 L=64 ({method})", "recompute window (scipy.signal.spectrogram)", *paired_ms(recompute_scipy, push), ok)
+        cycle = st.anchor_every if st.method == "sliding" else None   # its exact re-anchoring, amortised
+        row(f"streaming push tau=128 L=64 ({method})", "recompute window (rfwm.spectrogram)",
+            *paired_ms(recompute_rfwm, push, ours_cycle=cycle), ok)
+        row(f"streaming push tau=128 L=64 ({method})", "recompute window (scipy.signal.spectrogram)",
+            *paired_ms(recompute_scipy, push, ours_cycle=cycle), ok)
 
 
 def goal_case():
@@ -164,6 +179,30 @@ def bench_spectrogram_goal():
     goal_row("warm (this run: freed memory kept)")
     out = subprocess.run([sys.executable, os.path.abspath(__file__), "--goal-row-fresh"], capture_output=True, text=True)
     print(out.stdout.strip() if out.returncode == 0 else f"| fresh interpreter | failed: {out.stderr.strip()[-200:]} |", flush=True)
+    bench_fft_floor()
+
+
+def bench_fft_floor():
+    """The goal case's 1152 segments (384 channels x 3) as one contiguous batch, transformed
+    by the fastest FFT libraries at hand, one thread, FFT only (no window, no power, no
+    layout): a floor for what any spectrogram of this case can cost on this machine."""
+    import scipy.fft as sfft
+    import torch
+    torch.set_num_threads(1)
+    rng = np.random.default_rng(0)
+    x = (rng.standard_normal((384, 128)) + 1j * rng.standard_normal((384, 128))).astype(np.complex64)
+    segs = np.ascontiguousarray(np.stack([x[:, s:s + 64] for s in (0, 32, 64)], axis=1).reshape(1152, 64))
+    segs128 = segs.astype(np.complex128)
+    t64, t128 = torch.from_numpy(segs), torch.from_numpy(segs128)
+    ours = lambda: rfwm.spectrogram(x, 64, 32)  # noqa: E731
+    print("\n### The goal case against bare FFTs of its 1152 segments (FFT only, 1 thread)\n")
+    print("| FFT of the same segments | FFT ms | rfwm.spectrogram ms (window + FFT + power + layout) | FFT / rfwm |\n|---|---|---|---|")
+    for name, fn in (("torch.fft.fft complex128 (MKL)", lambda: torch.fft.fft(t128, dim=1)),
+                     ("torch.fft.fft complex64 (MKL)", lambda: torch.fft.fft(t64, dim=1)),
+                     ("scipy.fft.fft complex128 (pocketfft)", lambda: sfft.fft(segs128, axis=1, workers=1)),
+                     ("scipy.fft.fft complex64 (pocketfft)", lambda: sfft.fft(segs, axis=1, workers=1))):
+        t_fft, t_ours = paired_ms(fn, ours)
+        print(f"| {name} | {t_fft:.3f} | {t_ours:.3f} | {t_fft / t_ours:.2f} |", flush=True)
 
 
 def bench_persistence(rng, quick):

@@ -149,6 +149,8 @@ def _streaming_tolerance(dtype):
     (True, np.complex64, 128, 64, None), (True, np.complex128, 40, 12, 5),
     (False, np.float64, 50, 16, 3), (False, np.float32, 33, 33, 1), (True, np.complex128, 20, 7, 7),
     (False, np.float64, 30, 9, 2),
+    # 4 and 5 segments: the window gather's other literal interleaves (1, 2, 3 above)
+    (True, np.complex64, 40, 16, 8), (False, np.float32, 44, 12, 8),
 ])
 def test_streaming_equals_batch(complex_input, dtype, tau, L, hop, method, rng):
     shape = (3, 4)

@@ -791,13 +791,52 @@ def streaming_push_kernel(sample, raw, pos, n_freq, seg_ring, seg_slot, bufs,
 
 @njit(cache=True, nogil=True)
 def gather_window_kernel(seg_ring, first_start, hop, out):
-    """out[c, k, j] = seg_ring[(first_start + j*hop) % R, c, k] for the window's segments.
-    One pass per segment over its contiguous (C, n_freq) slot, writing every n_seg-th
-    element of the flat output (4x faster than a (c, k, j) loop nest, session 12)."""
+    """out[c, k, j] = seg_ring[(first_start + j*hop) % R, c, k] for the window's segments
+    (both streaming methods keep their segment powers as ``seg_ring`` (R, C, n_freq)).
+
+    Up to 5 segments the output is written as one interleaved pass over the flat slots,
+    ``out[n_seg*i + j] = slot_j[i]`` with a literal ``n_seg``, which LLVM vectorises as an
+    interleaved store group: 2.5-2.7x faster than a strided pass per segment (3 segments,
+    384 x 64 float32: 12.5 vs 33 us, session 13). More segments take the strided passes."""
     n_ring = seg_ring.shape[0]
     n_seg = out.shape[2]
     n = out.shape[0] * out.shape[1]
     flat = out.reshape(-1)
+    a = seg_ring[first_start % n_ring].reshape(-1)
+    if n_seg == 1:
+        for i in range(n):
+            flat[i] = a[i]
+        return
+    b = seg_ring[(first_start + hop) % n_ring].reshape(-1)
+    if n_seg == 2:
+        for i in range(n):
+            flat[2 * i] = a[i]
+            flat[2 * i + 1] = b[i]
+        return
+    c = seg_ring[(first_start + 2 * hop) % n_ring].reshape(-1)
+    if n_seg == 3:
+        for i in range(n):
+            flat[3 * i] = a[i]
+            flat[3 * i + 1] = b[i]
+            flat[3 * i + 2] = c[i]
+        return
+    d = seg_ring[(first_start + 3 * hop) % n_ring].reshape(-1)
+    if n_seg == 4:
+        for i in range(n):
+            flat[4 * i] = a[i]
+            flat[4 * i + 1] = b[i]
+            flat[4 * i + 2] = c[i]
+            flat[4 * i + 3] = d[i]
+        return
+    e = seg_ring[(first_start + 4 * hop) % n_ring].reshape(-1)
+    if n_seg == 5:
+        for i in range(n):
+            flat[5 * i] = a[i]
+            flat[5 * i + 1] = b[i]
+            flat[5 * i + 2] = c[i]
+            flat[5 * i + 3] = d[i]
+            flat[5 * i + 4] = e[i]
+        return
     for j in range(n_seg):
         src = seg_ring[(first_start + j * hop) % n_ring].reshape(-1)
         dst = flat[j:]

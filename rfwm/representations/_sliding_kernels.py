@@ -13,8 +13,13 @@ the rounding drift of the recursion at a few ulp of the spectrum's peak.
 
 The state is stored transposed and padded, ``xr, xi`` (P + L + P, C) with ``X[k]`` of
 channel c at ``[P + k, c]`` and the circular neighbours copied into the pads, so every inner
-loop runs over the channels (SIMD) and the tap sums need no index wrapping. The segment
-powers are kept as ``seg_ring`` (R, n_freq, C) in the output dtype.
+loop runs over the channels (SIMD) and the tap sums need no index wrapping. The newest
+segment's powers are computed the same way, into a (n_freq, C) scratch, and then transposed
+once into their slot of ``seg_ring`` (R, C, n_freq), in the output dtype: the layout of the
+FFT path's ring, from which :func:`rfwm.representations._fft_kernels.gather_window_kernel`
+interleaves a window with vector stores. (Gathering the window from a (R, n_freq, C) ring
+instead transposes all its segments on every push: 33 us against 10 + 12 us for 384
+channels, 3 segments, session 13.)
 """
 from __future__ import annotations
 
@@ -59,12 +64,22 @@ def _segment_power(xr, xi, pad, tap_off, tap_a, bin_scale, out):
 
 
 @njit(cache=True, nogil=True)
+def _transpose_powers(pw, slot):
+    """slot[c, k] = pw[k, c]: (n_freq, C) -> (C, n_freq). The loop writes the (cold) ring
+    slot in order and reads the (hot) scratch with a stride: 1.5-2x faster than the reverse."""
+    for c in range(slot.shape[0]):
+        for k in range(slot.shape[1]):
+            slot[c, k] = pw[k, c]
+
+
+@njit(cache=True, nogil=True)
 def sliding_push_kernel(sample, raw, pos, xr, xi, pad, rot_re, rot_im, slide, tap_off, tap_a, bin_scale,
-                        seg_ring, seg_slot, d_scratch):
+                        seg_ring, seg_slot, d_scratch, pw_scratch):
     """Append ``sample`` (C,) to the doubled raw ring ``raw`` (C, 2L) at ``pos``; with
     ``slide`` advance the DFT state by it and write the newest segment's windowed PSD to
-    ``seg_ring[seg_slot]`` (n_freq, C). ``d_scratch`` is (2, C) float64. Returns -1 (and
-    changes nothing) when the sample is not finite, else 0."""
+    ``seg_ring[seg_slot]`` (C, n_freq). ``d_scratch`` is (2, C) float64, ``pw_scratch``
+    (n_freq, C) in the ring's dtype. Returns -1 (and changes nothing) when the sample is not
+    finite, else 0."""
     n_ch = raw.shape[0]
     n = rot_re.shape[0]
     for c in range(n_ch):
@@ -93,31 +108,22 @@ def sliding_push_kernel(sample, raw, pos, xr, xi, pad, rot_re, rot_im, slide, ta
             row_i[c] = ar * wi + ai * wr
     _refresh_pads(xr, xi, n, pad)
     if seg_slot >= 0:
-        _segment_power(xr, xi, pad, tap_off, tap_a, bin_scale, seg_ring[seg_slot])
+        _segment_power(xr, xi, pad, tap_off, tap_a, bin_scale, pw_scratch)
+        _transpose_powers(pw_scratch, seg_ring[seg_slot])
     return 0
 
 
 @njit(cache=True, nogil=True)
-def anchored_power_kernel(spec, xr, xi, pad, tap_off, tap_a, bin_scale, seg_ring, seg_slot):
+def anchored_power_kernel(spec, xr, xi, pad, tap_off, tap_a, bin_scale, seg_ring, seg_slot, pw_scratch):
     """Set the DFT state to the exact ``spec`` (C, L) complex128 and write its windowed PSD
-    to ``seg_ring[seg_slot]``."""
+    to ``seg_ring[seg_slot]`` (C, n_freq)."""
     for c in range(spec.shape[0]):
         for k in range(spec.shape[1]):
             xr[pad + k, c] = spec[c, k].real
             xi[pad + k, c] = spec[c, k].imag
     _refresh_pads(xr, xi, spec.shape[1], pad)
-    _segment_power(xr, xi, pad, tap_off, tap_a, bin_scale, seg_ring[seg_slot])
-
-
-@njit(cache=True, nogil=True)
-def gather_segments_kernel(seg_ring, first_start, hop, out):
-    """out[c, k, j] = seg_ring[(first_start + j*hop) % R, k, c] for the window's segments."""
-    n_ring = seg_ring.shape[0]
-    for j in range(out.shape[2]):
-        r = seg_ring[(first_start + j * hop) % n_ring]
-        for c in range(out.shape[0]):
-            for k in range(out.shape[1]):
-                out[c, k, j] = r[k, c]
+    _segment_power(xr, xi, pad, tap_off, tap_a, bin_scale, pw_scratch)
+    _transpose_powers(pw_scratch, seg_ring[seg_slot])
 
 
 def cosine_sum_taps(win: np.ndarray, max_taps: int = 7) -> tuple[np.ndarray, np.ndarray] | None:

@@ -152,14 +152,15 @@ class StreamingSpectrogram:
     complex_input : complex samples (two-sided spectra) or real (one-sided)
     dtype : sample dtype (float32/complex64 give float32 output)
     method : ``"auto"``, ``"sliding"`` or ``"fft"`` (above)
-    anchor_every : pushes between exact re-anchorings of the sliding DFT
+    anchor_every : pushes between exact re-anchorings of the sliding DFT (each costs ~2-3
+        pushes: a numpy FFT of the newest segment in float64; 64 amortises it to ~4 %)
     """
 
     METHODS = ("auto", "sliding", "fft")
 
     def __init__(self, channel_shape, window_length: int, segment_length: int, hop: int | None = None,
                  window="hann", complex_input: bool = True, dtype=None, method: str = "auto",
-                 anchor_every: int = 16):
+                 anchor_every: int = 64):
         shape = channel_shape if isinstance(channel_shape, (tuple, list)) else (channel_shape,)
         self.channel_shape = tuple(int(v) for v in shape)
         if isinstance(window_length, bool) or not isinstance(window_length, (int, np.integer)) or window_length < 1:
@@ -190,8 +191,7 @@ class StreamingSpectrogram:
             raise InputError(f"anchor_every must be a positive integer, got {anchor_every!r}")
         self.anchor_every = int(anchor_every)
         # segment powers, rounded once to the output dtype (as the batch kernel rounds them)
-        ring_shape = (n_ring, self.n_channels, self.n_freq) if self.method == "fft" else (n_ring, self.n_freq, self.n_channels)
-        self._seg_ring = np.zeros(ring_shape, dtype=self.out_dtype)
+        self._seg_ring = np.zeros((n_ring, self.n_channels, self.n_freq), dtype=self.out_dtype)
         if self.method == "fft":
             self._plan = _plan_args(self.segment_length)
             self._bufs = K.streaming_buffers(self.segment_length, self.n_freq, self.onesided, self.scale, self.win,
@@ -206,6 +206,7 @@ class StreamingSpectrogram:
             self._xr = np.zeros((L + 2 * self._pad, self.n_channels))
             self._xi = np.zeros((L + 2 * self._pad, self.n_channels))
             self._d = np.zeros((2, self.n_channels))
+            self._pw = np.empty((self.n_freq, self.n_channels), dtype=self.out_dtype)  # newest powers, bin-major
             # scale per bin, one-sided bins doubled (x * s * 2 == x * (2 s) exactly)
             self._bin_scale = np.full(self.n_freq, self.scale)
             if self.onesided:
@@ -249,19 +250,16 @@ class StreamingSpectrogram:
             anchor = slot >= 0 and (t - L + 1) % self.anchor_every == 0
             if S.sliding_push_kernel(flat, self._raw, pos, self._xr, self._xi, self._pad, self._rot_re, self._rot_im,
                                      slot >= 0 and not anchor, self._tap_off, self._tap_a, self._bin_scale,
-                                     self._seg_ring, slot, self._d) < 0:
+                                     self._seg_ring, slot, self._d, self._pw) < 0:
                 raise InputError("sample contains NaN/Inf")
             if anchor:          # exact DFT of the newest L samples, raw[:, pos+1 : pos+1+L], in float64
                 spec = np.fft.fft(self._raw[:, pos + 1:pos + 1 + L].astype(np.complex128), axis=1)
                 S.anchored_power_kernel(spec, self._xr, self._xi, self._pad, self._tap_off, self._tap_a,
-                                        self._bin_scale, self._seg_ring, slot)
+                                        self._bin_scale, self._seg_ring, slot, self._pw)
         self.n_pushed += 1
         if not self.ready:
             return None
         out = np.empty((self.n_channels, self.n_freq, self.n_segments), dtype=self.out_dtype)
         first_start = self.n_pushed - self.window_length
-        if self.method == "fft":
-            K.gather_window_kernel(self._seg_ring, first_start, self.hop, out)
-        else:
-            S.gather_segments_kernel(self._seg_ring, first_start, self.hop, out)
+        K.gather_window_kernel(self._seg_ring, first_start, self.hop, out)
         return out.reshape(self.output_shape)
