@@ -152,8 +152,8 @@ class StreamingSpectrogram:
     complex_input : complex samples (two-sided spectra) or real (one-sided)
     dtype : sample dtype (float32/complex64 give float32 output)
     method : ``"auto"``, ``"sliding"`` or ``"fft"`` (above)
-    anchor_every : pushes between exact re-anchorings of the sliding DFT (each costs ~2-3
-        pushes: a numpy FFT of the newest segment in float64; 64 amortises it to ~4 %)
+    anchor_every : pushes between exact re-anchorings of the sliding DFT (each costs ~4
+        pushes: a numpy FFT of the newest segment in float64; 64 amortises it to ~6 %)
     """
 
     METHODS = ("auto", "sliding", "fft")
