@@ -789,53 +789,48 @@ def streaming_push_kernel(sample, raw, pos, n_freq, seg_ring, seg_slot, bufs,
         _store_power(done, ar, ai, br, bi, bin_scales, ring, c0, nl, n_freq, 1, base, pw)
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _interleave(slots, flat, n, n_seg):
+    """flat[n_seg*i + j] = slots[j][i] for the n_seg flat slots (a tuple). Called with a
+    literal ``n_seg`` and inlined, so LLVM unrolls ``j`` and vectorises ``i`` as one
+    interleaved store group."""
+    for i in range(n):
+        for j in range(n_seg):
+            flat[n_seg * i + j] = slots[j][i]
+
+
 @njit(cache=True, nogil=True)
 def gather_window_kernel(seg_ring, first_start, hop, out):
     """out[c, k, j] = seg_ring[(first_start + j*hop) % R, c, k] for the window's segments
     (both streaming methods keep their segment powers as ``seg_ring`` (R, C, n_freq)).
 
-    Up to 5 segments the output is written as one interleaved pass over the flat slots,
-    ``out[n_seg*i + j] = slot_j[i]`` with a literal ``n_seg``, which LLVM vectorises as an
-    interleaved store group: 2.5-2.7x faster than a strided pass per segment (3 segments,
-    384 x 64 float32: 12.5 vs 33 us, session 13). More segments take the strided passes."""
+    Up to 5 segments the output is written in one interleaved pass over the flat slots
+    (:func:`_interleave`, literal ``n_seg``): 2.5-2.7x faster than a strided pass per
+    segment (3 segments, 384 x 64 float32: 12.5 vs 33 us, session 13). More segments take
+    the strided passes."""
     n_ring = seg_ring.shape[0]
     n_seg = out.shape[2]
     n = out.shape[0] * out.shape[1]
     flat = out.reshape(-1)
     a = seg_ring[first_start % n_ring].reshape(-1)
     if n_seg == 1:
-        for i in range(n):
-            flat[i] = a[i]
+        _interleave((a,), flat, n, 1)
         return
     b = seg_ring[(first_start + hop) % n_ring].reshape(-1)
     if n_seg == 2:
-        for i in range(n):
-            flat[2 * i] = a[i]
-            flat[2 * i + 1] = b[i]
+        _interleave((a, b), flat, n, 2)
         return
     c = seg_ring[(first_start + 2 * hop) % n_ring].reshape(-1)
     if n_seg == 3:
-        for i in range(n):
-            flat[3 * i] = a[i]
-            flat[3 * i + 1] = b[i]
-            flat[3 * i + 2] = c[i]
+        _interleave((a, b, c), flat, n, 3)
         return
     d = seg_ring[(first_start + 3 * hop) % n_ring].reshape(-1)
     if n_seg == 4:
-        for i in range(n):
-            flat[4 * i] = a[i]
-            flat[4 * i + 1] = b[i]
-            flat[4 * i + 2] = c[i]
-            flat[4 * i + 3] = d[i]
+        _interleave((a, b, c, d), flat, n, 4)
         return
     e = seg_ring[(first_start + 4 * hop) % n_ring].reshape(-1)
     if n_seg == 5:
-        for i in range(n):
-            flat[5 * i] = a[i]
-            flat[5 * i + 1] = b[i]
-            flat[5 * i + 2] = c[i]
-            flat[5 * i + 3] = d[i]
-            flat[5 * i + 4] = e[i]
+        _interleave((a, b, c, d, e), flat, n, 5)
         return
     for j in range(n_seg):
         src = seg_ring[(first_start + j * hop) % n_ring].reshape(-1)
