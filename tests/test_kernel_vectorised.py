@@ -2,7 +2,9 @@
 first stage's 8-lane loops ran scalar for several sessions (a trip count LLVM could bound
 to <= 8 made its cost model skip them) and only the machine code showed it. This compiles
 the stage helpers in a fresh process and cache (cached functions keep no assembly) and
-counts their packed float64 arithmetic instructions; scalar code has none."""
+counts their packed float64 arithmetic instructions; scalar code has none. The streaming
+window gather is pure data movement: its interleaved stores show as vector shuffles
+(the strided per-segment passes it replaced have none)."""
 import os
 import platform
 import re
@@ -33,7 +35,12 @@ SCRIPT = textwrap.dedent("""
     ar, ai = np.zeros(128 * K.LANES), np.zeros(128 * K.LANES)
     first_stage(blk, np.ones(128), np.array([8, 8]), ar, ai)
     last_stage(ar, ai, np.zeros(64 * K.LANES, np.float32), np.ones(64 * K.LANES), np.ones(64))
+    for dt in (np.float32, np.float64):
+        K.gather_window_kernel(np.zeros((5, 17, 8), dt), 0, 1, np.empty((17, 8, 3), dt))
     packed = re.compile(r"\\bv?(mul|add|sub|v?fn?m(add|sub)\\d+)pd\\b")
+    shuffles = re.compile(r"\\bv(perm|shuf|unpck|blend|insert|extract)")
+    for sig, cres in K.gather_window_kernel.overloads.items():
+        print("gather", sig[0].dtype, len(shuffles.findall(cres.library.get_asm_str())))
     for name, disp in (("first8", first8), ("radix8_power", radix8_power)):
         for sig, cres in disp.overloads.items():
             m = [str(a) for a in sig if "Literal" in str(a)]
@@ -51,8 +58,10 @@ def test_fft_stage_loops_compile_to_simd(tmp_path):
     for line in run.stdout.splitlines():
         name, literals, n = line.split()
         counts[(name, literals)] = int(n)
-    # both first-stage specialisations (m = 8, 16) and the fused last stage of L = 64
-    assert len(counts) == 3, counts
+    # both first-stage specialisations (m = 8, 16), the fused last stage of L = 64 and the
+    # float32/float64 window gathers
+    assert len(counts) == 5, counts
     for key, n in counts.items():
-        # a vectorised radix-8 butterfly row is dozens of packed ops; the scalar one has 0
-        assert n >= 16, f"{key} compiled to {n} packed float64 ops: its loop is not vectorised"
+        # a vectorised radix-8 butterfly row is dozens of packed ops, a vectorised 2-5-way
+        # interleave dozens of shuffles; the scalar loops have 0
+        assert n >= 16, f"{key} compiled to {n} packed float64 ops / shuffles: its loop is not vectorised"
