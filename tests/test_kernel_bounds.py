@@ -2,9 +2,10 @@
 reference counting (``_nrt=False``); numba checks no bounds by default, so a buffer sized
 one bin short corrupts the heap silently. This runs every kernel path once (batch,
 streaming FFT and sliding DFT) with ``NUMBA_BOUNDSCHECK=1`` (a fresh process and cache:
-the checks are compiled in), where any out-of-range index raises. It compiles at ``NUMBA_OPT=0``: the checks are inserted when
-numba lowers each index, before LLVM optimises, so they are the same at any level, and
-unoptimised compilation takes ~80 s here instead of ~190 s."""
+the checks are compiled in), where any out-of-range index raises. It compiles at
+``NUMBA_OPT=0``: the checks are inserted when numba lowers each index, before LLVM
+optimises, so they are the same at any level, and unoptimised compilation takes ~80 s here
+instead of ~190 s."""
 import os
 import subprocess
 import sys
@@ -29,11 +30,12 @@ SCRIPT = textwrap.dedent("""
             stream.push((rng.standard_normal(17) + 1j * rng.standard_normal(17)).astype(np.complex64))
     # the sliding DFT (complex two-sided and real one-sided; windows of 1-5 segments and more)
     for L, tau, dt in ((8, 40, np.complex64), (64, 128, np.complex128), (16, 40, np.float64), (12, 120, np.float32)):
-        stream = rfwm.StreamingSpectrogram((17,), tau, L, dtype=dt, complex_input=np.iscomplexobj(np.empty(0, dt)),
-                                           method="sliding", anchor_every=5)
+        cplx = np.dtype(dt).kind == "c"
+        stream = rfwm.StreamingSpectrogram((17,), tau, L, dtype=dt, complex_input=cplx, method="sliding",
+                                           anchor_every=5)
         for t in range(tau + 12):
             v = rng.standard_normal(17)
-            stream.push((v + 1j * rng.standard_normal(17)).astype(dt) if np.iscomplexobj(np.empty(0, dt)) else v.astype(dt))
+            stream.push((v + 1j * rng.standard_normal(17) if cplx else v).astype(dt))
     # more segments than one transposed chunk holds
     rfwm.spectrogram(rng.standard_normal((17, 1500)).astype(np.complex64), 16, 1)
     print("ok")
