@@ -156,6 +156,22 @@ def bench_spectrogram(rng, quick):
             *paired_ms(recompute_rfwm, push, ours_cycle=cycle), ok)
         row(f"streaming push tau=128 L=64 ({method})", "recompute window (scipy.signal.spectrogram)",
             *paired_ms(recompute_scipy, push, ours_cycle=cycle), ok)
+    # every sliding window of a series (what `rfwm spectrogram` computes): each window on its
+    # own against each segment once (rfwm.sliding_spectrograms), 256 windows, stride 1
+    n_win = 256
+    series = np.ascontiguousarray(x[..., :tau + n_win - 1])
+    for keep, label in ((0, "channel mean"), (None, "all channels")):
+        def each_window():
+            out = []
+            for w in range(n_win):
+                s = rfwm.spectrogram(series[..., w:w + tau], L)
+                out.append(s if keep is None else s.reshape((-1,) + s.shape[-2:]).mean(axis=0))
+            return np.stack(out)
+        shared = lambda: rfwm.sliding_spectrograms(series, tau, L, keep_leading=keep)  # noqa: E731
+        ok = bool(np.array_equal(shared(), each_window()))
+        t_each, t_shared = paired_ms(each_window, shared, min_time=3.0)
+        row(f"{n_win} sliding windows tau=128 L=64 stride 1, {label} (ms per window)",
+            "rfwm.spectrogram per window", t_each / n_win, t_shared / n_win, ok)
 
 
 def goal_case():

@@ -67,24 +67,21 @@ def spectrogram_cmd(csi, output, tau, L, hop, stride, taper, reduce_, plot, seed
     # (..., T) with time contiguous: each window is then whole rows, which the spectrogram
     # reads without a strided gather (0.14 instead of 0.18 ms per (3, 8, 16) window)
     series = np.ascontiguousarray(np.moveaxis(x, 0, -1))
+    keep = {"none": None, "ap": 1, "all": 0}[reduce_]
     t_warm = time.perf_counter()
-    first = rfwm.spectrogram(series[..., :tau], L, hop, taper)  # validates L/hop; loads the compiled kernel
+    # validates L/hop and loads the compiled kernels (FFT, window gather) on a few windows
+    rfwm.sliding_spectrograms(series[..., :tau + (min(n_win, 64) - 1) * stride], tau, L, hop, stride, taper,
+                              keep_leading=keep)
     t0 = time.perf_counter()
     warmup = t0 - t_warm
-    imgs = []
-    for w in tqdm(range(n_win), desc="spectrogram", unit="win", disable=n_win < 200, leave=False):
-        s = first if w == 0 else rfwm.spectrogram(series[..., w * stride:w * stride + tau], L, hop, taper)
-        if reduce_ == "all" and s.ndim > 2:
-            s = s.reshape((-1,) + s.shape[-2:]).mean(axis=0)
-        elif reduce_ == "ap" and s.ndim > 3:
-            s = s.reshape((s.shape[0], -1) + s.shape[-2:]).mean(axis=1)
-        imgs.append(s)
-    out = np.stack(imgs)
+    with tqdm(total=n_win, desc="spectrogram", unit="win", disable=n_win < 200, leave=False) as bar:
+        out = rfwm.sliding_spectrograms(series, tau, L, hop, stride, taper, keep_leading=keep,
+                                        progress=lambda done: bar.update(done - bar.n))
     elapsed = time.perf_counter() - t0
     save_npy(output, out)
     params = dict(input=str(csi), window_length=tau, segment_length=L, hop=hop if hop is not None else max(L // 2, 1),
                   stride=stride, window=taper, reduce=reduce_, seed=seed, onesided=bool(np.isrealobj(x)))
-    per_window = 1e3 * (elapsed / (n_win - 1) if n_win > 1 else warmup)   # the first window is the warm-up call
+    per_window = 1e3 * elapsed / n_win
     write_sidecar(output, "spectrogram", params, dict(shape=list(out.shape), n_windows=n_win, seconds=elapsed + warmup,
                                                       first_call_seconds=warmup, ms_per_window=per_window))
     if plot is not None:

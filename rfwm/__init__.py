@@ -6,9 +6,9 @@ _configure_numba_cache()      # before any kernel module is imported (see rfwm._
 from .errors import InputError  # noqa: E402
 from .representations import (StreamingPersistenceImages, StreamingSpectrogram,  # noqa: E402
                               delay_embedding, fit_image_ranges, persistence_diagrams, persistence_image,
-                              persistence_images, spectrogram, windowed_diagrams)
+                              persistence_images, sliding_spectrograms, spectrogram, windowed_diagrams)
 
 __version__ = "0.1.0"
-__all__ = ["InputError", "spectrogram", "StreamingSpectrogram", "delay_embedding", "persistence_diagrams",
+__all__ = ["InputError", "spectrogram", "sliding_spectrograms", "StreamingSpectrogram", "delay_embedding", "persistence_diagrams",
            "persistence_image", "persistence_images", "StreamingPersistenceImages", "windowed_diagrams",
            "fit_image_ranges", "__version__"]

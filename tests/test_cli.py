@@ -54,9 +54,19 @@ def test_spectrogram_round_trip(csi_file, tmp_path):
               "--reduce", "ap", "--stride", 50)
     assert res.exit_code == 0 and np.load(tmp_path / "ap.npy").shape == (3, 3, 32, 3)
     res = run("spectrogram", csi_file, "-o", tmp_path / "one.npy", "--window-length", 200, "--segment-length", 32)
-    assert res.exit_code == 0, res.output                       # a single window: its time is the first call's
+    assert res.exit_code == 0, res.output                       # a single window
     one = json.loads((tmp_path / "one.json").read_text())["results"]
-    assert one["n_windows"] == 1 and one["ms_per_window"] == pytest.approx(1e3 * one["first_call_seconds"])
+    assert one["n_windows"] == 1 and one["ms_per_window"] > 0
+    ref_all = rfwm.spectrogram(np.moveaxis(csi, 0, -1), 32)
+    np.testing.assert_array_equal(np.load(tmp_path / "one.npy")[0], ref_all.reshape((-1,) + ref_all.shape[-2:]).mean(axis=0))
+    # the defaults (stride 1, every channel averaged): each window as its own call, to the bit
+    res = run("spectrogram", csi_file, "-o", tmp_path / "all.npy", "--window-length", 64, "--segment-length", 32)
+    assert res.exit_code == 0, res.output
+    every = np.load(tmp_path / "all.npy")
+    assert every.shape == (200 - 64 + 1, 32, 3)
+    for w in (0, 1, 17, 136):
+        s = rfwm.spectrogram(np.moveaxis(csi[w:w + 64], 0, -1), 32)
+        np.testing.assert_array_equal(every[w], s.reshape((-1,) + s.shape[-2:]).mean(axis=0))
     ref0 = rfwm.spectrogram(np.moveaxis(csi[0:64], 0, -1), 32)
     np.testing.assert_allclose(np.load(tmp_path / "ap.npy")[0], ref0.reshape(3, -1, 32, 3).mean(axis=1), rtol=1e-5)
 

@@ -238,3 +238,85 @@ def test_long_series_span_several_transpose_chunks(rng):
         for dtype in (np.complex128, np.float64, np.complex64):
             x = _signal(rng, shape, dtype)
             _check(rfwm.spectrogram(x, L, hop), x, L, hop)
+
+
+def _window_by_window(x, tau, L, hop, stride, keep):
+    """The oracle: every window as its own spectrogram call, then the channel mean."""
+    out = []
+    for w in range((x.shape[-1] - tau) // stride + 1):
+        s = rfwm.spectrogram(x[..., w * stride:w * stride + tau], L, hop)
+        if keep is not None and s.ndim - 2 > keep:
+            s = s.reshape(s.shape[:keep] + (-1,) + s.shape[-2:]).mean(axis=keep)
+        out.append(s)
+    return np.stack(out)
+
+
+@pytest.mark.parametrize("shape, dtype", [((3, 8, 16), np.complex64), ((3, 4, 2), np.complex128), ((5,), np.float32),
+                                          ((), np.float64), ((2, 7), np.complex64), ((3, 1), np.int16)])
+def test_sliding_spectrograms_equal_each_window_to_the_bit(shape, dtype, rng):
+    x = rng.standard_normal(shape + (400,)) * 100
+    if np.dtype(dtype).kind == "c":
+        x = x + 1j * rng.standard_normal(shape + (400,))
+    x = x.astype(dtype)
+    # shared segments (stride | hop, gcd(stride, hop) > 1, hop = L) and one call per window
+    # (stride 5 against hop 7 shares nothing), a single window, stride longer than a window
+    cases = [(128, 64, None, 1), (128, 64, 32, 4), (128, 64, 32, 6), (100, 30, 7, 5), (64, 16, 16, 1),
+             (400, 64, 32, 1), (128, 64, 32, 200), (50, 8, 3, 2)]
+    for tau, L, hop, stride in cases:
+        for keep in (None, 0, 1, 2):
+            if keep is not None and keep > len(shape):
+                continue
+            got = rfwm.sliding_spectrograms(x, tau, L, hop, stride, keep_leading=keep)
+            ref = _window_by_window(x, tau, L, L // 2 if hop is None else hop, stride, keep)
+            assert got.shape == ref.shape and got.dtype == ref.dtype, (tau, L, hop, stride, keep)
+            np.testing.assert_array_equal(got, ref, err_msg=str((tau, L, hop, stride, keep)))
+
+
+def test_sliding_spectrograms_chunks_and_progress(rng, monkeypatch):
+    """Chunks of a few windows (a tiny chunk budget) give the same result; progress reaches
+    the window count and never goes back."""
+    from rfwm.representations import spectrogram_windows as SW
+    x = _signal(rng, (6, 300), np.complex64)
+    whole = rfwm.sliding_spectrograms(x, 64, 32, stride=2)
+    monkeypatch.setattr(SW, "_CHUNK_BYTES", 6 * 32 * 4 * 20)     # 20 segments a chunk
+    seen = []
+    np.testing.assert_array_equal(rfwm.sliding_spectrograms(x, 64, 32, stride=2, progress=seen.append), whole)
+    assert seen[-1] == whole.shape[0] and seen == sorted(seen) and len(seen) > 5
+    for stride in (7, 300):                 # one call per window; a single window
+        seen = []
+        got = rfwm.sliding_spectrograms(x[:, :230], 64, 32, stride=stride, progress=seen.append)
+        assert seen[0] == 1 and seen[-1] == got.shape[0] and seen == sorted(seen)
+    np.testing.assert_array_equal(whole, _window_by_window(x, 64, 32, 16, 2, None))
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(x=np.zeros((2, 50)), window_length=64, segment_length=16), "too few samples"),
+    (dict(x=np.zeros((2, 100)), window_length=64, segment_length=80), "must not exceed window_length 64"),
+    (dict(x=np.zeros((2, 100)), window_length=0, segment_length=16), "window_length must be a positive"),
+    (dict(x=np.zeros((2, 100)), window_length=64, segment_length=16, stride=0), "stride must be a positive"),
+    (dict(x=np.zeros((2, 100)), window_length=64, segment_length=16, stride=1.5), "stride must be a positive"),
+    (dict(x=np.zeros((2, 100)), window_length=64, segment_length=16, hop=17), "hop must be in"),
+    (dict(x=np.zeros((2, 100)), window_length=64, segment_length=16, keep_leading=2), "keep_leading"),
+    (dict(x=np.zeros((2, 100)), window_length=64, segment_length=16, keep_leading=-1), "keep_leading"),
+    (dict(x=np.float64(1.0), window_length=1, segment_length=1), "at least one"),
+    (dict(x=np.array(["a"] * 100), window_length=64, segment_length=16), "numeric"),
+])
+def test_sliding_spectrograms_bad_arguments(kwargs, match):
+    with pytest.raises(rfwm.InputError, match=match):
+        rfwm.sliding_spectrograms(**kwargs)
+
+
+def test_gather_windows_kernel_equals_numpy(rng):
+    """The window gather against NumPy fancy indexing: 1-7 segments (the literal-count
+    branches and the general loop), a row count past one row block, float32 and float64."""
+    from rfwm.representations.spectrogram_windows import _ROW_BLOCK, gather_windows_kernel
+    for n_seg in range(1, 8):
+        for n_rows, col_stride, seg_stride, dtype in ((_ROW_BLOCK + 37, 1, 3, np.float32), (5, 2, 1, np.float64),
+                                                      (2 * _ROW_BLOCK, 3, 2, np.float32)):
+            n_win = 11
+            n_col = (n_win - 1) * col_stride + (n_seg - 1) * seg_stride + 1
+            segs = rng.standard_normal((n_rows, n_col)).astype(dtype)
+            out = np.full((n_win, n_rows, n_seg), np.nan, dtype)
+            gather_windows_kernel(segs, col_stride, seg_stride, out)
+            idx = np.arange(n_win)[:, None] * col_stride + np.arange(n_seg)[None, :] * seg_stride
+            np.testing.assert_array_equal(out, np.moveaxis(segs[:, idx], 1, 0))
