@@ -30,7 +30,7 @@ from ._atlas_kernels import corrected_csi_batch
 from .radio_config import RadioConfig, SolverConfig
 from .scene import SceneDescription
 
-ATLAS_FORMAT = "rfwm-atlas/1"
+ATLAS_FORMAT = "rfwm-atlas/2"   # 2: every path found (no solver buffer overflow), bit-reproducible
 
 
 @dataclass(frozen=True)
@@ -169,7 +169,7 @@ class ChannelAtlas:
 
 
 def build_atlas(scene: SceneDescription, radio: RadioConfig, solver: SolverConfig, grid: GridConfig,
-                progress: Callable[[int, int], None] | None = None, chunk: int = 500) -> ChannelAtlas:
+                progress: Callable[[int, int], None] | None = None, chunk: int = 50) -> ChannelAtlas:
     """Ray-trace every grid node (batched) and return the atlas. ``progress(done, total)``."""
     from .sionna_channel import RayTracer
 

@@ -51,10 +51,20 @@ def csi_from_paths(table: PathTable, radio: RadioConfig) -> np.ndarray:
     return np.einsum("nsmp,nspk->nsmk", table.a.astype(np.complex128), phase).astype(np.complex64)
 
 
+# Receivers per PathSolver call. Sionna keeps the candidate paths of a call in a buffer of
+# ``max_num_paths_per_src`` per source shared by all its receivers; 500 receivers overflowed
+# it (~1.5 % of the paths of an E1 atlas dropped, which ones depending on thread timing), 100
+# still did now and then, 50 and 10 find the same paths (session 14).
+MAX_RECEIVERS_PER_SOLVE = 50
+
+
 class RayTracer:
     """A Sionna RT scene built from a :class:`SceneDescription`, with the AP arrays placed.
 
     ``solve(positions)`` traces all AP sites to many robot antenna positions at once.
+    Solves are reproducible to the bit: Dr.Jit runs them on one thread (with more, which
+    ray's hit survives the path de-duplication depends on timing, and path values differ by
+    up to ~2e-5 relative between runs; one thread costs ~1.8x the time on this 2-vCPU host).
     """
 
     def __init__(self, scene: SceneDescription, radio: RadioConfig, solver: SolverConfig,
@@ -96,18 +106,26 @@ class RayTracer:
                 self.scene.add(rt.Receiver(f"robot{i}", position=p))
         self._n_rx = n
 
-    def solve(self, positions: np.ndarray, chunk: int = 1000,
+    def solve(self, positions: np.ndarray, chunk: int = MAX_RECEIVERS_PER_SOLVE,
               progress: Callable[[int], None] | None = None) -> PathTable:
         """Trace robot antenna positions ``(N, 3)`` [m]; returns a :class:`PathTable`.
 
-        Work is done ``chunk`` positions at a time; ``progress(n_done_in_chunk)`` is called after each.
+        Work is done ``chunk`` positions at a time (at most :data:`MAX_RECEIVERS_PER_SOLVE`);
+        ``progress(n_done_in_chunk)`` is called after each.
         """
         positions = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
-        parts = []
-        for start in range(0, len(positions), chunk):
-            parts.append(self._solve_chunk(positions[start:start + chunk]))
-            if progress is not None:
-                progress(len(parts[-1].positions))
+        chunk = max(1, min(int(chunk), MAX_RECEIVERS_PER_SOLVE))
+        import drjit as dr
+        threads = dr.thread_count()
+        dr.set_thread_count(1)
+        try:
+            parts = []
+            for start in range(0, len(positions), chunk):
+                parts.append(self._solve_chunk(positions[start:start + chunk]))
+                if progress is not None:
+                    progress(len(parts[-1].positions))
+        finally:
+            dr.set_thread_count(threads)
         return _concat_tables(parts)
 
     def _solve_chunk(self, positions: np.ndarray) -> PathTable:
