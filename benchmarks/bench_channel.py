@@ -6,8 +6,9 @@ One run measures, on the default E1 scene at 2.14 GHz (depth 3, 200k samples per
 * atlas query: CSI (3, 8, 16) at one pose (median of many single queries) and batched;
 * accuracy: NMSE of atlas CSI against direct solves at random off-grid road poses.
 
-The atlas is built fresh (in a temporary cache) so its cost is measured. Dr.Jit uses its
-own thread pool for ray tracing; the query is single-threaded numba.
+The atlas is built fresh (in a temporary cache) so its cost is measured. Solves run Dr.Jit
+on one thread (bit-reproducible, see ``sim_bridge.sionna_channel.RayTracer``); the query is
+single-threaded numba.
 Run: ``.venv/bin/python benchmarks/bench_channel.py [--quick]``.
 """
 from __future__ import annotations
@@ -38,7 +39,7 @@ def main():
     from sim_bridge.atlas import GridConfig, build_atlas
     from sim_bridge.radio_config import SolverConfig
     from sim_bridge.scenarios import get_scenario
-    from sim_bridge.sionna_channel import RayTracer, csi_from_paths
+    from sim_bridge.sionna_channel import MAX_RECEIVERS_PER_SOLVE, RayTracer, csi_from_paths
 
     sc = get_scenario("E1")
     solver = SolverConfig()
@@ -92,8 +93,8 @@ def main():
 
     print("| case | ms per pose | ratio vs direct solve |\n|---|---|---|")
     for name, v in [("direct solve, one pose per PathSolver call (anchor)", t_direct),
-                    (f"direct solve, {n_poses} poses in one call", t_batch_direct),
-                    (f"atlas build, {atlas.n_nodes} nodes batched", t_build),
+                    (f"direct solve, {n_poses} poses, {MAX_RECEIVERS_PER_SOLVE} per call", t_batch_direct),
+                    (f"atlas build, {atlas.n_nodes} nodes, {MAX_RECEIVERS_PER_SOLVE} per call", t_build),
                     ("atlas query, one pose", t_query),
                     (f"atlas query, {n_poses} poses batched", t_query_batch)]:
         print(f"| {name} | {v:.4f} | {t_direct / v:.0f}x |")

@@ -235,7 +235,7 @@ def test_cli_scene_and_atlas_info(e1, cache, tmp_path):
 
 def test_atlas_build_is_reproducible_and_finds_every_path(e1, tracer_e1):
     """Two builds of the same inputs give the same atlas to the bit (one Dr.Jit thread), and
-    a solve of the default batch size finds the paths that 5 receivers per call find (with
+    a solve of the default batch size finds the paths that 10 receivers per call find (with
     500 receivers a call, Sionna's candidate buffer overflowed and dropped ~1.5 % of the
     paths, which ones depending on thread timing). Which receivers share a call can still
     change a path now and then (Sionna RT issue #1172), so the atlas itself is only
@@ -248,7 +248,7 @@ def test_atlas_build_is_reproducible_and_finds_every_path(e1, tracer_e1):
     assert first.n_nodes > 5
     for field in ("node_pos", "a", "tau", "doa", "n_valid"):
         np.testing.assert_array_equal(getattr(first, field), getattr(second, field), err_msg=field)
-    few = tracer_e1.solve(atlas.node_pos[:50], chunk=5)
+    few = tracer_e1.solve(atlas.node_pos[:50], chunk=10)
     batched = tracer_e1.solve(atlas.node_pos[:50])
     np.testing.assert_array_equal(few.valid.sum(axis=-1), batched.valid.sum(axis=-1))
     np.testing.assert_allclose(csi_from_paths(batched, sc.radio), csi_from_paths(few, sc.radio), rtol=0,
