@@ -292,9 +292,9 @@ def test_sliding_spectrograms_chunks_and_progress(rng, monkeypatch):
 @pytest.mark.parametrize("kwargs, match", [
     (dict(x=np.zeros((2, 50)), window_length=64, segment_length=16), "too few samples"),
     (dict(x=np.zeros((2, 100)), window_length=64, segment_length=80), "must not exceed window_length 64"),
-    (dict(x=np.zeros((2, 100)), window_length=0, segment_length=16), "window_length must be a positive"),
-    (dict(x=np.zeros((2, 100)), window_length=64, segment_length=16, stride=0), "stride must be a positive"),
-    (dict(x=np.zeros((2, 100)), window_length=64, segment_length=16, stride=1.5), "stride must be a positive"),
+    (dict(x=np.zeros((2, 100)), window_length=0, segment_length=16), "window_length must be >= 1"),
+    (dict(x=np.zeros((2, 100)), window_length=64, segment_length=16, stride=0), "stride must be >= 1"),
+    (dict(x=np.zeros((2, 100)), window_length=64, segment_length=16, stride=1.5), "stride must be an integer"),
     (dict(x=np.zeros((2, 100)), window_length=64, segment_length=16, hop=17), "hop must be in"),
     (dict(x=np.zeros((2, 100)), window_length=64, segment_length=16, keep_leading=2), "keep_leading"),
     (dict(x=np.zeros((2, 100)), window_length=64, segment_length=16, keep_leading=-1), "keep_leading"),

@@ -22,6 +22,7 @@ import numpy as np
 from numba import njit
 
 from ..errors import InputError
+from .persistence import _as_int
 from .spectrogram import _check_params, spectrogram
 
 _CHUNK_BYTES = 16 << 20   # segment powers held at once (before the channel mean)
@@ -66,12 +67,6 @@ def gather_windows_kernel(segs, col_stride, seg_stride, out):
                 _gather_rows(segs, base, seg_stride, out[w], r0, r1, n_seg)
 
 
-def _positive_int(name: str, v) -> int:
-    if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
-        raise InputError(f"{name} must be a positive integer, got {v!r}")
-    return int(v)
-
-
 def _channel_mean(s: np.ndarray, n_lead: int, keep_leading: int | None) -> np.ndarray:
     """Average power (..., n_freq, n) over the leading axes after the first ``keep_leading``."""
     if keep_leading is None or n_lead <= keep_leading:
@@ -105,8 +100,8 @@ def sliding_spectrograms(x, window_length: int, segment_length: int, hop: int | 
     x = np.asarray(x)
     if x.ndim == 0:
         raise InputError("sliding_spectrograms input must have at least one (time) axis, got a scalar")
-    tau = _positive_int("window_length", window_length)
-    stride = _positive_int("stride", stride)
+    tau = _as_int("window_length", window_length, 1)
+    stride = _as_int("stride", stride, 1)
     if keep_leading is not None and (isinstance(keep_leading, bool) or not isinstance(keep_leading, (int, np.integer))
                                      or not 0 <= keep_leading < x.ndim):
         raise InputError(f"keep_leading must be None or in 0..{x.ndim - 1}, got {keep_leading!r}")
