@@ -7,7 +7,7 @@ One run measures, on the default E1 scene at 2.14 GHz (depth 3, 200k samples per
 * accuracy: NMSE of atlas CSI against direct solves at random off-grid road poses.
 
 The atlas is built fresh (in a temporary cache) so its cost is measured. Solves run Dr.Jit
-on one thread (bit-reproducible, see ``sim_bridge.sionna_channel.RayTracer``); the query is
+on one thread (bit-reproducible, see ``rfwm.sim_bridge.radio.ray_tracing.RayTracer``); the query is
 single-threaded numba.
 Run: ``.venv/bin/python benchmarks/bench_channel.py [--quick]``.
 """
@@ -36,10 +36,10 @@ def main():
     n_poses = args.poses or (40 if args.quick else 200)
     os.environ["RFWM_CACHE_DIR"] = tempfile.mkdtemp(prefix="rfwm-bench-cache-")
 
-    from sim_bridge.atlas import GridConfig, build_atlas
-    from sim_bridge.radio_config import SolverConfig
-    from sim_bridge.scenarios import get_scenario
-    from sim_bridge.sionna_channel import MAX_RECEIVERS_PER_SOLVE, RayTracer, csi_from_paths
+    from rfwm.sim_bridge.radio.atlas import GridConfig, build_atlas
+    from rfwm.sim_bridge.radio.config import SolverConfig
+    from rfwm.experiments.scenarios import get_scenario
+    from rfwm.sim_bridge.radio.ray_tracing import MAX_RECEIVERS_PER_SOLVE, RayTracer, csi_from_paths
 
     sc = get_scenario("E1")
     solver = SolverConfig()

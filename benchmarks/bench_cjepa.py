@@ -19,6 +19,7 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
+from rfwm.infra.model_registry import shipped_model
 
 
 def main():
@@ -28,7 +29,7 @@ def main():
     from rfwm.cjepa.trainer import Trainer, TrainConfig, model_from_checkpoint
 
     root = Path(__file__).resolve().parent.parent
-    shipped = root / "models" / "cjepa_e1.pt"
+    shipped = shipped_model("cjepa_e1")
     model = model_from_checkpoint(shipped)[0] if shipped.exists() else CJEPA(CJEPAConfig())
     rng = np.random.default_rng(0)
     replay = Replay()

@@ -17,7 +17,7 @@ carry other tenants' interference, the host's speed drifts ~1.6x within an hour)
 median ratio of the three.
 
 "proposed" runs with its default overlap: C-JEPA's imagination for the next forecast runs
-on a second thread during the physics step (:class:`sim_bridge.closed_loop.LatentController`);
+on a second thread during the physics step (:class:`rfwm.experiments.loop.LatentController`);
 "proposed, no overlap" is the same controller on one thread (the same run, bit for bit).
 With the overlap, the process CPU time also counts that thread, polling included, so it
 exceeds the wall time. The whole-lap rows alternate the two.
@@ -36,6 +36,7 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
+from rfwm.infra.model_registry import shipped_model
 
 ROOT = Path(__file__).resolve().parent.parent
 STEPS = 600
@@ -110,26 +111,26 @@ class TimedEnv:
 
 
 def main():
-    from cli.world import _make_env
+    from rfwm.cli.world import _make_env
     from rfwm.cjepa.trainer import model_from_checkpoint
-    from rfwm.dqn import load_dqn
-    from rfwm.scheduling import PredictiveScheduler, SchedulerConfig
+    from rfwm.baselines.dqn import load_dqn
+    from rfwm.link.scheduling import PredictiveScheduler, SchedulerConfig
     from rfwm.wjepa.model_io import load_wjepa
-    from sim_bridge.closed_loop import HoldingController, LatentController, run_closed_loop
+    from rfwm.experiments.loop import HoldingController, LatentController, run_closed_loop
 
     torch.set_num_threads(1)
-    cj = model_from_checkpoint(ROOT / "models" / "cjepa_e1.pt")[0]
+    cj = model_from_checkpoint(shipped_model("cjepa_e1"))[0]
     rows = []
 
     def make(name, max_steps=STEPS):
         env = _make_env("E1", None, "pid" if name == "pid" else "pid-discrete", max_steps, None)
         if name.startswith("proposed"):
-            ctrl = LatentController(cj, load_wjepa(ROOT / "models" / "wjepa_csi.pt"), PredictiveScheduler(SchedulerConfig()),
+            ctrl = LatentController(cj, load_wjepa(shipped_model("wjepa_csi")), PredictiveScheduler(SchedulerConfig()),
                                     overlap=name == "proposed")
         elif name == "always":
             ctrl = LatentController(cj)
         elif name == "dqn":
-            ctrl = HoldingController("dqn", env, load_dqn(ROOT / "models" / "dqn_e1.pt"))
+            ctrl = HoldingController("dqn", env, load_dqn(shipped_model("dqn_e1")))
         else:
             ctrl = HoldingController("pid", env)
         return env, ctrl

@@ -43,10 +43,10 @@ def main():
     args = ap.parse_args()
     reps = 3 if args.quick else 7
 
-    from rfwm.controllers import PIDLaneFollower
+    from rfwm.baselines.pid import PIDLaneFollower
     from rfwm.observation import transform
-    from rfwm.uplink_power import required_power
-    from sim_bridge.env import RoadLoopEnv
+    from rfwm.link.power import required_power
+    from rfwm.sim_bridge.robot.env import RoadLoopEnv
 
     env = RoadLoopEnv("E1", action_mode="continuous")
     pid = PIDLaneFollower()

@@ -28,6 +28,7 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
+from rfwm.infra.model_registry import shipped_model
 
 ROOT = Path(__file__).resolve().parent.parent
 STEP_MS = 35.0
@@ -130,7 +131,7 @@ def main():
     rows = []
     train_rows = []
     for kind in ("csi", "spectrogram", "pi"):
-        path = ROOT / "models" / f"wjepa_{kind}.pt"
+        path = shipped_model(f"wjepa_{kind}")
         if path.exists():
             loaded = load_wjepa(path)
             model, cfg = loaded.model, loaded.repr_cfg

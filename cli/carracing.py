@@ -7,9 +7,9 @@ from pathlib import Path
 import click
 import numpy as np
 
-from rfwm.errors import InputError
+from rfwm.infra.errors import InputError
 
-from .common import check_collect_config, collect_episodes, seed_option, user_errors, write_sidecar
+from rfwm.cli.common import check_collect_config, collect_episodes, seed_option, user_errors, write_sidecar
 
 
 def carracing_env(max_steps: int):
@@ -21,7 +21,7 @@ def carracing_env(max_steps: int):
     except ImportError:
         raise InputError("CarRacing needs gymnasium's box2d extra: pip install 'box2d==2.3.10' 'pygame-ce>=2.1.3' "
                          "(part of `make setup`)") from None
-    from sim_bridge.carracing import CarRacingConfig, CarRacingDomain
+    from rfwm.sim_bridge.robot.carracing import CarRacingConfig, CarRacingDomain
     return CarRacingDomain(dataclasses.replace(CarRacingConfig(), max_steps=max_steps))
 
 
@@ -48,7 +48,7 @@ def collect_carracing_cmd(episodes, max_steps, epsilon, output, seed):
     """
     from tqdm import tqdm
 
-    from sim_bridge.carracing import CarRacingTeacher, TeacherPolicy, run_carracing_episode
+    from rfwm.sim_bridge.robot.carracing import CarRacingTeacher, TeacherPolicy, run_carracing_episode
 
     if episodes < 1:
         raise InputError(f"--episodes must be >= 1, got {episodes}")

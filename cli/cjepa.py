@@ -10,18 +10,18 @@ from pathlib import Path
 import click
 import numpy as np
 
-from rfwm.errors import InputError
-from rfwm.io import file_sha256
+from rfwm.infra.errors import InputError
+from rfwm.infra.io import file_sha256
 
-from .common import check_output_path, seed_option, user_errors, write_history_csv, write_sidecar
-from .radio import SCENARIO_HELP
+from rfwm.cli.common import check_output_path, seed_option, user_errors, write_history_csv, write_sidecar
+from rfwm.cli.radio import SCENARIO_HELP
 
 DEFAULT_MODEL = Path(__file__).resolve().parent.parent / "models" / "cjepa_e1.pt"
 
 
 def _env(scenario, spacing, max_steps):
     """The discrete-action environment the learned policies drive (atlas progress bar included)."""
-    from .world import _make_env
+    from rfwm.cli.world import _make_env
     return _make_env(scenario, None, "pid-discrete", max_steps, spacing)
 
 
@@ -48,8 +48,8 @@ def eval_options(fn):
 def evaluate_policy(make_policy, model_path, scenario, episodes, max_steps, spacing, output, seed) -> list[dict]:
     """Drive ``episodes`` episodes (seeds SEED+i) with fresh ``make_policy()`` policies;
     print one JSON line per episode and write them to ``output`` when given."""
-    from rfwm.io import save_json
-    from sim_bridge.rollout import episode_summary, run_episode
+    from rfwm.infra.io import save_json
+    from rfwm.sim_bridge.robot.rollout import episode_summary, run_episode
 
     env = _env(scenario, spacing, max_steps)
     results = []
@@ -68,7 +68,7 @@ def _plot_curves(history: list[dict], episodes: list[dict], path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from rfwm.io import save_figure
+    from rfwm.infra.io import save_figure
     u = [h["update"] for h in history]
     fig, axes = plt.subplots(2, 2, figsize=(10, 6.5))
     for k in ("kl", "reward_nll", "terminal_nll", "jepa"):
@@ -158,8 +158,8 @@ def train_cjepa_cmd(env_name, scenario, output, data_dirs, prefill, updates, col
     from rfwm.cjepa.networks import CJEPA, CJEPAConfig
     from rfwm.cjepa.replay import Replay, align_episode
     from rfwm.cjepa.trainer import TrainConfig, Trainer
-    from rfwm.checkpoints import save_checkpoint
-    from sim_bridge.rollout import Policy, run_episode
+    from rfwm.infra.checkpoints import save_checkpoint
+    from rfwm.sim_bridge.robot.rollout import Policy, run_episode
 
     check_output_path(output, (".pt",))
     for name, v in (("--updates", updates), ("--batch", batch), ("--seq", seq), ("--threads", threads)):
@@ -170,9 +170,9 @@ def train_cjepa_cmd(env_name, scenario, output, data_dirs, prefill, updates, col
     ckpt = output.with_suffix(".ckpt.pt")
     online_dir = output.parent / f"{output.stem}_replay"
     if env_name == "carracing":
-        from sim_bridge.carracing import TeacherPolicy, run_carracing_episode
+        from rfwm.sim_bridge.robot.carracing import TeacherPolicy, run_carracing_episode
 
-        from .carracing import carracing_env
+        from rfwm.cli.carracing import carracing_env
         env = carracing_env(max_steps)
     else:
         env = _env(scenario, spacing, max_steps)
@@ -293,7 +293,7 @@ def latents_cmd(model_path, data_dir, output, horizon, seed):
     """
     from rfwm.cjepa.agent import episode_latent_arrays
     from rfwm.cjepa.trainer import model_from_checkpoint
-    from rfwm.io import save_json, save_npz
+    from rfwm.infra.io import save_json, save_npz
 
     if horizon < 1:
         raise InputError(f"--horizon must be >= 1, got {horizon}")

@@ -10,9 +10,9 @@ from pathlib import Path
 import click
 import numpy as np
 
-from rfwm.errors import InputError
+from rfwm.infra.errors import InputError
 
-from .common import seed_option, user_errors, write_sidecar
+from rfwm.cli.common import seed_option, user_errors, write_sidecar
 
 MODELS = Path(__file__).resolve().parent.parent / "models"
 METRIC_KEYS = ("completion_time_s", "total_reward", "uplink_rounds", "uplink_energy_J", "uplink_latency_ms",
@@ -24,8 +24,8 @@ def _plot_run(scene, trace: dict, path_map: Path, path_power: Path, title: str) 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from rfwm.io import save_figure
-    from sim_bridge.plots import draw_scene
+    from rfwm.infra.io import save_figure
+    from rfwm.sim_bridge.scene.plots import draw_scene
 
     fig, ax = plt.subplots(figsize=(8, 6.5))
     draw_scene(ax, scene)
@@ -121,8 +121,8 @@ def _plot_resilience(trace: dict, threshold: float, events: list[dict], onset: i
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from rfwm.io import save_figure
-    from sim_bridge.channel import CONTROL_STEP_S
+    from rfwm.infra.io import save_figure
+    from rfwm.sim_bridge.radio.channel import CONTROL_STEP_S
 
     t = trace["time_s"]
     fig, axes = plt.subplots(3, 1, figsize=(10, 7), sharex=True)
@@ -163,18 +163,18 @@ def execute_closed_loop(spec: LoopSpec, output: Path, progress: bool = True, ove
     """Run one closed loop and write OUTPUT/{config.json, metrics.json, trace.csv,
     trajectory.png, power.png}; returns the metrics. ``overlap``: the proposed
     controller's imagination runs on a second thread during the physics step (same
-    results; see :class:`sim_bridge.closed_loop.LatentController`)."""
+    results; see :class:`rfwm.experiments.loop.LatentController`)."""
     import torch
     from tqdm import tqdm
 
-    from rfwm.io import atomic_path, save_json
-    from rfwm.link import LinkConfig
-    from rfwm.scheduling import PredictiveScheduler, SchedulerConfig
-    from sim_bridge.channel import CONTROL_STEP_S
-    from sim_bridge.closed_loop import (HoldingController, LatentController, LossSchedule, env_scenario,
+    from rfwm.infra.io import atomic_path, save_json
+    from rfwm.link.model import LinkConfig
+    from rfwm.link.scheduling import PredictiveScheduler, SchedulerConfig
+    from rfwm.sim_bridge.radio.channel import CONTROL_STEP_S
+    from rfwm.experiments.loop import (HoldingController, LatentController, LossSchedule, env_scenario,
                                         power_prediction_error, run_closed_loop, visual_perturbation)
 
-    from .world import _make_env
+    from rfwm.cli.world import _make_env
 
     torch.set_num_threads(1)
     s = spec
@@ -210,13 +210,13 @@ def execute_closed_loop(spec: LoopSpec, output: Path, progress: bool = True, ove
         if make_resilience is not None:
             ctrl.attach_resilience(lambda agent: make_resilience(agent, env.theta))
     elif s.controller == "dqn":
-        from rfwm.dqn import load_dqn
+        from rfwm.baselines.dqn import load_dqn
         dqn_path = Path(s.dqn_path or MODELS / "dqn_e1.pt")
         ctrl = HoldingController("dqn", env, load_dqn(dqn_path))
         models["dqn"] = str(dqn_path)
     elif s.controller == "vit":
-        from rfwm.vit import load_vit
-        from sim_bridge.closed_loop import TokenController
+        from rfwm.baselines.vit import load_vit
+        from rfwm.experiments.loop import TokenController
         vit_path = Path(s.vit_path or MODELS / "vit_e1.pt")
         ctrl = TokenController(load_vit(vit_path)[0])
         models["vit"] = str(vit_path)
@@ -409,9 +409,9 @@ def report_cmd(runs, output, seed):
     Example:
       rfwm report runs/ -o report/
     """
-    from rfwm.io import atomic_path, save_json
+    from rfwm.infra.io import atomic_path, save_json
 
-    from rfwm.scheduling import SchedulerConfig
+    from rfwm.link.scheduling import SchedulerConfig
 
     default = SchedulerConfig()
     files = sorted(Path(runs).rglob("metrics.json"))
@@ -517,7 +517,7 @@ def _plot_report(rows: list[dict], path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from rfwm.io import save_figure
+    from rfwm.infra.io import save_figure
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
     labels = [f"{r['scenario']}{'' if not r['carrier'] else ' ' + str(r['carrier'])}\n{r['controller']}"
               f"{'' if not r['repr'] else ' ' + r['repr']}{'' if not r['losses'] else ' k=' + str(r['losses'])}"

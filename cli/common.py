@@ -12,8 +12,8 @@ import click
 import numpy as np
 
 from rfwm import __version__
-from rfwm.errors import InputError
-from rfwm.io import save_json
+from rfwm.infra.errors import InputError
+from rfwm.infra.io import save_json
 
 
 def user_errors(fn):
@@ -66,7 +66,7 @@ def collect_episodes(output: Path, episodes: int, seed: int, run, summarize) -> 
     """Episodes i = 0..N-1 into OUTPUT/episode_NNNN.npz and OUTPUT/index.json (both written
     atomically), keeping those already there (a re-run resumes). ``run(i)`` returns the
     episode record, ``summarize(record)`` its index row; prints one line per episode."""
-    from rfwm.io import save_npz
+    from rfwm.infra.io import save_npz
     index_path = output / "index.json"
     index = json.loads(index_path.read_text()) if index_path.exists() else {}
     t0 = time.perf_counter()
@@ -90,7 +90,7 @@ def collect_episodes(output: Path, episodes: int, seed: int, run, summarize) -> 
 
 def write_history_csv(rows: list[dict], path: Path) -> None:
     """Training curves as CSV (one row per log interval, columns from the first row), atomically."""
-    from rfwm.io import atomic_path
+    from rfwm.infra.io import atomic_path
     keys = list(rows[0].keys())
     with atomic_path(path) as tmp:
         tmp.write_text(",".join(keys) + "\n" + "\n".join(",".join(f"{h[k]:.6g}" for k in keys) for h in rows) + "\n")

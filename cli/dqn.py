@@ -9,11 +9,11 @@ from pathlib import Path
 import click
 import numpy as np
 
-from rfwm.errors import InputError
+from rfwm.infra.errors import InputError
 
-from .cjepa import _env, check_eval_args, eval_options
-from .common import check_output_path, seed_option, user_errors, write_sidecar
-from .radio import SCENARIO_HELP
+from rfwm.cli.cjepa import _env, check_eval_args, eval_options
+from rfwm.cli.common import check_output_path, seed_option, user_errors, write_sidecar
+from rfwm.cli.radio import SCENARIO_HELP
 
 DEFAULT_DQN = Path(__file__).resolve().parent.parent / "models" / "dqn_e1.pt"
 
@@ -48,10 +48,10 @@ def train_dqn_cmd(scenario, data_dirs, output, updates, collect_every, checkpoin
     from tqdm import tqdm
 
     from rfwm.cjepa.replay import Replay, align_episode
-    from rfwm.checkpoints import load_checkpoint, save_checkpoint
-    from rfwm.dqn import DQN_FORMAT, DQNConfig, DQNPolicy, DQNTrainer, TransitionSampler
-    from rfwm.io import save_npz
-    from sim_bridge.rollout import run_episode
+    from rfwm.infra.checkpoints import load_checkpoint, save_checkpoint
+    from rfwm.baselines.dqn import DQN_FORMAT, DQNConfig, DQNPolicy, DQNTrainer, TransitionSampler
+    from rfwm.infra.io import save_npz
+    from rfwm.sim_bridge.robot.rollout import run_episode
 
     check_output_path(output, (".pt",))
     if updates < 1 or threads < 1:
@@ -131,9 +131,9 @@ def eval_dqn_cmd(model_path, scenario, episodes, max_steps, spacing, output, see
     Example:
       rfwm eval-dqn --model models/dqn_e1.pt --episodes 3 --seed 7
     """
-    from rfwm.dqn import DQNPolicy, load_dqn
+    from rfwm.baselines.dqn import DQNPolicy, load_dqn
 
-    from .cjepa import evaluate_policy
+    from rfwm.cli.cjepa import evaluate_policy
 
     check_eval_args(output, episodes, max_steps)
     q, cfg = load_dqn(model_path)

@@ -13,19 +13,19 @@ import click  # noqa: E402
 
 from rfwm import __version__  # noqa: E402
 
-from .carracing import collect_carracing_cmd  # noqa: E402
-from .cjepa import eval_cjepa_cmd, latents_cmd, train_cjepa_cmd  # noqa: E402
-from .closed_loop import closed_loop_cmd, report_cmd  # noqa: E402
-from .common import seed_option, user_errors  # noqa: E402
-from .dqn import eval_dqn_cmd, train_dqn_cmd  # noqa: E402
-from .radio import atlas_group, channel_cmd, scene_cmd  # noqa: E402
-from .resilience import calibrate_detector_cmd, sweep_resilience_cmd, train_vae_cmd  # noqa: E402
-from .representations import persistence_image_cmd, spectrogram_cmd  # noqa: E402
-from .sweep import sweep_cmd  # noqa: E402
-from .transfer import transfer_study_cmd  # noqa: E402
-from .vit import train_vit_cmd  # noqa: E402
-from .wjepa import eval_wjepa_cmd, sweep_wjepa_cmd, train_wjepa_cmd  # noqa: E402
-from .world import collect_cmd, drive_cmd  # noqa: E402
+from rfwm.cli.carracing import collect_carracing_cmd  # noqa: E402
+from rfwm.cli.cjepa import eval_cjepa_cmd, latents_cmd, train_cjepa_cmd  # noqa: E402
+from rfwm.cli.closed_loop import closed_loop_cmd, report_cmd  # noqa: E402
+from rfwm.cli.common import seed_option, user_errors  # noqa: E402
+from rfwm.cli.dqn import eval_dqn_cmd, train_dqn_cmd  # noqa: E402
+from rfwm.cli.radio import atlas_group, channel_cmd, scene_cmd  # noqa: E402
+from rfwm.cli.resilience import calibrate_detector_cmd, sweep_resilience_cmd, train_vae_cmd  # noqa: E402
+from rfwm.cli.representations import persistence_image_cmd, spectrogram_cmd  # noqa: E402
+from rfwm.cli.sweep import sweep_cmd  # noqa: E402
+from rfwm.cli.transfer import transfer_study_cmd  # noqa: E402
+from rfwm.cli.vit import train_vit_cmd  # noqa: E402
+from rfwm.cli.wjepa import eval_wjepa_cmd, sweep_wjepa_cmd, train_wjepa_cmd  # noqa: E402
+from rfwm.cli.world import collect_cmd, drive_cmd  # noqa: E402
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
@@ -72,11 +72,11 @@ def example_csi_cmd(output, steps, speed, seed):
     Example:
       rfwm example-csi -o csi.npz --steps 600 --seed 1
     """
-    from rfwm.errors import InputError
-    from rfwm.io import save_npz
+    from rfwm.infra.errors import InputError
+    from rfwm.infra.io import save_npz
     from rfwm.synthetic import example_csi
 
-    from .common import write_sidecar
+    from rfwm.cli.common import write_sidecar
 
     if output.suffix != ".npz":
         raise InputError(f"{output}: output must end in .npz")

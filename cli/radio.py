@@ -8,9 +8,9 @@ from pathlib import Path
 import click
 import numpy as np
 
-from rfwm.errors import InputError
+from rfwm.infra.errors import InputError
 
-from .common import check_output_path, seed_option, user_errors, write_sidecar
+from rfwm.cli.common import check_output_path, seed_option, user_errors, write_sidecar
 
 SCENARIO_HELP = "Scenario: E1 nominal, E2 extra scatterers, E3 AP handover, E4 carrier 1.9/2.6 GHz."
 
@@ -35,8 +35,8 @@ def _grid_options(fn):
 def _configs(spacing, max_depth, diffraction, cache_dir):
     import os
 
-    from sim_bridge.atlas import GridConfig
-    from sim_bridge.radio_config import SolverConfig
+    from rfwm.sim_bridge.radio.atlas import GridConfig
+    from rfwm.sim_bridge.radio.config import SolverConfig
     if cache_dir is not None:
         os.environ["RFWM_CACHE_DIR"] = str(cache_dir)
     grid = GridConfig() if spacing is None else GridConfig(spacing=spacing)
@@ -49,7 +49,7 @@ def _configs(spacing, max_depth, diffraction, cache_dir):
 def _atlas_for(scenario, grid, solver):
     from tqdm import tqdm
 
-    from sim_bridge.atlas import get_atlas
+    from rfwm.sim_bridge.radio.atlas import get_atlas
     bar = None
 
     def progress(done, total):
@@ -80,7 +80,7 @@ def scene_cmd(scenario, plot, output, export_xml, seed):
       rfwm scene --plot scene.png
       rfwm scene --scenario E2 -o scene_e2.json --export-xml scene_e2/
     """
-    from sim_bridge.scenarios import get_scenario
+    from rfwm.experiments.scenarios import get_scenario
     sc = get_scenario(scenario)
     desc = sc.scene
     if output is not None:
@@ -88,11 +88,11 @@ def scene_cmd(scenario, plot, output, export_xml, seed):
         desc.save(output)
         click.echo(f"wrote {output}")
     if export_xml is not None:
-        from sim_bridge.mitsuba_export import export_mitsuba
+        from rfwm.sim_bridge.radio.mitsuba_export import export_mitsuba
         click.echo(f"wrote {export_mitsuba(desc, export_xml)}")
     if plot is not None:
         check_output_path(plot, (".png",))
-        from sim_bridge.plots import plot_scene
+        from rfwm.sim_bridge.scene.plots import plot_scene
         plot_scene(desc, plot, title=f"{sc.name}: {sc.description}")
         click.echo(f"wrote {plot}")
     road = desc.road
@@ -123,9 +123,9 @@ def channel_cmd(scenario, laps, speed, carrier, output, plot, spacing, max_depth
       rfwm channel --scenario E1 -o csi.npz --plot channel.png
       rfwm channel --scenario E4 --carrier 2.6e9 --laps 2 --speed 0.3 -o csi_26.npz
     """
-    from rfwm.io import save_npz
-    from sim_bridge.channel import CONTROL_STEP_S, channel_trace, reference_drive
-    from sim_bridge.scenarios import get_scenario
+    from rfwm.infra.io import save_npz
+    from rfwm.sim_bridge.radio.channel import CONTROL_STEP_S, channel_trace, reference_drive
+    from rfwm.experiments.scenarios import get_scenario
 
     check_output_path(output, (".npz",))
     sc = get_scenario(scenario, carrier)
@@ -146,7 +146,7 @@ def channel_cmd(scenario, laps, speed, carrier, output, plot, spacing, max_depth
                                       "seed": seed}, results)
     if plot is not None:
         check_output_path(plot, (".png",))
-        from sim_bridge.plots import plot_channel_trace
+        from rfwm.sim_bridge.scene.plots import plot_channel_trace
         plot_channel_trace(trace, [ap.name for ap in sc.scene.ap_sites], plot, title=f"{sc.name} at {sc.radio.carrier_hz/1e9:g} GHz")
     click.echo(f"wrote {output}: csi {trace.csi.shape}, p_t {p.min():.3g}..{p.max():.3g} W "
                f"(median {np.median(p):.3g}), {results['handovers']} handover(s)")
@@ -177,8 +177,8 @@ def atlas_build_cmd(scenario, carrier, rebuild, spacing, max_depth, diffraction,
       rfwm atlas build --scenario E1
       rfwm atlas build --scenario E4 --carrier 2.6e9 --spacing 0.1
     """
-    from sim_bridge.atlas import atlas_path, get_atlas
-    from sim_bridge.scenarios import get_scenario
+    from rfwm.sim_bridge.radio.atlas import atlas_path, get_atlas
+    from rfwm.experiments.scenarios import get_scenario
 
     sc = get_scenario(scenario, carrier)
     grid, solver = _configs(spacing, max_depth, diffraction, cache_dir)
@@ -207,10 +207,10 @@ def atlas_info_cmd(cache_dir, as_json, seed):
     """
     import os
 
-    from sim_bridge.atlas import cache_dir as default_dir
-    from sim_bridge.atlas import list_cached
+    from rfwm.sim_bridge.radio.atlas import cache_dir as default_dir
+    from rfwm.sim_bridge.radio.atlas import list_cached
 
-    from .common import dumps
+    from rfwm.cli.common import dumps
     if cache_dir is not None:
         os.environ["RFWM_CACHE_DIR"] = str(cache_dir)
     entries = list_cached()

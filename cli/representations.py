@@ -9,10 +9,10 @@ import numpy as np
 from tqdm import tqdm
 
 import rfwm
-from rfwm.errors import InputError
-from rfwm.io import load_array, save_figure, save_npy
+from rfwm.infra.errors import InputError
+from rfwm.infra.io import load_array, save_figure, save_npy
 
-from .common import check_output_path, parse_int_list, seed_option, user_errors, write_sidecar
+from rfwm.cli.common import check_output_path, parse_int_list, seed_option, user_errors, write_sidecar
 
 SERIES = ("gain-db", "gain-db-ap", "amplitude", "raw")
 
@@ -150,7 +150,7 @@ def persistence_image_cmd(csi, output, tau, dim, delay, stride, pixels, sigma, h
     x = _load_csi(csi)
     series = csi_series(x, series_kind, csi)
     n_win = _n_windows(series.shape[0], tau, stride, csi)
-    from rfwm.representations.windows import images_from_diagrams
+    from rfwm.representations.sliding_persistence import images_from_diagrams
 
     t_warm = time.perf_counter()        # the first window alone: loads the compiled kernels
     first = rfwm.windowed_diagrams(series[:tau], tau, dim, delay, 1, maxdim=max(hom))

@@ -8,10 +8,10 @@ from pathlib import Path
 import click
 import numpy as np
 
-from rfwm.errors import InputError
+from rfwm.infra.errors import InputError
 
-from .closed_loop import MODELS, LoopSpec, _load_detector, execute_closed_loop
-from .common import (check_output_path, parse_float_list, parse_int_list, seed_option, user_errors,
+from rfwm.cli.closed_loop import MODELS, LoopSpec, _load_detector, execute_closed_loop
+from rfwm.cli.common import (check_output_path, parse_float_list, parse_int_list, seed_option, user_errors,
                      write_history_csv, write_sidecar)
 
 
@@ -52,7 +52,7 @@ def train_vae_cmd(data_dirs, output, frames, epochs, threads, seed):
     import torch
     from tqdm import tqdm
 
-    from rfwm.checkpoints import save_checkpoint
+    from rfwm.infra.checkpoints import save_checkpoint
     from rfwm.resilience.vae import MaskVAE, VAEConfig, fit_vae, pack_masks, reconstruction_error, vae_state
 
     check_output_path(output, (".pt",))
@@ -86,7 +86,7 @@ def _plot_curves(history: list[dict], path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from rfwm.io import save_figure
+    from rfwm.infra.io import save_figure
     fig, ax = plt.subplots(figsize=(6, 3.5))
     ep = [h["epoch"] for h in history]
     for k in ("loss", "reconstruction", "kl"):
@@ -136,7 +136,7 @@ def calibrate_detector_cmd(output, seeds, controller, window, slack, margin, len
       rfwm calibrate-detector --seeds 10,11,12,13 -o models/detector_e1.json
       rfwm calibrate-detector --vae models/vae_e1.pt --seeds 10,11 -o detector.json
     """
-    from rfwm.io import save_json
+    from rfwm.infra.io import save_json
     from rfwm.resilience.inconsistency import DetectorConfig, cusum
 
     if window < 1 or not margin >= 1 or not slack >= 0 or not lens_margin >= 1:
@@ -227,7 +227,7 @@ def sweep_resilience_cmd(output, seeds, ratios, epoch_list, controller, onset, m
     """
     from tqdm import tqdm
 
-    from rfwm.io import atomic_path, save_json
+    from rfwm.infra.io import atomic_path, save_json
 
     seed_list = parse_int_list(seeds, "seeds")
     ratio_list = parse_float_list(ratios, "ratios")
@@ -237,10 +237,10 @@ def sweep_resilience_cmd(output, seeds, ratios, epoch_list, controller, onset, m
         raise InputError(f"--scenarios must list E7 and/or E8, got {scenarios!r}")
     if any(not 0 < r <= 1 for r in ratio_list) or any(e < 1 for e in epochs_list):
         raise InputError(f"--ratios must be in (0, 1] and --epochs >= 1, got {ratios!r}, {epoch_list!r}")
-    from rfwm.sweep.engine import run_grid
-    from rfwm.sweep.grid import Cell, config_hash
+    from rfwm.experiments.sweep.engine import run_grid
+    from rfwm.experiments.sweep.grid import Cell, config_hash
 
-    from .sweep import prebuild_caches, run_cell
+    from rfwm.cli.sweep import prebuild_caches, run_cell
 
     plan = []                                   # (scenario, adapt, r, E, seed, cell directory name)
     for s in seed_list:
@@ -317,7 +317,7 @@ def _plot_e7(output: Path, seeds, onset: int) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from rfwm.io import save_figure
+    from rfwm.infra.io import save_figure
     fig, ax = plt.subplots(figsize=(8, 4))
     for adapt, colour in ((False, "tab:red"), (True, "tab:blue")):
         for i, s in enumerate(seeds):
@@ -339,7 +339,7 @@ def _plot_e8(output: Path, rows: list[dict], ratios, epochs, onset: int) -> None
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from rfwm.io import save_figure
+    from rfwm.infra.io import save_figure
     grid = [r for r in rows if r["scenario"] == "E8" and r["adapt"]]
     lap = np.full((len(ratios), len(epochs)), np.nan)
     adapt_s = np.full_like(lap, np.nan)

@@ -8,9 +8,9 @@ from pathlib import Path
 
 import click
 
-from rfwm.errors import InputError
+from rfwm.infra.errors import InputError
 
-from .common import seed_option, user_errors, write_sidecar
+from rfwm.cli.common import seed_option, user_errors, write_sidecar
 
 # grid option name -> LoopSpec field (the rest are the same)
 OPTION_FIELDS = {"repr": "kind", "cjepa": "cjepa_path", "wjepa": "wjepa_path", "dqn": "dqn_path",
@@ -19,12 +19,12 @@ _INTERNAL = {"detector", "detector_window", "kind"} | set(OPTION_FIELDS.values()
 
 
 def grid_options() -> set[str]:
-    from .closed_loop import LoopSpec
+    from rfwm.cli.closed_loop import LoopSpec
     return {f.name for f in dataclasses.fields(LoopSpec)} - _INTERNAL | set(OPTION_FIELDS)
 
 
 def loop_spec(config: dict):
-    from .closed_loop import LoopSpec
+    from rfwm.cli.closed_loop import LoopSpec
     kw = {OPTION_FIELDS.get(k, k): v for k, v in config.items()}
     for k in ("cjepa_path", "wjepa_path", "dqn_path", "vae_path", "detector_path", "vit_path"):
         if kw.get(k) is not None:
@@ -34,7 +34,7 @@ def loop_spec(config: dict):
 
 def run_cell(config: dict, out_dir: str, overlap: bool = True) -> dict:
     """One grid cell = one closed-loop run into ``out_dir`` (runs in a worker process)."""
-    from .closed_loop import execute_closed_loop
+    from rfwm.cli.closed_loop import execute_closed_loop
     m = execute_closed_loop(loop_spec(config), Path(out_dir), progress=False, overlap=overlap)
     m.pop("_title", None)
     return m
@@ -50,7 +50,7 @@ _TRAIN_SKIP = {"output", "resume"}
 
 
 def _train_wjepa_command():
-    from .wjepa import train_wjepa_cmd
+    from rfwm.cli.wjepa import train_wjepa_cmd
     return train_wjepa_cmd
 
 
@@ -86,7 +86,7 @@ def run_train_wjepa_cell(config: dict, out_dir: str) -> dict:
     import contextlib
     import json
 
-    from rfwm.io import save_json
+    from rfwm.infra.io import save_json
 
     cmd, out = _train_wjepa_command(), Path(out_dir)
     argv = command_argv(cmd, config) + ["-o", str(out / "wjepa.pt")]
@@ -114,9 +114,9 @@ RUNNERS = {"closed-loop": run_cell, "train-wjepa": run_train_wjepa_cell}
 
 def prebuild_caches(cells, progress: bool = True) -> int:
     """Build each channel atlas the grid needs once, before the cells share it."""
-    from sim_bridge.atlas import GridConfig, get_atlas
-    from sim_bridge.closed_loop import env_scenario
-    from sim_bridge.scenarios import get_scenario
+    from rfwm.sim_bridge.radio.atlas import GridConfig, get_atlas
+    from rfwm.experiments.loop import env_scenario
+    from rfwm.experiments.scenarios import get_scenario
 
     seen = set()
     for c in cells:
@@ -136,7 +136,7 @@ def prebuild_caches(cells, progress: bool = True) -> int:
 
 def _write_cells_csv(path: Path, cells, status, axes: list[str]) -> None:
     """One row per cell: its axis values, state and the scalar metrics of its run."""
-    from rfwm.io import atomic_path
+    from rfwm.infra.io import atomic_path
     rows, keys = [], []
     for c in cells:
         st = status[c.name]
@@ -196,10 +196,10 @@ def sweep_cmd(grid_file, output, engine, address, workers, retries, seed):
     """
     from tqdm import tqdm
 
-    from rfwm.cpus import usable_cpus
-    from rfwm.io import save_json
-    from rfwm.sweep.engine import run_grid
-    from rfwm.sweep.grid import load_grid
+    from rfwm.infra.cpus import usable_cpus
+    from rfwm.infra.io import save_json
+    from rfwm.experiments.sweep.engine import run_grid
+    from rfwm.experiments.sweep.grid import load_grid
 
     if engine == "local" and address is not None:
         raise InputError("--address is for --engine ray")

@@ -9,16 +9,16 @@ from pathlib import Path
 
 import click
 
-from rfwm.errors import InputError
+from rfwm.infra.errors import InputError
 
-from .common import parse_int_list, seed_option, user_errors, write_sidecar
+from rfwm.cli.common import parse_int_list, seed_option, user_errors, write_sidecar
 
 DEFAULT_PRETRAINED = Path(__file__).resolve().parent.parent / "models" / "cjepa_carracing.pt"
 
 
 def _arm_command(arm: str, seed: int, out: Path, data: Path, pretrained: Path, updates: int, collect_every: int,
                  threads: int, spacing, max_steps: int) -> list[str]:
-    cmd = [sys.executable, "-m", "cli.main", "train-cjepa", "--scenario", "E1", "--data", str(data), "-o", str(out),
+    cmd = [sys.executable, "-m", "rfwm.cli.main", "train-cjepa", "--scenario", "E1", "--data", str(data), "-o", str(out),
            "--updates", str(updates), "--collect-every", str(collect_every), "--checkpoint-every", str(collect_every),
            "--max-steps", str(max_steps), "--stop-at-lap", "--seed", str(seed), "--threads", str(threads)]
     if spacing is not None:
@@ -34,7 +34,7 @@ def _plot(rows: list[dict], path: Path) -> None:
     import matplotlib.pyplot as plt
     import numpy as np
 
-    from rfwm.io import save_figure
+    from rfwm.infra.io import save_figure
     seeds = sorted({r["seed"] for r in rows})
     fig, ax = plt.subplots(figsize=(6, 3.6))
     width = 0.38
@@ -88,7 +88,7 @@ def transfer_study_cmd(data, pretrained, output, seeds, updates, collect_every, 
       rfwm collect --scenario E1 --controller pid-eps --episodes 2 -o data/e1_few --seed 900
       rfwm transfer-study --data data/e1_few -o runs/transfer --seeds 0,1,2
     """
-    from rfwm.io import atomic_path
+    from rfwm.infra.io import atomic_path
 
     seed_list = parse_int_list(seeds, "--seeds")
     if updates < 1 or collect_every < 1 or max_steps < 1:

@@ -7,9 +7,9 @@ from pathlib import Path
 import click
 import numpy as np
 
-from rfwm.errors import InputError
+from rfwm.infra.errors import InputError
 
-from .common import check_output_path, seed_option, user_errors, write_history_csv, write_sidecar
+from rfwm.cli.common import check_output_path, seed_option, user_errors, write_history_csv, write_sidecar
 
 
 @click.command("train-vit")
@@ -39,9 +39,9 @@ def train_vit_cmd(data_dirs, output, updates, batch, lr, checkpoint_every, threa
     import torch
     from tqdm import tqdm
 
-    from rfwm.checkpoints import load_checkpoint, save_checkpoint
+    from rfwm.infra.checkpoints import load_checkpoint, save_checkpoint
     from rfwm.cjepa.replay import load_episode_file
-    from rfwm.vit import ViTBaseline, ViTConfig, load_vit, sample_batch, transitions, vit_loss, vit_state
+    from rfwm.baselines.vit import ViTBaseline, ViTConfig, load_vit, sample_batch, transitions, vit_loss, vit_state
 
     check_output_path(output, (".pt",))
     if updates < 1 or batch < 1 or threads < 1 or checkpoint_every < 1 or not lr > 0:
@@ -115,7 +115,7 @@ def _plot(history: list[dict], path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from rfwm.io import save_figure
+    from rfwm.infra.io import save_figure
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.5))
     u = [h["update"] for h in history]
     for k in ("loss", "bc", "bc_imagined", "pred"):

@@ -8,9 +8,9 @@ from pathlib import Path
 import click
 import numpy as np
 
-from rfwm.errors import InputError
+from rfwm.infra.errors import InputError
 
-from .common import check_output_path, seed_option, user_errors, write_history_csv, write_sidecar
+from rfwm.cli.common import check_output_path, seed_option, user_errors, write_history_csv, write_sidecar
 
 MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
 REPR_NAMES = ("csi", "spectrogram", "pi")
@@ -48,7 +48,7 @@ def _plot_training(history: list[dict], path: Path, title: str) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from rfwm.io import save_figure
+    from rfwm.infra.io import save_figure
     ep = [h["epoch"] for h in history]
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
     axes[0].plot(ep, [h["L_P"] for h in history], label="train L_P (k=0..H)")
@@ -174,10 +174,10 @@ def collect_heldout(output: Path, scenario: str, controller: str, episodes: int,
 
     from rfwm.cjepa.agent import episode_latent_arrays
     from rfwm.cjepa.trainer import model_from_checkpoint
-    from rfwm.io import file_sha256, save_json, save_npz
-    from sim_bridge.rollout import Policy, run_episode
+    from rfwm.infra.io import file_sha256, save_json, save_npz
+    from rfwm.sim_bridge.robot.rollout import Policy, run_episode
 
-    from .world import _make_env
+    from rfwm.cli.world import _make_env
 
     root = output / "heldout"
     data, lat = root / "episodes", root / "latents"
@@ -214,7 +214,7 @@ def _plot_horizons(metrics: dict, names: list[str], horizon: int, path: Path) ->
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from rfwm.io import save_figure
+    from rfwm.infra.io import save_figure
     ks = np.arange(1, horizon + 1)
     fig, ax = plt.subplots(figsize=(6.4, 4))
     for n in names:
@@ -235,7 +235,7 @@ def _plot_error_boxes(errors: dict[str, np.ndarray], path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from rfwm.io import save_figure
+    from rfwm.infra.io import save_figure
     names = list(errors)
     fig, ax = plt.subplots(figsize=(7, 4))
     ax.boxplot([errors[n][:, -1] for n in names], showfliers=False)
@@ -252,8 +252,8 @@ def _plot_trace(power: np.ndarray, preds: dict[str, np.ndarray], horizon: int, p
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from sim_bridge.channel import CONTROL_STEP_S
-    from rfwm.io import save_figure
+    from rfwm.sim_bridge.radio.channel import CONTROL_STEP_S
+    from rfwm.infra.io import save_figure
     t = np.arange(power.shape[0]) * CONTROL_STEP_S
     fig, ax = plt.subplots(figsize=(10, 3.6))
     ax.plot(t, power, "k", lw=1.2, label="target p_t")
@@ -289,7 +289,7 @@ def _plot_sweeps(sweeps: dict, path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from rfwm.io import save_figure
+    from rfwm.infra.io import save_figure
     fig, axes = plt.subplots(1, len(sweeps), figsize=(4.2 * len(sweeps), 3.6), squeeze=False)
     for ax, (name, rows) in zip(axes[0], sweeps.items()):
         v = [r["value"] for r in rows]
@@ -345,13 +345,13 @@ def eval_wjepa_cmd(model_paths, data_dir, latents_dir, scenario, controller, epi
     """
     import torch
 
-    from rfwm.io import atomic_path, save_json
+    from rfwm.infra.io import atomic_path, save_json
     from rfwm.wjepa.dataset import episode_files, load_episode_csi
     from rfwm.wjepa.evaluate import (baseline_errors, generation_time_ms, model_episodes, power_traces,
                                      step_time_ms, summarize, wjepa_errors)
     from rfwm.wjepa.model_io import load_wjepa
 
-    from .cjepa import DEFAULT_MODEL
+    from rfwm.cli.cjepa import DEFAULT_MODEL
 
     torch.set_num_threads(1)
     if episodes < 1 or max_steps < 1:
@@ -449,7 +449,7 @@ def _plot_sweep(rows: list[dict], param: str, kind: str, path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from rfwm.io import save_figure
+    from rfwm.infra.io import save_figure
     v = [r["value"] for r in rows]
     fig, ax = plt.subplots(figsize=(6.4, 4))
     ax.errorbar(v, [r["L_P_H"] for r in rows], yerr=[r["L_P_H_std"] for r in rows], marker="o", capsize=3,
@@ -497,15 +497,15 @@ def sweep_wjepa_cmd(kind, param, values, data_dir, latents_dir, tau, L, hop, dim
     """
     import torch
 
-    from rfwm.io import atomic_path, save_json
+    from rfwm.infra.io import atomic_path, save_json
     from rfwm.wjepa.dataset import episode_files, load_episode_csi
     from rfwm.wjepa.evaluate import baseline_errors, generation_time_ms, model_episodes, wjepa_errors
     from rfwm.wjepa.model_io import load_wjepa
     from rfwm.wjepa.run import reset_seeds, train
     from rfwm.wjepa.trainer import TrainConfig
 
-    from .cjepa import DEFAULT_MODEL
-    from .common import parse_int_list
+    from rfwm.cli.cjepa import DEFAULT_MODEL
+    from rfwm.cli.common import parse_int_list
 
     if param == "L" and kind != "spectrogram" or param == "m" and kind != "pi":
         raise InputError(f"--param {param} does not apply to --repr {kind}")

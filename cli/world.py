@@ -9,10 +9,10 @@ from pathlib import Path
 import click
 import numpy as np
 
-from rfwm.errors import InputError
+from rfwm.infra.errors import InputError
 
-from .common import check_collect_config, check_output_path, collect_episodes, seed_option, user_errors, write_sidecar
-from .radio import scenario_options
+from rfwm.cli.common import check_collect_config, check_output_path, collect_episodes, seed_option, user_errors, write_sidecar
+from rfwm.cli.radio import scenario_options
 
 CONTROLLER_HELP = ("pid: continuous PID lane following; pid-discrete: PID mapped to the 5 CarRacing actions; "
                    "pid-eps: pid-discrete with epsilon-random actions; random: random held actions.")
@@ -21,9 +21,9 @@ CONTROLLER_HELP = ("pid: continuous PID lane following; pid-discrete: PID mapped
 def _make_env(scenario, carrier, controller, max_steps, spacing, laps=1, perturbation=None):
     from tqdm import tqdm
 
-    from sim_bridge.atlas import GridConfig
-    from sim_bridge.env import RoadLoopEnv
-    from sim_bridge.rollout import action_mode_for
+    from rfwm.sim_bridge.radio.atlas import GridConfig
+    from rfwm.sim_bridge.robot.env import RoadLoopEnv
+    from rfwm.sim_bridge.robot.rollout import action_mode_for
 
     mode = action_mode_for(controller)
     if max_steps < 1:
@@ -70,7 +70,7 @@ def collect_cmd(scenario, carrier, controller, episodes, max_steps, epsilon, spa
     """
     from tqdm import tqdm
 
-    from sim_bridge.rollout import Policy, episode_summary, run_episode
+    from rfwm.sim_bridge.robot.rollout import Policy, episode_summary, run_episode
 
     if episodes < 1:
         raise InputError(f"--episodes must be >= 1, got {episodes}")
@@ -97,7 +97,7 @@ def collect_cmd(scenario, carrier, controller, episodes, max_steps, epsilon, spa
 def _write_gif(frames: list[np.ndarray], path: Path, frame_ms: int) -> None:
     from PIL import Image
 
-    from rfwm.io import atomic_path
+    from rfwm.infra.io import atomic_path
     imgs = [Image.fromarray(f) for f in frames]
     with atomic_path(path) as tmp:
         imgs[0].save(tmp, format="GIF", save_all=True, append_images=imgs[1:], duration=frame_ms, loop=0)
@@ -130,9 +130,9 @@ def drive_cmd(scenario, carrier, controller, laps, max_steps, spacing, video, ev
       rfwm drive --scenario E1 --controller pid --video lap.gif --plot lap.png
       rfwm drive --scenario E2 --controller pid-discrete --video strip.png --every 40
     """
-    from rfwm.io import save_figure, save_npz
-    from sim_bridge.plots import plot_trajectory
-    from sim_bridge.rollout import Policy, episode_summary, run_episode
+    from rfwm.infra.io import save_figure, save_npz
+    from rfwm.sim_bridge.scene.plots import plot_trajectory
+    from rfwm.sim_bridge.robot.rollout import Policy, episode_summary, run_episode
 
     if video is not None:
         check_output_path(video, (".gif", ".png"))

@@ -1,10 +1,10 @@
 """rfwm: structured RF representations, wireless world models and communication-aware robot control."""
-from ._numba_cache import configure as _configure_numba_cache
+from rfwm.infra.numba_cache import configure as _configure_numba_cache
 
-_configure_numba_cache()      # before any kernel module is imported (see rfwm._numba_cache)
+_configure_numba_cache()      # before any kernel module is imported (see rfwm.infra.numba_cache)
 
-from .errors import InputError  # noqa: E402
-from .representations import (StreamingPersistenceImages, StreamingSpectrogram,  # noqa: E402
+from rfwm.infra.errors import InputError  # noqa: E402
+from rfwm.representations import (StreamingPersistenceImages, StreamingSpectrogram,  # noqa: E402
                               delay_embedding, fit_image_ranges, persistence_diagrams, persistence_image,
                               persistence_images, sliding_spectrograms, spectrogram, windowed_diagrams)
 

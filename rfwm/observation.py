@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from .errors import InputError
+from rfwm.infra.errors import InputError
 
 CARRACING_ROAD = (105, 105, 105)
 CARRACING_GRASS = (102, 204, 102)

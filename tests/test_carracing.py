@@ -8,17 +8,18 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from cli.main import main
+from rfwm.cli.main import main
 from rfwm.cjepa.loop import first_lap
 from rfwm.cjepa.replay import Replay, align_episode
-from rfwm.controllers import road_offsets
+from rfwm.baselines.pid import road_offsets
 from rfwm.observation import CARRACING_CAR, CARRACING_GRASS, CARRACING_ROAD, observation_mask, transform
 
 pytest.importorskip("Box2D")
-from sim_bridge.carracing import (CarRacingDomain, CarRacingTeacher, TeacherPolicy,  # noqa: E402
+from rfwm.sim_bridge.robot.carracing import (CarRacingDomain, CarRacingTeacher, TeacherPolicy,  # noqa: E402
+from rfwm.infra.model_registry import shipped_model
                                   carracing_transform, run_carracing_episode)
 
-SHIPPED = Path(__file__).resolve().parent.parent / "models" / "cjepa_carracing.pt"
+SHIPPED = shipped_model("cjepa_carracing")
 
 
 @pytest.fixture(scope="module")
@@ -130,7 +131,6 @@ def test_collect_and_train_cli(tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.skipif(not SHIPPED.exists(), reason="no shipped CarRacing model")
 def test_shipped_pretrained_model_drives_carracing(env):
     """The shipped CarRacing-pretrained C-JEPA follows the CarRacing road on an unseen track."""
     from rfwm.cjepa.agent import CJEPAPolicy
@@ -141,7 +141,6 @@ def test_shipped_pretrained_model_drives_carracing(env):
 
 
 @pytest.mark.slow
-@pytest.mark.skipif(not SHIPPED.exists(), reason="no shipped CarRacing model")
 def test_transfer_study_end_to_end(cache, tmp_path):
     """Both arms run as `train-cjepa --stop-at-lap` subprocesses; rows, CSV and plot are
     written; a re-run keeps the finished runs; bad arguments exit with status 2."""

@@ -6,13 +6,13 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from cli.main import main
-from sim_bridge._atlas_kernels import SPEED_OF_LIGHT, corrected_csi
-from sim_bridge.atlas import ChannelAtlas, GridConfig, atlas_key, get_atlas, grid_nodes, list_cached
-from sim_bridge.channel import channel_trace, reference_drive
-from sim_bridge.radio_config import SolverConfig
-from sim_bridge.scenarios import get_scenario
-from sim_bridge.sionna_channel import RayTracer, csi_from_paths
+from rfwm.cli.main import main
+from rfwm.sim_bridge.radio._atlas_kernels import SPEED_OF_LIGHT, corrected_csi
+from rfwm.sim_bridge.radio.atlas import ChannelAtlas, GridConfig, atlas_key, get_atlas, grid_nodes, list_cached
+from rfwm.sim_bridge.radio.channel import channel_trace, reference_drive
+from rfwm.sim_bridge.radio.config import SolverConfig
+from rfwm.experiments.scenarios import get_scenario
+from rfwm.sim_bridge.radio.ray_tracing import RayTracer, csi_from_paths
 
 GRID = GridConfig(spacing=0.4)
 SOLVER = SolverConfig()
@@ -173,7 +173,7 @@ def test_atlas_file_round_trip_and_corrupt_load(e1, tmp_path):
     back = ChannelAtlas.load(tmp_path / "a.npz")
     assert back.meta == atlas.meta
     (tmp_path / "bad.npz").write_bytes(b"PK\x03\x04junk")
-    from rfwm.errors import InputError
+    from rfwm.infra.errors import InputError
     with pytest.raises(InputError, match="bad.npz"):
         ChannelAtlas.load(tmp_path / "bad.npz")
 
@@ -240,7 +240,7 @@ def test_atlas_build_is_reproducible_and_finds_every_path(e1, tracer_e1):
     paths, which ones depending on thread timing). Which receivers share a call can still
     change a path now and then (Sionna RT issue #1172), so the atlas itself is only
     compared with itself."""
-    from sim_bridge.atlas import build_atlas
+    from rfwm.sim_bridge.radio.atlas import build_atlas
     sc, atlas = e1
     grid = dataclasses.replace(GRID, spacing=2.0)
     first = build_atlas(sc.scene, sc.radio, SOLVER, grid)

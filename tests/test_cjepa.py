@@ -8,17 +8,18 @@ import pytest
 import torch
 from click.testing import CliRunner
 
-from cli.main import main
+from rfwm.cli.main import main
 from rfwm.cjepa.agent import CJEPAAgent, CJEPAPolicy, episode_latents, imagine
 from rfwm.cjepa.losses import categorical_kl, kl_balanced, lambda_returns, variance_hinge
 from rfwm.cjepa.networks import CJEPA, CJEPAConfig
 from rfwm.cjepa.replay import Replay, align_episode
-from rfwm.checkpoints import save_checkpoint
+from rfwm.infra.checkpoints import save_checkpoint
 from rfwm.cjepa.trainer import Trainer, TrainConfig, load_checkpoint, model_from_checkpoint
-from rfwm.errors import InputError
+from rfwm.infra.errors import InputError
+from rfwm.infra.model_registry import shipped_model
 
 SMALL = CJEPAConfig(depth=4, embed=32, deter=24, hidden=24, groups=4, classes=4)
-SHIPPED = Path(__file__).resolve().parent.parent / "models" / "cjepa_e1.pt"
+SHIPPED = shipped_model("cjepa_e1")
 
 
 def fake_episode(rng, steps=40):
@@ -270,11 +271,10 @@ def test_cli_train_resume_latents(cache, tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.skipif(not SHIPPED.exists(), reason="no shipped C-JEPA checkpoint")
 def test_shipped_model_drives_a_stretch_of_road(cache):
-    from sim_bridge.atlas import GridConfig
-    from sim_bridge.env import RoadLoopEnv
-    from sim_bridge.rollout import run_episode
+    from rfwm.sim_bridge.radio.atlas import GridConfig
+    from rfwm.sim_bridge.robot.env import RoadLoopEnv
+    from rfwm.sim_bridge.robot.rollout import run_episode
     model, _ = model_from_checkpoint(SHIPPED)
     env = RoadLoopEnv("E1", grid=GridConfig(spacing=0.4), max_steps=700)
     rec = run_episode(env, CJEPAPolicy(model), seed=123, teacher=False)

@@ -6,7 +6,7 @@ import pytest
 from click.testing import CliRunner
 
 import rfwm
-from cli.main import main
+from rfwm.cli.main import main
 
 
 @pytest.fixture(scope="module")

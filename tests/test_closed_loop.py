@@ -7,11 +7,12 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from cli.main import main
-from rfwm.errors import InputError
-from rfwm.link import IMAGE_BITS, LATENT_BITS, VIT_TOKEN_BITS, LinkConfig, downlink_latency_s, uplink
-from rfwm.scheduling import AlwaysTransmit, PredictiveScheduler, SchedulerConfig
-from rfwm.uplink_power import BOLTZMANN, PowerConfig
+from rfwm.cli.main import main
+from rfwm.infra.errors import InputError
+from rfwm.link.model import IMAGE_BITS, LATENT_BITS, VIT_TOKEN_BITS, LinkConfig, downlink_latency_s, uplink
+from rfwm.link.scheduling import AlwaysTransmit, PredictiveScheduler, SchedulerConfig
+from rfwm.link.power import BOLTZMANN, PowerConfig
+from rfwm.infra.model_registry import shipped_model
 
 METRICS = ("completion_time_s", "total_reward", "uplink_rounds", "uplink_energy_J", "uplink_latency_ms",
            "downlink_latency_ms", "lap_completion")
@@ -125,12 +126,11 @@ def test_closed_loop_renders_only_the_frames_it_sends(cache):
     robot-side camera pipeline), and leaves the env's camera mode as it found it."""
     from rfwm.cjepa.trainer import model_from_checkpoint
     from rfwm.wjepa.model_io import load_wjepa
-    from sim_bridge.atlas import GridConfig
-    from sim_bridge.closed_loop import LatentController, run_closed_loop
-    from sim_bridge.env import RoadLoopEnv
-    models = Path(__file__).resolve().parent.parent / "models"
+    from rfwm.sim_bridge.radio.atlas import GridConfig
+    from rfwm.experiments.loop import LatentController, run_closed_loop
+    from rfwm.sim_bridge.robot.env import RoadLoopEnv
     env = RoadLoopEnv("E1", grid=GridConfig(spacing=0.4))
-    ctrl = LatentController(model_from_checkpoint(models / "cjepa_e1.pt")[0], load_wjepa(models / "wjepa_csi.pt"),
+    ctrl = LatentController(model_from_checkpoint(shipped_model("cjepa_e1"))[0], load_wjepa(shipped_model("wjepa_csi")),
                             PredictiveScheduler(SchedulerConfig()))
     renders = []
     render = env.world.render
@@ -179,11 +179,10 @@ def test_closed_loop_without_precomputed_gains_gives_the_same_run(cache):
     provide them (``info`` without ``mrc_gains``) gives the very same run."""
     from rfwm.cjepa.trainer import model_from_checkpoint
     from rfwm.wjepa.model_io import load_wjepa
-    from sim_bridge.atlas import GridConfig
-    from sim_bridge.closed_loop import LatentController, run_closed_loop
-    from sim_bridge.env import RoadLoopEnv
-    models = Path(__file__).resolve().parent.parent / "models"
-    cj, wj = model_from_checkpoint(models / "cjepa_e1.pt")[0], load_wjepa(models / "wjepa_csi.pt")
+    from rfwm.sim_bridge.radio.atlas import GridConfig
+    from rfwm.experiments.loop import LatentController, run_closed_loop
+    from rfwm.sim_bridge.robot.env import RoadLoopEnv
+    cj, wj = model_from_checkpoint(shipped_model("cjepa_e1"))[0], load_wjepa(shipped_model("wjepa_csi"))
 
     def run(strip):
         env = RoadLoopEnv("E1", grid=GridConfig(spacing=0.4))
@@ -212,11 +211,10 @@ def test_overlapped_imagination_gives_the_same_run(cache):
 
     from rfwm.cjepa.trainer import model_from_checkpoint
     from rfwm.wjepa.model_io import load_wjepa
-    from sim_bridge.atlas import GridConfig
-    from sim_bridge.closed_loop import LatentController, run_closed_loop
-    from sim_bridge.env import RoadLoopEnv
-    models = Path(__file__).resolve().parent.parent / "models"
-    cj, wj = model_from_checkpoint(models / "cjepa_e1.pt")[0], load_wjepa(models / "wjepa_csi.pt")
+    from rfwm.sim_bridge.radio.atlas import GridConfig
+    from rfwm.experiments.loop import LatentController, run_closed_loop
+    from rfwm.sim_bridge.robot.env import RoadLoopEnv
+    cj, wj = model_from_checkpoint(shipped_model("cjepa_e1"))[0], load_wjepa(shipped_model("wjepa_csi"))
 
     def run(overlap):
         env = RoadLoopEnv("E1", grid=GridConfig(spacing=0.4))
@@ -238,7 +236,7 @@ def test_overlapped_imagination_gives_the_same_run(cache):
 
 
 def test_overlap_needs_two_cpus(monkeypatch):
-    import sim_bridge.closed_loop as cl
+    import rfwm.experiments.loop as cl
     from rfwm.cjepa.networks import CJEPA, CJEPAConfig
     model = CJEPA(CJEPAConfig(depth=4, embed=32, deter=24, hidden=24, groups=4, classes=4))
     monkeypatch.setattr(cl, "usable_cpus", lambda: 1)

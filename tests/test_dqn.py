@@ -6,14 +6,15 @@ import pytest
 import torch
 from click.testing import CliRunner
 
-from cli.main import main
+from rfwm.cli.main import main
 from rfwm.cjepa.replay import align_episode
-from rfwm.checkpoints import save_checkpoint
-from rfwm.dqn import DQNConfig, DQNPolicy, DQNTrainer, QNetwork, TransitionSampler, load_dqn, stack_frames
-from rfwm.errors import InputError
+from rfwm.infra.checkpoints import save_checkpoint
+from rfwm.baselines.dqn import DQNConfig, DQNPolicy, DQNTrainer, QNetwork, TransitionSampler, load_dqn, stack_frames
+from rfwm.infra.errors import InputError
+from rfwm.infra.model_registry import shipped_model
 
 SMALL = DQNConfig(depth=4, hidden=32, batch=16, lr=3e-3, target_every=20)
-SHIPPED = Path(__file__).resolve().parent.parent / "models" / "dqn_e1.pt"
+SHIPPED = shipped_model("dqn_e1")
 
 
 def episode(rng, steps=30):
@@ -75,7 +76,6 @@ def test_checkpoint_and_policy(rng, tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.skipif(not SHIPPED.exists(), reason="no shipped DQN checkpoint")
 def test_shipped_dqn_drives_a_stretch_of_road(cache):
     res = CliRunner().invoke(main, ["eval-dqn", "--max-steps", "700", "--spacing", "0.4", "--seed", "123"])
     assert res.exit_code == 0, res.output

@@ -8,7 +8,7 @@ import torch
 from numba import njit
 
 import rfwm.cjepa.imagination_worker as W
-from rfwm._atomics import compare_exchange, exchange, load, py_exchange, py_load, py_store, spin_until, store
+from rfwm.infra.atomics import compare_exchange, exchange, load, py_exchange, py_load, py_store, spin_until, store
 from rfwm.cjepa.agent import CJEPAAgent
 from rfwm.cjepa.fast_step import FastRSSM
 from rfwm.cjepa.networks import CJEPA, CJEPAConfig

@@ -6,7 +6,7 @@ from pathlib import Path
 import numba.core.config as nb_config
 import pytest
 
-from rfwm import _numba_cache as NC
+from rfwm.infra import numba_cache as NC
 
 
 def _tree(root: Path, text: str) -> None:
@@ -39,7 +39,7 @@ def clean_numba_env(monkeypatch, tmp_path):
 def test_configure_points_numba_at_the_source_keyed_directory(clean_numba_env):
     base = clean_numba_env
     got = NC.configure()
-    expected = base / NC.source_digest(Path(NC.__file__).resolve().parent.parent)
+    expected = base / NC.source_digest(Path(NC.__file__).resolve().parents[2])
     assert got == str(expected) and expected.is_dir()
     assert os.environ["NUMBA_CACHE_DIR"] == got and nb_config.CACHE_DIR == got
 

@@ -228,7 +228,7 @@ def test_batched_images_equal_per_window(rng):
     wd = rfwm.windowed_diagrams(s, 64, 5, 2, stride=9)
     assert_same_diagram(wd.diagram(3, 0, 1), _ripser(rfwm.delay_embedding(s[27:91], 5, 2))[1])
     # the fused path equals rasterising the collected diagrams, bit for bit
-    from rfwm.representations.windows import images_from_diagrams
+    from rfwm.representations.sliding_persistence import images_from_diagrams
     np.testing.assert_array_equal(imgs, images_from_diagrams(wd, (0, 1), **kw))
     ramp = dict(weight="linear_ramp", weight_params={"low": 0.0, "high": 1.0, "start": 0.0, "end": 2.0})
     np.testing.assert_allclose(rfwm.persistence_images(s, 64, 5, 2, homology=(0, 1), stride=9, **kw, **ramp),

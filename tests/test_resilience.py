@@ -11,17 +11,17 @@ import pytest
 import torch
 from click.testing import CliRunner
 
-from cli.main import main
-from rfwm.errors import InputError
+from rfwm.cli.main import main
+from rfwm.infra.errors import InputError
 from rfwm.observation import TransformParams, render_mask, road_mask
 from rfwm.resilience.hsv import IDENTITY, HSVTransform, apply_hsv, default_theta_set, hsv_to_rgb, rgb_to_hsv
 from rfwm.resilience.inconsistency import (DetectorConfig, InconsistencyDetector, cusum, imagined_latents,
                                            latent_inconsistency)
 from rfwm.resilience.vae import (MaskVAE, adaptation_set, estimate_occlusion, fit_vae, pack_masks,
                                  reconstruction_error, unpack_masks)
-from sim_bridge.perturbations import DUSK_LIGHT, MudPatches, VisualPerturbation
+from rfwm.sim_bridge.robot.perturbations import DUSK_LIGHT, MudPatches, VisualPerturbation
+from rfwm.infra.model_registry import shipped_model
 
-MODELS = __import__("pathlib").Path(__file__).resolve().parent.parent / "models"
 
 
 def test_latent_inconsistency_by_hand():
@@ -162,8 +162,8 @@ def test_detector_formula_matches_manual_imagination():
 
 
 def test_perturbations_change_the_camera(cache):
-    from sim_bridge.atlas import GridConfig
-    from sim_bridge.env import RoadLoopEnv
+    from rfwm.sim_bridge.radio.atlas import GridConfig
+    from rfwm.sim_bridge.robot.env import RoadLoopEnv
     grid = GridConfig(spacing=0.4)
     env = RoadLoopEnv("E1", grid=grid, perturbation=VisualPerturbation("illumination", start=2))
     obs0, info0 = env.reset(seed=0)
@@ -198,10 +198,10 @@ def test_auto_mode_tells_global_from_local_changes():
     from rfwm.resilience.lens import core_pixels, pack_core
     from rfwm.resilience.mechanism import AdaptiveResilience, ResilienceConfig
     from rfwm.resilience.vae import load_vae
-    vae, past, _ = load_vae(MODELS / "vae_e1.pt")
+    vae, past, _ = load_vae(shipped_model("vae_e1"))
     core = core_pixels(past.mean(axis=0))
     det = DetectorConfig(window=5, lens_core=pack_core(core), lens_threshold=0.1)
-    res = AdaptiveResilience(CJEPAAgent(model_from_checkpoint(MODELS / "cjepa_e1.pt")[0]), TransformParams(), det,
+    res = AdaptiveResilience(CJEPAAgent(model_from_checkpoint(shipped_model("cjepa_e1"))[0]), TransformParams(), det,
                              ResilienceConfig(mode="auto"), vae, past)
     cases = {"global": np.zeros((64, 64), bool), "local": core & (np.arange(64)[None, :] > 32), "none": core}
     for name, mask in cases.items():
@@ -221,10 +221,10 @@ def test_selection_recovers_a_known_transformation(cache):
     from rfwm.cjepa.agent import CJEPAAgent
     from rfwm.cjepa.trainer import model_from_checkpoint
     from rfwm.resilience.mechanism import AdaptiveResilience, ResilienceConfig
-    from sim_bridge.atlas import GridConfig
-    from sim_bridge.env import RoadLoopEnv
+    from rfwm.sim_bridge.radio.atlas import GridConfig
+    from rfwm.sim_bridge.robot.env import RoadLoopEnv
 
-    model = model_from_checkpoint(MODELS / "cjepa_e1.pt")[0]
+    model = model_from_checkpoint(shipped_model("cjepa_e1"))[0]
     env = RoadLoopEnv("E1", grid=GridConfig(spacing=0.4), action_mode="discrete")
     agent = CJEPAAgent(model)
     theta = TransformParams()
@@ -270,7 +270,7 @@ def test_detector_fires_on_e7_and_stays_quiet_on_e1(cache, tmp_path):
                        "--seed", "4")
     assert "resilience" not in m
     # the same nominal run with the detector logging (the shipped calibration): quiet
-    from cli.closed_loop import LoopSpec, execute_closed_loop
+    from rfwm.cli.closed_loop import LoopSpec, execute_closed_loop
     spec = LoopSpec(scenario="E7", controller="always", max_steps=160, seed=4, onset=10_000, spacing=0.4)
     quiet = execute_closed_loop(spec, tmp_path / "e7_late", progress=False)
     assert quiet["resilience"]["detections"] == 0
@@ -337,20 +337,20 @@ def test_calibrate_detector_takes_the_core_map_from_the_given_vae(cache, tmp_pat
     args = ["calibrate-detector", "--seeds", "3", "--max-steps", "60", "--spacing", "0.4", "-o", str(out)]
     res = CliRunner().invoke(main, args + ["--vae", str(tmp_path / "none.pt")])
     assert res.exit_code == 2 and "none.pt" in res.output and not out.exists()
-    res = CliRunner().invoke(main, args + ["--vae", str(MODELS / "vae_e1.pt")])
+    res = CliRunner().invoke(main, args + ["--vae", str(shipped_model("vae_e1"))])
     assert res.exit_code == 0, res.output
     d = json.loads(out.read_text())
-    past = load_vae(MODELS / "vae_e1.pt")[1]
+    past = load_vae(shipped_model("vae_e1"))[1]
     assert d["detector"]["lens_core"] == pack_core(core_pixels(past.mean(axis=0)))
     assert d["detector"]["threshold"] > 0 and d["runs"][0]["steps"] == 60
 
 
 def test_shipped_vae_and_detector_load():
     from rfwm.resilience.vae import load_vae
-    vae, past, meta = load_vae(MODELS / "vae_e1.pt")
+    vae, past, meta = load_vae(shipped_model("vae_e1"))
     assert past.shape == (meta["frames"], 64, 64) and past.dtype == bool
     assert reconstruction_error(vae, past[:200], past[:200]) < 0.05
-    d = json.loads((MODELS / "detector_e1.json").read_text())
+    d = json.loads((shipped_model("detector_e1")).read_text())
     cfg = DetectorConfig(**{k: tuple(v) if k == "alpha" and v is not None else v for k, v in d["detector"].items()})
     assert cfg.threshold > 0 and cfg.mu0 > 0 and cfg.weights().shape == (cfg.window,)
     for run in d["runs"]:
@@ -362,7 +362,7 @@ def test_shipped_vae_and_detector_load():
 
 
 def test_train_vae_cli_on_tiny_episodes(tmp_path, rng):
-    from rfwm.io import save_npz
+    from rfwm.infra.io import save_npz
     data = tmp_path / "eps"
     data.mkdir()
     for i in range(2):

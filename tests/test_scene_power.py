@@ -8,15 +8,15 @@ import xml.etree.ElementTree as ET
 import numpy as np
 import pytest
 
-from rfwm.errors import InputError
-from rfwm.link import downlink_latency_s, uplink
-from rfwm.uplink_power import (PowerConfig, mrc_gains, required_power, required_power_from_gains, select_serving,
+from rfwm.infra.errors import InputError
+from rfwm.link.model import downlink_latency_s, uplink
+from rfwm.link.power import (PowerConfig, mrc_gains, required_power, required_power_from_gains, select_serving,
                                site_gains_db, site_gains_db_from_gains, target_power, uplink_rate)
-from sim_bridge import drjit_setup
-from sim_bridge.mitsuba_export import box_mesh, export_mitsuba
-from sim_bridge.road import Road, rounded_rectangle
-from sim_bridge.scenarios import SCENARIO_NAMES, get_scenario
-from sim_bridge.scene import Box, SceneDescription, default_scene
+from rfwm.sim_bridge.radio import drjit_setup
+from rfwm.sim_bridge.radio.mitsuba_export import box_mesh, export_mitsuba
+from rfwm.sim_bridge.scene.road import Road, rounded_rectangle
+from rfwm.experiments.scenarios import SCENARIO_NAMES, get_scenario
+from rfwm.sim_bridge.scene.description import Box, SceneDescription, default_scene
 
 
 def test_default_scene_matches_the_brief():
@@ -122,7 +122,7 @@ def test_road_projection_kernel_equals_numpy_reference(shape, rng):
 @pytest.mark.parametrize("shape, dtype", [((3, 8, 16), np.complex64), ((8, 16), np.complex128),
                                           ((5, 3, 8, 16), np.complex64), ((1, 1), np.complex64), ((4, 0, 3), np.complex64)])
 def test_mrc_gains_kernel_equals_numpy(shape, dtype, rng):
-    from rfwm.uplink_power import mrc_gains
+    from rfwm.link.power import mrc_gains
     c = ((rng.standard_normal(shape) + 1j * rng.standard_normal(shape)) * 1e-4).astype(dtype)
     got = mrc_gains(c)
     x = c.astype(np.complex128)
@@ -133,7 +133,7 @@ def test_mrc_gains_kernel_equals_numpy(shape, dtype, rng):
 
 
 def test_nearest_node_kernel_equals_numpy(rng):
-    from sim_bridge.atlas import _nearest_nodes
+    from rfwm.sim_bridge.radio.atlas import _nearest_nodes
     lookup = rng.integers(0, 10_000, (37, 23)).astype(np.int32)
     origin, spacing = np.array([-2.7, -1.1]), 0.15
     xy = np.concatenate([rng.uniform(-5, 5, (5000, 2)),                                   # inside and outside
@@ -177,7 +177,7 @@ def test_precomputed_gains_give_the_same_power_rates_and_site_gains(rng):
 def test_power_bisection_stops_early_without_changing_the_result(rng):
     """_solve_power stops once lo and hi are adjacent floats; every further step of the full
     bisection would keep hi, so the result is the same bits as all iterations."""
-    from rfwm.uplink_power import _solve_power
+    from rfwm.link.power import _solve_power
 
     def full(beta, need, iterations):
         out = []

@@ -309,7 +309,7 @@ def test_sliding_spectrograms_bad_arguments(kwargs, match):
 def test_gather_windows_kernel_equals_numpy(rng):
     """The window gather against NumPy fancy indexing: 1-7 segments (the literal-count
     branches and the general loop), a row count past one row block, float32 and float64."""
-    from rfwm.representations.spectrogram_windows import _ROW_BLOCK, gather_windows_kernel
+    from rfwm.representations.sliding_spectrogram import _ROW_BLOCK, gather_windows_kernel
     for n_seg in range(1, 8):
         for n_rows, col_stride, seg_stride, dtype in ((_ROW_BLOCK + 37, 1, 3, np.float32), (5, 2, 1, np.float64),
                                                       (2 * _ROW_BLOCK, 3, 2, np.float32)):

@@ -12,10 +12,10 @@ from pathlib import Path
 import pytest
 from click.testing import CliRunner
 
-from cli.main import main
-from cli.sweep import grid_kinds
-from rfwm.errors import InputError
-from rfwm.sweep.grid import load_grid
+from rfwm.cli.main import main
+from rfwm.cli.sweep import grid_kinds
+from rfwm.infra.errors import InputError
+from rfwm.experiments.sweep.grid import load_grid
 
 TIMING = {"wall_s", "realtime_factor", "overlap"}
 
@@ -62,7 +62,7 @@ def test_default_workers_follow_the_affinity_set(tmp_path, monkeypatch):
     """Without --workers a sweep uses the CPUs the process may run on, not the machine's count."""
     import os
 
-    import rfwm.cpus as cpus
+    import rfwm.infra.cpus as cpus
     monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 3, 5}, raising=False)
     assert cpus.usable_cpus() == 3
     monkeypatch.setattr(os, "sched_getaffinity", lambda pid: set(), raising=False)
@@ -119,7 +119,7 @@ def test_killed_sweep_resumes_without_duplicates_or_losses(cache, tmp_path):
                       "seed = [0, 1, 2, 3]")
     out = tmp_path / "o"
     env = dict(os.environ)
-    cmd = [sys.executable, "-m", "cli.main", "sweep", str(grid), "-o", str(out), "--workers", "1"]
+    cmd = [sys.executable, "-m", "rfwm.cli.main", "sweep", str(grid), "-o", str(out), "--workers", "1"]
     proc = subprocess.Popen(cmd, env=env, start_new_session=True, stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL, cwd=Path(__file__).resolve().parent.parent)
     deadline = time.time() + 240
@@ -142,7 +142,7 @@ def test_killed_sweep_resumes_without_duplicates_or_losses(cache, tmp_path):
 
 @pytest.mark.slow
 def test_concurrent_atlas_builds_share_one_valid_cache(tmp_path):
-    code = ("import sys\nfrom sim_bridge.atlas import GridConfig, get_atlas\nfrom sim_bridge.scenarios import get_scenario\n"
+    code = ("import sys\nfrom rfwm.sim_bridge.radio.atlas import GridConfig, get_atlas\nfrom rfwm.experiments.scenarios import get_scenario\n"
             "sc = get_scenario('E1')\natlas, built = get_atlas(sc.scene, sc.radio, None, GridConfig(spacing=0.6))\n"
             "print(built, atlas.node_pos.shape[0])\n")
     env = dict(os.environ, RFWM_CACHE_DIR=str(tmp_path / "cache"))
@@ -193,21 +193,21 @@ def test_train_wjepa_cells(tmp_path, monkeypatch):
 def test_parallel_cells_run_without_the_background_thread(tmp_path, monkeypatch, workers, engine, one_thread):
     """Several cells at once already keep the CPUs busy: their proposed controllers run
     without the overlapped imagination thread (``--no-overlap``); one local cell keeps it."""
-    import cli.closed_loop
-    import cli.sweep
-    import rfwm.sweep.engine
+    import rfwm.cli.closed_loop
+    import rfwm.cli.sweep
+    import rfwm.experiments.sweep.engine
     seen = []
-    monkeypatch.setattr(cli.sweep, "prebuild_caches", lambda cells, progress=True: 0)
-    monkeypatch.setattr(rfwm.sweep.engine, "run_grid", lambda cells, root, runner, *a: seen.append(runner) or
-                        {c.name: rfwm.sweep.engine.CellStatus(c.name, state="done") for c in cells})
+    monkeypatch.setattr(rfwm.cli.sweep, "prebuild_caches", lambda cells, progress=True: 0)
+    monkeypatch.setattr(rfwm.experiments.sweep.engine, "run_grid", lambda cells, root, runner, *a: seen.append(runner) or
+                        {c.name: rfwm.experiments.sweep.engine.CellStatus(c.name, state="done") for c in cells})
     grid = write_grid(tmp_path / "g.toml", "max_steps = 5", "seed = [0]")
     res = CliRunner().invoke(main, ["sweep", str(grid), "-o", str(tmp_path / "o"), "--workers", workers,
                                     "--engine", engine])
     assert res.exit_code == 0, res.output
-    assert seen == [cli.sweep.run_cell_one_thread if one_thread else cli.sweep.run_cell]
+    assert seen == [rfwm.cli.sweep.run_cell_one_thread if one_thread else rfwm.cli.sweep.run_cell]
     calls = []
-    monkeypatch.setattr(cli.closed_loop, "execute_closed_loop", lambda spec, out, progress=True, overlap=True:
+    monkeypatch.setattr(rfwm.cli.closed_loop, "execute_closed_loop", lambda spec, out, progress=True, overlap=True:
                         calls.append(overlap) or {})
-    cli.sweep.run_cell({"seed": 0}, str(tmp_path / "c"))
-    cli.sweep.run_cell_one_thread({"seed": 0}, str(tmp_path / "c"))
+    rfwm.cli.sweep.run_cell({"seed": 0}, str(tmp_path / "c"))
+    rfwm.cli.sweep.run_cell_one_thread({"seed": 0}, str(tmp_path / "c"))
     assert calls == [True, False]

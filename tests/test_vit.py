@@ -7,11 +7,11 @@ import pytest
 import torch
 from click.testing import CliRunner
 
-from cli.main import main
-from rfwm.io import save_npz
-from rfwm.link import PAYLOAD_BITS
+from rfwm.cli.main import main
+from rfwm.infra.io import save_npz
+from rfwm.link.model import PAYLOAD_BITS
 from rfwm.observation import render_mask
-from rfwm.vit import ViTBaseline, ViTConfig, ViTPolicy, load_vit, sample_batch, transitions, vit_loss, vit_state
+from rfwm.baselines.vit import ViTBaseline, ViTConfig, ViTPolicy, load_vit, sample_batch, transitions, vit_loss, vit_state
 
 
 def tiny_episodes(n_eps: int, steps: int, rng) -> list[dict]:
@@ -63,7 +63,7 @@ def test_loss_falls_and_policy_acts_on_predicted_tokens(rng):
 
 
 def test_checkpoint_round_trip(tmp_path):
-    from rfwm.checkpoints import save_checkpoint
+    from rfwm.infra.checkpoints import save_checkpoint
     m = ViTBaseline(ViTConfig(dim=32, mlp=64, heads=2))
     save_checkpoint(tmp_path / "v.pt", vit_state(m, {"seed": 1}))
     back, meta = load_vit(tmp_path / "v.pt")

@@ -11,11 +11,11 @@ import torch
 from click.testing import CliRunner
 
 import rfwm
-from cli.main import main
-from rfwm.errors import InputError
-from rfwm.io import save_npz
+from rfwm.cli.main import main
+from rfwm.infra.errors import InputError
+from rfwm.infra.io import save_npz
 from rfwm.synthetic import example_csi
-from rfwm.uplink_power import target_power
+from rfwm.link.power import target_power
 from rfwm.wjepa.baselines import fit_linear_ar, horizon_errors, predict_last_value, predict_linear_ar, select_ar
 from rfwm.wjepa.dataset import EpisodeData, WindowSampler, cached_features, load_episode
 from rfwm.wjepa.features import (OnlineRepresentation, ReprConfig, episode_features, feature_shapes, fit_pi_grid,

@@ -3,8 +3,8 @@ import numpy as np
 import pytest
 import torch
 
-from rfwm.errors import InputError
-from rfwm.fastnn import elu as _elu
+from rfwm.infra.errors import InputError
+from rfwm.infra.fastnn import elu as _elu
 from rfwm.wjepa.fast_step import FastPredictor
 from rfwm.wjepa.networks import WJEPA, WJEPAConfig
 

@@ -7,16 +7,16 @@ import pytest
 from click.testing import CliRunner
 from gymnasium.utils.env_checker import check_env
 
-import sim_bridge
-from cli.main import main
-from rfwm.controllers import PIDLaneFollower, discretize, road_offsets
+import rfwm.sim_bridge
+from rfwm.cli.main import main
+from rfwm.baselines.pid import PIDLaneFollower, discretize, road_offsets
 from rfwm.observation import CARRACING_GRASS, CARRACING_ROAD, TransformParams, render_mask, road_mask, transform
-from sim_bridge.atlas import GridConfig
-from sim_bridge.env import RoadLoopEnv
-from sim_bridge.reward import ProgressTracker, RewardConfig
-from sim_bridge.road import Road, rounded_rectangle
-from sim_bridge.robot import ACCELERATE, BRAKE, COAST, STEER_LEFT, STEER_RIGHT, CommandFilter, RobotConfig, wheel_speeds
-from sim_bridge.rollout import Policy, run_episode
+from rfwm.sim_bridge.radio.atlas import GridConfig
+from rfwm.sim_bridge.robot.env import RoadLoopEnv
+from rfwm.sim_bridge.robot.reward import ProgressTracker, RewardConfig
+from rfwm.sim_bridge.scene.road import Road, rounded_rectangle
+from rfwm.sim_bridge.robot.jetbot import ACCELERATE, BRAKE, COAST, STEER_LEFT, STEER_RIGHT, CommandFilter, RobotConfig, wheel_speeds
+from rfwm.sim_bridge.robot.rollout import Policy, run_episode
 
 GRID = GridConfig(spacing=0.4)
 
@@ -206,9 +206,9 @@ def test_env_passes_the_gymnasium_checker(env, env_cont):
 
 
 def test_registered_id(cache):
-    eid = sim_bridge.register_env()
+    eid = rfwm.sim_bridge.register_env()
     assert eid in gym.registry                      # already registered by importing sim_bridge
-    e = gym.make("sim_bridge:" + eid, scenario="E1", grid=GRID)
+    e = gym.make("rfwm.sim_bridge:" + eid, scenario="E1", grid=GRID)
     obs, info = e.reset(seed=1)
     assert obs.shape == (64, 64, 3) and obs.dtype == np.uint8
     e.close()
@@ -290,7 +290,7 @@ def test_ground_frame_renders_as_the_full_ground_box(env):
     """The camera draws the ground only outside the road texture (a frame of boxes); the
     frames must equal those of the full ground box under the texture, also at the
     texture's edge, where both the frame and the texture are in view."""
-    from sim_bridge.ground_texture import layout_for
+    from rfwm.sim_bridge.robot.ground_texture import layout_for
     w = env.world
     c, lay = w.client, layout_for(w.scene.road)
     rng = np.random.default_rng(3)

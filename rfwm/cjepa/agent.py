@@ -7,8 +7,8 @@ import torch.nn.functional as F
 
 from rfwm.observation import normalize
 
-from .fast_step import FastEncoder, FastRSSM, argmax_rows, onehot_indices, same_state
-from .networks import CJEPA
+from rfwm.cjepa.fast_step import FastEncoder, FastRSSM, argmax_rows, onehot_indices, same_state
+from rfwm.cjepa.networks import CJEPA
 
 
 class CJEPAAgent:
@@ -221,7 +221,7 @@ class CJEPAAgent:
         self._drop_prefetched()
         if self._worker is None or self._worker.max_steps < steps or self._worker.fast is not self.fast:
             self.close_background()
-            from .imagination_worker import ImaginationWorker
+            from rfwm.cjepa.imagination_worker import ImaginationWorker
             self._worker = ImaginationWorker(self.fast, max(steps, 8))
         h, z, a, n = todo[0]
         self._worker.start(h, z, a, n)
@@ -305,7 +305,7 @@ class _Imagination(torch.nn.Module):
 
 
 class CJEPAPolicy:
-    """Adapter for :func:`sim_bridge.rollout.run_episode`: observe the image, then act."""
+    """Adapter for :func:`rfwm.sim_bridge.robot.rollout.run_episode`: observe the image, then act."""
 
     def __init__(self, model: CJEPA, deterministic: bool = True):
         self.agent = CJEPAAgent(model, deterministic)

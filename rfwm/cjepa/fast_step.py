@@ -3,7 +3,7 @@
 What :class:`rfwm.cjepa.agent.CJEPAAgent` runs every control step besides the image
 encoder: the RSSM's deterministic step, its prior and posterior, the actor, and the
 controller's H-step imagination, with the arithmetic of :mod:`rfwm.cjepa.networks` in
-float32 and the weights copied out of the model once (see :mod:`rfwm.fastnn`).
+float32 and the weights copied out of the model once (see :mod:`rfwm.infra.fastnn`).
 
 Latents are one-hot categoricals, so every linear layer that reads z (or the action)
 adds the selected weight rows instead of multiplying by mostly-zero inputs; ``z`` is
@@ -21,9 +21,9 @@ from numba import njit
 
 from rfwm.observation import normalize
 
-from rfwm.fastnn import add_onehot_rows, conv2d_elu, elu, f32, layer_norm_affine, linear, sigmoid, transposed
+from rfwm.infra.fastnn import add_onehot_rows, conv2d_elu, elu, f32, layer_norm_affine, linear, sigmoid, transposed
 
-from .networks import CJEPA
+from rfwm.cjepa.networks import CJEPA
 
 
 @njit(cache=True, nogil=True)

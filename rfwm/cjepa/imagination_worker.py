@@ -20,9 +20,9 @@ import weakref
 import numpy as np
 from numba import njit
 
-from rfwm._atomics import compare_exchange, cpu_yield, load, py_exchange, spin_until, store
+from rfwm.infra.atomics import compare_exchange, cpu_yield, load, py_exchange, spin_until, store
 
-from .fast_step import FastRSSM, _imagine
+from rfwm.cjepa.fast_step import FastRSSM, _imagine
 
 # flag slots
 CMD, SEQ, DONE, STEPS, ACTION = range(5)

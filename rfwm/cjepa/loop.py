@@ -9,10 +9,10 @@ from typing import Callable
 
 import numpy as np
 
-from .replay import Replay, align_episode, load_episode_file
-from rfwm.checkpoints import save_checkpoint
+from rfwm.cjepa.replay import Replay, align_episode, load_episode_file
+from rfwm.infra.checkpoints import save_checkpoint
 
-from .trainer import Trainer, load_checkpoint
+from rfwm.cjepa.trainer import Trainer, load_checkpoint
 
 
 @dataclass
@@ -35,7 +35,7 @@ def run(trainer: Trainer, replay: Replay, rng: np.random.Generator, updates: int
     """Train until ``trainer.updates == updates``. ``collect(episode_index)`` runs one episode
     with the current model and returns its record (saved to ``online_dir`` and replayed);
     ``stop(state)``, asked after each such episode, ends training early (checkpointed)."""
-    from rfwm.io import save_npz
+    from rfwm.infra.io import save_npz
     st = state or LoopState()
     window: list[dict] = []
     cfg = trainer.cfg

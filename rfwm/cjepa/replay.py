@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rfwm.errors import InputError
+from rfwm.infra.errors import InputError
 
 
 def align_episode(rec: dict) -> dict[str, np.ndarray]:

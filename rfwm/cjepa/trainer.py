@@ -21,11 +21,11 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from rfwm.checkpoints import load_checkpoint as _load_checkpoint
+from rfwm.infra.checkpoints import load_checkpoint as _load_checkpoint
 from rfwm.observation import normalize
 
-from .losses import kl_balanced, lambda_returns, variance_hinge
-from .networks import CJEPA, CJEPAConfig
+from rfwm.cjepa.losses import kl_balanced, lambda_returns, variance_hinge
+from rfwm.cjepa.networks import CJEPA, CJEPAConfig
 
 CHECKPOINT_FORMAT = "rfwm-cjepa/1"
 

@@ -7,8 +7,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import InputError
-from . import _rips_kernels as RK
+from rfwm.infra.errors import InputError
+from rfwm.representations import _rips_kernels as RK
 
 
 def _as_int(name: str, value, minimum: int) -> int:

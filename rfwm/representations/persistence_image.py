@@ -22,8 +22,8 @@ import numpy as np
 from numba import njit, types
 from numba.extending import get_cython_function_address
 
-from ..errors import InputError
-from ._memo import memoised_when_hashable
+from rfwm.infra.errors import InputError
+from rfwm.representations._memo import memoised_when_hashable
 
 WEIGHTS = ("persistence", "linear_ramp")
 

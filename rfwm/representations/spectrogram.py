@@ -11,11 +11,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import InputError
-from . import _fft_kernels as K
-from . import _sliding_kernels as S
-from ._memo import memoised_when_hashable
-from .fft_plan import fft_plan
+from rfwm.infra.errors import InputError
+from rfwm.representations import _fft_kernels as K
+from rfwm.representations import _sliding_kernels as S
+from rfwm.representations._memo import memoised_when_hashable
+from rfwm.representations.fft_plan import fft_plan
 
 
 def _plan_args(n: int):

@@ -13,7 +13,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from rfwm.errors import InputError
+from rfwm.infra.errors import InputError
 
 
 @dataclass(frozen=True)

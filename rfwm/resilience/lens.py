@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from rfwm.errors import InputError
+from rfwm.infra.errors import InputError
 
 
 def core_pixels(road_frequency: np.ndarray, level: float = 0.9) -> np.ndarray:

@@ -35,14 +35,14 @@ from dataclasses import asdict, dataclass
 import numpy as np
 import torch
 
-from rfwm.errors import InputError
-from rfwm.link import PAYLOAD_BITS
+from rfwm.infra.errors import InputError
+from rfwm.link.model import PAYLOAD_BITS
 from rfwm.observation import TransformParams, normalize, render_mask, road_mask
 
-from .hsv import IDENTITY, HSVTransform, apply_hsv, default_theta_set
-from .inconsistency import DetectorConfig, InconsistencyDetector, filtered_latents, imagined_latents
-from .lens import persistent_occlusion, unpack_core
-from .vae import adaptation_set, estimate_occlusion, fit_vae
+from rfwm.resilience.hsv import IDENTITY, HSVTransform, apply_hsv, default_theta_set
+from rfwm.resilience.inconsistency import DetectorConfig, InconsistencyDetector, filtered_latents, imagined_latents
+from rfwm.resilience.lens import persistent_occlusion, unpack_core
+from rfwm.resilience.vae import adaptation_set, estimate_occlusion, fit_vae
 
 MODES = ("auto", "hsv", "vae")
 RESTART_STEPS = 20      # after a pause the robot needs ~0.7 s to get going: not 'stationary' then

@@ -17,7 +17,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from rfwm.errors import InputError
+from rfwm.infra.errors import InputError
 
 
 @dataclass(frozen=True)
@@ -166,7 +166,7 @@ def vae_state(model: MaskVAE, past_packed: np.ndarray, meta: dict) -> dict:
 
 def load_vae(path) -> tuple[MaskVAE, np.ndarray, dict]:
     """(model, D_past masks (N, 64, 64) bool, meta) from a ``rfwm train-vae`` checkpoint."""
-    from rfwm.checkpoints import load_checkpoint
+    from rfwm.infra.checkpoints import load_checkpoint
     ck = load_checkpoint(path, "rfwm-vae/1")
     model = MaskVAE(VAEConfig(**ck["config"]))
     model.load_state_dict(ck["state_dict"])

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from rfwm.errors import InputError
+from rfwm.infra.errors import InputError
 
 AR_ORDERS = (1, 2, 4, 8, 16)
 

@@ -8,10 +8,10 @@ from pathlib import Path
 
 import numpy as np
 
-from rfwm.errors import InputError
-from rfwm.io import cache_root, save_npz
+from rfwm.infra.errors import InputError
+from rfwm.infra.io import cache_root, save_npz
 
-from .features import ReprConfig, check_csi, episode_features, feature_keys
+from rfwm.wjepa.features import ReprConfig, check_csi, episode_features, feature_keys
 
 
 @dataclass

@@ -6,11 +6,11 @@ from pathlib import Path
 
 import numpy as np
 
-from .baselines import horizon_errors, predict_last_value, predict_linear_ar
-from .dataset import EpisodeData, load_episode
-from .features import OnlineRepresentation
-from .model_io import LoadedWJEPA, predict_step
-from .trainer import episode_errors, predict_episode
+from rfwm.wjepa.baselines import horizon_errors, predict_last_value, predict_linear_ar
+from rfwm.wjepa.dataset import EpisodeData, load_episode
+from rfwm.wjepa.features import OnlineRepresentation
+from rfwm.wjepa.model_io import LoadedWJEPA, predict_step
+from rfwm.wjepa.trainer import episode_errors, predict_episode
 
 
 def model_episodes(loaded: LoadedWJEPA, pairs: list[tuple[Path, Path]], use_cache: bool = True) -> list[EpisodeData]:

@@ -4,7 +4,7 @@ the imagined C-JEPA latents, decode the powers.
 The arithmetic is :meth:`rfwm.wjepa.networks.WJEPA.predict_power` for a batch of one, in
 float32 like PyTorch, with the weights copied out of the model once:
 
-* convolutions (3x3, padding 1) through :func:`rfwm.fastnn.conv2d_elu` (im2col times the
+* convolutions (3x3, padding 1) through :func:`rfwm.infra.fastnn.conv2d_elu` (im2col times the
   weights, BLAS sgemm, which numba calls directly: pin OPENBLAS_NUM_THREADS=1 as the CLI does);
 * linear layers as sums of weight rows scaled by the inputs (transposed weights, inner
   loops over the outputs), so LLVM vectorises them without reordering any sum;
@@ -21,14 +21,14 @@ import numpy as np
 import torch
 from numba import njit
 
-from rfwm.errors import InputError
-from rfwm.fastnn import add_onehot_rows, conv2d_elu, sigmoid, transposed
-from rfwm.fastnn import elu as _elu
-from rfwm.fastnn import f32 as _f32
-from rfwm.fastnn import layer_norm as _layer_norm
-from rfwm.fastnn import linear as _linear
+from rfwm.infra.errors import InputError
+from rfwm.infra.fastnn import add_onehot_rows, conv2d_elu, sigmoid, transposed
+from rfwm.infra.fastnn import elu as _elu
+from rfwm.infra.fastnn import f32 as _f32
+from rfwm.infra.fastnn import layer_norm as _layer_norm
+from rfwm.infra.fastnn import linear as _linear
 
-from .networks import WJEPA
+from rfwm.wjepa.networks import WJEPA
 
 @njit(cache=True, nogil=True)
 def _predict(x, side, h, z, image, norm_mean, norm_std, side_mean, side_std,

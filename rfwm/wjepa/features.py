@@ -28,9 +28,9 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from rfwm.errors import InputError
+from rfwm.infra.errors import InputError
 from rfwm.representations import StreamingPersistenceImages, StreamingSpectrogram, spectrogram
-from rfwm.representations.windows import fit_image_ranges, images_from_diagrams, windowed_diagrams
+from rfwm.representations.sliding_persistence import fit_image_ranges, images_from_diagrams, windowed_diagrams
 
 REPRESENTATIONS = ("csi", "spectrogram", "pi")
 FEATURE_VERSION = 2         # bump when the arrays episode_features returns change (cache keys)

@@ -7,11 +7,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from rfwm.checkpoints import load_checkpoint
+from rfwm.infra.checkpoints import load_checkpoint
 
-from .features import ReprConfig, feature_shapes
-from .networks import WJEPA, WJEPAConfig
-from .trainer import CHECKPOINT_FORMAT
+from rfwm.wjepa.features import ReprConfig, feature_shapes
+from rfwm.wjepa.networks import WJEPA, WJEPAConfig
+from rfwm.wjepa.trainer import CHECKPOINT_FORMAT
 
 
 def build_model(repr_cfg: ReprConfig, csi_shape: tuple[int, int, int], conditioned: bool = True,
@@ -62,6 +62,6 @@ def predict_step(model: WJEPA, q: dict, h_imag: np.ndarray, z_imag: np.ndarray) 
     (``model.__dict__.pop("_rfwm_fast")``) after changing them."""
     fast = model.__dict__.get("_rfwm_fast")
     if fast is None:
-        from .fast_step import FastPredictor
+        from rfwm.wjepa.fast_step import FastPredictor
         fast = model.__dict__["_rfwm_fast"] = FastPredictor(model)
     return fast(q["x"], q.get("side"), h_imag, z_imag)

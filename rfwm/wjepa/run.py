@@ -10,14 +10,14 @@ from typing import Callable
 import numpy as np
 import torch
 
-from rfwm.checkpoints import load_checkpoint, save_checkpoint
-from rfwm.errors import InputError
+from rfwm.infra.checkpoints import load_checkpoint, save_checkpoint
+from rfwm.infra.errors import InputError
 
-from .baselines import horizon_errors, predict_last_value, predict_linear_ar, select_ar
-from .dataset import episode_files, load_episode, load_episode_csi
-from .features import ReprConfig, fit_pi_grid
-from .model_io import build_model, model_record
-from .trainer import CHECKPOINT_FORMAT, Trainer, TrainConfig, episode_errors
+from rfwm.wjepa.baselines import horizon_errors, predict_last_value, predict_linear_ar, select_ar
+from rfwm.wjepa.dataset import episode_files, load_episode, load_episode_csi
+from rfwm.wjepa.features import ReprConfig, fit_pi_grid
+from rfwm.wjepa.model_io import build_model, model_record
+from rfwm.wjepa.trainer import CHECKPOINT_FORMAT, Trainer, TrainConfig, episode_errors
 
 RESUME_FORMAT = CHECKPOINT_FORMAT + "+resume"
 

@@ -21,8 +21,8 @@ import torch
 
 from rfwm.cjepa.losses import variance_hinge
 
-from .dataset import EpisodeData, WindowSampler
-from .networks import WJEPA
+from rfwm.wjepa.dataset import EpisodeData, WindowSampler
+from rfwm.wjepa.networks import WJEPA
 
 CHECKPOINT_FORMAT = "rfwm-wjepa/1"
 
@@ -86,7 +86,7 @@ def predict_episode(model: WJEPA, e: EpisodeData, chunk: int = 2048) -> np.ndarr
 
 def episode_errors(model: WJEPA, episodes: list[EpisodeData]) -> np.ndarray:
     """|p_hat_{t+k|t} - p_{t+k}| over all starts of all episodes: (N, H)."""
-    from .baselines import horizon_errors
+    from rfwm.wjepa.baselines import horizon_errors
     return np.concatenate([horizon_errors(e.power.astype(np.float64), predict_episode(model, e)) for e in episodes])
 
 

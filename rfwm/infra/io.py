@@ -1,0 +1,154 @@
+"""Safe array loading and atomic writing.
+
+Arrays are loaded with ``allow_pickle=False`` only; every problem is reported as an
+:class:`~rfwm.infra.errors.InputError` whose message names the file and what was expected.
+Writers go through a temporary file in the destination directory and ``os.replace``,
+so a crash never leaves a partial output behind.
+"""
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import tempfile
+import zipfile
+from pathlib import Path
+from typing import Iterator
+
+import numpy as np
+
+from rfwm.infra.errors import InputError
+
+NPY_MAGIC = b"\x93NUMPY"
+_UMASK = os.umask(0)
+os.umask(_UMASK)
+ZIP_MAGIC = b"PK\x03\x04"
+
+
+def _check_array(arr: np.ndarray, where: str) -> np.ndarray:
+    if arr.dtype.hasobject:
+        raise InputError(f"{where}: expected a numeric array, got dtype {arr.dtype} (object arrays are never loaded)")
+    if not (np.issubdtype(arr.dtype, np.number)) or np.issubdtype(arr.dtype, np.timedelta64):
+        raise InputError(f"{where}: expected a numeric (real or complex) array, got dtype {arr.dtype}")
+    if arr.size == 0:
+        raise InputError(f"{where}: array is empty (shape {arr.shape})")
+    if not np.all(np.isfinite(arr)):
+        bad = int(np.count_nonzero(~np.isfinite(arr)))
+        first = tuple(int(i) for i in np.argwhere(~np.isfinite(arr))[0])
+        raise InputError(f"{where}: contains {bad} NaN/Inf value(s), first at index {first}")
+    return arr
+
+
+def load_array(path: str | os.PathLike, key: str | None = None, default_keys: tuple[str, ...] = ("csi",)) -> np.ndarray:
+    """Load a finite, non-empty numeric array from ``.npy`` or ``.npz`` (never pickles).
+
+    For ``.npz`` files ``key`` selects the member; without it the first of ``default_keys``
+    present is used, or the only member if there is exactly one.
+    """
+    p = Path(path)
+    if not p.exists():
+        raise InputError(f"{p}: no such file")
+    if not p.is_file():
+        raise InputError(f"{p}: not a regular file")
+    with open(p, "rb") as fh:
+        head = fh.read(6)
+    try:
+        if head == NPY_MAGIC:
+            arr = np.load(p, allow_pickle=False)
+            where = str(p)
+        elif head[:4] == ZIP_MAGIC:
+            with np.load(p, allow_pickle=False) as npz:
+                names = list(npz.files)
+                if key is None:
+                    key = next((k for k in default_keys if k in names), names[0] if len(names) == 1 else None)
+                if key is None or key not in names:
+                    want = key if key is not None else " or ".join(default_keys)
+                    raise InputError(f"{p}: expected an array named {want!r} in the .npz, found {names}")
+                arr = npz[key]
+                where = f"{p}[{key}]"
+        else:
+            raise InputError(f"{p}: not a .npy or .npz file (bad magic bytes {head!r})")
+    except InputError:
+        raise
+    except ValueError as exc:  # pickled/object arrays and malformed headers
+        msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        if "pickle" in msg.lower():
+            raise InputError(f"{p}: holds a pickled/object array, which is never loaded") from None
+        raise InputError(f"{p}: corrupt array file ({msg})") from None
+    except (OSError, EOFError, zipfile.BadZipFile, KeyError) as exc:
+        raise InputError(f"{p}: corrupt array file ({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})") from None
+    return _check_array(np.asarray(arr), where)
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
+    """Yield a temporary path beside ``path``; on success it is renamed onto ``path``.
+
+    On any exception the temporary file is removed and ``path`` is left untouched.
+    """
+    dest = Path(path)
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{dest.name}.", suffix=".tmp" + dest.suffix, dir=dest.parent)
+    os.close(fd)
+    tmp_path = Path(tmp)
+    try:
+        yield tmp_path
+        os.chmod(tmp_path, 0o666 & ~_UMASK)  # mkstemp creates 0600; outputs get the usual mode
+        os.replace(tmp_path, dest)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            tmp_path.unlink()
+        raise
+
+
+def save_npy(path: str | os.PathLike, arr: np.ndarray) -> None:
+    """Write one array as ``.npy`` atomically."""
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as fh:
+            np.save(fh, arr, allow_pickle=False)
+
+
+def save_npz(path: str | os.PathLike, compressed: bool = True, **arrays: np.ndarray) -> None:
+    """Write named arrays as ``.npz`` atomically."""
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as fh:
+            (np.savez_compressed if compressed else np.savez)(fh, **arrays)
+
+
+def cache_root() -> Path:
+    """Where rfwm caches expensive artifacts: ``$RFWM_CACHE_DIR`` or ``~/.cache/rfwm``."""
+    return Path(os.environ.get("RFWM_CACHE_DIR", Path.home() / ".cache" / "rfwm"))
+
+
+def file_sha256(path: str | os.PathLike) -> str:
+    """Hex SHA-256 of a file's bytes (identifies the exact checkpoint a result came from)."""
+    import hashlib
+
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def save_json(path: str | os.PathLike, obj) -> None:
+    """Write ``obj`` as indented JSON atomically."""
+    with atomic_path(path) as tmp:
+        tmp.write_text(json.dumps(obj, indent=2, sort_keys=True, default=_json_default) + "\n")
+
+
+def _json_default(o):
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, Path):
+        return str(o)
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
+def save_figure(fig, path: str | os.PathLike, dpi: int = 120) -> None:
+    """Save a matplotlib figure atomically (format from the destination suffix)."""
+    dest = Path(path)
+    with atomic_path(dest) as tmp:
+        fig.savefig(tmp, dpi=dpi, format=dest.suffix.lstrip(".") or "png", bbox_inches="tight")
