@@ -37,6 +37,7 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 from rfwm.infra.model_registry import shipped_model
+from rfwm.infra.constants import CONTROL_STEP_S
 
 ROOT = Path(__file__).resolve().parent.parent
 STEPS = 600
@@ -149,7 +150,7 @@ def main():
             steps = out["metrics"]["steps"]
             med = lambda v: 1e3 * float(np.median(v))  # noqa: E731
             laps.append((1e3 * wall / steps, 1e3 * cpu / steps, med(tenv.t_step), med(tenv.t_camera),
-                         len(tenv.t_camera) / steps, med(timed.t_plan), med(timed.t_act), steps * 0.035 / wall))
+                         len(tenv.t_camera) / steps, med(timed.t_plan), med(timed.t_act), steps * CONTROL_STEP_S / wall))
             env.close()
         best = min(laps)
         rows.append((name,) + best + (float(np.median([lap[-1] for lap in laps])),))
@@ -163,7 +164,7 @@ def main():
             wall = time.perf_counter() - t0
             env.close()
             m = out["metrics"]
-            runs.append((m["steps"] * 0.035 / wall, 1e3 * wall / m["steps"], m["steps"], m["completion_time_s"]))
+            runs.append((m["steps"] * CONTROL_STEP_S / wall, 1e3 * wall / m["steps"], m["steps"], m["completion_time_s"]))
     print(f"{time.strftime('%Y-%m-%d')}, {platform.machine()}, Python {platform.python_version()}, "
           f"torch {torch.__version__}; 1 thread; {STEPS} steps of an E1 lap, seed 0; the fastest of {ROUNDS} runs "
           f"per controller (and the median ratio of the {ROUNDS}).\n")

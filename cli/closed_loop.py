@@ -122,7 +122,7 @@ def _plot_resilience(trace: dict, threshold: float, events: list[dict], onset: i
     import matplotlib.pyplot as plt
 
     from rfwm.infra.io import save_figure
-    from rfwm.sim_bridge.radio.channel import CONTROL_STEP_S
+    from rfwm.infra.constants import CONTROL_STEP_S
 
     t = trace["time_s"]
     fig, axes = plt.subplots(3, 1, figsize=(10, 7), sharex=True)
@@ -170,7 +170,7 @@ def execute_closed_loop(spec: LoopSpec, output: Path, progress: bool = True, ove
     from rfwm.infra.io import atomic_path, save_json
     from rfwm.link.model import LinkConfig
     from rfwm.link.scheduling import PredictiveScheduler, SchedulerConfig
-    from rfwm.sim_bridge.radio.channel import CONTROL_STEP_S
+    from rfwm.infra.constants import CONTROL_STEP_S
     from rfwm.experiments.loop import (HoldingController, LatentController, LossSchedule, env_scenario,
                                         power_prediction_error, run_closed_loop, visual_perturbation)
 

@@ -30,6 +30,64 @@ def user_errors(fn):
     return wrapper
 
 
+def spec_option(spec_cls, name: str, *decls: str, **click_kwargs):
+    """A ``click.option`` for field ``name`` of ``spec_cls``: its default and help text come
+    from the spec (:func:`rfwm.experiments.spec.param`), so the CLI never restates a default.
+    ``decls`` default to ``--<name-with-dashes>``; the parameter keeps the field's name, and
+    the option records ``spec_field = (spec_cls, name)`` for the defaults test.
+
+    Example::
+
+        @spec_option(ClosedLoopSpec, "laps")
+        @spec_option(ClosedLoopSpec, "kind", "--repr")
+    """
+    import types
+    import typing
+
+    default = spec_cls.field_default(name)
+    field = spec_cls._field(name)
+    flag = field.metadata.get("flag")
+    decls = decls or ((flag,) if flag else ("--" + name.replace("_", "-"),))
+    click_kwargs.setdefault("help", spec_cls.field_help(name))
+    choices = field.metadata.get("choices")
+    hint = typing.get_type_hints(spec_cls)[name]
+    if "type" not in click_kwargs and not click_kwargs.get("is_flag"):
+        if choices is not None:
+            click_kwargs["type"] = click.Choice(tuple(str(c) for c in choices))
+        else:
+            kind = hint
+            if typing.get_origin(hint) in (typing.Union, types.UnionType):
+                kind = next(a for a in typing.get_args(hint) if a is not type(None))
+            if kind is Path:
+                click_kwargs["type"] = click.Path(path_type=Path)
+            elif kind in (int, float, str, bool):
+                click_kwargs["type"] = kind
+            elif typing.get_origin(kind) is tuple:
+                click_kwargs["type"] = str          # comma-separated; the spec parses it
+    if isinstance(default, tuple):
+        shown = ",".join(map(str, default))
+        click_kwargs.setdefault("show_default", shown)
+        default = shown
+    else:
+        click_kwargs.setdefault("show_default", default is not None)
+    if hint is bool and "/" not in "".join(decls) and not click_kwargs.get("is_flag"):
+        click_kwargs["is_flag"] = True
+        click_kwargs.pop("type", None)
+
+    def decorate(fn):
+        fn = click.option(*decls, name, default=default, **click_kwargs)(fn)
+        fn.__click_params__[-1].spec_field = (spec_cls, name)
+        return fn
+
+    return decorate
+
+
+def spec_from_options(spec_cls, options: dict):
+    """The validated spec from a command's keyword arguments (those named like its fields)."""
+    names = set(spec_cls.field_names())
+    return spec_cls.from_dict({k: v for k, v in options.items() if k in names}).validate()
+
+
 def seed_option(fn):
     return click.option("--seed", type=int, default=0, show_default=True,
                         help="Random seed (recorded in the config written beside the output).")(fn)

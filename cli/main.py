@@ -26,6 +26,7 @@ from rfwm.cli.transfer import transfer_study_cmd  # noqa: E402
 from rfwm.cli.vit import train_vit_cmd  # noqa: E402
 from rfwm.cli.wjepa import eval_wjepa_cmd, sweep_wjepa_cmd, train_wjepa_cmd  # noqa: E402
 from rfwm.cli.world import collect_cmd, drive_cmd  # noqa: E402
+from rfwm.infra.constants import CONTROL_STEP_S
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
@@ -83,8 +84,8 @@ def example_csi_cmd(output, steps, speed, seed):
     if steps < 1 or not speed > 0:
         raise InputError(f"--steps must be >= 1 and --speed > 0, got {steps}, {speed}")
     csi, pos = example_csi(n_steps=steps, speed=speed, seed=seed)
-    save_npz(output, csi=csi, positions=pos, dt=0.035)
-    write_sidecar(output, "example-csi", dict(steps=steps, speed=speed, seed=seed, dt=0.035), dict(shape=list(csi.shape)))
+    save_npz(output, csi=csi, positions=pos, dt=CONTROL_STEP_S)
+    write_sidecar(output, "example-csi", dict(steps=steps, speed=speed, seed=seed, dt=CONTROL_STEP_S), dict(shape=list(csi.shape)))
     click.echo(f"wrote {output} csi {csi.shape}")
 
 

@@ -124,7 +124,8 @@ def channel_cmd(scenario, laps, speed, carrier, output, plot, spacing, max_depth
       rfwm channel --scenario E4 --carrier 2.6e9 --laps 2 --speed 0.3 -o csi_26.npz
     """
     from rfwm.infra.io import save_npz
-    from rfwm.sim_bridge.radio.channel import CONTROL_STEP_S, channel_trace, reference_drive
+    from rfwm.infra.constants import CONTROL_STEP_S
+    from rfwm.sim_bridge.radio.channel import channel_trace, reference_drive
     from rfwm.experiments.scenarios import get_scenario
 
     check_output_path(output, (".npz",))

@@ -13,6 +13,7 @@ from rfwm.infra.errors import InputError
 from rfwm.cli.closed_loop import MODELS, LoopSpec, _load_detector, execute_closed_loop
 from rfwm.cli.common import (check_output_path, parse_float_list, parse_int_list, seed_option, user_errors,
                      write_history_csv, write_sidecar)
+from rfwm.infra.constants import CONTROL_STEP_S
 
 
 def nominal_masks(data_dirs, frames: int, rng: np.random.Generator) -> np.ndarray:
@@ -324,7 +325,7 @@ def _plot_e7(output: Path, seeds, onset: int) -> None:
             t, cum = _cumulative_reward(output / "e7" / f"{'adapt' if adapt else 'noadapt'}_s{s}")
             ax.plot(t, cum, c=colour, lw=1.2, alpha=0.8,
                     label=("with adaptation" if adapt else "without adaptation") if i == 0 else None)
-    ax.axvline(onset * 0.035, c="k", ls="--", lw=0.8, label="illumination change")
+    ax.axvline(onset * CONTROL_STEP_S, c="k", ls="--", lw=0.8, label="illumination change")
     ax.set_xlabel("time (s)")
     ax.set_ylabel("cumulative reward")
     ax.set_title("E7: reward under an illumination change")
@@ -371,7 +372,7 @@ def _plot_e8(output: Path, rows: list[dict], ratios, epochs, onset: int) -> None
         label = "no adaptation" if not g["adapt"] else f"r={g['ratio']:g}, E={g['epochs']}"
         ax.plot(t, cum, lw=1, label=label if g["seed"] == rows[0]["seed"] else None,
                 c="k" if not g["adapt"] else None, ls="--" if not g["adapt"] else "-")
-    ax.axvline(onset * 0.035, c="k", ls=":", lw=0.8)
+    ax.axvline(onset * CONTROL_STEP_S, c="k", ls=":", lw=0.8)
     ax.set_xlabel("time (s)")
     ax.set_ylabel("cumulative reward")
     ax.set_title("E8: reward over time", fontsize=9)

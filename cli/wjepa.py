@@ -252,7 +252,7 @@ def _plot_trace(power: np.ndarray, preds: dict[str, np.ndarray], horizon: int, p
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from rfwm.sim_bridge.radio.channel import CONTROL_STEP_S
+    from rfwm.infra.constants import CONTROL_STEP_S
     from rfwm.infra.io import save_figure
     t = np.arange(power.shape[0]) * CONTROL_STEP_S
     fig, ax = plt.subplots(figsize=(10, 3.6))
@@ -385,7 +385,7 @@ def eval_wjepa_cmd(model_paths, data_dir, latents_dir, scenario, controller, epi
                                                 Path(cjepa_path or DEFAULT_MODEL), H)
     pairs = episode_files(data_dir, latents_dir)
     powers = [load_episode_csi(ep)[1].astype(np.float64) for ep, _ in pairs]
-    metrics: dict = {"horizon": H, "step_s": 0.035, "units": "W", "seed": seed, "heldout": {
+    metrics: dict = {"horizon": H, "step_s": CONTROL_STEP_S, "units": "W", "seed": seed, "heldout": {
         "data": str(data_dir), "latents": str(latents_dir), "episodes": len(pairs),
         "steps": int(sum(p.shape[0] for p in powers))}}
     errors: dict[str, np.ndarray] = {}

@@ -13,6 +13,7 @@ from rfwm.infra.errors import InputError
 
 from rfwm.cli.common import check_collect_config, check_output_path, collect_episodes, seed_option, user_errors, write_sidecar
 from rfwm.cli.radio import scenario_options
+from rfwm.infra.constants import CONTROL_STEP_S
 
 CONTROLLER_HELP = ("pid: continuous PID lane following; pid-discrete: PID mapped to the 5 CarRacing actions; "
                    "pid-eps: pid-discrete with epsilon-random actions; random: random held actions.")
@@ -165,7 +166,7 @@ def drive_cmd(scenario, carrier, controller, laps, max_steps, spacing, video, ev
             fig, axes = plt.subplots(1, n, figsize=(2.2 * n, 1.4))
             for ax, k in zip(np.atleast_1d(axes), pick):
                 ax.imshow(frames[k])
-                ax.set_title(f"t={k * every * 0.035:.1f} s", fontsize=7)
+                ax.set_title(f"t={k * every * CONTROL_STEP_S:.1f} s", fontsize=7)
                 ax.axis("off")
             save_figure(fig, video)
             plt.close(fig)

@@ -16,8 +16,8 @@ from rfwm.observation import CARRACING_CAR, CARRACING_GRASS, CARRACING_ROAD, obs
 
 pytest.importorskip("Box2D")
 from rfwm.sim_bridge.robot.carracing import (CarRacingDomain, CarRacingTeacher, TeacherPolicy,  # noqa: E402
-from rfwm.infra.model_registry import shipped_model
                                   carracing_transform, run_carracing_episode)
+from rfwm.infra.model_registry import shipped_model  # noqa: E402
 
 SHIPPED = shipped_model("cjepa_carracing")
 

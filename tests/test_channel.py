@@ -13,6 +13,7 @@ from rfwm.sim_bridge.radio.channel import channel_trace, reference_drive
 from rfwm.sim_bridge.radio.config import SolverConfig
 from rfwm.experiments.scenarios import get_scenario
 from rfwm.sim_bridge.radio.ray_tracing import RayTracer, csi_from_paths
+from rfwm.infra.constants import CONTROL_STEP_S
 
 GRID = GridConfig(spacing=0.4)
 SOLVER = SolverConfig()
@@ -192,7 +193,7 @@ def test_cli_channel_feeds_the_representations(e1, cache, tmp_path):
         n = z["csi"].shape[0]
         assert z["poses"].shape == (n, 3) and z["times"].shape == (n,) and z["target_power"].shape == (n,)
         assert np.all((z["target_power"] >= 0.005) & (z["target_power"] <= 1.0))
-        np.testing.assert_allclose(np.diff(z["times"]), 0.035)
+        np.testing.assert_allclose(np.diff(z["times"]), CONTROL_STEP_S)
     side = json.loads((tmp_path / "csi.json").read_text())
     assert side["params"]["scenario"]["name"] == "E1" and not side["results"]["atlas_built"]
     assert (tmp_path / "ch.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -21,6 +21,7 @@ from rfwm.resilience.vae import (MaskVAE, adaptation_set, estimate_occlusion, fi
                                  reconstruction_error, unpack_masks)
 from rfwm.sim_bridge.robot.perturbations import DUSK_LIGHT, MudPatches, VisualPerturbation
 from rfwm.infra.model_registry import shipped_model
+from rfwm.infra.constants import CONTROL_STEP_S
 
 
 
@@ -299,7 +300,7 @@ def test_e8_vae_adaptation_in_the_loop(cache, tmp_path):
     assert r["events"][0]["occlusion"] > 0.3 and np.nanmax(trace["occlusion"][:60]) < 0.1
     ev = r["first_adaptation"]
     assert ev is not None and ev["action"] == "vae" and ev["samples"] == round(0.05 * 4000)
-    assert ev["hold_steps"] == int(np.ceil(ev["adaptation_modelled_s"] / 0.035 - 1e-9)) >= 1
+    assert ev["hold_steps"] == int(np.ceil(ev["adaptation_modelled_s"] / CONTROL_STEP_S - 1e-9)) >= 1
     assert trace["adapting"].sum() >= ev["hold_steps"] - 1
     assert r["vae_active"] and 0 < ev["occluded_fraction"] < 1
     assert m["termination"] != "stationary"

@@ -17,6 +17,7 @@ from rfwm.sim_bridge.robot.reward import ProgressTracker, RewardConfig
 from rfwm.sim_bridge.scene.road import Road, rounded_rectangle
 from rfwm.sim_bridge.robot.jetbot import ACCELERATE, BRAKE, COAST, STEER_LEFT, STEER_RIGHT, CommandFilter, RobotConfig, wheel_speeds
 from rfwm.sim_bridge.robot.rollout import Policy, run_episode
+from rfwm.infra.constants import CONTROL_STEP_S
 
 GRID = GridConfig(spacing=0.4)
 
@@ -39,16 +40,16 @@ def env_cont(cache):
 
 def test_discrete_mapping_respects_limits():
     cfg = RobotConfig()
-    f = CommandFilter(cfg, 0.035)
+    f = CommandFilter(cfg, CONTROL_STEP_S)
     for _ in range(200):
         v, w = f.discrete(ACCELERATE)
     assert v == pytest.approx(cfg.v_max)
     f.reset()
     v, _ = f.discrete(ACCELERATE)
-    assert v == pytest.approx(cfg.accel * 0.035)
+    assert v == pytest.approx(cfg.accel * CONTROL_STEP_S)
     prev = f.omega
     f.discrete(STEER_LEFT)
-    assert f.omega - prev == pytest.approx(cfg.steer_rate * 0.035)
+    assert f.omega - prev == pytest.approx(cfg.steer_rate * CONTROL_STEP_S)
     for _ in range(100):
         f.discrete(STEER_LEFT)
     assert f.omega == pytest.approx(cfg.omega_max)
@@ -60,7 +61,7 @@ def test_discrete_mapping_respects_limits():
     assert f.omega == pytest.approx(0.0)
     v0 = f.v
     f.discrete(BRAKE)
-    assert v0 - f.v == pytest.approx(min(cfg.brake_decel * 0.035, v0))
+    assert v0 - f.v == pytest.approx(min(cfg.brake_decel * CONTROL_STEP_S, v0))
     for _ in range(100):
         f.discrete(BRAKE)
     assert f.v == 0.0
@@ -68,14 +69,14 @@ def test_discrete_mapping_respects_limits():
 
 def test_continuous_mapping_is_rate_limited():
     cfg = RobotConfig()
-    f = CommandFilter(cfg, 0.035)
+    f = CommandFilter(cfg, CONTROL_STEP_S)
     v, w = f.continuous(10.0, 10.0)
-    assert v == pytest.approx(cfg.accel * 0.035) and w == pytest.approx(cfg.steer_rate * 0.035)
+    assert v == pytest.approx(cfg.accel * CONTROL_STEP_S) and w == pytest.approx(cfg.steer_rate * CONTROL_STEP_S)
     for _ in range(300):
         v, w = f.continuous(10.0, -10.0)
     assert v == pytest.approx(cfg.v_max) and w == pytest.approx(-cfg.omega_max)
     v, _ = f.continuous(-5.0, 0.0)
-    assert v == pytest.approx(cfg.v_max - cfg.brake_decel * 0.035)
+    assert v == pytest.approx(cfg.v_max - cfg.brake_decel * CONTROL_STEP_S)
 
 
 def test_wheel_speeds():
@@ -252,7 +253,7 @@ def test_driving_off_the_road_terminates_with_the_penalty(env):
 def test_pid_completes_an_e1_lap(env_cont):
     rec = run_episode(env_cont, Policy("pid", env_cont, np.random.default_rng(0)), seed=0)
     assert str(rec["termination"]) == "lap_complete" and float(rec["lap_completion"]) == 1.0
-    assert 60 < int(rec["steps"]) * 0.035 < 120
+    assert 60 < int(rec["steps"]) * CONTROL_STEP_S < 120
     assert float(rec["total_reward"]) > 650
 
 

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from rfwm.observation import TransformParams, road_mask
+from rfwm.infra.constants import CONTROL_STEP_S
 
 
 @dataclass(frozen=True)
@@ -23,7 +24,7 @@ class PIDGains:
     v_cruise: float = 0.33
     v_min: float = 0.15
     slow_down: float = 0.9
-    dt: float = 0.035
+    dt: float = CONTROL_STEP_S
 
 
 def road_offsets(mask: np.ndarray) -> tuple[float, float, float]:

@@ -28,7 +28,7 @@ from rfwm.infra.errors import InputError
 from rfwm.link.model import PAYLOAD_BITS, LinkConfig, downlink_latency_s, uplink
 from rfwm.link.scheduling import AlwaysTransmit
 
-from rfwm.sim_bridge.radio.channel import CONTROL_STEP_S
+from rfwm.infra.constants import CONTROL_STEP_S
 from rfwm.sim_bridge.robot.perturbations import VisualPerturbation
 
 BRAKE_ACTION = 4

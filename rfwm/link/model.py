@@ -33,6 +33,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from rfwm.link.power import PowerConfig, required_power, uplink_rate
+from rfwm.infra.constants import CONTROL_STEP_S
 
 IMAGE_BITS = 64 * 64 * 3 * 8
 LATENT_BITS = 256 * 16
@@ -44,7 +45,7 @@ PAYLOAD_BITS = {"latent": LATENT_BITS, "image": IMAGE_BITS, "vit_tokens": VIT_TO
 class LinkConfig:
     downlink_bits: int = 64
     downlink_power_w: float = 0.2
-    deadline_s: float = 0.035          # a transmission slower than one control step is lost
+    deadline_s: float = CONTROL_STEP_S          # a transmission slower than one control step is lost
     handover_interruption_s: float = 0.1
 
     def to_dict(self) -> dict:

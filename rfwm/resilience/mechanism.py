@@ -43,6 +43,7 @@ from rfwm.resilience.hsv import IDENTITY, HSVTransform, apply_hsv, default_theta
 from rfwm.resilience.inconsistency import DetectorConfig, InconsistencyDetector, filtered_latents, imagined_latents
 from rfwm.resilience.lens import persistent_occlusion, unpack_core
 from rfwm.resilience.vae import adaptation_set, estimate_occlusion, fit_vae
+from rfwm.infra.constants import CONTROL_STEP_S
 
 MODES = ("auto", "hsv", "vae")
 RESTART_STEPS = 20      # after a pause the robot needs ~0.7 s to get going: not 'stationary' then
@@ -60,7 +61,7 @@ class ResilienceConfig:
     epochs: int = 5
     max_adaptations: int = 3
     seconds_per_sample_epoch: float | None = None
-    step_s: float = 0.035
+    step_s: float = CONTROL_STEP_S
     seed: int = 0
 
     def validate(self) -> "ResilienceConfig":

@@ -16,7 +16,7 @@ __getattr__, __dir__, __all__ = lazy_exports(__name__, {
     "PathTable": "ray_tracing", "RayTracer": "ray_tracing", "csi_from_paths": "ray_tracing",
     "ATLAS_FORMAT": "atlas", "GridConfig": "atlas", "ChannelAtlas": "atlas", "build_atlas": "atlas",
     "get_atlas": "atlas", "list_cached": "atlas", "cache_dir": "atlas",
-    "CONTROL_STEP_S": "channel", "ChannelTrace": "channel", "channel_trace": "channel",
+    "ChannelTrace": "channel", "channel_trace": "channel",
     "reference_drive": "channel",
     "import_sionna_rt": "drjit_setup", "MissingLLVMError": "drjit_setup",
 })

@@ -11,8 +11,8 @@ from rfwm.link.power import PowerConfig, select_serving, site_gains_db, target_p
 from rfwm.sim_bridge.radio.atlas import ChannelAtlas
 from rfwm.sim_bridge.scene.road import Road
 from rfwm.experiments.scenarios import Scenario
+from rfwm.infra.constants import CONTROL_STEP_S
 
-CONTROL_STEP_S = 0.035
 
 
 def reference_drive(road: Road, speed: float, laps: float = 1.0, dt: float = CONTROL_STEP_S,

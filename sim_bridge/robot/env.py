@@ -29,7 +29,7 @@ from rfwm.link.power import (PowerConfig, ServingSelector, mrc_gains, required_p
                                site_gains_db_from_gains)
 
 from rfwm.sim_bridge.radio.atlas import GridConfig, get_atlas
-from rfwm.sim_bridge.radio.channel import CONTROL_STEP_S
+from rfwm.infra.constants import CONTROL_STEP_S
 from rfwm.sim_bridge.radio.config import SolverConfig
 from rfwm.sim_bridge.robot.reward import ProgressTracker, RewardConfig
 from rfwm.sim_bridge.robot.jetbot import CommandFilter, RobotConfig

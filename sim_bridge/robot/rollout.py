@@ -17,6 +17,7 @@ import numpy as np
 from rfwm.baselines.exploration import RandomController
 from rfwm.baselines.pid import TEACHER_GAINS, PIDLaneFollower, discretize
 from rfwm.infra.errors import InputError
+from rfwm.infra.constants import CONTROL_STEP_S
 
 CONTROLLERS = ("pid", "pid-discrete", "pid-eps", "random")
 # pid: the continuous PID baseline (0.33 m/s). pid-discrete / pid-eps: the full-speed PID
@@ -110,4 +111,4 @@ def run_episode(env, policy, seed: int, max_steps: int | None = None,
 def episode_summary(rec: dict) -> dict:
     return {"steps": int(rec["steps"]), "total_reward": float(rec["total_reward"]),
             "lap_completion": float(rec["lap_completion"]), "termination": str(rec["termination"]),
-            "completion_time_s": float(rec["steps"]) * 0.035 if float(rec["lap_completion"]) >= 1.0 else None}
+            "completion_time_s": float(rec["steps"]) * CONTROL_STEP_S if float(rec["lap_completion"]) >= 1.0 else None}

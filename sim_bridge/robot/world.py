@@ -20,6 +20,7 @@ from rfwm.infra.io import atomic_path, cache_root
 from rfwm.sim_bridge.robot.ground_texture import layout_for, render_ground
 from rfwm.sim_bridge.robot.jetbot import RobotConfig, _clip, robot_urdf, wheel_speeds
 from rfwm.sim_bridge.scene.description import SceneDescription
+from rfwm.infra.constants import CONTROL_STEP_S
 
 
 @dataclass(frozen=True)
@@ -82,7 +83,7 @@ class RobotWorld:
     """
 
     def __init__(self, scene: SceneDescription, robot: RobotConfig = RobotConfig(),
-                 camera: CameraConfig = CameraConfig(), dt: float = 0.035, substeps: int = 7):
+                 camera: CameraConfig = CameraConfig(), dt: float = CONTROL_STEP_S, substeps: int = 7):
         import pybullet as pb
         from pybullet_utils import bullet_client
         self.pb = pb
