@@ -8,6 +8,7 @@ from pathlib import Path
 import click
 import numpy as np
 
+from rfwm.infra.constants import CONTROL_STEP_S
 from rfwm.infra.errors import InputError
 
 from rfwm.cli.common import check_output_path, seed_option, user_errors, write_history_csv, write_sidecar
