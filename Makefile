@@ -4,7 +4,7 @@ PY    := $(VENV)/bin/python
 STAMP := $(VENV)/.setup-stamp
 DEMO  ?= demo_out
 
-.PHONY: setup demo test test-fast bench clean
+.PHONY: setup demo test test-fast bench docs clean
 
 $(STAMP): scripts/setup.sh requirements.txt pyproject.toml
 	bash scripts/setup.sh
@@ -28,6 +28,11 @@ bench: $(STAMP)
 	$(PY) benchmarks/bench_cjepa.py
 	$(PY) benchmarks/bench_wjepa.py
 	$(PY) benchmarks/bench_closed_loop.py
+	$(PY) benchmarks/results.py          # benchmarks/results/*.json -> benchmarks/RESULTS.md
+
+# The documentation site (docs/, API reference from the docstrings) into build/site; fails on any warning.
+docs: $(STAMP)
+	$(PY) -m mkdocs build --strict --quiet -d build/site
 
 clean:
-	rm -rf $(DEMO) .pytest_cache .hypothesis
+	rm -rf $(DEMO) .pytest_cache .hypothesis build/site

@@ -72,7 +72,7 @@ def main():
         ("env.step, fixed command", median_block(env_step_fixed, 200, reps)),
         ("  physics: one 35 ms step (7 substeps)", median_block(lambda: env.world.step(0.3, 0.1), 200, reps)),
         ("  camera render 64x64 (TinyRenderer)", median_block(env.world.render, 200, reps)),
-        ("  camera render, the full ground box drawn under the texture (before session 6; same frames)",
+        ("  camera render, the full ground box drawn under the texture (same frames)",
          _full_ground_render_ms(env.world, reps)),
         ("  observation transform T_theta", median_block(lambda: transform(cam), 500, reps)),
         ("  atlas CSI query", median_block(lambda: env.atlas.csi(pose[:2]), 500, reps)),
@@ -90,4 +90,6 @@ def main():
 
 
 if __name__ == "__main__":
-    main()
+    from results import capture         # benchmarks/results.py: the tables as JSON
+    with capture("env"):
+        main()

@@ -285,4 +285,9 @@ def main():
 
 
 if __name__ == "__main__":
-    main()
+    if "--goal-row-fresh" in sys.argv:    # the fresh-interpreter row, read by the parent
+        main()
+    else:
+        from results import capture     # benchmarks/results.py: the tables as JSON
+        with capture("representations"):
+            main()

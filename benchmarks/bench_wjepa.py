@@ -4,7 +4,7 @@ training time per epoch.
 Anchors (measured in the same run): for the representation update, recomputing q_t from
 the whole window with the reference libraries (scipy.signal.spectrogram; ripser + persim
 per site); for the network part (encode + H = 5 forecast, one numba call), the same
-model's eager PyTorch forward; for the whole step, the 35 ms control step and the issue's
+model's eager PyTorch forward; for the whole step, the 35 ms control step and the
 1 ms budget.
 Per-step rows: median over 300 consecutive steps of a collected E1 lap (synthetic CSI if
 `data/e1_pid_eps` is absent), 1 thread, the shipped models (fresh ones if absent), in 5
@@ -206,4 +206,6 @@ def main():
 
 
 if __name__ == "__main__":
-    main()
+    from results import capture         # benchmarks/results.py: the tables as JSON
+    with capture("wjepa"):
+        main()

@@ -16,8 +16,8 @@ slower. :func:`_common_length_fft` therefore runs the stages of the common lengt
 (8 * 2^k up to 256, and 96, 160, 192, 200) as fixed call sequences with literal
 ``(l, m)``, which LLVM inlines and specialises; other lengths loop over the plan with
 runtime strides (several times slower). The literal cases cost compile time, once per
-install (numba caches the machine code). (A runtime dispatch on ``(l, m)`` inside the
-stage loop, session 9, left ~0.4 us per transform on the table.)
+install (numba caches the machine code). A runtime dispatch on ``(l, m)`` inside the
+stage loop would cost ~0.4 us per transform, so the sequences are fixed per length.
 
 A segment's transform starts from the channel block transposed once (two 8-lane halves)
 in the input's own precision (float32 holds complex64 samples exactly, and the smaller
@@ -31,7 +31,7 @@ float64 transform of each windowed segment, except that the hot helpers let LLVM
 at L = 64; the results move by rounding only, ~1e-13 relative in float64, and the batch
 and streaming paths share these helpers, so they still agree bit for bit).
 
-What LLVM vectorises here, measured (session 10):
+What LLVM vectorises here (measured on the compiled kernels):
 
 * numba compiles with the loop vectoriser only (no SLP): a short loop with a literal trip
   count is fully unrolled first and then stays scalar, so the work runs in long loops;
@@ -47,11 +47,11 @@ What LLVM vectorises here, measured (session 10):
   reads directly;
 * a loop whose trip count LLVM can bound to a few vectors (``range(min(8, n))``) is left
   scalar by its cost model, which does not think 2 vector iterations worth the runtime
-  alias checks; found in session 12 by counting the vector instructions of every
-  specialisation (``cres.library.get_asm_str()``): the first stage's 8-lane loops had
-  never vectorised. They now read their lane counts from a small array
-  (:func:`_half_lanes`), which LLVM cannot bound: 1.3-1.5x on the whole spectrogram at
-  L = 32-200, bit-identical results.
+  alias checks (visible by counting the vector instructions of every specialisation,
+  ``cres.library.get_asm_str()``). The first stage's 8-lane loops therefore read their
+  lane counts from a small array (:func:`_half_lanes`), which LLVM cannot bound: 1.3-1.5x
+  on the whole spectrogram at L = 32-200 against the bounded loop, bit-identical results;
+  ``tests/test_kernel_vectorised.py`` checks the machine code.
 """
 from __future__ import annotations
 
@@ -298,8 +298,8 @@ def _first8(blk, t0, win, half_lanes, dr, di, m):
     The loop over a half's lanes runs to a count read from memory (:func:`_half_lanes`):
     with a literal 8 LLVM unrolls it and leaves it scalar (numba runs no SLP vectoriser),
     and with a count it can bound to <= 8 (``min(8, ...)``) its cost model finds 2-vector
-    loops not worth their alias checks and leaves them scalar too (session 12: 1.5x on the
-    whole spectrogram at L = 64). For m = 1 (L = 8) the scalar loop is the faster one, so
+    loops not worth their alias checks and leaves them scalar too (the count from memory is
+    1.5x faster on the whole spectrogram at L = 64). For m = 1 (L = 8) the scalar loop is the faster one, so
     that case keeps the bound."""
     ml = m * LANES
     m8 = m * _HALF
@@ -807,7 +807,7 @@ def gather_window_kernel(seg_ring, first_start, hop, out):
 
     Up to 5 segments the output is written in one interleaved pass over the flat slots
     (:func:`_interleave`, literal ``n_seg``): 2.5-2.7x faster than a strided pass per
-    segment (3 segments, 384 x 64 float32: 12.5 vs 33 us, session 13). More segments take
+    segment (3 segments, 384 x 64 float32: 12.5 vs 33 us). More segments take
     the strided passes."""
     n_ring = seg_ring.shape[0]
     n_seg = out.shape[2]

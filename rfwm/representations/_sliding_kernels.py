@@ -18,8 +18,8 @@ segment's powers are computed the same way, into a (n_freq, C) scratch, and then
 once into their slot of ``seg_ring`` (R, C, n_freq), in the output dtype: the layout of the
 FFT path's ring, from which :func:`rfwm.representations._fft_kernels.gather_window_kernel`
 interleaves a window with vector stores. (Gathering the window from a (R, n_freq, C) ring
-instead transposes all its segments on every push: 33 us against 10 + 12 us for 384
-channels, 3 segments, session 13.)
+instead would transpose all its segments on every push: 33 us against 10 + 12 us for 384
+channels, 3 segments.)
 """
 from __future__ import annotations
 

@@ -52,9 +52,9 @@ def csi_from_paths(table: PathTable, radio: RadioConfig) -> np.ndarray:
 
 
 # Receivers per PathSolver call. Sionna keeps the candidate paths of a call in a buffer of
-# ``max_num_paths_per_src`` per source shared by all its receivers; 500 receivers overflowed
+# ``max_num_paths_per_src`` per source shared by all its receivers; 500 receivers overflow
 # it (~1.5 % of the paths of an E1 atlas dropped, which ones depending on thread timing), 100
-# still did now and then, 50 and 10 find the same paths (session 14).
+# now and then; 50 and 10 find the same paths, so 50 keeps builds complete and reproducible.
 MAX_RECEIVERS_PER_SOLVE = 50
 
 

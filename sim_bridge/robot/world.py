@@ -211,8 +211,8 @@ class RobotWorld:
     @contextmanager
     def full_ground_box(self):
         """Within the block the whole ground box is drawn under the road texture and the
-        frame is hidden: the scene before the frame existed, which renders the same frames
-        at a higher cost (the test of the frame and the benchmark's anchor use it)."""
+        frame is hidden: the plain scene, which renders the same frames at a higher cost (the
+        test of the frame and the benchmark's anchor use it)."""
         c = self.client
         c.changeVisualShape(self.ground, -1, rgbaColor=GROUND_RGBA)
         for b in self.ground_frame:
