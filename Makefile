@@ -32,7 +32,7 @@ bench: $(STAMP)
 
 # The documentation site (docs/, API reference from the docstrings) into build/site; fails on any warning.
 docs: $(STAMP)
-	$(PY) -m mkdocs build --strict --quiet -d build/site
+	NO_MKDOCS_2_WARNING=1 $(PY) -m mkdocs build --strict -d build/site
 
 clean:
 	rm -rf $(DEMO) .pytest_cache .hypothesis build/site
