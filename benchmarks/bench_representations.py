@@ -285,9 +285,9 @@ def main():
 
 
 if __name__ == "__main__":
-    if "--goal-row-fresh" in sys.argv:    # the fresh-interpreter row, read by the parent
+    if "--goal-row-fresh" in sys.argv:  # the fresh-interpreter row, read by the parent
         main()
     else:
-        from results import capture     # benchmarks/results.py: the tables as JSON
+        from results import capture  # benchmarks/results.py: the tables as JSON
         with capture("representations"):
             main()

@@ -299,8 +299,8 @@ def _first8(blk, t0, win, half_lanes, dr, di, m):
     with a literal 8 LLVM unrolls it and leaves it scalar (numba runs no SLP vectoriser),
     and with a count it can bound to <= 8 (``min(8, ...)``) its cost model finds 2-vector
     loops not worth their alias checks and leaves them scalar too (the count from memory is
-    1.5x faster on the whole spectrogram at L = 64). For m = 1 (L = 8) the scalar loop is the faster one, so
-    that case keeps the bound."""
+    1.5x faster on the whole spectrogram at L = 64). For m = 1 (L = 8) the scalar loop is
+    the faster one, so that case keeps the bound."""
     ml = m * LANES
     m8 = m * _HALF
     for h in range(2):

@@ -35,7 +35,7 @@ Rips filtration; the diagram, read back in lengths, is that of the Rips filtrati
 
 Measured on typical CSI windows (N ~ 120 points): ~99 % of the columns are apparent, and
 the hot helpers return counts rather than arrays (returning an array from a numba
-function costs reference counting per call, which had made the reduction 10x slower).
+function costs reference counting per call, which makes the reduction 10x slower).
 """
 from __future__ import annotations
 
