@@ -183,6 +183,6 @@ def main():
 
 
 if __name__ == "__main__":
-    from results import capture         # benchmarks/results.py: the tables as JSON
+    from results import capture  # benchmarks/results.py: the tables as JSON
     with capture("closed_loop"):
         main()
