@@ -63,3 +63,21 @@ def test_the_pattern_finds_diary_language():
 def test_no_development_diary_in_the_tracked_tree():
     hits = diary_lines(tracked_text_files())
     assert not hits, "development-diary language in tracked files:\n" + "\n".join(hits)
+
+
+def test_benchmark_results_file_is_rendered_from_its_json():
+    """``benchmarks/RESULTS.md`` is generated (``python benchmarks/results.py``) from
+    ``benchmarks/results/*.json``; the committed file says what the JSON says."""
+    import importlib.util
+    import sys
+
+    spec = importlib.util.spec_from_file_location("bench_results", ROOT / "benchmarks" / "results.py")
+    results = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = results  # dataclasses look their module up while the class is built
+    try:
+        spec.loader.exec_module(results)
+    finally:
+        del sys.modules[spec.name]
+    rendered = results.render(ROOT / "benchmarks" / "results")
+    assert rendered == (ROOT / "benchmarks" / "RESULTS.md").read_text(encoding="utf-8"), (
+        "benchmarks/RESULTS.md is out of date: run `.venv/bin/python benchmarks/results.py`")
