@@ -20,6 +20,7 @@ known result file, in a fixed order, with the notes and the goal checks of its s
 ``benchmarks/RESULTS.md``. Goal checks are computed from the tables, so they always describe
 the numbers printed above them.
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -40,6 +41,7 @@ RESULTS_MD = HERE / "RESULTS.md"
 
 
 # --------------------------------------------------------------------------- parsing and capture
+
 
 def _cells(line: str) -> list[str]:
     return [c.strip() for c in line.strip().strip("|").split("|")]
@@ -142,6 +144,7 @@ def save(doc: dict, path: Path) -> None:
 
 # --------------------------------------------------------------------------- goal checks
 
+
 def number(cell: str) -> float:
     """The first number of a printed cell: ``"12.1x"`` -> 12.1, ``"1 634 ± 167"`` -> 1634."""
     m = re.search(r"-?\d[\d ]*(?:\.\d+)?", cell.replace("−", "-"))
@@ -169,7 +172,7 @@ def text_of(doc: dict) -> str:
     return "\n".join(b["text"] for b in doc["blocks"] if b["kind"] == "text")
 
 
-Goal = tuple[str, str, bool]   # goal, measured, met
+Goal = tuple[str, str, bool]  # goal, measured, met
 
 
 def _ratio_goal(doc, goal, threshold, *, col="ratio", **match) -> Goal:
@@ -185,16 +188,44 @@ def _ratio_goal(doc, goal, threshold, *, col="ratio", **match) -> Goal:
 def goals_representations(doc: dict) -> list[Goal]:
     out = []
     for heap in ("fresh interpreter", "warm"):
-        out.append(_ratio_goal(doc, f"spectrogram, 384 ch, τ=128, L=64: ≥ 15× faster than `scipy.signal.stft` "
-                                    f"(heap: {heap})", 15, heap=heap))
-    out.append(_ratio_goal(doc, "spectrogram no slower than single-thread `torch.stft` (every τ, L)", 1,
-                           anchor="torch.stft"))
-    out.append(_ratio_goal(doc, "streaming push ≥ 5× faster than recomputing the window with scipy", 5,
-                           case="streaming push", anchor="scipy.signal.spectrogram"))
-    out.append(_ratio_goal(doc, "H0+H1 diagrams τ=128 m=10 ≥ 8× faster than ripser", 8,
-                           case="diagrams tau=128 m=10", anchor="ripser.ripser"))
-    out.append(_ratio_goal(doc, "H0+H1 diagrams τ=128 m=10 faster than giotto-ph (1 thread)", 1,
-                           case="diagrams tau=128 m=10", anchor="giotto-ph"))
+        out.append(
+            _ratio_goal(
+                doc,
+                f"spectrogram, 384 ch, τ=128, L=64: ≥ 15× faster than `scipy.signal.stft` (heap: {heap})",
+                15,
+                heap=heap,
+            )
+        )
+    out.append(
+        _ratio_goal(doc, "spectrogram no slower than single-thread `torch.stft` (every τ, L)", 1, anchor="torch.stft")
+    )
+    out.append(
+        _ratio_goal(
+            doc,
+            "streaming push ≥ 5× faster than recomputing the window with scipy",
+            5,
+            case="streaming push",
+            anchor="scipy.signal.spectrogram",
+        )
+    )
+    out.append(
+        _ratio_goal(
+            doc,
+            "H0+H1 diagrams τ=128 m=10 ≥ 8× faster than ripser",
+            8,
+            case="diagrams tau=128 m=10",
+            anchor="ripser.ripser",
+        )
+    )
+    out.append(
+        _ratio_goal(
+            doc,
+            "H0+H1 diagrams τ=128 m=10 faster than giotto-ph (1 thread)",
+            1,
+            case="diagrams tau=128 m=10",
+            anchor="giotto-ph",
+        )
+    )
     out.append(_ratio_goal(doc, "20×20 persistence image ≥ 20× faster than persim (every τ, m)", 20, case="PI 20x20"))
     rows = rows_where(doc, case="window -> PI tau=128 m=10")
     if rows:
@@ -239,12 +270,14 @@ def goals_closed_loop(doc: dict) -> list[Goal]:
         m = re.match(r"One whole E1 lap, (proposed)( \(|, no overlap)?.*?= ([\d.]+)x real time", line)
         if m and m.group(2) == " (":
             rt = float(m.group(3))
-            out.append(("one E1 lap with every model in the loop ≥ 10× real time", f"{rt:g}× (fastest of 3 runs)",
-                        rt >= 10))
+            out.append(
+                ("one E1 lap with every model in the loop ≥ 10× real time", f"{rt:g}× (fastest of 3 runs)", rt >= 10)
+            )
     return out
 
 
 # --------------------------------------------------------------------------- sections
+
 
 @dataclass(frozen=True)
 class Section:
@@ -284,7 +317,8 @@ accuracy. Against `stft` as a script runs it (glibc's defaults), the goal is met
 
 Compare ratios, not milliseconds, across machines: the host's speed drifts by up to ~2×
 within an hour, which is why each row pairs its anchor and rfwm call in the same blocks.""",
-        goals_representations),
+        goals_representations,
+    ),
     "channel": Section(
         "Channel: Sionna RT direct solves vs the atlas (`benchmarks/bench_channel.py`)",
         """\
@@ -300,7 +334,8 @@ NMSE −28 dB against a 10⁶-ray reference, against −79 dB at 200 000). The t
 distribution comes from poses where a path appears or vanishes between the node and the pose
 (a reflection point leaving a face, a shadow edge); a 0.1 m grid (3 964 nodes) gives a median
 of about −41 dB.""",
-        goals_channel),
+        goals_channel,
+    ),
     "env": Section(
         "Environment: RoadLoop-v0 step rate (`benchmarks/bench_env.py`)",
         """\
@@ -309,13 +344,15 @@ outside the road texture (a frame of four boxes): TinyRenderer shades every cove
 every layer, so a full ground box under the textured quad would cost render time for pixels
 nobody sees; the frames are bit-identical either way (tested at the texture's edge). In the
 closed loop the camera is rendered only for the frames that are sent.""",
-        goals_env),
+        goals_env,
+    ),
     "cjepa": Section(
         "C-JEPA speed (`benchmarks/bench_cjepa.py`)",
         """\
 Act latency: observe(image) + act() of the online agent, median of 500 calls (1 torch thread).
 Training: median of 6 updates (batch 16 × 32 steps, 3.4 M parameters).""",
-        lambda doc: []),
+        lambda doc: [],
+    ),
     "wjepa": Section(
         "W-JEPA speed (`benchmarks/bench_wjepa.py`)",
         """\
@@ -328,7 +365,8 @@ rounding, tested) and, for the persistence image, one numba call for the three s
 and images (`rfwm.StreamingPersistenceImages`). What the persistence-image step spends: the
 three sites' diagrams (~40 µs each at N = 60) and images (~23 µs each), the network's
 convolutions and its 2 307 × 256 head (2.4 MB of float32 weights read every step).""",
-        goals_wjepa),
+        goals_wjepa,
+    ),
     "closed_loop": Section(
         "Closed-loop speed (`benchmarks/bench_closed_loop.py`)",
         """\
@@ -349,7 +387,8 @@ a camera frame ~0.65 (TinyRenderer ~240 ns per pixel, independent of the scene's
 imagination ~0.4 (off the critical path with the overlap), half an encoder pass ~0.27, W-JEPA
 forecast ~0.15, the rest is channel, power, reward and the loop's glue. PyBullet's solver and
 TinyRenderer are the floor on the main thread.""",
-        goals_closed_loop),
+        goals_closed_loop,
+    ),
     "experiments_cjepa": Section("Shipped C-JEPA, DQN and CarRacing pretraining", goals=lambda doc: []),
     "experiments_wjepa": Section("W-JEPA: held-out power prediction", goals=lambda doc: []),
     "experiments_closed_loop": Section("Closed loop: energy and completion (E1–E6)", goals=lambda doc: []),
@@ -359,6 +398,7 @@ TinyRenderer are the floor on the main thread.""",
 
 
 # --------------------------------------------------------------------------- rendering
+
 
 def render_table(block: dict) -> str:
     out = []
@@ -373,8 +413,10 @@ def render_table(block: dict) -> str:
 
 def render_section(name: str, doc: dict) -> str:
     sec = SECTIONS.get(name, Section(doc.get("title", name)))
-    parts = [f"## {doc.get('title') or sec.title}",
-             f"Produced by `{doc['command']}` on {doc['date']}; host: {doc['host']}."]
+    parts = [
+        f"## {doc.get('title') or sec.title}",
+        f"Produced by `{doc['command']}` on {doc['date']}; host: {doc['host']}.",
+    ]
     for b in doc["blocks"]:
         parts.append(render_table(b) if b["kind"] == "table" else b["text"])
     if sec.notes:
@@ -399,7 +441,9 @@ it. Single-threaded throughout unless a row says otherwise."""
 
 def order(results_dir: Path) -> list[str]:
     known = [n for n in SECTIONS if (results_dir / f"{n}.json").exists()]
-    extra = sorted(p.stem for p in results_dir.glob("*.json") if p.stem not in SECTIONS and not p.stem.endswith("-quick"))
+    extra = sorted(
+        p.stem for p in results_dir.glob("*.json") if p.stem not in SECTIONS and not p.stem.endswith("-quick")
+    )
     return known + extra
 
 
@@ -413,6 +457,7 @@ def render(results_dir: Path = RESULTS_DIR) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     import argparse
+
     ap = argparse.ArgumentParser(description="Render benchmarks/RESULTS.md from benchmarks/results/*.json.")
     ap.add_argument("--results", type=Path, default=RESULTS_DIR, help="directory of the result JSON files")
     ap.add_argument("-o", "--output", type=Path, default=RESULTS_MD, help="Markdown file to write")

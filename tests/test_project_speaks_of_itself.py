@@ -6,6 +6,7 @@ the version history, not in the files. This test greps every tracked text file (
 ls-files``; the binary shipped models under ``models/`` are skipped, and so is this file,
 which has to spell the patterns out) and lists each offending line as ``path:line: text``.
 """
+
 from __future__ import annotations
 
 import re
@@ -52,8 +53,15 @@ def diary_lines(files: list[Path]) -> list[str]:
 
 
 def test_the_pattern_finds_diary_language():
-    for line in ("measured in session 12", "Sessions 8-11 ran elsewhere", "see issue #1172", "Issue 2 is open",
-                 "this session's figures", "as in session", "the last session"):
+    for line in (
+        "measured in session 12",
+        "Sessions 8-11 ran elsewhere",
+        "see issue #1172",
+        "Issue 2 is open",
+        "this session's figures",
+        "as in session",
+        "the last session",
+    ):
         assert DIARY.search(line), line
     for line in ("a sessionless setup", "the issue's reading", "tissue 3", "session-keyed cache"):
         assert not DIARY.search(line), line
@@ -80,4 +88,5 @@ def test_benchmark_results_file_is_rendered_from_its_json():
         del sys.modules[spec.name]
     rendered = results.render(ROOT / "benchmarks" / "results")
     assert rendered == (ROOT / "benchmarks" / "RESULTS.md").read_text(encoding="utf-8"), (
-        "benchmarks/RESULTS.md is out of date: run `.venv/bin/python benchmarks/results.py`")
+        "benchmarks/RESULTS.md is out of date: run `.venv/bin/python benchmarks/results.py`"
+    )
