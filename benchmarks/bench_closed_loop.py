@@ -17,7 +17,7 @@ carry other tenants' interference, the host's speed drifts ~1.6x within an hour)
 median ratio of the three.
 
 "proposed" runs with its default overlap: C-JEPA's imagination for the next forecast runs
-on a second thread during the physics step (:class:`rfwm.experiments.loop.LatentController`);
+on a second thread during the physics step (:class:`rfwm.experiments.controllers.LatentController`);
 "proposed, no overlap" is the same controller on one thread (the same run, bit for bit).
 With the overlap, the process CPU time also counts that thread, polling included, so it
 exceeds the wall time. The whole-lap rows alternate the two.
@@ -112,19 +112,22 @@ class TimedEnv:
 
 
 def main():
-    from rfwm.cli.world import _make_env
     from rfwm.cjepa.trainer import model_from_checkpoint
     from rfwm.baselines.dqn import load_dqn
     from rfwm.link.scheduling import PredictiveScheduler, SchedulerConfig
     from rfwm.wjepa.model_io import load_wjepa
-    from rfwm.experiments.loop import HoldingController, LatentController, run_closed_loop
+    from rfwm.experiments.controllers import CONTROLLERS, HoldingController, LatentController
+    from rfwm.experiments.loop import simulate
+    from rfwm.sim_bridge.radio.atlas import GridConfig
+    from rfwm.sim_bridge.robot.env import RoadLoopEnv
 
     torch.set_num_threads(1)
     cj = model_from_checkpoint(shipped_model("cjepa_e1"))[0]
     rows = []
 
     def make(name, max_steps=STEPS):
-        env = _make_env("E1", None, "pid" if name == "pid" else "pid-discrete", max_steps, None)
+        env = RoadLoopEnv("E1", action_mode=CONTROLLERS[name.split(",")[0]].action_mode, max_steps=max_steps,
+                          grid=GridConfig())
         if name.startswith("proposed"):
             ctrl = LatentController(cj, load_wjepa(shipped_model("wjepa_csi")), PredictiveScheduler(SchedulerConfig()),
                                     overlap=name == "proposed")
@@ -138,14 +141,14 @@ def main():
 
     for name in ("proposed", "proposed, no overlap", "always", "dqn", "pid"):
         env, ctrl = make(name)
-        run_closed_loop(env, ctrl, seed=0, max_steps=20)          # warm-up (see the module docstring)
+        simulate(env, ctrl, seed=0, max_steps=20)          # warm-up (see the module docstring)
         env.close()
         laps = []
         for _ in range(ROUNDS):
             env, ctrl = make(name)
             timed, tenv = Timed(ctrl), TimedEnv(env)
             t0, c0 = time.perf_counter(), time.process_time()
-            out = run_closed_loop(tenv, timed, seed=0, max_steps=STEPS)
+            out = simulate(tenv, timed, seed=0, max_steps=STEPS)
             wall, cpu = time.perf_counter() - t0, time.process_time() - c0
             steps = out["metrics"]["steps"]
             med = lambda v: 1e3 * float(np.median(v))  # noqa: E731
@@ -160,7 +163,7 @@ def main():
         for name, runs in full.items():
             env, ctrl = make(name, max_steps=LAP_LIMIT)
             t0 = time.perf_counter()
-            out = run_closed_loop(env, ctrl, seed=0, max_steps=LAP_LIMIT)
+            out = simulate(env, ctrl, seed=0, max_steps=LAP_LIMIT)
             wall = time.perf_counter() - t0
             env.close()
             m = out["metrics"]

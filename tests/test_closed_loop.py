@@ -127,7 +127,8 @@ def test_closed_loop_renders_only_the_frames_it_sends(cache):
     from rfwm.cjepa.trainer import model_from_checkpoint
     from rfwm.wjepa.model_io import load_wjepa
     from rfwm.sim_bridge.radio.atlas import GridConfig
-    from rfwm.experiments.loop import LatentController, run_closed_loop
+    from rfwm.experiments.controllers import LatentController
+    from rfwm.experiments.loop import simulate
     from rfwm.sim_bridge.robot.env import RoadLoopEnv
     env = RoadLoopEnv("E1", grid=GridConfig(spacing=0.4))
     ctrl = LatentController(model_from_checkpoint(shipped_model("cjepa_e1"))[0], load_wjepa(shipped_model("wjepa_csi")),
@@ -135,7 +136,7 @@ def test_closed_loop_renders_only_the_frames_it_sends(cache):
     renders = []
     render = env.world.render
     env.world.render = lambda *a, **k: renders.append(1) or render(*a, **k)
-    out = run_closed_loop(env, ctrl, seed=2, max_steps=60)
+    out = simulate(env, ctrl, seed=2, max_steps=60)
     env.close()
     assert env.defer_camera is False
     delivered = int(out["trace"]["delivered"].sum())
@@ -180,7 +181,8 @@ def test_closed_loop_without_precomputed_gains_gives_the_same_run(cache):
     from rfwm.cjepa.trainer import model_from_checkpoint
     from rfwm.wjepa.model_io import load_wjepa
     from rfwm.sim_bridge.radio.atlas import GridConfig
-    from rfwm.experiments.loop import LatentController, run_closed_loop
+    from rfwm.experiments.controllers import LatentController
+    from rfwm.experiments.loop import simulate
     from rfwm.sim_bridge.robot.env import RoadLoopEnv
     cj, wj = model_from_checkpoint(shipped_model("cjepa_e1"))[0], load_wjepa(shipped_model("wjepa_csi"))
 
@@ -194,7 +196,7 @@ def test_closed_loop_without_precomputed_gains_gives_the_same_run(cache):
                 info.pop("mrc_gains")
                 return obs, info
             env._observe = without_gains
-        out = run_closed_loop(env, LatentController(cj, wj, PredictiveScheduler(SchedulerConfig())), seed=3, max_steps=40)
+        out = simulate(env, LatentController(cj, wj, PredictiveScheduler(SchedulerConfig())), seed=3, max_steps=40)
         env.close()
         return out
     a, b = run(False), run(True)
@@ -212,7 +214,8 @@ def test_overlapped_imagination_gives_the_same_run(cache):
     from rfwm.cjepa.trainer import model_from_checkpoint
     from rfwm.wjepa.model_io import load_wjepa
     from rfwm.sim_bridge.radio.atlas import GridConfig
-    from rfwm.experiments.loop import LatentController, run_closed_loop
+    from rfwm.experiments.controllers import LatentController
+    from rfwm.experiments.loop import simulate
     from rfwm.sim_bridge.robot.env import RoadLoopEnv
     cj, wj = model_from_checkpoint(shipped_model("cjepa_e1"))[0], load_wjepa(shipped_model("wjepa_csi"))
 
@@ -222,7 +225,7 @@ def test_overlapped_imagination_gives_the_same_run(cache):
         calls = []
         imagine_raw = ctrl.agent.fast.imagine_raw
         ctrl.agent.fast.imagine_raw = lambda *a: calls.append(1) or imagine_raw(*a)
-        out = run_closed_loop(env, ctrl, seed=3, max_steps=50)
+        out = simulate(env, ctrl, seed=3, max_steps=50)
         env.close()
         return out, len(calls), ctrl
     (a, calls_a, _), (b, calls_b, ctrl) = run(False), run(True)
@@ -236,7 +239,7 @@ def test_overlapped_imagination_gives_the_same_run(cache):
 
 
 def test_overlap_needs_two_cpus(monkeypatch):
-    import rfwm.experiments.loop as cl
+    import rfwm.experiments.controllers as cl
     from rfwm.cjepa.networks import CJEPA, CJEPAConfig
     model = CJEPA(CJEPAConfig(depth=4, embed=32, deter=24, hidden=24, groups=4, classes=4))
     monkeypatch.setattr(cl, "usable_cpus", lambda: 1)

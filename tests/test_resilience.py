@@ -271,9 +271,9 @@ def test_detector_fires_on_e7_and_stays_quiet_on_e1(cache, tmp_path):
                        "--seed", "4")
     assert "resilience" not in m
     # the same nominal run with the detector logging (the shipped calibration): quiet
-    from rfwm.cli.closed_loop import LoopSpec, execute_closed_loop
-    spec = LoopSpec(scenario="E7", controller="always", max_steps=160, seed=4, onset=10_000, spacing=0.4)
-    quiet = execute_closed_loop(spec, tmp_path / "e7_late", progress=False)
+    from rfwm.experiments.closed_loop import ClosedLoopSpec, run_closed_loop
+    spec = ClosedLoopSpec(scenario="E7", controller="always", max_steps=160, seed=4, onset=10_000, spacing=0.4)
+    quiet = run_closed_loop(spec, tmp_path / "e7_late")
     assert quiet["resilience"]["detections"] == 0
     tq = np.genfromtxt(tmp_path / "e7_late" / "trace.csv", delimiter=",", names=True)
     assert np.isfinite(tq["delta"][45:]).all() and np.array_equal(tq["x"], trace["x"])

@@ -14,43 +14,24 @@ Per 35 ms step t:
     picks a_t and sends it on the downlink; the robot executes it for one step. During a
     handover interruption the robot runs the action plan the last downlink carried (the
     proposed controller's imagined next actions) or repeats the last action (baselines).
+
+The controllers are in :mod:`rfwm.experiments.controllers`; one run with its files is
+:func:`rfwm.experiments.closed_loop.run_closed_loop`.
+
+Example::
+
+    out = simulate(env, controller, seed=0, max_steps=300)
+    out["metrics"]["uplink_rounds"], out["trace"]["p"].shape     # (T,)
 """
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from typing import Callable
 
 import numpy as np
 
-from rfwm.baselines.pid import PIDLaneFollower
-from rfwm.infra.cpus import usable_cpus
-from rfwm.infra.errors import InputError
-from rfwm.link.model import PAYLOAD_BITS, LinkConfig, downlink_latency_s, uplink
-from rfwm.link.scheduling import AlwaysTransmit
-
 from rfwm.infra.constants import CONTROL_STEP_S
-from rfwm.sim_bridge.robot.perturbations import VisualPerturbation
-
-BRAKE_ACTION = 4
-
-CONTROLLERS = ("proposed", "always", "dqn", "pid", "vit")
-LOOP_SCENARIOS = ("E1", "E2", "E3", "E4", "E5", "E6", "E7", "E8")
-
-
-def env_scenario(scenario: str) -> str:
-    """E5 (representations in the loop), E6 (forced losses), E7 (illumination) and E8 (mud)
-    run on E1's world and radio."""
-    key = scenario.strip().upper()
-    if key not in LOOP_SCENARIOS:
-        raise InputError(f"unknown closed-loop scenario {scenario!r}; valid: {', '.join(LOOP_SCENARIOS)}")
-    return "E1" if key in ("E5", "E6", "E7", "E8") else key
-
-
-def visual_perturbation(scenario: str, onset: int) -> VisualPerturbation:
-    """E7: the dusk light from step ``onset``; E8: mud on the lens from ``onset``; else none."""
-    key = scenario.strip().upper()
-    kind = {"E7": "illumination", "E8": "mud"}.get(key, "none")
-    return VisualPerturbation(kind, onset if kind != "none" else 0)
+from rfwm.link.model import PAYLOAD_BITS, LinkConfig, downlink_latency_s, uplink
 
 
 @dataclass(frozen=True)
@@ -63,193 +44,13 @@ class LossSchedule:
         return asdict(self)
 
 
-class LatentController:
-    """The proposed controller (C-JEPA + W-JEPA + predictive scheduler), or with
-    ``scheduler=AlwaysTransmit()`` and no W-JEPA the always-transmit reference. Payload:
-    C-JEPA's image embedding x_t (the robot runs the encoder).
-
-    ``overlap``: as soon as the robot has its action (:meth:`executed`), the imagination
-    of the next step's forecast starts on a second thread
-    (:meth:`rfwm.cjepa.agent.CJEPAAgent.prefetch_imagination`) and runs while the
-    robot's physics step does, as it would on the controller's own machine; :meth:`plan`
-    takes it. Bit-identical to ``overlap=False``. :meth:`finish` stops the thread. On a
-    machine (or CPU set) with a single CPU ``overlap`` is off: the threads would only take
-    turns.
-    """
-
-    payload = "latent"
-
-    @property
-    def needs_camera(self) -> bool:
-        """The robot-side resilience pipeline looks at every frame, sent or not."""
-        return self.resilience is not None
-
-    def __init__(self, cjepa, wjepa=None, scheduler=None, csi_shape: tuple[int, int, int] = (3, 8, 16),
-                 overlap: bool = True):
-        from rfwm.cjepa.agent import CJEPAAgent
-        self.agent = CJEPAAgent(cjepa)
-        self.overlap = bool(overlap) and usable_cpus() >= 2
-        self.wjepa = wjepa
-        self.scheduler = scheduler if scheduler is not None else AlwaysTransmit()
-        self.rep = None
-        if wjepa is not None:
-            from rfwm.wjepa.features import OnlineRepresentation
-            self.rep = OnlineRepresentation(wjepa.repr_cfg, csi_shape)
-        self.horizon = wjepa.horizon if wjepa is not None else 0
-        self.resilience = None
-
-    def attach_resilience(self, make) -> None:
-        """``make(agent)`` -> :class:`rfwm.resilience.mechanism.AdaptiveResilience`: the
-        robot then encodes its camera through that pipeline and the detector runs."""
-        self.resilience = make(self.agent)
-
-    def finish(self) -> None:
-        """Stop the background imagination thread (a later run starts a new one)."""
-        self.agent.close_background()
-
-    def reset(self) -> None:
-        self.agent.reset()
-        self.scheduler.reset()
-        if self.rep is not None:
-            self.rep.reset()
-        if self.resilience is not None:
-            self.resilience.reset()
-        self._t = 0
-        self._observed = False
-        self.holding = False
-
-    def plan(self, csi: np.ndarray, p_now: float) -> tuple[bool, str, np.ndarray]:
-        p_hat = np.full(max(self.horizon, 1), np.nan)
-        uncertainty = 0.0
-        if self.wjepa is not None:
-            from rfwm.wjepa.model_io import predict_step
-            q = self.rep.push(csi)
-            h, z, _ = self.agent.imagine_ahead(self.horizon + 1, entropy=False)
-            p_hat = predict_step(self.wjepa.model, q, h[1:], z[1:])
-            uncertainty = self.agent.surprise
-        rho, reason = self.scheduler.decide(p_now, p_hat, uncertainty)
-        return rho, reason, p_hat
-
-    def act(self, obs: np.ndarray | None, info: dict):
-        res = self.resilience
-        self._observed = obs is not None
-        if res is not None:
-            self.holding = res.hold > 0 or res.restarting > 0
-            if res.hold > 0:                      # adapting: the robot brakes, C-JEPA waits
-                self._observed = False
-                return BRAKE_ACTION
-            seen = res.perceive(info["camera"])   # the robot's pipeline; frames kept for uploads
-            obs = seen if obs is not None else None
-        if obs is not None:
-            self.agent.observe(obs)
-        else:
-            self.agent.imagine_step()
-        return self.agent.act()
-
-    def delivered(self, ok: bool) -> None:
-        self.scheduler.record(ok)
-
-    def action_plan(self, steps: int) -> list[int]:
-        return self.agent.action_plan(steps)
-
-    def executed(self, action) -> None:
-        """The action the robot actually ran (from its buffered plan during a link outage):
-        C-JEPA's next state is conditioned on it; with ``overlap`` the next forecast's
-        imagination starts from that state in the background."""
-        self.agent.set_prev_action(int(action))
-        if self.resilience is not None:
-            self.resilience.after_step(self.agent, self.agent.prev_action, self._observed, self._t)
-        self._t += 1
-        if self.overlap and self.wjepa is not None:
-            self.agent.prefetch_imagination(self.horizon + 1)
-
-    def resilience_trace(self) -> tuple[float, float, float, int, int, int]:
-        """(Delta_t, detector statistic, lens occlusion share, detected, braking for an
-        adaptation, one-off upload bits) of this step."""
-        r = self.resilience
-        if r is None:
-            return float("nan"), float("nan"), float("nan"), 0, 0, 0
-        return (r.last_delta, r.last_statistic, r.last_occlusion, int(r.detected), int(r.hold > 0),
-                int(r.extra_uplink_bits))
-
-
-class HoldingController:
-    """Baselines that need a fresh image every step (DQN on the CarRacing-style image, PID
-    on the camera image); without one they repeat their last command."""
-
-    payload = "image"
-    holding = False                        # never pauses the robot on purpose
-    needs_camera = False                   # looks at a frame only when it is delivered
-
-    def __init__(self, kind: str, env, dqn=None):
-        self.kind, self.env = kind, env
-        if kind == "dqn":
-            from rfwm.baselines.dqn import DQNPolicy
-            q, cfg = dqn
-            self.policy = DQNPolicy(q, cfg.frames)
-        else:
-            self.pid = PIDLaneFollower(theta=env.theta)
-        self.scheduler = AlwaysTransmit()
-        self.horizon = 0
-
-    def reset(self) -> None:
-        self.last = 0 if self.kind == "dqn" else np.zeros(2, np.float32)
-        if self.kind == "dqn":
-            self.policy.reset()
-        else:
-            self.pid.reset()
-
-    def plan(self, csi, p_now):
-        return True, "always", np.full(1, np.nan)
-
-    def act(self, obs: np.ndarray | None, info: dict):
-        if obs is not None:
-            self.last = self.policy.act(obs, info) if self.kind == "dqn" else self.pid.act(info["camera"]).astype(np.float32)
-        return self.last
-
-    def delivered(self, ok: bool) -> None:
-        pass
-
-    def action_plan(self, steps: int) -> list:
-        return []
-
-    def executed(self, action) -> None:
-        pass
-
-    def resilience_trace(self) -> tuple[float, float, float, int, int, int]:
-        return float("nan"), float("nan"), float("nan"), 0, 0, 0
-
-
-class TokenController(HoldingController):
-    """The ViT-token predictive baseline (:mod:`rfwm.baselines.vit`): sends the 196 x 128 patch tokens
-    every step; without a delivered frame it acts on tokens predicted from the last ones and
-    the action it sent."""
-
-    payload = "vit_tokens"
-
-    def __init__(self, model):
-        from rfwm.baselines.vit import ViTPolicy
-        self.policy = ViTPolicy(model)
-        self.scheduler = AlwaysTransmit()
-        self.horizon = 0
-
-    def reset(self) -> None:
-        self.policy.reset()
-
-    def act(self, obs: np.ndarray | None, info: dict):
-        return self.policy.step(obs)
-
-    def executed(self, action) -> None:
-        self.policy.last_action = int(action)
-
-
 TRACE_KEYS = ("time_s", "x", "y", "yaw", "rho", "delivered", "p", "p_hat_1", "p_hat_H", "reward", "action",
               "serving_ap", "energy_J", "uplink_latency_ms", "downlink_latency_ms", "lap_completion",
               "delta", "detector_stat", "occlusion", "detected", "adapting")
 
 
-def run_closed_loop(env, controller, seed: int, max_steps: int | None = None, losses: LossSchedule = LossSchedule(),
-                    link: LinkConfig = LinkConfig(), on_step: Callable[[int], None] | None = None) -> dict:
+def simulate(env, controller, seed: int, max_steps: int | None = None, losses: LossSchedule = LossSchedule(),
+             link: LinkConfig = LinkConfig(), on_step: Callable[[int], None] | None = None) -> dict:
     """One run; returns ``{"metrics": {...}, "trace": {key: (T,) array}, "p_hat": (T, H),
     "reasons": [str]}``."""
     deferred = env.defer_camera
@@ -263,6 +64,36 @@ def run_closed_loop(env, controller, seed: int, max_steps: int | None = None, lo
             finish()
 
 
+@dataclass
+class _Tally:
+    """The running totals of one run."""
+    attempts: int = 0                      # uplink attempts since the forced losses' start
+    energy: float = 0.0                    # uplink energy [J]
+    rounds: int = 0
+    handovers: int = 0
+    ul_lat: list = field(default_factory=list)     # [s]
+    dl_lat: list = field(default_factory=list)     # [s]
+    total_reward: float = 0.0
+    completion_time: float | None = None
+    reason_end: str = "max_steps"
+
+
+def _uplink(t, rho, csi_s, gains_s, p_now, bits, env, link, losses, outage, tally) -> tuple[bool, float, float]:
+    """The step's uplink (if rho): (delivered, energy [J], latency [ms])."""
+    ok, e_t, lat_ms = False, 0.0, np.nan
+    if rho:
+        tx = uplink(csi_s, bits, env.power_cfg, link, power_w=p_now, gains=gains_s)
+        lost = losses.count > 0 and t >= losses.start and tally.attempts < losses.count
+        if t >= losses.start:
+            tally.attempts += 1
+        ok = tx.delivered and not lost and not outage
+        e_t, lat_ms = tx.energy_j, 1e3 * tx.latency_s
+        tally.energy += e_t
+        tally.rounds += 1
+        tally.ul_lat.append(tx.latency_s)
+    return ok, e_t, lat_ms
+
+
 def _run(env, controller, seed, max_steps, losses, link, on_step) -> dict:
     obs, info = env.reset(seed=seed)
     controller.reset()
@@ -270,25 +101,17 @@ def _run(env, controller, seed, max_steps, losses, link, on_step) -> dict:
     H = max(controller.horizon, 1)
     rows = {k: [] for k in TRACE_KEYS}
     preds, reasons = [], []
-    attempts = 0
-    energy = 0.0
-    ul_lat, dl_lat = [], []
-    rounds = 0
-    handovers = 0
+    tally = _Tally()
     outage_steps = int(np.ceil(link.handover_interruption_s / CONTROL_STEP_S - 1e-9))
     outage_until = -1
     prev_serving = int(info["serving_ap"])
     robot_action = None                    # what the robot executes (last delivered downlink)
     plan: list = []                        # actions the downlink carried for an outage
     handovers_possible = getattr(env.serving, "policy", "fixed") != "fixed"
-    total_reward = 0.0
-    completion_time = None
-    reason_end = "max_steps"
-    limit = max_steps or env.max_steps
-    for t in range(limit):
+    for t in range(max_steps or env.max_steps):
         serving = int(info["serving_ap"])
         if serving != prev_serving:
-            handovers += 1
+            tally.handovers += 1
             outage_until = t + outage_steps
         prev_serving = serving
         outage = t < outage_until
@@ -297,17 +120,7 @@ def _run(env, controller, seed, max_steps, losses, link, on_step) -> dict:
         gains_s = None if gains_all is None else gains_all[serving]
         p_now = float(info["target_power"])
         rho, reason, p_hat = controller.plan(info["csi"], p_now)
-        ok, e_t, lat_ms = False, 0.0, np.nan
-        if rho:
-            tx = uplink(csi_s, bits, env.power_cfg, link, power_w=p_now, gains=gains_s)
-            lost = losses.count > 0 and t >= losses.start and attempts < losses.count
-            if t >= losses.start:
-                attempts += 1
-            ok = tx.delivered and not lost and not outage
-            e_t, lat_ms = tx.energy_j, 1e3 * tx.latency_s
-            energy += e_t
-            rounds += 1
-            ul_lat.append(tx.latency_s)
+        ok, e_t, lat_ms = _uplink(t, rho, csi_s, gains_s, p_now, bits, env, link, losses, outage, tally)
         controller.delivered(ok)
         if ok or controller.needs_camera:     # the camera frame is rendered only when used
             obs, info["camera"] = env.camera_observation()
@@ -323,9 +136,9 @@ def _run(env, controller, seed, max_steps, losses, link, on_step) -> dict:
         if extra_bits:                        # the detector's one-off upload of the last K frames
             tx = uplink(csi_s, extra_bits, env.power_cfg, link, power_w=p_now, gains=gains_s)
             e_t += tx.energy_j
-            energy += tx.energy_j
+            tally.energy += tx.energy_j
         dl = downlink_latency_s(csi_s, env.power_cfg, link, gains_s)
-        dl_lat.append(dl)
+        tally.dl_lat.append(dl)
         p_hat_1 = preds[-1][0] if preds else np.nan                 # made at t-1 for t
         h_pred = preds[-H][H - 1] if len(preds) >= H else np.nan     # made at t-H for t
         for k, v in (("time_s", info["time_s"]), ("x", info["pose"][0]), ("y", info["pose"][1]), ("yaw", info["pose"][2]),
@@ -336,35 +149,46 @@ def _run(env, controller, seed, max_steps, losses, link, on_step) -> dict:
                      ("adapting", adapting)):
             rows[k].append(v)
         obs, r, terminated, truncated, info = env.step(robot_action)
-        total_reward += float(r)
-        rows["reward"].append(float(r))
-        rows["action"].append(float(np.asarray(robot_action, dtype=np.float64).ravel()[0]))
-        rows["lap_completion"].append(float(info["lap_completion"]))
+        done = _after_step(t, r, terminated or truncated, info, robot_action, env.laps, rows, tally)
         preds.append(p_hat)
         reasons.append(reason)
         if on_step is not None:
             on_step(t)
-        if info["lap_completion"] >= env.laps and completion_time is None:
-            completion_time = (t + 1) * CONTROL_STEP_S
-        if terminated or truncated:
-            reason_end = info.get("termination", "max_steps")
+        if done:
             break
     trace = {k: np.asarray(v, dtype=np.float64) for k, v in rows.items()}
-    metrics = {
-        "completion_time_s": completion_time,
-        "total_reward": total_reward,
-        "uplink_rounds": rounds,
-        "uplink_energy_J": energy,
-        "uplink_latency_ms": 1e3 * float(np.mean(ul_lat)) if ul_lat else None,
-        "downlink_latency_ms": 1e3 * float(np.mean(dl_lat)) if dl_lat else None,
-        "lap_completion": float(min(info["lap_completion"] / env.laps, 1.0)),
-        "steps": len(rows["reward"]),
+    return {"metrics": _metrics(trace, tally, info, env.laps, bits), "trace": trace, "p_hat": np.asarray(preds),
+            "reasons": reasons}
+
+
+def _after_step(t, r, done, info, robot_action, laps, rows, tally) -> bool:
+    """Record the step's outcome (reward, action, lap completion); True when the run ends."""
+    tally.total_reward += float(r)
+    rows["reward"].append(float(r))
+    rows["action"].append(float(np.asarray(robot_action, dtype=np.float64).ravel()[0]))
+    rows["lap_completion"].append(float(info["lap_completion"]))
+    if info["lap_completion"] >= laps and tally.completion_time is None:
+        tally.completion_time = (t + 1) * CONTROL_STEP_S
+    if done:
+        tally.reason_end = info.get("termination", "max_steps")
+    return done
+
+
+def _metrics(trace: dict, tally: _Tally, info: dict, laps: int, bits: int) -> dict:
+    return {
+        "completion_time_s": tally.completion_time,
+        "total_reward": tally.total_reward,
+        "uplink_rounds": tally.rounds,
+        "uplink_energy_J": tally.energy,
+        "uplink_latency_ms": 1e3 * float(np.mean(tally.ul_lat)) if tally.ul_lat else None,
+        "downlink_latency_ms": 1e3 * float(np.mean(tally.dl_lat)) if tally.dl_lat else None,
+        "lap_completion": float(min(info["lap_completion"] / laps, 1.0)),
+        "steps": len(trace["reward"]),
         "delivered_rounds": int(trace["delivered"].sum()),
-        "handovers": handovers,
-        "termination": str(reason_end),
+        "handovers": tally.handovers,
+        "termination": str(tally.reason_end),
         "payload_bits": bits,
     }
-    return {"metrics": metrics, "trace": trace, "p_hat": np.asarray(preds), "reasons": reasons}
 
 
 def power_prediction_error(trace: dict) -> float | None:
