@@ -1,25 +1,26 @@
 """Running the cells of a grid: locally (a process pool) or as Ray tasks, restartably.
 
 A cell is finished when its directory holds ``metrics.json`` and a ``cell.json`` with the
-cell's hash (the run writes ``metrics.json`` last and atomically, so a worker killed mid-run
+cell's hash (``metrics.json`` is written last and atomically, so a worker killed mid-run
 leaves an unfinished cell, never a half-written result). Finished cells are skipped; a cell
 that raises or whose worker dies is retried up to ``retries`` times.
 
-``run_cell(config, out_dir) -> dict`` is any picklable module-level function (the CLI's
-closed-loop runner); it must be importable on every worker.
+Every cell runs through :func:`run_cell` ``(kind, spec, out_dir)``, which looks the kind's
+run function up in :mod:`rfwm.experiments.sweep.kinds` in the worker process.
 """
 from __future__ import annotations
 
 import json
 import shutil
+import traceback
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
+from rfwm.experiments.sweep.grid import Cell
+from rfwm.experiments.sweep.kinds import KINDS, resolve
 from rfwm.infra.errors import InputError
 from rfwm.infra.io import save_json
-
-from rfwm.experiments.sweep.grid import Cell
 
 ENGINES = ("local", "ray")
 
@@ -33,6 +34,24 @@ class CellStatus:
     metrics: dict | None = field(default=None, repr=False)
 
 
+def run_cell(kind: str, spec, out_dir: str) -> dict:
+    """One cell: the kind's run function into ``out_dir`` (or the file the kind names in
+    it), then ``metrics.json`` if the run did not write it. A failure's traceback goes to
+    ``out_dir/error.log``. Returns the metrics as written."""
+    d = Path(out_dir)
+    k = KINDS[kind]
+    try:
+        _, run = resolve(kind)
+        metrics = run(spec, d / k.output if k.output else d)
+    except BaseException:
+        (d / "error.log").write_text(traceback.format_exc())
+        raise
+    if not (d / "metrics.json").exists():
+        save_json(d / "metrics.json", {"kind": kind, **{m: v for m, v in (metrics or {}).items()
+                                                         if not m.startswith("_")}})
+    return json.loads((d / "metrics.json").read_text())
+
+
 def is_finished(cell: Cell, root: Path) -> bool:
     d = cell.directory(root)
     try:
@@ -42,39 +61,68 @@ def is_finished(cell: Cell, root: Path) -> bool:
     return meta.get("hash") == cell.hash and (d / "metrics.json").exists()
 
 
-def prepare_cell(cell: Cell, root: Path, kind: str) -> Path:
-    """A clean directory for a cell that has to run, with its ``cell.json``."""
+def resumable(cell: Cell, root: Path) -> bool:
+    """An unfinished attempt of this very cell left a checkpoint its kind can continue from."""
+    k, d = KINDS[cell.kind], cell.directory(root)
+    if k.checkpoint is None or not (d / k.checkpoint).exists():
+        return False
+    try:
+        return json.loads((d / "cell.json").read_text()).get("hash") == cell.hash
+    except (OSError, ValueError):
+        return False
+
+
+def prepare_cell(cell: Cell, root: Path, spec):
+    """The cell's directory with its ``cell.json``, ready to run; returns the spec to run
+    (with the kind's resume field set when an interrupted attempt can continue)."""
     d = cell.directory(root)
+    k = KINDS[cell.kind]
+    if resumable(cell, root) and k.resume in spec.field_names():
+        return spec.replace(**{k.resume: True})
     if d.exists():
         shutil.rmtree(d)            # a stale or half-finished attempt: start over
     d.mkdir(parents=True)
-    save_json(d / "cell.json", {"kind": kind, "hash": cell.hash, "config": cell.config})
-    return d
+    save_json(d / "cell.json", {"kind": cell.kind, "hash": cell.hash, "config": cell.config, "spec": spec.to_dict()})
+    return spec
 
 
-def run_grid(cells: list[Cell], root: Path, run_cell: Callable[[dict, str], dict], kind: str,
-             engine: str = "local", workers: int = 1, address: str | None = None, retries: int = 1,
+def run_grid(tasks: list[tuple[Cell, object]], root: Path, engine: str = "local", workers: int = 1,
+             address: str | None = None, retries: int = 1,
              on_update: Callable[[dict[str, CellStatus]], None] | None = None) -> dict[str, CellStatus]:
-    """Run every unfinished cell; returns the status of every cell."""
+    """Run every unfinished cell of ``tasks`` (cell, validated spec); returns the status of
+    every cell, in the order of ``tasks``."""
     if engine not in ENGINES:
         raise InputError(f"engine must be one of {', '.join(ENGINES)}, got {engine!r}")
     if workers < 1 or retries < 0:
         raise InputError(f"--workers must be >= 1 and --retries >= 0, got {workers}, {retries}")
+    if engine == "local" and address is not None:
+        raise InputError("--address is for --engine ray")
     root = Path(root)
-    status = {c.name: CellStatus(c.name) for c in cells}
+    status = {c.name: CellStatus(c.name) for c, _ in tasks}
     todo = []
-    for c in cells:
+    for c, spec in tasks:
         if is_finished(c, root):
             status[c.name].state = "skipped"
             status[c.name].metrics = json.loads((c.directory(root) / "metrics.json").read_text())
         else:
-            todo.append(c)
+            todo.append((c, spec))
     if on_update:
         on_update(status)
     if todo:
         runner = _run_local if engine == "local" else _run_ray
-        runner(todo, root, run_cell, kind, workers, address, retries, status, on_update)
+        runner(todo, root, workers, address, retries, status, on_update)
     return status
+
+
+def _start(todo, root, status, submit) -> dict:
+    """Mark each cell running, prepare its directory and submit it; handle -> (cell, spec)."""
+    handles = {}
+    for c, spec in todo:
+        st = status[c.name]
+        st.attempts += 1
+        st.state = "running"
+        handles[submit(c.kind, prepare_cell(c, root, spec), str(c.directory(root)))] = (c, spec)
+    return handles
 
 
 def _finish(status: CellStatus, metrics: dict) -> None:
@@ -89,41 +137,30 @@ def _failed(st: CellStatus, exc: BaseException, retries: int) -> bool:
     return again
 
 
-def _run_local(todo, root, run_cell, kind, workers, address, retries, status, on_update) -> None:
+def _run_local(todo, root, workers, address, retries, status, on_update) -> None:
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor, as_completed
-    from concurrent.futures.process import BrokenProcessPool
 
-    if address is not None:
-        raise InputError("--address is for --engine ray")
     ctx = multiprocessing.get_context("spawn")     # fresh interpreters: no forked PyBullet/torch state
     pending = list(todo)
     while pending:
         with ProcessPoolExecutor(max_workers=min(workers, len(pending)), mp_context=ctx) as pool:
-            futures = {}
-            for c in pending:
-                st = status[c.name]
-                st.attempts += 1
-                st.state = "running"
-                futures[pool.submit(run_cell, c.config, str(prepare_cell(c, root, kind)))] = c
+            futures = _start(pending, root, status, lambda *a: pool.submit(run_cell, *a))
             pending = []
             if on_update:
                 on_update(status)
             for fut in as_completed(futures):
-                c = futures[fut]
+                c, spec = futures[fut]
                 try:
                     _finish(status[c.name], fut.result())
-                except BrokenProcessPool as exc:       # a worker died: every unfinished cell of the pool
+                except Exception as exc:  # noqa: BLE001 - a cell's own error (or a dead worker) is recorded
                     if _failed(status[c.name], exc, retries):
-                        pending.append(c)
-                except Exception as exc:  # noqa: BLE001 - a cell's own error is recorded, the grid goes on
-                    if _failed(status[c.name], exc, retries):
-                        pending.append(c)
+                        pending.append((c, spec))
                 if on_update:
                     on_update(status)
 
 
-def _run_ray(todo, root, run_cell, kind, workers, address, retries, status, on_update) -> None:
+def _run_ray(todo, root, workers, address, retries, status, on_update) -> None:
     try:
         import ray
     except ImportError:
@@ -141,24 +178,19 @@ def _run_ray(todo, root, run_cell, kind, workers, address, retries, status, on_u
         remote = ray.remote(num_cpus=1, max_retries=0)(run_cell)
         pending = list(todo)
         while pending:
-            refs = {}
-            for c in pending:
-                st = status[c.name]
-                st.attempts += 1
-                st.state = "running"
-                refs[remote.remote(c.config, str(prepare_cell(c, root, kind)))] = c
+            refs = _start(pending, root, status, lambda *a: remote.remote(*a))
             pending = []
             if on_update:
                 on_update(status)
             waiting = list(refs)
             while waiting:
                 ready, waiting = ray.wait(waiting, num_returns=1)
-                c = refs[ready[0]]
+                c, spec = refs[ready[0]]
                 try:
                     _finish(status[c.name], ray.get(ready[0]))
                 except Exception as exc:  # noqa: BLE001 - RayTaskError / WorkerCrashedError: retried
                     if _failed(status[c.name], exc, retries):
-                        pending.append(c)
+                        pending.append((c, spec))
                 if on_update:
                     on_update(status)
     finally:
