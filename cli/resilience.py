@@ -2,44 +2,36 @@
 from __future__ import annotations
 
 import sys
-import time
 from pathlib import Path
 
 import click
 import numpy as np
 
-from rfwm.infra.errors import InputError
-
-from rfwm.cli.closed_loop import MODELS, LoopSpec, _load_detector, execute_closed_loop
-from rfwm.cli.common import (check_output_path, parse_float_list, parse_int_list, seed_option, user_errors,
-                     write_history_csv, write_sidecar)
+from rfwm.cli.common import (
+    atlas_bar,
+    parse_float_list,
+    parse_int_list,
+    seed_option,
+    spec_from_options,
+    spec_option,
+    user_errors,
+    write_sidecar,
+)
+from rfwm.experiments.resilience import CalibrateDetectorSpec, TrainVAESpec
 from rfwm.infra.constants import CONTROL_STEP_S
-
-
-def nominal_masks(data_dirs, frames: int, rng: np.random.Generator) -> np.ndarray:
-    """Road masks (N, 64, 64) of up to ``frames`` observations drawn from collected episodes."""
-    from rfwm.cjepa.replay import load_episode_file
-    from rfwm.observation import observation_mask
-    files = [f for d in data_dirs for f in sorted(Path(d).glob("episode_*.npz"))]
-    if not files:
-        raise InputError(f"{', '.join(map(str, data_dirs))}: no episode_*.npz files (run rfwm collect)")
-    masks = np.concatenate([observation_mask(load_episode_file(f)["obs"]) for f in files])
-    if len(masks) > frames:
-        masks = masks[np.sort(rng.choice(len(masks), size=frames, replace=False))]
-    return masks
+from rfwm.infra.errors import InputError
 
 
 @click.command("train-vae")
-@click.option("--data", "data_dirs", type=click.Path(path_type=Path), multiple=True, required=True,
-              help="Nominal episode directories from `rfwm collect` (repeatable).")
+@click.option("--data", "data", type=click.Path(path_type=Path), multiple=True, required=True,
+              help=TrainVAESpec.field_help("data"))
 @click.option("-o", "--output", type=click.Path(path_type=Path), required=True, help="VAE checkpoint .pt.")
-@click.option("--frames", type=int, default=4000, show_default=True,
-              help="Observations kept as D_past (stored in the checkpoint) and trained on.")
-@click.option("--epochs", type=int, default=15, show_default=True)
-@click.option("--threads", type=int, default=1, show_default=True)
-@seed_option
+@spec_option(TrainVAESpec, "frames")
+@spec_option(TrainVAESpec, "epochs")
+@spec_option(TrainVAESpec, "threads")
+@spec_option(TrainVAESpec, "seed")
 @user_errors
-def train_vae_cmd(data_dirs, output, frames, epochs, threads, seed):
+def train_vae_cmd(output, **options):
     """Train the E8 repair VAE on nominal road masks; D_past is stored with it.
 
     Writes OUTPUT (loadable with weights_only=True), OUTPUT.json (config, data, loss,
@@ -50,79 +42,33 @@ def train_vae_cmd(data_dirs, output, frames, epochs, threads, seed):
       rfwm collect --scenario E1 --controller pid-eps --episodes 4 -o data/e1_vae_eps --seed 200
       rfwm train-vae --data data/e1_vae_eps -o models/vae_e1.pt --seed 0
     """
-    import torch
     from tqdm import tqdm
 
-    from rfwm.infra.checkpoints import save_checkpoint
-    from rfwm.resilience.vae import MaskVAE, VAEConfig, fit_vae, pack_masks, reconstruction_error, vae_state
+    from rfwm.experiments.resilience import train_vae
 
-    check_output_path(output, (".pt",))
-    if frames < 1 or epochs < 1 or threads < 1:
-        raise InputError(f"--frames, --epochs and --threads must be >= 1, got {frames}, {epochs}, {threads}")
-    torch.set_num_threads(threads)
-    rng = np.random.default_rng(seed)
-    masks = nominal_masks(data_dirs, frames, rng)
-    torch.manual_seed(seed)
-    model = MaskVAE(VAEConfig())
-    t0 = time.perf_counter()
-    with tqdm(total=epochs, desc="training VAE", unit="epoch") as bar:
-        history = fit_vae(model, masks, masks, epochs, seed, on_epoch=lambda h: bar.update(1))
-    wall = time.perf_counter() - t0
-    err = reconstruction_error(model, masks, masks)
-    meta = {"data": [str(d) for d in data_dirs], "frames": int(len(masks)), "epochs": epochs, "seed": seed,
-            "train_s": wall, "seconds_per_sample_epoch": wall / (len(masks) * epochs),
-            "pixel_error": err, "final": history[-1]}
-    output.parent.mkdir(parents=True, exist_ok=True)
-    save_checkpoint(output, vae_state(model, pack_masks(masks), meta))
-    write_sidecar(output, "train-vae", {"data": meta["data"], "frames": frames, "epochs": epochs, "seed": seed,
-                                        "threads": threads, "config": model.cfg.to_dict()}, meta)
-    stem = output.with_suffix("")
-    write_history_csv(history, Path(f"{stem}_metrics.csv"))
-    _plot_curves(history, Path(f"{stem}_curves.png"))
-    click.echo(f"wrote {output}: {len(masks)} masks, {epochs} epochs in {wall:.1f} s, pixel error {100 * err:.2f}%")
-
-
-def _plot_curves(history: list[dict], path: Path) -> None:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from rfwm.infra.io import save_figure
-    fig, ax = plt.subplots(figsize=(6, 3.5))
-    ep = [h["epoch"] for h in history]
-    for k in ("loss", "reconstruction", "kl"):
-        ax.plot(ep, [h[k] for h in history], marker="o", ms=3, label=k)
-    ax.set_xlabel("epoch")
-    ax.set_ylabel("nats per mask")
-    ax.set_yscale("log")
-    ax.legend()
-    fig.tight_layout()
-    save_figure(fig, path)
-    plt.close(fig)
+    spec = spec_from_options(TrainVAESpec, options)
+    with tqdm(total=spec.epochs, desc="training VAE", unit="epoch") as bar:
+        meta = train_vae(spec, output, progress=bar.update)
+    click.echo(f"wrote {output}: {meta['frames']} masks, {spec.epochs} epochs in {meta['train_s']:.1f} s, "
+               f"pixel error {100 * meta['pixel_error']:.2f}%")
 
 
 @click.command("calibrate-detector")
-@click.option("-o", "--output", type=click.Path(path_type=Path), default=MODELS / "detector_e1.json",
-              show_default=True, help="Calibration JSON (the detector config and the nominal statistics).")
-@click.option("--seeds", default="10,11,12,13", show_default=True, help="Nominal E1 runs (not the evaluation seeds).")
-@click.option("--controller", type=click.Choice(("proposed", "always")), default="proposed", show_default=True)
-@click.option("--window", type=int, default=5, show_default=True, help="K, steps of the inconsistency window.")
-@click.option("--slack", type=float, default=0.75, show_default=True,
-              help="CUSUM slack kappa in nominal standard deviations of Delta_t.")
-@click.option("--margin", type=float, default=1.25, show_default=True,
-              help="delta = margin x the largest CUSUM statistic seen in the nominal runs.")
-@click.option("--lens-margin", type=float, default=3.0, show_default=True,
-              help="Lens check threshold = margin x the largest hidden core share of the nominal runs.")
-@click.option("--runs-dir", type=click.Path(path_type=Path), default=None,
-              help="Where the nominal runs go [default: OUTPUT's folder / detector_runs].")
-@click.option("--max-steps", type=int, default=4000, show_default=True)
-@click.option("--vae", "vae_path", type=click.Path(path_type=Path), default=None,
-              help="Repair VAE whose D_past gives the lens check's core pixels [default: models/vae_e1.pt].")
-@click.option("--spacing", type=float, default=None, help="Channel atlas grid spacing in m [default: 0.15].")
-@seed_option
+@click.option("-o", "--output", type=click.Path(path_type=Path), default=Path("detector_e1.json"), show_default=True,
+              help="Calibration JSON (the detector config and the nominal statistics).")
+@spec_option(CalibrateDetectorSpec, "seeds")
+@spec_option(CalibrateDetectorSpec, "controller")
+@spec_option(CalibrateDetectorSpec, "window")
+@spec_option(CalibrateDetectorSpec, "slack")
+@spec_option(CalibrateDetectorSpec, "margin")
+@spec_option(CalibrateDetectorSpec, "lens_margin")
+@spec_option(CalibrateDetectorSpec, "runs_dir")
+@spec_option(CalibrateDetectorSpec, "max_steps")
+@spec_option(CalibrateDetectorSpec, "vae")
+@spec_option(CalibrateDetectorSpec, "spacing")
+@spec_option(CalibrateDetectorSpec, "seed")
 @user_errors
-def calibrate_detector_cmd(output, seeds, controller, window, slack, margin, lens_margin, runs_dir, max_steps, vae_path,
-                           spacing, seed):
+def calibrate_detector_cmd(output, **options):
     """Calibrate the latent-inconsistency detector on nominal E1 laps.
 
     Runs the closed loop on E1 for each seed with the detector logging Delta_t (no
@@ -137,50 +83,20 @@ def calibrate_detector_cmd(output, seeds, controller, window, slack, margin, len
       rfwm calibrate-detector --seeds 10,11,12,13 -o models/detector_e1.json
       rfwm calibrate-detector --vae models/vae_e1.pt --seeds 10,11 -o detector.json
     """
-    from rfwm.infra.io import save_json
-    from rfwm.resilience.inconsistency import DetectorConfig, cusum
+    from tqdm import tqdm
 
-    if window < 1 or not margin >= 1 or not slack >= 0 or not lens_margin >= 1:
-        raise InputError(f"--window must be >= 1, --margin and --lens-margin >= 1 and --slack >= 0, got {window}, "
-                         f"{margin}, {lens_margin}, {slack}")
-    check_output_path(output, (".json",))
-    seed_list = parse_int_list(seeds, "seeds")
-    runs_dir = Path(runs_dir or output.parent / "detector_runs")
-    warmup = DetectorConfig().warmup
-    traces, runs = [], []
-    for s in seed_list:
-        spec = LoopSpec(scenario="E1", controller=controller, seed=s, max_steps=max_steps, detector=True,
-                        detector_window=window, vae_path=vae_path, spacing=spacing)
-        m = execute_closed_loop(spec, runs_dir / f"{controller}_s{s}")
-        traces.append(_trace_column(runs_dir / f"{controller}_s{s}" / "trace.csv", "delta"))
-        runs.append({"seed": s, "lap_completion": m["lap_completion"], "steps": m["steps"]})
-    lens = np.concatenate([_trace_column(runs_dir / f"{controller}_s{s}" / "trace.csv", "occlusion")[warmup:]
-                           for s in seed_list])
-    lens = lens[np.isfinite(lens)]
-    judged = np.concatenate([d[warmup:][np.isfinite(d[warmup:])] for d in traces])
-    if judged.size < 2:
-        raise InputError("the nominal runs produced too few Delta_t values (too short?)")
-    mu0, kappa = float(judged.mean()), float(slack * judged.std())
-    peaks = [float(cusum(d, mu0, kappa, warmup).max()) for d in traces]
-    for r, p in zip(runs, peaks):
-        r["cusum_max"] = p
-    threshold = float(margin * max(max(peaks), 1e-6))
-    lens_max = float(lens.max()) if lens.size else 0.0
-    lens_threshold = float(min(max(lens_margin * lens_max, 0.05), 0.9))
-    core = _load_detector(None, True, window, vae_path)[0].lens_core
-    cfg = DetectorConfig(window=window, threshold=threshold, mu0=mu0, kappa=kappa, warmup=warmup,
-                         lens_core=core, lens_threshold=lens_threshold)
-    result = {"detector": cfg.to_dict(), "margin": margin, "slack": slack, "controller": controller,
-              "seeds": list(seed_list), "runs": runs,
-              "nominal_delta": {f"p{q:g}": float(np.percentile(judged, q)) for q in (50, 90, 99, 99.9, 100)}
-              | {"mean": mu0, "std": float(judged.std())},
-              "samples": int(judged.size), "calibration_seed": seed,
-              "lens_check": {"nominal_max": lens_max, "nominal_p99": float(np.percentile(lens, 99)) if lens.size else 0.0,
-                             "margin": lens_margin}}
-    save_json(output, result)
-    click.echo(f"mu0 = {mu0:.4f}, kappa = {kappa:.4f}, delta = {threshold:.3f} ({margin} x max nominal CUSUM "
-               f"{max(peaks):.3f}); Delta_t median {np.median(judged):.3f}, 99th pct {np.percentile(judged, 99):.3f}")
-    click.echo(f"lens check: nominal max {lens_max:.3f} -> threshold {lens_threshold:.3f} ({lens_margin} x max)")
+    from rfwm.experiments.resilience import calibrate_detector
+
+    spec = spec_from_options(CalibrateDetectorSpec, options)
+    with atlas_bar("ray tracing atlas") as atlas, \
+            tqdm(total=len(spec.seeds) * spec.max_steps, desc="nominal closed loops", unit="step", file=sys.stderr) as bar:
+        r = calibrate_detector(spec, output, progress=bar.update, atlas_progress=atlas)
+    d = r["detector"]
+    click.echo(f"mu0 = {d['mu0']:.4f}, kappa = {d['kappa']:.4f}, delta = {d['threshold']:.3f} ({spec.margin} x max "
+               f"nominal CUSUM {r['max_cusum']:.3f}); Delta_t median {r['median_delta']:.3f}, 99th pct "
+               f"{r['nominal_delta']['p99']:.3f}")
+    click.echo(f"lens check: nominal max {r['lens_check']['nominal_max']:.3f} -> threshold {d['lens_threshold']:.3f} "
+               f"({spec.lens_margin} x max)")
     click.echo(f"wrote {output}")
 
 

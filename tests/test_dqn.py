@@ -82,3 +82,12 @@ def test_shipped_dqn_drives_a_stretch_of_road(cache):
     import json
     summary = json.loads(res.stdout.strip().splitlines()[-1])   # the progress bar goes to stderr
     assert summary["termination"] in ("max_steps", "lap_complete") and summary["lap_completion"] >= 0.2
+
+
+def test_eval_dqn_defaults_to_the_shipped_model_without_printing_its_path():
+    from rfwm.experiments.baselines import EvalDQNSpec
+    res = CliRunner().invoke(main, ["eval-dqn", "--help"])
+    assert res.exit_code == 0 and "shipped dqn_e1" in res.output
+    assert str(SHIPPED.parent) not in res.output and EvalDQNSpec.field_default("model") is None
+    res = CliRunner().invoke(main, ["eval-dqn", "--episodes", "0"])
+    assert res.exit_code == 2 and "--episodes" in res.output

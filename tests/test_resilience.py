@@ -330,6 +330,20 @@ def test_resilience_cli_errors(tmp_path):
     assert res.exit_code == 2
 
 
+def test_calibrate_detector_defaults():
+    """The default output is a file in the working directory (not the installed models), and
+    the window K is the detector's own default."""
+    from pathlib import Path
+
+    from rfwm.cli.resilience import calibrate_detector_cmd
+    from rfwm.experiments.resilience import CalibrateDetectorSpec
+    output = next(p for p in calibrate_detector_cmd.params if p.name == "output")
+    assert output.default == Path("detector_e1.json") and not output.default.is_absolute()
+    assert CalibrateDetectorSpec.field_default("window") == DetectorConfig.window
+    res = CliRunner().invoke(main, ["calibrate-detector", "--help"])
+    assert res.exit_code == 0 and str(shipped_model("vae_e1").parent) not in res.output
+
+
 @pytest.mark.slow
 def test_calibrate_detector_takes_the_core_map_from_the_given_vae(cache, tmp_path):
     from rfwm.resilience.lens import core_pixels, pack_core
