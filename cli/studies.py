@@ -21,7 +21,7 @@ def _split(kwargs: dict) -> tuple[dict, dict]:
 def _wjepa_options(fn):
     s = WJEPAStudySpec
     for opt in reversed([spec_option(s, "repr", required=True), spec_option(s, "parameter", required=True),
-                         spec_option(s, "values", required=True), spec_option(s, "data", required=True),
+                         spec_option(s, "values", required=True, show_default=False), spec_option(s, "data", required=True),
                          spec_option(s, "latents", required=True)]
                         + [spec_option(s, n) for n in ("window_length", "segment_length", "hop", "dim", "delay",
                                                        "pixels", "epochs", "heldout_seed", "episodes", "seed")]):

@@ -105,9 +105,10 @@ def sweep_cmd(grid, output, engine, address, workers, retries, seed):
         controller = ["proposed", "always"]
         seed = [0, 1, 2]
 
-    ``[[blocks]]`` (each with ``folder``, ``fixed``, ``axes``) add sub-grids; ``study =
-    "wjepa" | "resilience" | "transfer"`` (options in ``[study_options]``) post-processes the
-    finished cells (benchmarks/grids/ holds the shipped study grids). Every cell is
+    ``[[blocks]]`` (each with ``folder``, ``fixed``, ``axes``) add sub-grids; ``name =
+    "e8/r{ratio:g}_s{seed}"`` (top level or per block) names the cells' folders from their
+    values; ``study = "wjepa" | "resilience" | "transfer"`` (options in ``[study_options]``)
+    post-processes the finished cells (benchmarks/grids/ holds the shipped study grids). Every cell is
     validated before the first one runs; relative paths resolve against the working
     directory.
 

@@ -39,7 +39,7 @@ def transfer_study_cmd(output, seed, **kwargs):
 
     Writes the study grid OUTPUT/grid.toml (``kind = "train-cjepa"``, ``study =
     "transfer"``) and runs it like ``rfwm sweep``: one run directory per arm and seed
-    (OUTPUT/scratch/seed=S/, OUTPUT/pretrained/seed=S/); finished runs are kept on a re-run
+    (OUTPUT/scratch_sS/, OUTPUT/pretrained_sS/); finished runs are kept on a re-run
     and an interrupted one continues from its checkpoint. Writes OUTPUT/transfer.json (per-run
     rows and the summary), transfer.csv and transfer.png.
 

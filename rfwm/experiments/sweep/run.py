@@ -35,8 +35,8 @@ class SweepSpec(Spec):
     grid: Path | None = param(None, "Grid file (TOML).")
     engine: str = param("local", "local: a process pool on this machine; ray: Ray tasks (a local instance "
                                  "without --address).", choices=ENGINES)
-    address: str | None = param(None, "Ray cluster: auto or HOST:PORT [default: start a local instance].")
-    workers: int | None = param(None, "Parallel cells [default: the CPUs this process may use (its affinity set)].")
+    address: str | None = param(None, "Ray cluster: auto or HOST:PORT; none: start a local instance.")
+    workers: int | None = param(None, "Parallel cells; none: the CPUs this process may use (its affinity set).")
     retries: int = param(1, "Extra attempts for a failed cell.")
 
     def resolved_workers(self) -> int:
