@@ -221,6 +221,24 @@ def test_imagination_and_agent(rng):
     assert 0 <= pol.act(ep["obs"][0], {}) < 5
 
 
+def test_specs_are_the_home_of_the_defaults():
+    from rfwm.experiments.cjepa import EvalPolicySpec, LatentsSpec, TrainCJEPASpec
+    from rfwm.experiments.wjepa import TrainWJEPASpec
+    spec = TrainCJEPASpec().validate()
+    tc = TrainConfig()
+    assert (tc.batch, tc.seq, tc.skip_bc_steps) == (spec.batch, spec.seq, spec.skip_bc)
+    assert TrainWJEPASpec.field_default("horizon") == LatentsSpec.field_default("horizon")
+    assert LatentsSpec().model is None and EvalPolicySpec().model is None      # None: the shipped model
+    cell = TrainCJEPASpec.from_dict({"data": ["a", "b"], "stop_at_lap": True, "init": "m.pt"}).validate()
+    assert cell.data == (Path("a"), Path("b")) and cell.init == Path("m.pt")
+    for bad, match in (({"updates": 0}, "--updates must be >= 1"), ({"skip_bc": -1}, "--skip-bc must be >= 0"),
+                       ({"env": "gym"}, "--env must be one of")):
+        with pytest.raises(InputError, match=match):
+            TrainCJEPASpec.from_dict(bad).validate()
+    with pytest.raises(InputError, match="--episodes must be >= 1"):
+        EvalPolicySpec(episodes=0).validate()
+
+
 def test_checkpoint_round_trip(tmp_path):
     m = CJEPA(SMALL)
     tr = Trainer(m, TrainConfig())

@@ -310,6 +310,42 @@ def test_cli_train_and_eval_on_a_tiny_split(tmp_path, monkeypatch):
         assert (eval_dir / png).stat().st_size > 1000
 
 
+def test_train_spec_is_the_home_of_the_training_defaults():
+    from rfwm.experiments.wjepa import TrainWJEPASpec
+    from rfwm.infra.model_registry import shipped_model
+    spec = TrainWJEPASpec().validate()
+    assert spec.train_config() == TrainConfig()
+    assert spec.repr_config() == ReprConfig().validate()          # hop None: L/2, pixel size 1/pixels
+    shipped = json.loads(shipped_model("wjepa_csi").with_suffix(".json").read_text())["params"]
+    assert shipped["train"] == TrainConfig().to_dict() and shipped["horizon"] == spec.horizon
+    cell = TrainWJEPASpec.from_dict({"repr": "spectrogram", "data": "d", "latents": "l", "segment_length": 8,
+                                     "epochs": 10, "condition": False, "seed": 1}).validate()
+    assert cell.repr_config().hop == 4 and cell.train_config().epochs == 10 and not cell.condition
+    with pytest.raises(InputError, match="--lr"):
+        TrainWJEPASpec(lr=0.0).validate()
+    with pytest.raises(InputError, match="unknown TrainWJEPASpec field"):
+        TrainWJEPASpec.from_dict({"L": 8})
+
+
+def test_train_and_evaluate_as_library_calls(tmp_path, monkeypatch):
+    from rfwm.experiments.wjepa import EvalWJEPASpec, TrainWJEPASpec, evaluate_wjepa, predictor_names, train_wjepa
+    monkeypatch.setenv("RFWM_CACHE_DIR", str(tmp_path / "cache"))
+    data, lat = synthetic_episode_files(tmp_path, n=3)
+    test_data, test_lat = synthetic_episode_files(tmp_path / "test", n=1, seed=50)
+    spec = TrainWJEPASpec.from_dict({"data": data, "latents": lat, "epochs": 2, "val_episodes": 1, "seed": 1}).validate()
+    done, epochs = [], []
+    result = train_wjepa(spec, tmp_path / "w.pt", progress=done.append, on_epoch=epochs.append)
+    assert [e["epoch"] for e in epochs] == [1, 2] and sum(done) > 0 and all(n >= 0 for n in done)
+    assert len(result["val_L_P"]["wjepa"]) == spec.horizon and result["params"]["conditioned"]
+    side = json.loads((tmp_path / "w.json").read_text())
+    assert side["params"]["spec"] == spec.to_dict() and side["results"]["best_epoch"] == result["best_epoch"]
+    metrics = evaluate_wjepa(EvalWJEPASpec(model=(tmp_path / "w.pt",), data=test_data, latents=test_lat).validate(),
+                             tmp_path / "eval")
+    assert predictor_names(metrics) == ["csi", "last_value", "linear_ar"] and metrics["summary"]["best"] == "csi"
+    with pytest.raises(InputError, match="both --data and --latents"):
+        EvalWJEPASpec(data=test_data).validate()
+
+
 def test_cli_errors_are_one_line(tmp_path, monkeypatch):
     monkeypatch.setenv("RFWM_CACHE_DIR", str(tmp_path / "cache"))
     data, lat = synthetic_episode_files(tmp_path, n=2)

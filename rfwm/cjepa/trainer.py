@@ -26,14 +26,16 @@ from rfwm.observation import normalize
 
 from rfwm.cjepa.losses import kl_balanced, lambda_returns, variance_hinge
 from rfwm.cjepa.networks import CJEPA, CJEPAConfig
+from rfwm.experiments.cjepa import TrainCJEPASpec as _Spec
 
 CHECKPOINT_FORMAT = "rfwm-cjepa/1"
 
 
 @dataclass(frozen=True)
 class TrainConfig:
-    batch: int = 16
-    seq: int = 32
+    """Training settings; those ``rfwm train-cjepa`` exposes default to its spec's."""
+    batch: int = _Spec.batch
+    seq: int = _Spec.seq
     horizon: int = 15
     gamma: float = 0.99
     lam: float = 0.95
@@ -47,7 +49,7 @@ class TrainConfig:
     bc_scale: float = 1.0
     pg_scale: float = 1.0
     imag_starts: int = 128          # imagined trajectories per update
-    skip_bc_steps: int = 0          # K > 0: also clone the teacher on prior states imagined 1..K steps
+    skip_bc_steps: int = _Spec.skip_bc  # K > 0: also clone the teacher on prior states imagined 1..K steps
     skip_bc_scale: float = 1.0      #   ahead with the actions taken (robustness to skipped uplinks)
 
 

@@ -10,6 +10,7 @@ from typing import Callable
 import numpy as np
 import torch
 
+from rfwm.experiments.wjepa import TrainWJEPASpec
 from rfwm.infra.checkpoints import load_checkpoint, save_checkpoint
 from rfwm.infra.errors import InputError
 
@@ -58,7 +59,8 @@ def prepare(data_dir: Path, latents_dir: Path, repr_cfg: ReprConfig, horizon: in
 
 
 def train(data_dir: Path, latents_dir: Path, output: Path, repr_cfg: ReprConfig, train_cfg: TrainConfig, *,
-          conditioned: bool = True, horizon: int = 5, val_episodes: int = 2, seed: int = 0, resume: bool = False,
+          conditioned: bool = TrainWJEPASpec.condition, horizon: int = TrainWJEPASpec.horizon,
+          val_episodes: int = TrainWJEPASpec.val_episodes, seed: int = TrainWJEPASpec.seed, resume: bool = False,
           use_cache: bool = True, on_epoch: Callable[[dict], None] | None = None,
           on_batch: Callable[[int, int], None] | None = None,
           progress: Callable[[str], None] | None = None) -> dict:

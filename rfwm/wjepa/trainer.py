@@ -20,6 +20,7 @@ import numpy as np
 import torch
 
 from rfwm.cjepa.losses import variance_hinge
+from rfwm.experiments.wjepa import TrainWJEPASpec as _Spec
 
 from rfwm.wjepa.dataset import EpisodeData, WindowSampler
 from rfwm.wjepa.networks import WJEPA
@@ -29,18 +30,19 @@ CHECKPOINT_FORMAT = "rfwm-wjepa/1"
 
 @dataclass(frozen=True)
 class TrainConfig:
-    epochs: int = 30
-    batch: int = 100
-    lr: float = 1e-3              # the paper's 5e-3 oscillated on this data (README)
-    lr_decay: float = 0.97          # per epoch
-    weight_decay: float = 3e-3
-    ema: float = 0.99
+    """Training settings; those ``rfwm train-wjepa`` exposes default to its spec's."""
+    epochs: int = _Spec.epochs
+    batch: int = _Spec.batch
+    lr: float = _Spec.lr                      # the paper's 5e-3 oscillated on this data (README)
+    lr_decay: float = _Spec.lr_decay          # per epoch
+    weight_decay: float = _Spec.weight_decay
+    ema: float = _Spec.ema
     power_scale: float = 0.01       # W; L_P is divided by it
     latent_weight: float = 1.0
     variance_weight: float = 1.0
     variance_target: float = 0.5
     grad_clip: float = 100.0
-    threads: int = 1
+    threads: int = _Spec.threads
 
     def to_dict(self) -> dict:
         return asdict(self)
