@@ -1,19 +1,21 @@
-"""Shared CLI plumbing: one-line errors with exit status 2, configs beside outputs, plotting."""
+"""Shared CLI plumbing: one-line errors with exit status 2, options bound to spec fields,
+progress bars, configs beside outputs."""
 from __future__ import annotations
 
+import contextlib
 import functools
 import json
-import platform
 import sys
-import time
 from pathlib import Path
 
 import click
-import numpy as np
 
-from rfwm import __version__
+from rfwm.experiments.common import DEFAULT_SEED, SEED_HELP, check_output_path, sidecar_path, write_sidecar
 from rfwm.infra.errors import InputError
-from rfwm.infra.io import save_json
+
+__all__ = ["user_errors", "spec_option", "spec_from_options", "seed_option", "atlas_bar", "sidecar_path",
+           "write_sidecar", "check_output_path", "check_collect_config", "collect_episodes", "echo_episode",
+           "write_history_csv", "parse_int_list", "parse_float_list", "dumps"]
 
 
 def user_errors(fn):
@@ -65,9 +67,8 @@ def spec_option(spec_cls, name: str, *decls: str, **click_kwargs):
             elif typing.get_origin(kind) is tuple:
                 click_kwargs["type"] = str          # comma-separated; the spec parses it
     if isinstance(default, tuple):
-        shown = ",".join(map(str, default))
-        click_kwargs.setdefault("show_default", shown)
-        default = shown
+        default = ",".join(map(str, default))       # comma-separated, as typed; click shows it
+        click_kwargs.setdefault("show_default", True)
     else:
         click_kwargs.setdefault("show_default", default is not None)
     if hint is bool and "/" not in "".join(decls) and not click_kwargs.get("is_flag"):
@@ -83,67 +84,81 @@ def spec_option(spec_cls, name: str, *decls: str, **click_kwargs):
 
 
 def spec_from_options(spec_cls, options: dict):
-    """The validated spec from a command's keyword arguments (those named like its fields)."""
+    """The validated spec from a command's keyword arguments (those named like its fields).
+    A comma-separated list given for a tuple-of-numbers field that does not parse is refused
+    as ``--<flag> must be a comma-separated list of ...``."""
     names = set(spec_cls.field_names())
-    return spec_cls.from_dict({k: v for k, v in options.items() if k in names}).validate()
+    values = {k: v for k, v in options.items() if k in names}
+    for name, value in values.items():
+        kind = _number_tuple_kind(spec_cls, name)
+        if kind is not None and isinstance(value, str) and value.strip():
+            flag = spec_cls._field(name).metadata.get("flag") or "--" + name.replace("_", "-")
+            values[name] = _parse_list(value, flag.lstrip("-"), kind, "integers" if kind is int else "numbers")
+    return spec_cls.from_dict(values).validate()
+
+
+def _number_tuple_kind(spec_cls, name: str):
+    """``int``/``float`` for a ``tuple[int, ...]``/``tuple[float, ...]`` field, else None."""
+    import typing
+
+    hint = typing.get_type_hints(spec_cls)[name]
+    args = typing.get_args(hint)
+    if typing.get_origin(hint) is tuple and args and args[0] in (int, float):
+        return args[0]
+    return None
 
 
 def seed_option(fn):
-    return click.option("--seed", type=int, default=0, show_default=True,
-                        help="Random seed (recorded in the config written beside the output).")(fn)
+    return click.option("--seed", type=int, default=DEFAULT_SEED, show_default=True, help=SEED_HELP)(fn)
 
 
-def sidecar_path(output: Path) -> Path:
-    """``spec.npy`` -> ``spec.json``: where the resolved config and timing go."""
-    return output.with_suffix(".json")
+@contextlib.contextmanager
+def atlas_bar(desc: str):
+    """A ``progress(done, total)`` callback for atlas ray tracing that shows a tqdm bar
+    (made on the first call, so a cached atlas shows none) and closes it on exit.
 
+    Example::
 
-def write_sidecar(output: Path, command: str, params: dict, results: dict) -> None:
-    save_json(sidecar_path(output), {
-        "command": command,
-        "rfwm_version": __version__,
-        "python": platform.python_version(),
-        "numpy": np.__version__,
-        "created_unix": time.time(),
-        "params": params,
-        "results": results,
-    })
+        with atlas_bar("ray tracing E1 atlas") as progress:
+            channel(spec, output, atlas_progress=progress)
+    """
+    from tqdm import tqdm
+
+    bar = None
+
+    def progress(done: int, total: int) -> None:
+        nonlocal bar
+        if bar is None:
+            bar = tqdm(total=total, desc=desc, unit="node")
+        bar.update(done - bar.n)
+
+    try:
+        yield progress
+    finally:
+        if bar is not None:
+            bar.close()
 
 
 def check_collect_config(output: Path, config: dict) -> None:
     """Refuse an episode directory whose ``collect.json`` records another config."""
-    cfg_path = output / "collect.json"
-    if cfg_path.exists():
-        old = json.loads(cfg_path.read_text()).get("params", {})
-        if {k: old.get(k) for k in config} != config:
-            raise InputError(f"{output}: holds episodes collected with another config ({cfg_path}); "
-                             "use a new output directory")
+    from rfwm.experiments.data import check_collect_config as check
+    check(output, config)
+
+
+def echo_episode(i: int, row: dict) -> None:
+    """The line printed for each episode collected (``row``: its index.json entry)."""
+    click.echo(f"episode {i}: {row['steps']} steps, reward {row['total_reward']:.1f}, "
+               f"lap {100 * row['lap_completion']:.0f}%, {row['termination']}")
 
 
 def collect_episodes(output: Path, episodes: int, seed: int, run, summarize) -> None:
-    """Episodes i = 0..N-1 into OUTPUT/episode_NNNN.npz and OUTPUT/index.json (both written
-    atomically), keeping those already there (a re-run resumes). ``run(i)`` returns the
-    episode record, ``summarize(record)`` its index row; prints one line per episode."""
-    from rfwm.infra.io import save_npz
-    index_path = output / "index.json"
-    index = json.loads(index_path.read_text()) if index_path.exists() else {}
-    t0 = time.perf_counter()
-    total_steps = 0
-    for i in range(episodes):
-        path = output / f"episode_{i:04d}.npz"
-        if path.exists() and str(i) in index:
-            continue
-        rec = run(i)
-        save_npz(path, **rec)
-        index[str(i)] = summarize(rec) | {"file": path.name, "seed": seed + i}
-        save_json(index_path, index)
-        total_steps += int(rec["steps"])
-        row = index[str(i)]
-        click.echo(f"episode {i}: {row['steps']} steps, reward {row['total_reward']:.1f}, "
-                   f"lap {100 * row['lap_completion']:.0f}%, {row['termination']}")
-    elapsed = time.perf_counter() - t0
-    rate = f", {total_steps / elapsed:.0f} steps/s" if total_steps else ""
-    click.echo(f"wrote {len(index)} episode(s) to {output}{rate}")
+    """:func:`rfwm.experiments.data.collect_episodes`, printing one line per episode and
+    the total."""
+    from rfwm.experiments.data import collect_episodes as collect
+
+    r = collect(output, episodes, seed, run, summarize, on_episode=echo_episode)
+    rate = f", {r['steps_per_s']:.0f} steps/s" if r["steps"] else ""
+    click.echo(f"wrote {r['episodes']} episode(s) to {output}{rate}")
 
 
 def write_history_csv(rows: list[dict], path: Path) -> None:
@@ -152,11 +167,6 @@ def write_history_csv(rows: list[dict], path: Path) -> None:
     keys = list(rows[0].keys())
     with atomic_path(path) as tmp:
         tmp.write_text(",".join(keys) + "\n" + "\n".join(",".join(f"{h[k]:.6g}" for k in keys) for h in rows) + "\n")
-
-
-def check_output_path(output: Path, suffixes: tuple[str, ...]) -> None:
-    if output.suffix not in suffixes:
-        raise InputError(f"{output}: output must end in {' or '.join(suffixes)}, got {output.suffix or 'no suffix'!r}")
 
 
 def parse_int_list(text: str, name: str) -> tuple[int, ...]:

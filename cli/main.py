@@ -16,7 +16,7 @@ from rfwm import __version__  # noqa: E402
 from rfwm.cli.carracing import collect_carracing_cmd  # noqa: E402
 from rfwm.cli.cjepa import eval_cjepa_cmd, latents_cmd, train_cjepa_cmd  # noqa: E402
 from rfwm.cli.closed_loop import closed_loop_cmd, report_cmd  # noqa: E402
-from rfwm.cli.common import seed_option, user_errors  # noqa: E402
+from rfwm.cli.common import spec_from_options, spec_option, user_errors  # noqa: E402
 from rfwm.cli.dqn import eval_dqn_cmd, train_dqn_cmd  # noqa: E402
 from rfwm.cli.radio import atlas_group, channel_cmd, scene_cmd  # noqa: E402
 from rfwm.cli.resilience import calibrate_detector_cmd, sweep_resilience_cmd, train_vae_cmd  # noqa: E402
@@ -26,7 +26,7 @@ from rfwm.cli.transfer import transfer_study_cmd  # noqa: E402
 from rfwm.cli.vit import train_vit_cmd  # noqa: E402
 from rfwm.cli.wjepa import eval_wjepa_cmd, sweep_wjepa_cmd, train_wjepa_cmd  # noqa: E402
 from rfwm.cli.world import collect_cmd, drive_cmd  # noqa: E402
-from rfwm.infra.constants import CONTROL_STEP_S
+from rfwm.experiments.representations import ExampleCSISpec  # noqa: E402
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
@@ -57,12 +57,13 @@ def main():
 
 
 @main.command("example-csi")
-@click.option("-o", "--output", type=click.Path(path_type=Path), required=True, help="Output .npz (csi, positions, dt).")
-@click.option("--steps", type=int, default=600, show_default=True, help="Control steps (35 ms each).")
-@click.option("--speed", type=float, default=0.4, show_default=True, help="Receiver speed in m/s.")
-@seed_option
+@click.option("-o", "--output", type=click.Path(path_type=Path), required=True,
+              help="Output .npz (csi, positions, dt).")
+@spec_option(ExampleCSISpec, "steps")
+@spec_option(ExampleCSISpec, "speed")
+@spec_option(ExampleCSISpec, "seed")
 @user_errors
-def example_csi_cmd(output, steps, speed, seed):
+def example_csi_cmd(output, **options):
     """Write a synthetic multipath CSI series (T, 3, 8, 16) for trying the representations.
 
     A closed-form geometric model (line of sight plus point scatterers, 3 AP sites with 4x2
@@ -73,20 +74,10 @@ def example_csi_cmd(output, steps, speed, seed):
     Example:
       rfwm example-csi -o csi.npz --steps 600 --seed 1
     """
-    from rfwm.infra.errors import InputError
-    from rfwm.infra.io import save_npz
-    from rfwm.synthetic import example_csi
+    from rfwm.experiments.representations import example_csi_file
 
-    from rfwm.cli.common import write_sidecar
-
-    if output.suffix != ".npz":
-        raise InputError(f"{output}: output must end in .npz")
-    if steps < 1 or not speed > 0:
-        raise InputError(f"--steps must be >= 1 and --speed > 0, got {steps}, {speed}")
-    csi, pos = example_csi(n_steps=steps, speed=speed, seed=seed)
-    save_npz(output, csi=csi, positions=pos, dt=CONTROL_STEP_S)
-    write_sidecar(output, "example-csi", dict(steps=steps, speed=speed, seed=seed, dt=CONTROL_STEP_S), dict(shape=list(csi.shape)))
-    click.echo(f"wrote {output} csi {csi.shape}")
+    r = example_csi_file(spec_from_options(ExampleCSISpec, options), output)
+    click.echo(f"wrote {output} csi {tuple(r['shape'])}")
 
 
 main.add_command(spectrogram_cmd)

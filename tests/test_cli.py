@@ -160,3 +160,79 @@ def test_bad_parameters(args, message, csi_file, tmp_path):
 def test_output_suffix_checked(csi_file, tmp_path):
     res = run("spectrogram", csi_file, "-o", tmp_path / "spec.txt")
     assert res.exit_code == 2 and "must end in .npy" in res.output
+
+
+def test_spec_defaults_are_the_library_defaults():
+    """A default restated by a spec is read from the library function or config it feeds."""
+    from rfwm.experiments.data import CollectSpec, DriveSpec
+    from rfwm.experiments.radio import AtlasSpec, ChannelSpec
+    from rfwm.experiments.representations import ExampleCSISpec, PersistenceImageSpec, SpectrogramSpec
+    from rfwm.sim_bridge.radio.atlas import GridConfig
+    from rfwm.sim_bridge.radio.config import SolverConfig
+    from rfwm.sim_bridge.robot.env import RoadLoopEnv
+    from rfwm.sim_bridge.robot.rollout import Policy
+    from rfwm.synthetic import example_csi
+
+    def default(fn, name):
+        import inspect
+        return inspect.signature(fn).parameters[name].default
+
+    for spec in (CollectSpec(), DriveSpec(), AtlasSpec(), ChannelSpec()):
+        assert spec.spacing == GridConfig.spacing
+    for spec in (AtlasSpec(), ChannelSpec()):
+        assert spec.max_depth == SolverConfig.max_depth and spec.diffraction == SolverConfig.diffraction
+    d = DriveSpec()
+    assert (d.max_steps, d.laps) == (default(RoadLoopEnv, "max_steps"), default(RoadLoopEnv, "laps"))
+    assert CollectSpec().epsilon == default(Policy, "epsilon")
+    e = ExampleCSISpec()
+    assert (e.steps, e.speed) == (default(example_csi, "n_steps"), default(example_csi, "speed"))
+    s = SpectrogramSpec()
+    assert (s.hop, s.stride, s.window) == tuple(default(rfwm.sliding_spectrograms, k)
+                                                for k in ("hop", "stride", "window"))
+    p = PersistenceImageSpec()
+    assert (p.delay, p.stride) == (default(rfwm.windowed_diagrams, "delay"), default(rfwm.windowed_diagrams, "stride"))
+    assert p.homology == default(rfwm.persistence_images, "homology")
+
+
+def test_options_take_their_defaults_from_the_specs():
+    import click
+
+    names = ["example-csi", "spectrogram", "persistence-image", "scene", "channel", "collect", "drive"]
+    cmds = [main.commands[n] for n in names] + list(main.commands["atlas"].commands.values())
+    for cmd in cmds:
+        for p in cmd.params:
+            if getattr(p, "spec_field", None):
+                spec_cls, name = p.spec_field
+                d = spec_cls.field_default(name)
+                assert p.default == (",".join(map(str, d)) if isinstance(d, tuple) else d), (cmd.name, p.name)
+            elif isinstance(p, click.Option) and not p.is_flag and not p.required:
+                assert p.default in (None, getattr(click.core, "UNSET", None)), (cmd.name, p.name, p.default)
+
+
+def test_run_functions_write_what_the_commands_write(csi_file, tmp_path):
+    from rfwm.experiments.representations import (ExampleCSISpec, PersistenceImageSpec, SpectrogramSpec,
+                                                   example_csi_file, persistence_image_file, spectrogram_file)
+    r = example_csi_file(ExampleCSISpec(steps=200, seed=3), tmp_path / "csi.npz")
+    assert r == {"shape": [200, 3, 8, 16]}
+    with np.load(csi_file) as a, np.load(tmp_path / "csi.npz") as b:
+        assert set(a) == set(b) and all(np.array_equal(a[k], b[k]) for k in a)
+    spec = SpectrogramSpec(window_length=64, segment_length=32, stride=10, reduce="ap")
+    done = []
+    r = spectrogram_file(spec, csi_file, tmp_path / "spec.npy", progress=done.append, on_windows=done.append)
+    res = run("spectrogram", csi_file, "-o", tmp_path / "cli.npy", "--window-length", 64, "--segment-length", 32,
+              "--stride", 10, "--reduce", "ap")
+    assert res.exit_code == 0, res.output
+    np.testing.assert_array_equal(np.load(tmp_path / "spec.npy"), np.load(tmp_path / "cli.npy"))
+    assert r["n_windows"] == done[0] == sum(done[1:]) == 14 and r["shape"] == [14, 3, 32, 3]
+    spec = PersistenceImageSpec(window_length=64, dim=5, stride=20, homology=(0, 1), pixels=12)
+    r = persistence_image_file(spec, csi_file, tmp_path / "pi.npy")
+    res = run("persistence-image", csi_file, "-o", tmp_path / "pi_cli.npy", "--window-length", 64, "--dim", 5,
+              "--stride", 20, "--homology", "0,1", "--pixels", 12)
+    assert res.exit_code == 0, res.output
+    np.testing.assert_array_equal(np.load(tmp_path / "pi.npy"), np.load(tmp_path / "pi_cli.npy"))
+    side = json.loads((tmp_path / "pi.json").read_text())
+    assert side["params"]["homology"] == [0, 1] and side["results"]["n_windows"] == r["n_windows"] == 7
+    with pytest.raises(rfwm.InputError, match="--segment-length 80 must not exceed --window-length 64"):
+        SpectrogramSpec(window_length=64, segment_length=80).validate()
+    with pytest.raises(rfwm.InputError, match="--sigma must be > 0"):
+        PersistenceImageSpec(sigma=0.0).validate()

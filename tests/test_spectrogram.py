@@ -275,7 +275,7 @@ def test_sliding_spectrograms_equal_each_window_to_the_bit(shape, dtype, rng):
 def test_sliding_spectrograms_chunks_and_progress(rng, monkeypatch):
     """Chunks of a few windows (a tiny chunk budget) give the same result; progress reaches
     the window count and never goes back."""
-    from rfwm.representations import spectrogram_windows as SW
+    from rfwm.representations import sliding_spectrogram as SW
     x = _signal(rng, (6, 300), np.complex64)
     whole = rfwm.sliding_spectrograms(x, 64, 32, stride=2)
     monkeypatch.setattr(SW, "_CHUNK_BYTES", 6 * 32 * 4 * 20)     # 20 segments a chunk
