@@ -20,14 +20,13 @@ from typing import Callable
 
 import numpy as np
 
-from rfwm.experiments.cjepa import EPISODE_MAX_STEPS, EvalPolicySpec, policy_env, write_history_csv
+from rfwm.experiments.cjepa import EPISODE_MAX_STEPS, SPACING_HELP, EvalPolicySpec, policy_env, write_history_csv
 from rfwm.experiments.common import check_output_path, seed_param, write_sidecar
 from rfwm.experiments.radio import scenario_param
 from rfwm.experiments.spec import Spec, param
 from rfwm.infra.errors import InputError
 
 Progress = Callable[[int], None] | None
-SPACING_HELP = "Channel atlas grid spacing in m; none: the atlas's default grid."
 GREEDY_SEED = 30_000      # train-dqn's greedy episode i of seed s uses GREEDY_SEED + 100 s + i
 VIT_LOG_EVERY = 50        # train-vit averages its loss parts over this many updates per history row
 VIT_GRAD_CLIP = 10.0      # train-vit clips the gradient norm to this

@@ -130,7 +130,7 @@ class CalibrateDetectorSpec(Spec):
     max_steps: int = param(ClosedLoopSpec.field_default("max_steps"), "Step limit of each nominal run.", minimum=1)
     vae: Path | None = param(None, "Repair VAE whose D_past gives the lens check's core pixels; none: the "
                                    "shipped vae_e1.")
-    spacing: float | None = param(None, "Channel atlas grid spacing in m; none: the atlas's default grid.")
+    spacing: float | None = param(None, ClosedLoopSpec.field_help("spacing"))
     seed: int = seed_param()
 
     def validate(self) -> "CalibrateDetectorSpec":
