@@ -19,12 +19,13 @@ from rfwm.cli.closed_loop import closed_loop_cmd, report_cmd  # noqa: E402
 from rfwm.cli.common import spec_from_options, spec_option, user_errors  # noqa: E402
 from rfwm.cli.dqn import eval_dqn_cmd, train_dqn_cmd  # noqa: E402
 from rfwm.cli.radio import atlas_group, channel_cmd, scene_cmd  # noqa: E402
-from rfwm.cli.resilience import calibrate_detector_cmd, sweep_resilience_cmd, train_vae_cmd  # noqa: E402
+from rfwm.cli.resilience import calibrate_detector_cmd, train_vae_cmd  # noqa: E402
 from rfwm.cli.representations import persistence_image_cmd, spectrogram_cmd  # noqa: E402
+from rfwm.cli.studies import sweep_resilience_cmd, sweep_wjepa_cmd  # noqa: E402
 from rfwm.cli.sweep import sweep_cmd  # noqa: E402
 from rfwm.cli.transfer import transfer_study_cmd  # noqa: E402
 from rfwm.cli.vit import train_vit_cmd  # noqa: E402
-from rfwm.cli.wjepa import eval_wjepa_cmd, sweep_wjepa_cmd, train_wjepa_cmd  # noqa: E402
+from rfwm.cli.wjepa import eval_wjepa_cmd, train_wjepa_cmd  # noqa: E402
 from rfwm.cli.world import collect_cmd, drive_cmd  # noqa: E402
 from rfwm.experiments.representations import ExampleCSISpec  # noqa: E402
 

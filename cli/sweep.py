@@ -130,5 +130,5 @@ def sweep_cmd(grid, output, engine, address, workers, retries, seed):
     result = run_sweep_command(spec, output, seed)
     if result["study"] is not None:
         click.echo(json.dumps({k: v for k, v in result["study"].items() if k not in ("rows", "files")}, default=str))
-    else:
+    elif result["kind"] == "closed-loop":
         click.echo(f"next: rfwm report {output} -o {output / 'report'}")
