@@ -6,48 +6,9 @@ from pathlib import Path
 
 import click
 
-from rfwm.cli.common import spec_from_options, spec_option, user_errors
+from rfwm.cli.common import LazyBar, atlas_bar, spec_from_options, spec_option, user_errors
 from rfwm.experiments import cjepa as runs
 from rfwm.experiments.cjepa import EvalPolicySpec, LatentsSpec, TrainCJEPASpec
-
-
-class LazyBar:
-    """A tqdm bar on stderr, opened at its first update (so the bars of earlier stages
-    finish first). ``update(n)`` is a run's ``progress``; ``to(done, total)`` serves the
-    absolute callbacks (atlas nodes, batches of an epoch). With ``auto_close`` the bar
-    closes when it reaches its total; a later update opens a fresh one."""
-
-    def __init__(self, auto_close: bool = True, **tqdm_kwargs):
-        self.auto_close, self.kwargs, self.bar = auto_close, tqdm_kwargs, None
-
-    def _open(self, total: int | None = None):
-        if self.bar is None:
-            from tqdm import tqdm
-            self.bar = tqdm(**({"total": total} | self.kwargs if total is not None else self.kwargs))
-        return self.bar
-
-    def _maybe_close(self) -> None:
-        if self.auto_close and self.bar.total is not None and self.bar.n >= self.bar.total:
-            self.close()
-
-    def update(self, n: int = 1) -> None:
-        self._open().update(n)
-        self._maybe_close()
-
-    def to(self, done: int, total: int) -> None:
-        bar = self._open(total)
-        bar.update(done - bar.n)
-        self._maybe_close()
-
-    def close(self) -> None:
-        if self.bar is not None:
-            self.bar.close()
-            self.bar = None
-
-
-def atlas_bar() -> LazyBar:
-    """The progress bar of a channel atlas being ray traced (shown only when one is built)."""
-    return LazyBar(desc="ray tracing atlas", unit="node")
 
 
 # ---------------------------------------------------------------- commands

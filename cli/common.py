@@ -2,7 +2,6 @@
 progress bars, configs beside outputs."""
 from __future__ import annotations
 
-import contextlib
 import functools
 import json
 import sys
@@ -13,9 +12,9 @@ import click
 from rfwm.experiments.common import DEFAULT_SEED, SEED_HELP, check_output_path, sidecar_path, write_sidecar
 from rfwm.infra.errors import InputError
 
-__all__ = ["user_errors", "spec_option", "spec_from_options", "seed_option", "atlas_bar", "sidecar_path",
+__all__ = ["user_errors", "spec_option", "spec_from_options", "seed_option", "LazyBar", "atlas_bar", "sidecar_path",
            "write_sidecar", "check_output_path", "check_collect_config", "collect_episodes", "echo_episode",
-           "write_history_csv", "parse_int_list", "parse_float_list", "dumps"]
+           "parse_int_list", "parse_float_list", "dumps"]
 
 
 def user_errors(fn):
@@ -112,31 +111,63 @@ def seed_option(fn):
     return click.option("--seed", type=int, default=DEFAULT_SEED, show_default=True, help=SEED_HELP)(fn)
 
 
-@contextlib.contextmanager
-def atlas_bar(desc: str):
-    """A ``progress(done, total)`` callback for atlas ray tracing that shows a tqdm bar
-    (made on the first call, so a cached atlas shows none) and closes it on exit.
+class LazyBar:
+    """A tqdm bar on stderr, opened at its first update (so the bars of earlier stages
+    finish first). ``update(n)`` is a run's ``progress``; ``to(done, total)`` serves the
+    absolute callbacks (atlas nodes, batches of an epoch). With ``auto_close`` the bar
+    closes when it reaches its total; a later update opens a fresh one. As a context manager
+    it yields ``to`` and closes the bar on exit.
+
+    Example::
+
+        with LazyBar(desc="ray tracing atlas", unit="node") as progress:
+            channel(spec, output, atlas_progress=progress)      # progress(done, total)
+    """
+
+    def __init__(self, auto_close: bool = True, **tqdm_kwargs):
+        self.auto_close, self.kwargs, self.bar = auto_close, tqdm_kwargs, None
+
+    def _open(self, total: int | None = None):
+        if self.bar is None:
+            from tqdm import tqdm
+            self.bar = tqdm(**({"total": total} | self.kwargs if total is not None else self.kwargs))
+        return self.bar
+
+    def _maybe_close(self) -> None:
+        if self.auto_close and self.bar.total is not None and self.bar.n >= self.bar.total:
+            self.close()
+
+    def update(self, n: int = 1) -> None:
+        self._open().update(n)
+        self._maybe_close()
+
+    def to(self, done: int, total: int) -> None:
+        bar = self._open(total)
+        bar.update(done - bar.n)
+        self._maybe_close()
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+            self.bar = None
+
+    def __enter__(self):
+        return self.to
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def atlas_bar(desc: str = "ray tracing atlas") -> LazyBar:
+    """The bar of a channel atlas being ray traced: opened by the first ``(done, total)``
+    call, so a cached atlas shows none.
 
     Example::
 
         with atlas_bar("ray tracing E1 atlas") as progress:
             channel(spec, output, atlas_progress=progress)
     """
-    from tqdm import tqdm
-
-    bar = None
-
-    def progress(done: int, total: int) -> None:
-        nonlocal bar
-        if bar is None:
-            bar = tqdm(total=total, desc=desc, unit="node")
-        bar.update(done - bar.n)
-
-    try:
-        yield progress
-    finally:
-        if bar is not None:
-            bar.close()
+    return LazyBar(desc=desc, unit="node")
 
 
 def check_collect_config(output: Path, config: dict) -> None:
@@ -159,14 +190,6 @@ def collect_episodes(output: Path, episodes: int, seed: int, run, summarize) -> 
     r = collect(output, episodes, seed, run, summarize, on_episode=echo_episode)
     rate = f", {r['steps_per_s']:.0f} steps/s" if r["steps"] else ""
     click.echo(f"wrote {r['episodes']} episode(s) to {output}{rate}")
-
-
-def write_history_csv(rows: list[dict], path: Path) -> None:
-    """Training curves as CSV (one row per log interval, columns from the first row), atomically."""
-    from rfwm.infra.io import atomic_path
-    keys = list(rows[0].keys())
-    with atomic_path(path) as tmp:
-        tmp.write_text(",".join(keys) + "\n" + "\n".join(",".join(f"{h[k]:.6g}" for k in keys) for h in rows) + "\n")
 
 
 def parse_int_list(text: str, name: str) -> tuple[int, ...]:

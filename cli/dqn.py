@@ -6,22 +6,8 @@ from pathlib import Path
 
 import click
 
-from rfwm.cli.common import atlas_bar, spec_from_options, spec_option, user_errors
+from rfwm.cli.common import LazyBar, atlas_bar, spec_from_options, spec_option, user_errors
 from rfwm.experiments.baselines import EvalDQNSpec, TrainDQNSpec
-
-
-def _lazy_bar(total: int, desc: str, unit: str):
-    """``(progress(n), bar())``: a tqdm bar opened on the first ``progress`` call (after any
-    atlas bar), and a getter for it (None until then)."""
-    from tqdm import tqdm
-    held = []
-
-    def progress(n: int) -> None:
-        if not held:
-            held.append(tqdm(total=total, desc=desc, unit=unit))
-        held[0].update(n)
-
-    return progress, lambda: held[0] if held else None
 
 
 @click.command("train-dqn")
@@ -51,18 +37,14 @@ def train_dqn_cmd(output, **options):
     from rfwm.experiments.baselines import train_dqn
 
     spec = spec_from_options(TrainDQNSpec, options)
-    progress, bar = _lazy_bar(spec.updates, "train-dqn", "update")
+    bar = LazyBar(auto_close=False, total=spec.updates, desc="train-dqn", unit="update")
 
     def show(m: dict) -> None:
-        if bar() is not None:
-            bar().set_postfix(acc=f"{m['expert_accuracy']:.2f}", td=f"{m['td']:.3f}")
+        if bar.bar is not None:
+            bar.bar.set_postfix(acc=f"{m['expert_accuracy']:.2f}", td=f"{m['td']:.3f}")
 
-    try:
-        with atlas_bar("ray tracing atlas") as atlas:
-            result = train_dqn(spec, output, progress=progress, on_metrics=show, atlas_progress=atlas)
-    finally:
-        if bar() is not None:
-            bar().close()
+    with bar, atlas_bar() as atlas:
+        result = train_dqn(spec, output, progress=bar.update, on_metrics=show, atlas_progress=atlas)
     if result["resumed_at"] is not None:
         click.echo(f"resumed at update {result['resumed_at']} from {result['checkpoint']}")
     click.echo(f"wrote {output}: {result['updates']} updates; final episode {json.dumps(result['final_episode'])}")

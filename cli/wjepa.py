@@ -5,7 +5,7 @@ from pathlib import Path
 
 import click
 
-from rfwm.cli.cjepa import LazyBar, atlas_bar
+from rfwm.cli.common import LazyBar, atlas_bar
 from rfwm.cli.common import spec_from_options, spec_option, user_errors
 from rfwm.experiments import wjepa as runs
 from rfwm.experiments.wjepa import EvalWJEPASpec, TrainWJEPASpec

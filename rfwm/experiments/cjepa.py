@@ -24,7 +24,7 @@ from typing import Callable
 
 import numpy as np
 
-from rfwm.experiments.common import check_output_path, seed_param, write_sidecar
+from rfwm.experiments.common import check_output_path, seed_param, write_history_csv, write_sidecar
 from rfwm.experiments.radio import scenario_param
 from rfwm.experiments.spec import Spec, param
 from rfwm.infra.errors import InputError
@@ -87,14 +87,6 @@ class LatentsSpec(Spec):
 
 
 # ---------------------------------------------------------------- shared run plumbing
-
-def write_history_csv(rows: list[dict], path: Path) -> None:
-    """Training curves as CSV (one row per log interval, columns from the first row), atomically."""
-    from rfwm.infra.io import atomic_path
-    keys = list(rows[0].keys())
-    with atomic_path(path) as tmp:
-        tmp.write_text(",".join(keys) + "\n" + "\n".join(",".join(f"{h[k]:.6g}" for k in keys) for h in rows) + "\n")
-
 
 def policy_env(scenario: str, spacing: float | None, max_steps: int, *, atlas_progress: AtlasProgress | None = None):
     """The discrete-action road-loop environment the learned policies (C-JEPA, DQN) drive;

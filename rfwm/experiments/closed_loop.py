@@ -31,8 +31,7 @@ from rfwm.experiments.scenarios import ScenarioEntry, loop_scenario
 from rfwm.experiments.spec import Spec, param
 from rfwm.infra.errors import InputError
 from rfwm.link.scheduling import SchedulerConfig
-from rfwm.resilience.inconsistency import DetectorConfig
-from rfwm.resilience.mechanism import MODES, ResilienceConfig
+from rfwm.resilience.config import MODES, DetectorConfig, ResilienceConfig
 from rfwm.wjepa.features import REPRESENTATIONS
 
 
@@ -54,7 +53,7 @@ class ClosedLoopSpec(Spec):
     max_skips: int = param(SchedulerConfig.max_skips, "Scheduler: most consecutive skips.", minimum=0)
     losses: int | None = param(None, "Consecutive uplink attempts lost from --loss-start; none: the scenario's "
                                      "(E6: forced losses, else 0).", minimum=0)
-    loss_start: int = param(380, "Step at which the forced losses start (the default: just before the first bend "
+    loss_start: int = param(380, "Step at which the forced losses start (step 380 is just before the first bend "
                                  "of the E1 lap).", minimum=0)
     adapt: bool = param(ResilienceConfig.adapt, "E7/E8: adaptive resilience on, or detect and log only.",
                         flag="--adapt/--no-adapt")

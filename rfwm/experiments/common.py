@@ -1,5 +1,5 @@
-"""What run functions share: the JSON sidecar beside an output, output-suffix checks, the
-seed field, and defaults read from the library functions a spec field feeds.
+"""What run functions share: the JSON sidecar beside an output, output-suffix checks, training
+curves as CSV, the seed field, and defaults read from the library functions a spec field feeds.
 
 Example::
 
@@ -64,3 +64,12 @@ def check_output_path(output: Path | None, suffixes: tuple[str, ...]) -> None:
     if output is not None and Path(output).suffix not in suffixes:
         output = Path(output)
         raise InputError(f"{output}: output must end in {' or '.join(suffixes)}, got {output.suffix or 'no suffix'!r}")
+
+
+def write_history_csv(rows: list[dict], path: Path) -> None:
+    """Training curves as CSV (one row per log interval, columns from the first row), atomically."""
+    from rfwm.infra.io import atomic_path
+
+    keys = list(rows[0].keys())
+    with atomic_path(path) as tmp:
+        tmp.write_text(",".join(keys) + "\n" + "\n".join(",".join(f"{h[k]:.6g}" for k in keys) for h in rows) + "\n")

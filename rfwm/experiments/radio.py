@@ -28,7 +28,7 @@ from rfwm.sim_bridge.radio.config import SolverConfig
 
 DEFAULT_SCENARIO = "E1"
 SCENARIO_HELP = "Scenario: E1 nominal, E2 extra scatterers, E3 AP handover, E4 carrier 1.9/2.6 GHz."
-CACHE_DIR_HELP = "Atlas cache directory [default: $RFWM_CACHE_DIR or ~/.cache/rfwm]."
+CACHE_DIR_HELP = "Atlas cache directory; none: $RFWM_CACHE_DIR or ~/.cache/rfwm."
 
 AtlasProgress = Callable[[int, int], None]   # (nodes ray-traced so far, nodes in the atlas)
 

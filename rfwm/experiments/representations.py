@@ -50,7 +50,7 @@ class SpectrogramSpec(Spec):
     ``window``) of every window of ``window_length`` samples, ``stride`` apart."""
     window_length: int = param(128, "Samples per window G_t (tau).", minimum=1)
     segment_length: int = param(64, "STFT segment length L.")
-    hop: int | None = param(argument_default(sliding_spectrograms, "hop"), "Samples between segments [default: L//2].")
+    hop: int | None = param(argument_default(sliding_spectrograms, "hop"), "Samples between segments; none: L//2.")
     stride: int = param(argument_default(sliding_spectrograms, "stride"), "Samples between consecutive windows.",
                         minimum=1)
     window: str = param(argument_default(sliding_spectrograms, "window"), "scipy window name.")
@@ -76,7 +76,7 @@ class PersistenceImageSpec(Spec):
     stride: int = param(argument_default(windowed_diagrams, "stride"), "Samples between consecutive windows.",
                         minimum=1)
     pixels: int = param(20, "Image side in pixels (pixels x pixels).", minimum=1)
-    sigma: float | None = param(None, "Gaussian variance (persim's sigma) [default: pixel_size^2].")
+    sigma: float | None = param(None, "Gaussian variance (persim's sigma); none: pixel_size^2.")
     homology: tuple[int, ...] = param(argument_default(persistence_images, "homology"),
                                       "Homology dimensions, e.g. 0,1 (one image each).")
     series: str = param("gain-db", "Series embedded: total gain in dB, per-AP gain in dB, mean amplitude, "

@@ -18,10 +18,10 @@ from typing import Callable
 import numpy as np
 
 from rfwm.experiments.closed_loop import ClosedLoopSpec
-from rfwm.experiments.common import check_output_path, seed_param, write_sidecar
+from rfwm.experiments.common import check_output_path, seed_param, write_history_csv, write_sidecar
 from rfwm.experiments.spec import Spec, param
 from rfwm.infra.errors import InputError
-from rfwm.resilience.inconsistency import DetectorConfig
+from rfwm.resilience.config import DetectorConfig
 
 Progress = Callable[[int], None] | None
 PERCENTILES = (50, 90, 99, 99.9, 100)     # of the nominal Delta_t, recorded beside the calibration
@@ -66,7 +66,6 @@ def train_vae(spec: TrainVAESpec, output: Path, *, progress: Progress = None) ->
     stored in the checkpoint (frames, train_s, seconds_per_sample_epoch, pixel_error, final)."""
     import torch
 
-    from rfwm.experiments.cjepa import write_history_csv
     from rfwm.infra.checkpoints import save_checkpoint
     from rfwm.resilience.vae import MaskVAE, VAEConfig, fit_vae, pack_masks, reconstruction_error, vae_state
 

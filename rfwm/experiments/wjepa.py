@@ -20,9 +20,8 @@ from typing import Callable
 
 import numpy as np
 
-from rfwm.experiments.cjepa import (EPISODE_MAX_STEPS, SPACING_HELP, AtlasProgress, LatentsSpec, Progress,
-                                    write_history_csv)
-from rfwm.experiments.common import check_output_path, seed_param, write_sidecar
+from rfwm.experiments.cjepa import EPISODE_MAX_STEPS, SPACING_HELP, AtlasProgress, LatentsSpec, Progress
+from rfwm.experiments.common import check_output_path, seed_param, write_history_csv, write_sidecar
 from rfwm.experiments.radio import DEFAULT_SCENARIO
 from rfwm.experiments.spec import Spec, param
 from rfwm.infra.errors import InputError

@@ -18,13 +18,11 @@ directly instead.
 from __future__ import annotations
 
 from collections import deque
-from dataclasses import asdict, dataclass
 
 import numpy as np
 import torch
 
-LATENTS = ("mode", "probs")
-STATISTICS = ("cusum", "delta")
+from rfwm.resilience.config import LATENTS, STATISTICS, DetectorConfig, default_alpha  # noqa: F401
 
 
 def latent_inconsistency(z_hat: np.ndarray, z: np.ndarray, alpha: np.ndarray) -> float:
@@ -33,11 +31,6 @@ def latent_inconsistency(z_hat: np.ndarray, z: np.ndarray, alpha: np.ndarray) ->
     if z_hat.shape != z.shape or z.ndim != 2 or alpha.shape != (z.shape[0],):
         raise ValueError(f"expected z_hat, z (K, S) and alpha (K,), got {z_hat.shape}, {z.shape}, {alpha.shape}")
     return float(np.sum(alpha * np.linalg.norm(z_hat - z, axis=1)))
-
-
-def default_alpha(k: int) -> np.ndarray:
-    """Uniform weights 1/K: Delta is then the mean distance over the window."""
-    return np.full(k, 1.0 / k)
 
 
 @torch.no_grad()
@@ -59,41 +52,6 @@ def filtered_latents(model, h: torch.Tensor, z: torch.Tensor, actions: torch.Ten
     hs, zs, _, posts = model.rssm.observe(embeds, actions, firsts, state=(h, z), deterministic=True)
     seen = zs if latent == "mode" else posts.exp().flatten(-2)
     return seen, hs[-1], zs[-1]
-
-
-@dataclass(frozen=True)
-class DetectorConfig:
-    """K steps, weights alpha (None = uniform), ``latent`` (mode | probs), ``statistic``
-    (cusum | delta), the CUSUM reference ``mu0`` and slack ``kappa``, the threshold
-    ``threshold`` (delta), the fewest delivered observations in a window for Delta_t to be
-    defined, ``warmup`` steps after a reset that are not judged (the RSSM settles) and the
-    ``history`` of states kept for locating the change point. ``lens_core`` (a packed core
-    map, :mod:`.lens`) and ``lens_threshold`` configure the robot-side lens check (off
-    without a core map)."""
-    window: int = 5
-    threshold: float = 5.0
-    alpha: tuple[float, ...] | None = None
-    latent: str = "mode"
-    statistic: str = "cusum"
-    mu0: float = 0.0
-    kappa: float = 0.0
-    min_observed: int = 2
-    warmup: int = 40
-    history: int = 64
-    lens_core: str | None = None
-    lens_threshold: float = float("inf")
-
-    def weights(self) -> np.ndarray:
-        if self.latent not in LATENTS or self.statistic not in STATISTICS:
-            raise ValueError(f"latent must be one of {LATENTS} and statistic one of {STATISTICS}, "
-                             f"got {self.latent!r}, {self.statistic!r}")
-        a = default_alpha(self.window) if self.alpha is None else np.asarray(self.alpha, np.float64)
-        if self.window < 1 or a.shape != (self.window,) or (a < 0).any() or a.sum() <= 0:
-            raise ValueError(f"alpha must be {self.window} non-negative weights, got {self.alpha}")
-        return a
-
-    def to_dict(self) -> dict:
-        return asdict(self)
 
 
 class InconsistencyDetector:

@@ -30,7 +30,6 @@ from __future__ import annotations
 import math
 import time
 from collections import deque
-from dataclasses import asdict, dataclass
 
 import numpy as np
 import torch
@@ -38,44 +37,14 @@ import torch
 from rfwm.infra.errors import InputError
 from rfwm.link.model import PAYLOAD_BITS
 from rfwm.observation import TransformParams, normalize, render_mask, road_mask
-
+from rfwm.resilience.config import MODES, DetectorConfig, ResilienceConfig  # noqa: F401
 from rfwm.resilience.hsv import IDENTITY, HSVTransform, apply_hsv, default_theta_set
-from rfwm.resilience.inconsistency import DetectorConfig, InconsistencyDetector, filtered_latents, imagined_latents
+from rfwm.resilience.inconsistency import InconsistencyDetector, filtered_latents, imagined_latents
 from rfwm.resilience.lens import persistent_occlusion, unpack_core
 from rfwm.resilience.vae import adaptation_set, estimate_occlusion, fit_vae
-from rfwm.infra.constants import CONTROL_STEP_S
 
-MODES = ("auto", "hsv", "vae")
 RESTART_STEPS = 20      # after a pause the robot needs ~0.7 s to get going: not 'stationary' then
 GLOBAL_CHANGE = 0.9     # lens check: this share of the core hidden = the whole road gone (measured: E7 1.0, E8 0.61)
-
-
-@dataclass(frozen=True)
-class ResilienceConfig:
-    """``adapt`` off = detect and log only. ``mode``: auto (HSV first, VAE if HSV does not
-    restore consistency), hsv, vae. ``ratio`` r and ``epochs`` E of the VAE adaptation;
-    ``max_adaptations`` per run."""
-    adapt: bool = True
-    mode: str = "auto"
-    ratio: float = 0.5          # r = 0.5, E = 5: the E8 cell that completed 3/3 seeds (benchmarks/resilience)
-    epochs: int = 5
-    max_adaptations: int = 3
-    seconds_per_sample_epoch: float | None = None
-    step_s: float = CONTROL_STEP_S
-    seed: int = 0
-
-    def validate(self) -> "ResilienceConfig":
-        if self.mode not in MODES:
-            raise InputError(f"resilience mode must be one of {', '.join(MODES)}, got {self.mode!r}")
-        if not 0 < self.ratio <= 1:
-            raise InputError(f"--ratio must be in (0, 1], got {self.ratio}")
-        if self.epochs < 1 or self.max_adaptations < 0 or (self.seconds_per_sample_epoch or 0) < 0:
-            raise InputError(f"--epochs must be >= 1 and max_adaptations >= 0, got {self.epochs}, "
-                             f"{self.max_adaptations}")
-        return self
-
-    def to_dict(self) -> dict:
-        return asdict(self)
 
 
 class AdaptiveResilience:
