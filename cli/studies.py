@@ -5,17 +5,18 @@ from pathlib import Path
 
 import click
 
-from rfwm.cli.common import seed_option, spec_from_options, spec_option, user_errors
+from rfwm.cli.common import spec_from_options, spec_option, user_errors
 from rfwm.cli.sweep import engine_options, run_study
 from rfwm.experiments.sweep.aliases import ResilienceStudySpec, WJEPAStudySpec
+from rfwm.experiments.sweep.run import SweepSpec
 
-ENGINE_KEYS = ("engine", "address", "workers", "retries")
+ENGINE_KEYS = ("engine", "address", "workers", "retries", "seed")
 
 
 def _split(kwargs: dict) -> tuple[dict, dict]:
     """A command's keyword arguments -> (study options, engine options)."""
     return ({k: v for k, v in kwargs.items() if k not in ENGINE_KEYS},
-            {k: kwargs[k] for k in ENGINE_KEYS})
+            {k: kwargs[k] for k in ENGINE_KEYS if k in kwargs})
 
 
 def _wjepa_options(fn):
@@ -51,7 +52,7 @@ def sweep_wjepa_cmd(output, **kwargs):
     """
     options, engine = _split(kwargs)
     spec = spec_from_options(WJEPAStudySpec, options)
-    summary = run_study("sweep-wjepa", spec, output, engine, spec.seed)
+    summary = run_study("sweep-wjepa", spec, output, engine | {"seed": spec.seed})
     for kind, f in summary["files"].items():
         for r in f["rows"]:
             click.echo(f"{kind} {summary['param']} = {r['value']}: L_P at H {r['L_P_H']:.4f} +- {r['L_P_H_std']:.4f} W, "
@@ -72,9 +73,9 @@ def _resilience_options(fn):
 @_resilience_options
 @click.option("--force", is_flag=True, help="Rerun cells that already finished.")
 @engine_options
-@seed_option
+@spec_option(SweepSpec, "seed")
 @user_errors
-def sweep_resilience_cmd(output, force, seed, **kwargs):
+def sweep_resilience_cmd(output, force, **kwargs):
     """E7 with and without adaptation (HSV re-alignment), and E8 over the r x E grid of the
     VAE repair (plus no adaptation).
 
@@ -92,7 +93,7 @@ def sweep_resilience_cmd(output, force, seed, **kwargs):
     """
     options, engine = _split(kwargs)
     spec = spec_from_options(ResilienceStudySpec, options)
-    summary = run_study("sweep-resilience", spec, output, engine, seed, force=force)
+    summary = run_study("sweep-resilience", spec, output, engine, force=force)
     for row in summary["rows"]:
         tag = f"{row['scenario']} {'adapt' if row['adapt'] else 'no adapt'}" + \
             (f" r={row['ratio']:g} E={row['epochs']}" if row["ratio"] is not None else "") + f" seed {row['seed']}"

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import click
 
-from rfwm.cli.common import seed_option, spec_from_options, spec_option, user_errors, write_sidecar
+from rfwm.cli.common import spec_from_options, spec_option, user_errors, write_sidecar
 from rfwm.experiments.sweep.run import SweepSpec
 
 
@@ -38,7 +38,7 @@ def _parallel(spec: SweepSpec) -> bool:
     return spec.engine != "local" or spec.resolved_workers() > 1
 
 
-def run_sweep_command(spec: SweepSpec, output: Path, seed: int, desc: str = "sweep", force: bool = False,
+def run_sweep_command(spec: SweepSpec, output: Path, desc: str = "sweep", force: bool = False,
                       plan=None) -> dict:
     """Plan (unless given), run and report a sweep: a progress bar, one summary line, the
     failed cells on stderr and exit status 1 if any failed. ``force``: rerun finished cells too."""
@@ -53,7 +53,7 @@ def run_sweep_command(spec: SweepSpec, output: Path, seed: int, desc: str = "swe
         result = run_sweep(spec, output, plan=plan, on_update=update, on_message=lambda m: click.echo(m, err=True))
     finally:
         bar.close()
-    write_sidecar(output / "sweep_config", "sweep", spec.to_dict() | {"seed": seed}, {"cells": result["cells"]})
+    write_sidecar(output / "sweep_config", "sweep", spec.to_dict(), {"cells": result["cells"]})
     n = result["counts"]
     click.echo(f"{result['cells']} cells: {n['done']} run, {n['skipped']} already finished, {n['failed']} failed; "
                f"wrote {result['sweep']}")
@@ -64,7 +64,7 @@ def run_sweep_command(spec: SweepSpec, output: Path, seed: int, desc: str = "swe
     return result
 
 
-def run_study(command: str, study_spec, output: Path, engine_kwargs: dict, seed: int, force: bool = False) -> dict:
+def run_study(command: str, study_spec, output: Path, engine_kwargs: dict, force: bool = False) -> dict:
     """A study command: its grid validated, written to OUTPUT/grid.toml and run like ``rfwm
     sweep``; returns the study's summary."""
     from rfwm.experiments.sweep.aliases import study_grid_text
@@ -78,14 +78,14 @@ def run_study(command: str, study_spec, output: Path, engine_kwargs: dict, seed:
     with atomic_path(spec.grid) as tmp:
         tmp.write_text(text)
     click.echo(f"wrote {spec.grid} (rerun: rfwm sweep {spec.grid} -o {output})", err=True)
-    return run_sweep_command(spec, output, seed, desc=command, force=force, plan=plan)["study"]
+    return run_sweep_command(spec, output, desc=command, force=force, plan=plan)["study"]
 
 
 @click.command("sweep")
 @click.argument("grid", type=click.Path(path_type=Path))
 @click.option("-o", "--output", type=click.Path(path_type=Path), required=True, help="Sweep directory (one folder per cell).")
 @engine_options
-@seed_option
+@spec_option(SweepSpec, "seed")
 @user_errors
 def sweep_cmd(grid, output, engine, address, workers, retries, seed):
     """Run every cell of a grid (closed loops, W-JEPA or C-JEPA trainings), then its study;
@@ -126,8 +126,8 @@ def sweep_cmd(grid, output, engine, address, workers, retries, seed):
       rfwm sweep grid.toml -o /shared/study --engine ray --address auto
     """
     spec = spec_from_options(SweepSpec, {"grid": grid, "engine": engine, "address": address, "workers": workers,
-                                         "retries": retries})
-    result = run_sweep_command(spec, output, seed)
+                                         "retries": retries, "seed": seed})
+    result = run_sweep_command(spec, output)
     if result["study"] is not None:
         click.echo(json.dumps({k: v for k, v in result["study"].items() if k not in ("rows", "files")}, default=str))
     elif result["kind"] == "closed-loop":

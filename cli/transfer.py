@@ -7,11 +7,12 @@ from pathlib import Path
 
 import click
 
-from rfwm.cli.common import seed_option, spec_from_options, spec_option, user_errors
+from rfwm.cli.common import spec_from_options, spec_option, user_errors
 from rfwm.cli.sweep import engine_options, run_study
 from rfwm.experiments.sweep.aliases import TransferStudySpec
+from rfwm.experiments.sweep.run import SweepSpec
 
-ENGINE_KEYS = ("engine", "address", "workers", "retries")
+ENGINE_KEYS = ("engine", "address", "workers", "retries", "seed")
 
 
 @click.command("transfer-study")
@@ -25,9 +26,9 @@ ENGINE_KEYS = ("engine", "address", "workers", "retries")
 @spec_option(TransferStudySpec, "threads")
 @spec_option(TransferStudySpec, "spacing")
 @engine_options
-@seed_option
+@spec_option(SweepSpec, "seed")
 @user_errors
-def transfer_study_cmd(output, seed, **kwargs):
+def transfer_study_cmd(output, **kwargs):
     """Steps to a completed lap with and without CarRacing pretraining (paper Sec. III-F).
 
     For every seed, fine-tunes C-JEPA in the PyBullet world (E1) from the same episodes
@@ -49,7 +50,7 @@ def transfer_study_cmd(output, seed, **kwargs):
       rfwm transfer-study --data data/e1_few -o runs/transfer --seeds 0,1,2
     """
     spec = spec_from_options(TransferStudySpec, {k: v for k, v in kwargs.items() if k not in ENGINE_KEYS})
-    summary = run_study("transfer-study", spec, output, {k: kwargs[k] for k in ENGINE_KEYS}, seed)
+    summary = run_study("transfer-study", spec, output, {k: kwargs[k] for k in ENGINE_KEYS})
     for r in summary["rows"]:
         lapped = r["env_steps_to_lap"] is not None
         click.echo(f"{r['arm']:10s} seed {r['seed']}: " + (f"lap after {r['updates_to_lap']} updates, "

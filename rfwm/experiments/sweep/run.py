@@ -38,6 +38,7 @@ class SweepSpec(Spec):
     address: str | None = param(None, "Ray cluster: auto or HOST:PORT; none: start a local instance.")
     workers: int | None = param(None, "Parallel cells; none: the CPUs this process may use (its affinity set).")
     retries: int = param(1, "Extra attempts for a failed cell.")
+    seed: int = param(0, "Recorded in sweep_config.json; each cell's seed is its own value.")
 
     def resolved_workers(self) -> int:
         from rfwm.infra import cpus
