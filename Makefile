@@ -4,7 +4,7 @@ PY    := $(VENV)/bin/python
 STAMP := $(VENV)/.setup-stamp
 DEMO  ?= demo_out
 
-.PHONY: setup demo test test-fast bench docs clean
+.PHONY: setup demo test test-fast lint bench docs clean
 
 $(STAMP): scripts/setup.sh requirements.txt pyproject.toml
 	bash scripts/setup.sh
@@ -15,8 +15,13 @@ setup: $(STAMP)
 demo: $(STAMP)
 	bash scripts/demo.sh $(DEMO)
 
-test: $(STAMP)
+# Lint and format check, the documentation build, then every test (slow end-to-end ones included).
+test: $(STAMP) lint docs
 	$(PY) -m pytest -q
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
 
 test-fast: $(STAMP)
 	$(PY) -m pytest -q -m "not slow"

@@ -11,6 +11,7 @@ on one thread (bit-reproducible, see ``rfwm.sim_bridge.radio.ray_tracing.RayTrac
 single-threaded numba.
 Run: ``.venv/bin/python benchmarks/bench_channel.py [--quick]``.
 """
+
 from __future__ import annotations
 
 import os
@@ -36,9 +37,9 @@ def main():
     n_poses = args.poses or (40 if args.quick else 200)
     os.environ["RFWM_CACHE_DIR"] = tempfile.mkdtemp(prefix="rfwm-bench-cache-")
 
+    from rfwm.experiments.scenarios import get_scenario
     from rfwm.sim_bridge.radio.atlas import GridConfig, build_atlas
     from rfwm.sim_bridge.radio.config import SolverConfig
-    from rfwm.experiments.scenarios import get_scenario
     from rfwm.sim_bridge.radio.ray_tracing import MAX_RECEIVERS_PER_SOLVE, RayTracer, csi_from_paths
 
     sc = get_scenario("E1")
@@ -52,16 +53,18 @@ def main():
     xy = xy + lateral[:, None] * np.column_stack([-np.sin(heading), np.cos(heading)])
     pos3 = np.column_stack([xy, np.full(n_poses, sc.scene.robot_antenna_height)])
 
-    print(f"{time.strftime('%Y-%m-%d')}, {platform.machine()}, {os.cpu_count()} vCPU, Python {platform.python_version()}; "
-          f"scene {sc.scene.name}, {sc.radio.carrier_hz / 1e9:g} GHz, depth {solver.max_depth}, "
-          f"{solver.samples_per_src} samples/AP, grid {spacing} m\n")
+    print(
+        f"{time.strftime('%Y-%m-%d')}, {platform.machine()}, {os.cpu_count()} vCPU, Python {platform.python_version()}; "
+        f"scene {sc.scene.name}, {sc.radio.carrier_hz / 1e9:g} GHz, depth {solver.max_depth}, "
+        f"{solver.samples_per_src} samples/AP, grid {spacing} m\n"
+    )
 
     tracer = RayTracer(sc.scene, sc.radio, solver)
-    tracer.solve(pos3[:1])                                  # JIT warm-up
+    tracer.solve(pos3[:1])  # JIT warm-up
     direct = []
     for i in range(5 if args.quick else 10):
         t = time.perf_counter()
-        tracer.solve(pos3[i:i + 1])
+        tracer.solve(pos3[i : i + 1])
         direct.append(time.perf_counter() - t)
     t_direct = float(np.median(direct)) * 1e3
 
@@ -74,7 +77,7 @@ def main():
     atlas = build_atlas(sc.scene, sc.radio, solver, grid)
     t_build = (time.perf_counter() - t) * 1e3 / atlas.n_nodes
 
-    atlas.csi(xy[0])                                        # numba compile
+    atlas.csi(xy[0])  # numba compile
     qs = []
     for i in range(2000):
         t = time.perf_counter()
@@ -92,21 +95,28 @@ def main():
     raw_db = 10 * np.log10(np.sum(np.abs(nearest - ref) ** 2, axis=(2, 3)) / np.sum(np.abs(ref) ** 2, axis=(2, 3)))
 
     print("| case | ms per pose | ratio vs direct solve |\n|---|---|---|")
-    for name, v in [("direct solve, one pose per PathSolver call (anchor)", t_direct),
-                    (f"direct solve, {n_poses} poses, {MAX_RECEIVERS_PER_SOLVE} per call", t_batch_direct),
-                    (f"atlas build, {atlas.n_nodes} nodes, {MAX_RECEIVERS_PER_SOLVE} per call", t_build),
-                    ("atlas query, one pose", t_query),
-                    (f"atlas query, {n_poses} poses batched", t_query_batch)]:
+    for name, v in [
+        ("direct solve, one pose per PathSolver call (anchor)", t_direct),
+        (f"direct solve, {n_poses} poses, {MAX_RECEIVERS_PER_SOLVE} per call", t_batch_direct),
+        (f"atlas build, {atlas.n_nodes} nodes, {MAX_RECEIVERS_PER_SOLVE} per call", t_build),
+        ("atlas query, one pose", t_query),
+        (f"atlas query, {n_poses} poses batched", t_query_batch),
+    ]:
         print(f"| {name} | {v:.4f} | {t_direct / v:.0f}x |")
-    print(f"\nAtlas vs direct solve at {n_poses} random off-grid road poses (x 3 AP sites): "
-          f"median NMSE {np.median(err_db):.1f} dB, 75th pct {np.percentile(err_db, 75):.1f} dB, "
-          f"90th pct {np.percentile(err_db, 90):.1f} dB; "
-          f"uncorrected nearest node: median {np.median(raw_db):.1f} dB.")
-    print(f"Query goal <= 0.1 ms: {'met' if t_query <= 0.1 else 'NOT met'}; "
-          f"NMSE goal median <= -25 dB: {'met' if np.median(err_db) <= -25 else 'NOT met'}.")
+    print(
+        f"\nAtlas vs direct solve at {n_poses} random off-grid road poses (x 3 AP sites): "
+        f"median NMSE {np.median(err_db):.1f} dB, 75th pct {np.percentile(err_db, 75):.1f} dB, "
+        f"90th pct {np.percentile(err_db, 90):.1f} dB; "
+        f"uncorrected nearest node: median {np.median(raw_db):.1f} dB."
+    )
+    print(
+        f"Query goal <= 0.1 ms: {'met' if t_query <= 0.1 else 'NOT met'}; "
+        f"NMSE goal median <= -25 dB: {'met' if np.median(err_db) <= -25 else 'NOT met'}."
+    )
 
 
 if __name__ == "__main__":
     from results import capture  # benchmarks/results.py: the tables as JSON
+
     with capture("channel"):
         main()

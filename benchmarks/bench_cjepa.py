@@ -6,6 +6,7 @@ calls. Training: median seconds per update (batch 16 x 32 steps) with 1 and 2 th
 replayed episodes of `data/e1_pid_eps` (or synthetic images when absent).
 Run: ``.venv/bin/python benchmarks/bench_cjepa.py``.
 """
+
 from __future__ import annotations
 
 import os
@@ -19,6 +20,7 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
+
 from rfwm.infra.model_registry import shipped_model
 
 
@@ -26,7 +28,7 @@ def main():
     from rfwm.cjepa.agent import CJEPAAgent
     from rfwm.cjepa.networks import CJEPA, CJEPAConfig
     from rfwm.cjepa.replay import Replay, align_episode
-    from rfwm.cjepa.trainer import Trainer, TrainConfig, model_from_checkpoint
+    from rfwm.cjepa.trainer import TrainConfig, Trainer, model_from_checkpoint
 
     root = Path(__file__).resolve().parent.parent
     shipped = shipped_model("cjepa_e1")
@@ -39,9 +41,17 @@ def main():
     else:
         for _ in range(2):
             t = 200
-            replay.add(align_episode({"obs": rng.integers(0, 255, (t + 1, 64, 64, 3), dtype=np.uint8),
-                                      "action": rng.integers(0, 5, t), "reward": np.zeros(t, np.float32),
-                                      "terminated": np.zeros(t, bool), "expert_action": rng.integers(0, 5, t)}))
+            replay.add(
+                align_episode(
+                    {
+                        "obs": rng.integers(0, 255, (t + 1, 64, 64, 3), dtype=np.uint8),
+                        "action": rng.integers(0, 5, t),
+                        "reward": np.zeros(t, np.float32),
+                        "terminated": np.zeros(t, bool),
+                        "expert_action": rng.integers(0, 5, t),
+                    }
+                )
+            )
     torch.set_num_threads(1)
     agent = CJEPAAgent(model)
     obs = replay.episodes[0]["obs"]
@@ -67,8 +77,10 @@ def main():
             tr.update(b)
             us.append(time.perf_counter() - t)
         rows.append((f"training update (16 x 32), {threads} thread(s)", float(np.median(us)) * 1e3))
-    print(f"{time.strftime('%Y-%m-%d')}, {platform.machine()}, {os.cpu_count()} vCPU, Python {platform.python_version()}, "
-          f"torch {torch.__version__}; medians\n")
+    print(
+        f"{time.strftime('%Y-%m-%d')}, {platform.machine()}, {os.cpu_count()} vCPU, Python {platform.python_version()}, "
+        f"torch {torch.__version__}; medians\n"
+    )
     print("| case | ms | per second | ratio vs 35 ms step |\n|---|---|---|---|")
     for name, ms in rows:
         print(f"| {name} | {ms:.2f} | {1e3 / ms:.1f} | {35.0 / ms:.1f}x |")
@@ -76,5 +88,6 @@ def main():
 
 if __name__ == "__main__":
     from results import capture  # benchmarks/results.py: the tables as JSON
+
     with capture("cjepa"):
         main()

@@ -23,6 +23,7 @@ With the overlap, the process CPU time also counts that thread, polling included
 exceeds the wall time. The whole-lap rows alternate the two.
 Run: ``.venv/bin/python benchmarks/bench_closed_loop.py``.
 """
+
 from __future__ import annotations
 
 import os
@@ -36,13 +37,14 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
-from rfwm.infra.model_registry import shipped_model
+
 from rfwm.infra.constants import CONTROL_STEP_S
+from rfwm.infra.model_registry import shipped_model
 
 ROOT = Path(__file__).resolve().parent.parent
 STEPS = 600
-LAP_LIMIT = 4000            # steps: far more than one E1 lap needs (~1 650)
-ROUNDS = 3                  # timed runs per controller (the host's speed drifts; see the docstring)
+LAP_LIMIT = 4000  # steps: far more than one E1 lap needs (~1 650)
+ROUNDS = 3  # timed runs per controller (the host's speed drifts; see the docstring)
 
 
 class Timed:
@@ -52,7 +54,7 @@ class Timed:
         self.inner, self.t_plan, self.t_act = inner, [], []
         self.payload, self.horizon, self.scheduler = inner.payload, inner.horizon, inner.scheduler
 
-    def __getattr__(self, name):            # everything not timed (holding, resilience hooks, ...)
+    def __getattr__(self, name):  # everything not timed (holding, resilience hooks, ...)
         return getattr(self.inner, name)
 
     def reset(self):
@@ -112,25 +114,30 @@ class TimedEnv:
 
 
 def main():
-    from rfwm.cjepa.trainer import model_from_checkpoint
     from rfwm.baselines.dqn import load_dqn
-    from rfwm.link.scheduling import PredictiveScheduler, SchedulerConfig
-    from rfwm.wjepa.model_io import load_wjepa
+    from rfwm.cjepa.trainer import model_from_checkpoint
     from rfwm.experiments.controllers import CONTROLLERS, HoldingController, LatentController
     from rfwm.experiments.loop import simulate
+    from rfwm.link.scheduling import PredictiveScheduler, SchedulerConfig
     from rfwm.sim_bridge.radio.atlas import GridConfig
     from rfwm.sim_bridge.robot.env import RoadLoopEnv
+    from rfwm.wjepa.model_io import load_wjepa
 
     torch.set_num_threads(1)
     cj = model_from_checkpoint(shipped_model("cjepa_e1"))[0]
     rows = []
 
     def make(name, max_steps=STEPS):
-        env = RoadLoopEnv("E1", action_mode=CONTROLLERS[name.split(",")[0]].action_mode, max_steps=max_steps,
-                          grid=GridConfig())
+        env = RoadLoopEnv(
+            "E1", action_mode=CONTROLLERS[name.split(",")[0]].action_mode, max_steps=max_steps, grid=GridConfig()
+        )
         if name.startswith("proposed"):
-            ctrl = LatentController(cj, load_wjepa(shipped_model("wjepa_csi")), PredictiveScheduler(SchedulerConfig()),
-                                    overlap=name == "proposed")
+            ctrl = LatentController(
+                cj,
+                load_wjepa(shipped_model("wjepa_csi")),
+                PredictiveScheduler(SchedulerConfig()),
+                overlap=name == "proposed",
+            )
         elif name == "always":
             ctrl = LatentController(cj)
         elif name == "dqn":
@@ -141,7 +148,7 @@ def main():
 
     for name in ("proposed", "proposed, no overlap", "always", "dqn", "pid"):
         env, ctrl = make(name)
-        simulate(env, ctrl, seed=0, max_steps=20)          # warm-up (see the module docstring)
+        simulate(env, ctrl, seed=0, max_steps=20)  # warm-up (see the module docstring)
         env.close()
         laps = []
         for _ in range(ROUNDS):
@@ -152,8 +159,18 @@ def main():
             wall, cpu = time.perf_counter() - t0, time.process_time() - c0
             steps = out["metrics"]["steps"]
             med = lambda v: 1e3 * float(np.median(v))  # noqa: E731
-            laps.append((1e3 * wall / steps, 1e3 * cpu / steps, med(tenv.t_step), med(tenv.t_camera),
-                         len(tenv.t_camera) / steps, med(timed.t_plan), med(timed.t_act), steps * CONTROL_STEP_S / wall))
+            laps.append(
+                (
+                    1e3 * wall / steps,
+                    1e3 * cpu / steps,
+                    med(tenv.t_step),
+                    med(tenv.t_camera),
+                    len(tenv.t_camera) / steps,
+                    med(timed.t_plan),
+                    med(timed.t_act),
+                    steps * CONTROL_STEP_S / wall,
+                )
+            )
             env.close()
         best = min(laps)
         rows.append((name,) + best + (float(np.median([lap[-1] for lap in laps])),))
@@ -167,25 +184,37 @@ def main():
             wall = time.perf_counter() - t0
             env.close()
             m = out["metrics"]
-            runs.append((m["steps"] * CONTROL_STEP_S / wall, 1e3 * wall / m["steps"], m["steps"], m["completion_time_s"]))
-    print(f"{time.strftime('%Y-%m-%d')}, {platform.machine()}, Python {platform.python_version()}, "
-          f"torch {torch.__version__}; 1 thread; {STEPS} steps of an E1 lap, seed 0; the fastest of {ROUNDS} runs "
-          f"per controller (and the median ratio of the {ROUNDS}).\n")
-    print("| controller | ms per step (whole loop, mean) | CPU ms per step | env step (median) | camera frame (median) | "
-          f"frames rendered | plan (median) | act (median) | ratio vs real time (35 ms) | median ratio of {ROUNDS} runs |")
+            runs.append(
+                (m["steps"] * CONTROL_STEP_S / wall, 1e3 * wall / m["steps"], m["steps"], m["completion_time_s"])
+            )
+    print(
+        f"{time.strftime('%Y-%m-%d')}, {platform.machine()}, Python {platform.python_version()}, "
+        f"torch {torch.__version__}; 1 thread; {STEPS} steps of an E1 lap, seed 0; the fastest of {ROUNDS} runs "
+        f"per controller (and the median ratio of the {ROUNDS}).\n"
+    )
+    print(
+        "| controller | ms per step (whole loop, mean) | CPU ms per step | env step (median) | camera frame (median) | "
+        f"frames rendered | plan (median) | act (median) | ratio vs real time (35 ms) | median ratio of {ROUNDS} runs |"
+    )
     print("|---|---|---|---|---|---|---|---|---|---|")
     for name, ms, cpu_ms, env_ms, cam_ms, frac, plan_ms, act_ms, rt, rt_med in rows:
-        print(f"| {name} | {ms:.2f} | {cpu_ms:.2f} | {env_ms:.2f} | {cam_ms:.2f} | {100 * frac:.0f} % | {plan_ms:.2f} | "
-              f"{act_ms:.2f} | {rt:.1f}x | {rt_med:.1f}x |")
+        print(
+            f"| {name} | {ms:.2f} | {cpu_ms:.2f} | {env_ms:.2f} | {cam_ms:.2f} | {100 * frac:.0f} % | {plan_ms:.2f} | "
+            f"{act_ms:.2f} | {rt:.1f}x | {rt_med:.1f}x |"
+        )
     for name, runs in full.items():
         best = max(runs)
-        print(f"\nOne whole E1 lap, {name} (seed 0, until the lap is completed: {best[2]} steps, "
-              f"completion {best[3]:.2f} s): fastest of {ROUNDS} runs {best[1]:.2f} ms per step = {best[0]:.1f}x real "
-              f"time; median {float(np.median([f[0] for f in runs])):.1f}x; all runs "
-              + ", ".join(f"{f[0]:.1f}x" for f in runs) + ".")
+        print(
+            f"\nOne whole E1 lap, {name} (seed 0, until the lap is completed: {best[2]} steps, "
+            f"completion {best[3]:.2f} s): fastest of {ROUNDS} runs {best[1]:.2f} ms per step = {best[0]:.1f}x real "
+            f"time; median {float(np.median([f[0] for f in runs])):.1f}x; all runs "
+            + ", ".join(f"{f[0]:.1f}x" for f in runs)
+            + "."
+        )
 
 
 if __name__ == "__main__":
     from results import capture  # benchmarks/results.py: the tables as JSON
+
     with capture("closed_loop"):
         main()

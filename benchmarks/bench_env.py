@@ -5,6 +5,7 @@ factor. Every figure is the median over repeated blocks of steps, single-threade
 pools pinned to one thread; PyBullet DIRECT with the TinyRenderer CPU camera).
 Run: ``.venv/bin/python benchmarks/bench_env.py [--quick]``.
 """
+
 from __future__ import annotations
 
 import os
@@ -44,8 +45,8 @@ def main():
     reps = 3 if args.quick else 7
 
     from rfwm.baselines.pid import PIDLaneFollower
-    from rfwm.observation import transform
     from rfwm.link.power import required_power
+    from rfwm.observation import transform
     from rfwm.sim_bridge.robot.env import RoadLoopEnv
 
     env = RoadLoopEnv("E1", action_mode="continuous")
@@ -72,24 +73,31 @@ def main():
         ("env.step, fixed command", median_block(env_step_fixed, 200, reps)),
         ("  physics: one 35 ms step (7 substeps)", median_block(lambda: env.world.step(0.3, 0.1), 200, reps)),
         ("  camera render 64x64 (TinyRenderer)", median_block(env.world.render, 200, reps)),
-        ("  camera render, the full ground box drawn under the texture (same frames)",
-         _full_ground_render_ms(env.world, reps)),
+        (
+            "  camera render, the full ground box drawn under the texture (same frames)",
+            _full_ground_render_ms(env.world, reps),
+        ),
         ("  observation transform T_theta", median_block(lambda: transform(cam), 500, reps)),
         ("  atlas CSI query", median_block(lambda: env.atlas.csi(pose[:2]), 500, reps)),
         ("  target power p_t", median_block(lambda: required_power(csi[0]), 500, reps)),
         ("  PID controller", median_block(lambda: pid.act(cam), 500, reps)),
     ]
-    print(f"{time.strftime('%Y-%m-%d')}, {platform.machine()}, {os.cpu_count()} vCPU, Python {platform.python_version()}; "
-          f"medians of {reps} blocks\n")
+    print(
+        f"{time.strftime('%Y-%m-%d')}, {platform.machine()}, {os.cpu_count()} vCPU, Python {platform.python_version()}; "
+        f"medians of {reps} blocks\n"
+    )
     print("| case | ms per step | steps/s | ratio vs real time (35 ms) |\n|---|---|---|---|")
     for name, ms in rows:
         print(f"| {name} | {ms:.3f} | {1e3 / ms:.0f} | {35.0 / ms:.0f}x |")
     sps = 1e3 / rows[0][1]
-    print(f"\nGoal >= 300 env steps/s including render and CSI query: {'met' if sps >= 300 else 'NOT met'} ({sps:.0f}).")
+    print(
+        f"\nGoal >= 300 env steps/s including render and CSI query: {'met' if sps >= 300 else 'NOT met'} ({sps:.0f})."
+    )
     env.close()
 
 
 if __name__ == "__main__":
     from results import capture  # benchmarks/results.py: the tables as JSON
+
     with capture("env"):
         main()

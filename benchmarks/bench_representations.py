@@ -14,6 +14,7 @@ warm heap (:func:`keep_freed_memory`: no side pays page faults), which is the an
 case; the spectrogram goal row is also measured in a fresh interpreter with glibc's
 defaults, the way a user's script calls ``stft``, with the page faults of each side counted.
 """
+
 from __future__ import annotations
 
 import os
@@ -68,10 +69,12 @@ def paired_ms(anchor, ours, min_time=0.6, block_s=0.01, ours_cycle=None):
     ``ours_cycle``: ``ours`` has a periodic extra cost (a streaming push re-anchors every
     ``ours_cycle`` calls), which a median of single calls would leave out. Its blocks then
     time whole cycles, and its figure is the median over blocks of the mean per call."""
+
     def block_len(fn):
         t = time.perf_counter()
         fn()
         return max(3, int(block_s / max(time.perf_counter() - t, 1e-7)))
+
     na, no = block_len(anchor), block_len(ours)
     if ours_cycle:
         no = 1 + ours_cycle * max(1, round((no - 1) / ours_cycle))
@@ -94,13 +97,18 @@ def paired_ms(anchor, ours, min_time=0.6, block_s=0.01, ours_cycle=None):
 
 
 def row(case, anchor_name, t_anchor, t_ours, ok):
-    print(f"| {case} | {anchor_name} | {t_anchor:.3f} | {t_ours:.3f} | {t_anchor / t_ours:.1f}x | {'ok' if ok else 'MISMATCH'} |", flush=True)
+    print(
+        f"| {case} | {anchor_name} | {t_anchor:.3f} | {t_ours:.3f} | {t_anchor / t_ours:.1f}x | {'ok' if ok else 'MISMATCH'} |",
+        flush=True,
+    )
 
 
 def same_dgm(a, b, tol=1e-6):
     import sys
+
     sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "tests"))
     from conftest import assert_same_diagram
+
     try:
         assert_same_diagram(a, b, tol)
         return True
@@ -110,6 +118,7 @@ def same_dgm(a, b, tol=1e-6):
 
 def bench_spectrogram(rng, quick):
     import torch
+
     torch.set_num_threads(1)
     print("\n### Spectrogram: 384-channel complex64 CSI window (3x8x16), hann, hop = L/2\n")
     print("| case | anchor | anchor ms | rfwm ms | ratio | check |\n|---|---|---|---|---|---|")
@@ -123,55 +132,119 @@ def bench_spectrogram(rng, quick):
             ours = lambda: rfwm.spectrogram(x, L, hop)  # noqa: E731
             got = ours()
             ref = ss.spectrogram(x, window="hann", nperseg=L, noverlap=L - hop, detrend=False, return_onesided=False)[2]
-            exact = ss.spectrogram(x.astype(np.complex128), window="hann", nperseg=L, noverlap=L - hop, detrend=False, return_onesided=False)[2]
-            ok = np.allclose(got, exact, rtol=1e-5, atol=0) and np.all(np.abs(got - ref) <= 1e-5 * ref + 1e-6 * ref.max(axis=-2, keepdims=True))
+            exact = ss.spectrogram(
+                x.astype(np.complex128),
+                window="hann",
+                nperseg=L,
+                noverlap=L - hop,
+                detrend=False,
+                return_onesided=False,
+            )[2]
+            ok = np.allclose(got, exact, rtol=1e-5, atol=0) and np.all(
+                np.abs(got - ref) <= 1e-5 * ref + 1e-6 * ref.max(axis=-2, keepdims=True)
+            )
             case = f"tau={tau} L={L}"
-            row(case, "scipy.signal.stft (defaults)", *paired_ms(lambda: ss.stft(x, nperseg=L, noverlap=L - hop, return_onesided=False), ours), ok)
-            row(case, "scipy.signal.stft (same segments)", *paired_ms(lambda: ss.stft(x, nperseg=L, noverlap=L - hop, return_onesided=False, boundary=None, padded=False), ours), ok)
-            row(case, "scipy.signal.spectrogram", *paired_ms(lambda: ss.spectrogram(x, window="hann", nperseg=L, noverlap=L - hop, detrend=False, return_onesided=False), ours), ok)
+            row(
+                case,
+                "scipy.signal.stft (defaults)",
+                *paired_ms(lambda: ss.stft(x, nperseg=L, noverlap=L - hop, return_onesided=False), ours),
+                ok,
+            )
+            row(
+                case,
+                "scipy.signal.stft (same segments)",
+                *paired_ms(
+                    lambda: ss.stft(x, nperseg=L, noverlap=L - hop, return_onesided=False, boundary=None, padded=False),
+                    ours,
+                ),
+                ok,
+            )
+            row(
+                case,
+                "scipy.signal.spectrogram",
+                *paired_ms(
+                    lambda: ss.spectrogram(
+                        x, window="hann", nperseg=L, noverlap=L - hop, detrend=False, return_onesided=False
+                    ),
+                    ours,
+                ),
+                ok,
+            )
             xt = torch.from_numpy(x)
             w = torch.hann_window(L)
-            row(case, "torch.stft (1 thread) + abs^2", *paired_ms(lambda: torch.stft(xt, L, hop, window=w, center=False, return_complex=True).abs() ** 2, ours), ok)
+            row(
+                case,
+                "torch.stft (1 thread) + abs^2",
+                *paired_ms(
+                    lambda: torch.stft(xt, L, hop, window=w, center=False, return_complex=True).abs() ** 2, ours
+                ),
+                ok,
+            )
     # streaming vs recompute: the sliding DFT (default) and the bit-exact FFT path
     tau, L = 128, 64
-    x = (rng.standard_normal((3, 8, 16, tau + 400)) + 1j * rng.standard_normal((3, 8, 16, tau + 400))).astype(np.complex64)
+    x = (rng.standard_normal((3, 8, 16, tau + 400)) + 1j * rng.standard_normal((3, 8, 16, tau + 400))).astype(
+        np.complex64
+    )
     recompute_rfwm = lambda: rfwm.spectrogram(x[..., :tau], L)  # noqa: E731
-    recompute_scipy = lambda: ss.spectrogram(x[..., :tau], window="hann", nperseg=L, noverlap=L // 2,  # noqa: E731
-                                             detrend=False, return_onesided=False, axis=-1)
+    recompute_scipy = lambda: ss.spectrogram(
+        x[..., :tau],
+        window="hann",
+        nperseg=L,
+        noverlap=L // 2,  # noqa: E731
+        detrend=False,
+        return_onesided=False,
+        axis=-1,
+    )
     for method in ("sliding", "fft"):
         st = rfwm.StreamingSpectrogram((3, 8, 16), tau, L, dtype=np.complex64, method=method)
         ok = True
-        for t in range(tau + 400):          # every window of the series checked against the batch call
+        for t in range(tau + 400):  # every window of the series checked against the batch call
             out = st.push(x[..., t])
             if out is not None:
-                ref = rfwm.spectrogram(x[..., t - tau + 1:t + 1], L)
+                ref = rfwm.spectrogram(x[..., t - tau + 1 : t + 1], L)
                 ok &= bool(np.array_equal(out, ref) if method == "fft" else np.allclose(out, ref, rtol=1e-5, atol=0))
         k = [0]
 
         def push():
             st.push(x[..., k[0] % x.shape[-1]])
             k[0] += 1
-        cycle = st.anchor_every if st.method == "sliding" else None   # its exact re-anchoring, amortised
-        row(f"streaming push tau=128 L=64 ({method})", "recompute window (rfwm.spectrogram)",
-            *paired_ms(recompute_rfwm, push, ours_cycle=cycle), ok)
-        row(f"streaming push tau=128 L=64 ({method})", "recompute window (scipy.signal.spectrogram)",
-            *paired_ms(recompute_scipy, push, ours_cycle=cycle), ok)
+
+        cycle = st.anchor_every if st.method == "sliding" else None  # its exact re-anchoring, amortised
+        row(
+            f"streaming push tau=128 L=64 ({method})",
+            "recompute window (rfwm.spectrogram)",
+            *paired_ms(recompute_rfwm, push, ours_cycle=cycle),
+            ok,
+        )
+        row(
+            f"streaming push tau=128 L=64 ({method})",
+            "recompute window (scipy.signal.spectrogram)",
+            *paired_ms(recompute_scipy, push, ours_cycle=cycle),
+            ok,
+        )
     # every sliding window of a series (what `rfwm spectrogram` computes): each window on its
     # own against each segment once (rfwm.sliding_spectrograms), 256 windows, stride 1
     n_win = 256
-    series = np.ascontiguousarray(x[..., :tau + n_win - 1])
+    series = np.ascontiguousarray(x[..., : tau + n_win - 1])
     for keep, label in ((0, "channel mean"), (None, "all channels")):
+
         def each_window():
             out = []
             for w in range(n_win):
-                s = rfwm.spectrogram(series[..., w:w + tau], L)
+                s = rfwm.spectrogram(series[..., w : w + tau], L)
                 out.append(s if keep is None else s.reshape((-1,) + s.shape[-2:]).mean(axis=0))
             return np.stack(out)
+
         shared = lambda: rfwm.sliding_spectrograms(series, tau, L, keep_leading=keep)  # noqa: E731
         ok = bool(np.array_equal(shared(), each_window()))
         t_each, t_shared = paired_ms(each_window, shared, min_time=3.0)
-        row(f"{n_win} sliding windows tau=128 L=64 stride 1, {label} (ms per window)",
-            "rfwm.spectrogram per window", t_each / n_win, t_shared / n_win, ok)
+        row(
+            f"{n_win} sliding windows tau=128 L=64 stride 1, {label} (ms per window)",
+            "rfwm.spectrogram per window",
+            t_each / n_win,
+            t_shared / n_win,
+            ok,
+        )
 
 
 def goal_case():
@@ -193,8 +266,13 @@ def bench_spectrogram_goal():
     print("\n### Spectrogram goal (tau=128, L=64, 384 channels) vs `scipy.signal.stft` defaults, by heap state\n")
     print("| heap | stft ms | rfwm ms | ratio | page faults per call (stft / rfwm) |\n|---|---|---|---|---|")
     goal_row("warm (this run: freed memory kept)")
-    out = subprocess.run([sys.executable, os.path.abspath(__file__), "--goal-row-fresh"], capture_output=True, text=True)
-    print(out.stdout.strip() if out.returncode == 0 else f"| fresh interpreter | failed: {out.stderr.strip()[-200:]} |", flush=True)
+    out = subprocess.run(
+        [sys.executable, os.path.abspath(__file__), "--goal-row-fresh"], capture_output=True, text=True
+    )
+    print(
+        out.stdout.strip() if out.returncode == 0 else f"| fresh interpreter | failed: {out.stderr.strip()[-200:]} |",
+        flush=True,
+    )
     bench_fft_floor()
 
 
@@ -204,19 +282,24 @@ def bench_fft_floor():
     layout): a floor for what any spectrogram of this case can cost on this machine."""
     import scipy.fft as sfft
     import torch
+
     torch.set_num_threads(1)
     rng = np.random.default_rng(0)
     x = (rng.standard_normal((384, 128)) + 1j * rng.standard_normal((384, 128))).astype(np.complex64)
-    segs = np.ascontiguousarray(np.stack([x[:, s:s + 64] for s in (0, 32, 64)], axis=1).reshape(1152, 64))
+    segs = np.ascontiguousarray(np.stack([x[:, s : s + 64] for s in (0, 32, 64)], axis=1).reshape(1152, 64))
     segs128 = segs.astype(np.complex128)
     t64, t128 = torch.from_numpy(segs), torch.from_numpy(segs128)
     ours = lambda: rfwm.spectrogram(x, 64, 32)  # noqa: E731
     print("\n### The goal case against bare FFTs of its 1152 segments (FFT only, 1 thread)\n")
-    print("| FFT of the same segments | FFT ms | rfwm.spectrogram ms (window + FFT + power + layout) | FFT / rfwm |\n|---|---|---|---|")
-    for name, fn in (("torch.fft.fft complex128 (MKL)", lambda: torch.fft.fft(t128, dim=1)),
-                     ("torch.fft.fft complex64 (MKL)", lambda: torch.fft.fft(t64, dim=1)),
-                     ("scipy.fft.fft complex128 (pocketfft)", lambda: sfft.fft(segs128, axis=1, workers=1)),
-                     ("scipy.fft.fft complex64 (pocketfft)", lambda: sfft.fft(segs, axis=1, workers=1))):
+    print(
+        "| FFT of the same segments | FFT ms | rfwm.spectrogram ms (window + FFT + power + layout) | FFT / rfwm |\n|---|---|---|---|"
+    )
+    for name, fn in (
+        ("torch.fft.fft complex128 (MKL)", lambda: torch.fft.fft(t128, dim=1)),
+        ("torch.fft.fft complex64 (MKL)", lambda: torch.fft.fft(t64, dim=1)),
+        ("scipy.fft.fft complex128 (pocketfft)", lambda: sfft.fft(segs128, axis=1, workers=1)),
+        ("scipy.fft.fft complex64 (pocketfft)", lambda: sfft.fft(segs, axis=1, workers=1)),
+    ):
         t_fft, t_ours = paired_ms(fn, ours)
         print(f"| {name} | {t_fft:.3f} | {t_ours:.3f} | {t_fft / t_ours:.2f} |", flush=True)
 
@@ -224,6 +307,7 @@ def bench_fft_floor():
 def bench_persistence(rng, quick):
     import persim
     import ripser
+
     try:
         from gph import ripser_parallel
     except ImportError:  # giotto-ph is optional
@@ -231,6 +315,7 @@ def bench_persistence(rng, quick):
     print("\n### Persistence: window of a CSI gain series (dB), delay 1, H0+H1\n")
     print("| case | anchor | anchor ms | rfwm ms | ratio | check |\n|---|---|---|---|---|---|")
     from rfwm.synthetic import example_csi
+
     csi, _ = example_csi(n_steps=400, seed=7)
     gain = 10 * np.log10((np.abs(csi.astype(np.complex128)) ** 2).reshape(400, -1).mean(axis=1))
     taus = (128,) if quick else (64, 128, 200)
@@ -238,7 +323,7 @@ def bench_persistence(rng, quick):
         for m in (5, 10, 20, 25):
             if tau - (m - 1) < 3:
                 continue
-            win = gain[100:100 + tau]
+            win = gain[100 : 100 + tau]
             pts = rfwm.delay_embedding(win, m)
             got = rfwm.persistence_diagrams(pts)
             ref = ripser.ripser(pts, maxdim=1)["dgms"]
@@ -249,7 +334,12 @@ def bench_persistence(rng, quick):
             if ripser_parallel is not None:
                 g = ripser_parallel(pts, maxdim=1, n_threads=1)["dgms"]
                 okg = ok and same_dgm(got[1], g[1], 1e-5)
-                row(case, "giotto-ph ripser_parallel (1 thread)", *paired_ms(lambda: ripser_parallel(pts, maxdim=1, n_threads=1), ours), okg)
+                row(
+                    case,
+                    "giotto-ph ripser_parallel (1 thread)",
+                    *paired_ms(lambda: ripser_parallel(pts, maxdim=1, n_threads=1), ours),
+                    okg,
+                )
             # persistence image of H1, 20x20
             h1 = got[1]
             hi = float(max((h1[:, 1] - h1[:, 0]).max(initial=0), h1[:, 0].max(initial=0))) + 1e-3
@@ -257,13 +347,22 @@ def bench_persistence(rng, quick):
             pim = persim.PersistenceImager(birth_range=br, pers_range=pr, pixel_size=ps, kernel_params={"sigma": sg})
             ref_img = pim.transform(h1)
             got_img = rfwm.persistence_image(h1, br, pr, ps, sigma=sg)
-            row(f"PI 20x20 tau={tau} m={m} ({h1.shape[0]} pts)", "persim.PersistenceImager.transform",
+            row(
+                f"PI 20x20 tau={tau} m={m} ({h1.shape[0]} pts)",
+                "persim.PersistenceImager.transform",
                 *paired_ms(lambda: pim.transform(h1), lambda: rfwm.persistence_image(h1, br, pr, ps, sigma=sg)),
-                got_img.shape == ref_img.shape and np.allclose(got_img, ref_img, rtol=1e-9, atol=0))
+                got_img.shape == ref_img.shape and np.allclose(got_img, ref_img, rtol=1e-9, atol=0),
+            )
             full_ref = lambda: pim.transform(ripser.ripser(rfwm.delay_embedding(win, m), maxdim=1)["dgms"][1])  # noqa: E731
-            full = lambda: rfwm.persistence_images(win, tau, m, 1, birth_range=br, pers_range=pr, pixel_size=ps, sigma=sg)  # noqa: E731
-            row(f"window -> PI tau={tau} m={m}", "ripser + persim", *paired_ms(full_ref, full),
-                np.allclose(full()[0, 0], ref_img, rtol=1e-9, atol=1e-12))
+            full = lambda: rfwm.persistence_images(
+                win, tau, m, 1, birth_range=br, pers_range=pr, pixel_size=ps, sigma=sg
+            )  # noqa: E731
+            row(
+                f"window -> PI tau={tau} m={m}",
+                "ripser + persim",
+                *paired_ms(full_ref, full),
+                np.allclose(full()[0, 0], ref_img, rtol=1e-9, atol=1e-12),
+            )
 
 
 def main():
@@ -271,14 +370,19 @@ def main():
     ap.add_argument("--quick", action="store_true", help="only tau=128")
     ap.add_argument("--goal-row-fresh", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
-    if args.goal_row_fresh:     # the subprocess of bench_spectrogram_goal: glibc's defaults
+    if args.goal_row_fresh:  # the subprocess of bench_spectrogram_goal: glibc's defaults
         goal_row("fresh interpreter, glibc defaults")
         return
     warm = keep_freed_memory()
     rng = np.random.default_rng(0)
-    print(f"# rfwm representation benchmark\n\n{time.strftime('%Y-%m-%d')}, {platform.processor() or platform.machine()}, "
-          f"{os.cpu_count()} vCPU, Python {platform.python_version()}, numpy {np.__version__}; 1 thread; medians.")
-    print("Heap: " + ("warm (glibc keeps freed memory; see the module doc)." if warm else "the C library's defaults (no mallopt)."))
+    print(
+        f"# rfwm representation benchmark\n\n{time.strftime('%Y-%m-%d')}, {platform.processor() or platform.machine()}, "
+        f"{os.cpu_count()} vCPU, Python {platform.python_version()}, numpy {np.__version__}; 1 thread; medians."
+    )
+    print(
+        "Heap: "
+        + ("warm (glibc keeps freed memory; see the module doc)." if warm else "the C library's defaults (no mallopt).")
+    )
     bench_spectrogram(rng, args.quick)
     bench_spectrogram_goal()
     bench_persistence(rng, args.quick)
@@ -289,5 +393,6 @@ if __name__ == "__main__":
         main()
     else:
         from results import capture  # benchmarks/results.py: the tables as JSON
+
         with capture("representations"):
             main()

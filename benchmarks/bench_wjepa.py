@@ -15,6 +15,7 @@ Training: median seconds per update (batch 100, H = 5) x updates per epoch of th
 shipped training set (16 laps, 2 held out for validation).
 Run: ``.venv/bin/python benchmarks/bench_wjepa.py``.
 """
+
 from __future__ import annotations
 
 import os
@@ -28,6 +29,7 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
+
 from rfwm.infra.model_registry import shipped_model
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -47,6 +49,7 @@ def _csi_and_latents():
             break
     else:
         from rfwm.synthetic import example_csi
+
         csi = example_csi(n_steps=430, seed=0)[0]
         SOURCE = "synthetic CSI (rfwm.synthetic.example_csi, seed 0)"
     rng = np.random.default_rng(0)
@@ -97,26 +100,40 @@ def _reference_update(kind, cfg, csi):
 
     from rfwm.representations import delay_embedding
     from rfwm.wjepa.features import site_gain_db
+
     tau = cfg.window_length
     if kind == "spectrogram":
+
         def f(t):
-            win = csi[t - tau + 1:t + 1]
+            win = csi[t - tau + 1 : t + 1]
             series = np.moveaxis(win.reshape(tau, win.shape[1], -1), 0, -1)
-            s = scipy.signal.spectrogram(series, window="hann", nperseg=cfg.segment_length,
-                                         noverlap=cfg.segment_length - cfg.hop, detrend=False,
-                                         return_onesided=False, axis=-1)[2]
+            s = scipy.signal.spectrogram(
+                series,
+                window="hann",
+                nperseg=cfg.segment_length,
+                noverlap=cfg.segment_length - cfg.hop,
+                detrend=False,
+                return_onesided=False,
+                axis=-1,
+            )[2]
             return 10 * np.log10(np.maximum(np.fft.fftshift(s.mean(axis=1), axes=-2), 1e-13))
+
         return f
-    imager = persim.PersistenceImager(birth_range=cfg.birth_range, pers_range=cfg.pers_range,
-                                      pixel_size=cfg.pixel_size, kernel_params={"sigma": cfg.pixel_size ** 2})
+    imager = persim.PersistenceImager(
+        birth_range=cfg.birth_range,
+        pers_range=cfg.pers_range,
+        pixel_size=cfg.pixel_size,
+        kernel_params={"sigma": cfg.pixel_size**2},
+    )
     gains = site_gain_db(csi)
 
     def f(t):
         out = []
         for s in range(gains.shape[1]):
-            dg = ripser.ripser(delay_embedding(gains[t - tau + 1:t + 1, s], cfg.dim, cfg.delay), maxdim=1)["dgms"]
+            dg = ripser.ripser(delay_embedding(gains[t - tau + 1 : t + 1, s], cfg.dim, cfg.delay), maxdim=1)["dgms"]
             out.append([imager.transform(d[np.isfinite(d[:, 1])]) for d in dg])
         return out
+
     return f
 
 
@@ -140,6 +157,7 @@ def main():
             if kind == "pi":
                 cfg = fit_pi_grid([csi], cfg)
             model = build_model(cfg, csi.shape[1:])
+
         def warmed():
             rep = OnlineRepresentation(cfg, csi.shape[1:])
             for t in range(steps.start):
@@ -153,6 +171,7 @@ def main():
         def step_fn():
             rep = warmed()
             return lambda t: predict_step(model, rep.push(csi[t]), h[t], z[t])
+
         upd_ms = _rounds_ms(update_fn, steps)
         with torch.no_grad():
             step_ms = _rounds_ms(step_fn, steps)
@@ -166,19 +185,28 @@ def main():
         rep2 = warmed()
         qs = {t: rep2.push(csi[t]) for t in steps}
         with torch.no_grad():
-            net_ms = _rounds_ms(lambda: (lambda t: predict_step(model, qs[t], h[t], z[t])), steps)
-            eager_ms = _rounds_ms(lambda: (lambda t: _eager_step(model, qs[t], h[t], z[t])), steps)
-        rows.append((f"{kind}: encode + H=5 prediction (numba step)", "PyTorch eager forward, same model", eager_ms, net_ms))
-        rows.append((f"{kind}: q_t update + encode + H=5 prediction", "35 ms control step", (STEP_MS, STEP_MS), step_ms))
+            net_ms = _rounds_ms(lambda: lambda t: predict_step(model, qs[t], h[t], z[t]), steps)
+            eager_ms = _rounds_ms(lambda: lambda t: _eager_step(model, qs[t], h[t], z[t]), steps)
+        rows.append(
+            (f"{kind}: encode + H=5 prediction (numba step)", "PyTorch eager forward, same model", eager_ms, net_ms)
+        )
+        rows.append(
+            (f"{kind}: q_t update + encode + H=5 prediction", "35 ms control step", (STEP_MS, STEP_MS), step_ms)
+        )
         rows.append((f"{kind}: q_t update + encode + H=5 prediction", "1 ms budget", (1.0, 1.0), step_ms))
         # training: one update on a batch of real-shaped inputs
         from rfwm.wjepa.features import episode_features
+
         feats = episode_features(csi[:300], cfg)
         rng = np.random.default_rng(0)
         idx = rng.integers(0, 294, 100)
-        b = {"x": np.stack([feats["x"][i:i + 6] for i in idx]),
-             "side": np.stack([feats["side"][i:i + 6] for i in idx]) if "side" in feats else None,
-             "power": rng.uniform(0.01, 0.1, (100, 6)).astype(np.float32), "h": h[idx], "z": z[idx]}
+        b = {
+            "x": np.stack([feats["x"][i : i + 6] for i in idx]),
+            "side": np.stack([feats["side"][i : i + 6] for i in idx]) if "side" in feats else None,
+            "power": rng.uniform(0.01, 0.1, (100, 6)).astype(np.float32),
+            "h": h[idx],
+            "z": z[idx],
+        }
         train_model = build_model(cfg, csi.shape[1:])
         opt = torch.optim.AdamW(list(train_model.trainable_parameters()), lr=1e-3)
         tc = TrainConfig()
@@ -189,13 +217,18 @@ def main():
             loss.backward()
             opt.step()
             train_model.update_target(tc.ema)
+
         update(0)
         upd = _median_ms(update, range(15))
-        n_updates = 23_000 // 100     # ~23 k training starts in the 14 training laps
+        n_updates = 23_000 // 100  # ~23 k training starts in the 14 training laps
         train_rows.append((kind, upd, upd * n_updates / 1e3))
-    print(f"{time.strftime('%Y-%m-%d')}, {platform.machine()}, Python {platform.python_version()}, "
-          f"torch {torch.__version__}; 1 thread; medians; CSI: {SOURCE}.\n")
-    print(f"| case | anchor | anchor ms | rfwm ms (best of {ROUNDS} rounds) | ratio | rfwm ms (all rounds) | ratio (all rounds) |")
+    print(
+        f"{time.strftime('%Y-%m-%d')}, {platform.machine()}, Python {platform.python_version()}, "
+        f"torch {torch.__version__}; 1 thread; medians; CSI: {SOURCE}.\n"
+    )
+    print(
+        f"| case | anchor | anchor ms | rfwm ms (best of {ROUNDS} rounds) | ratio | rfwm ms (all rounds) | ratio (all rounds) |"
+    )
     print("|---|---|---|---|---|---|---|")
     for case, anchor, (a, a_all), (r, r_all) in rows:
         print(f"| {case} | {anchor} | {a:.3f} | {r:.3f} | {a / r:.1f}x | {r_all:.3f} | {a_all / r_all:.1f}x |")
@@ -207,5 +240,6 @@ def main():
 
 if __name__ == "__main__":
     from results import capture  # benchmarks/results.py: the tables as JSON
+
     with capture("wjepa"):
         main()

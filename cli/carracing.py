@@ -1,4 +1,5 @@
 """``rfwm collect-carracing``: teacher episodes in Gym CarRacing-v3 for pretraining C-JEPA."""
+
 from __future__ import annotations
 
 from pathlib import Path

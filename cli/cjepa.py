@@ -1,4 +1,5 @@
 """``rfwm train-cjepa``, ``rfwm eval-cjepa`` and ``rfwm latents``."""
+
 from __future__ import annotations
 
 import json
@@ -10,19 +11,23 @@ from rfwm.cli.common import LazyBar, atlas_bar, spec_from_options, spec_option, 
 from rfwm.experiments import cjepa as runs
 from rfwm.experiments.cjepa import EvalPolicySpec, LatentsSpec, TrainCJEPASpec
 
-
 # ---------------------------------------------------------------- commands
+
 
 def eval_options(fn):
     """The policy-evaluation options: the fields of :class:`EvalPolicySpec` but ``model``,
     ``-o/--output`` and one-line errors."""
-    for opt in reversed([
+    for opt in reversed(
+        [
             spec_option(EvalPolicySpec, "scenario"),
             spec_option(EvalPolicySpec, "episodes"),
             spec_option(EvalPolicySpec, "max_steps"),
             spec_option(EvalPolicySpec, "spacing"),
             click.option("-o", "--output", type=click.Path(path_type=Path), default=None, help="Metrics .json."),
-            spec_option(EvalPolicySpec, "seed"), user_errors]):
+            spec_option(EvalPolicySpec, "seed"),
+            user_errors,
+        ]
+    ):
         fn = opt(fn)
     return fn
 
@@ -32,16 +37,47 @@ def _echo_json(row: dict) -> None:
 
 
 def _train_options(fn):
-    opts = [spec_option(TrainCJEPASpec, "env"), spec_option(TrainCJEPASpec, "scenario"),
-            click.option("-o", "--output", type=click.Path(path_type=Path), required=True,
-                         help="Trained model .pt (weights + config)."),
-            click.option("--data", "data", type=click.Path(path_type=Path), multiple=True,
-                         default=TrainCJEPASpec.field_default("data"), help=TrainCJEPASpec.field_help("data"))]
-    opts += [spec_option(TrainCJEPASpec, name) for name in (
-        "prefill", "updates", "collect_every", "checkpoint_every", "max_steps", "batch", "seq", "threads", "spacing")]
-    opts += [spec_option(TrainCJEPASpec, "resume", show_default=False), spec_option(TrainCJEPASpec, "init"),
-             spec_option(TrainCJEPASpec, "skip_bc"), spec_option(TrainCJEPASpec, "stop_at_lap", show_default=False),
-             spec_option(TrainCJEPASpec, "seed"), user_errors]
+    opts = [
+        spec_option(TrainCJEPASpec, "env"),
+        spec_option(TrainCJEPASpec, "scenario"),
+        click.option(
+            "-o",
+            "--output",
+            type=click.Path(path_type=Path),
+            required=True,
+            help="Trained model .pt (weights + config).",
+        ),
+        click.option(
+            "--data",
+            "data",
+            type=click.Path(path_type=Path),
+            multiple=True,
+            default=TrainCJEPASpec.field_default("data"),
+            help=TrainCJEPASpec.field_help("data"),
+        ),
+    ]
+    opts += [
+        spec_option(TrainCJEPASpec, name)
+        for name in (
+            "prefill",
+            "updates",
+            "collect_every",
+            "checkpoint_every",
+            "max_steps",
+            "batch",
+            "seq",
+            "threads",
+            "spacing",
+        )
+    ]
+    opts += [
+        spec_option(TrainCJEPASpec, "resume", show_default=False),
+        spec_option(TrainCJEPASpec, "init"),
+        spec_option(TrainCJEPASpec, "skip_bc"),
+        spec_option(TrainCJEPASpec, "stop_at_lap", show_default=False),
+        spec_option(TrainCJEPASpec, "seed"),
+        user_errors,
+    ]
     for o in reversed(opts):
         fn = o(fn)
     return fn
@@ -72,8 +108,9 @@ def train_cjepa_cmd(output, **options):
     episodes) until the first policy episode that completed a lap.
     """
     spec = spec_from_options(TrainCJEPASpec, options)
-    prefill = LazyBar(desc=f"prefill ({'teacher' if spec.env == 'carracing' else 'pid-eps'})", unit="episode",
-                      total=spec.prefill)
+    prefill = LazyBar(
+        desc=f"prefill ({'teacher' if spec.env == 'carracing' else 'pid-eps'})", unit="episode", total=spec.prefill
+    )
     bar = LazyBar(auto_close=False, total=spec.updates, desc="train-cjepa", unit="update")
 
     def on_resume(updates: int, checkpoint: Path) -> None:
@@ -85,8 +122,15 @@ def train_cjepa_cmd(output, **options):
             bar.bar.set_postfix(kl=f"{last['kl']:.2f}", bc_acc=f"{last['bc_accuracy']:.2f}")
 
     try:
-        result = runs.train_cjepa(spec, output, progress=bar.update, on_update=on_update, on_resume=on_resume,
-                                  prefill_progress=prefill.update, atlas_progress=atlas_bar().to)
+        result = runs.train_cjepa(
+            spec,
+            output,
+            progress=bar.update,
+            on_update=on_update,
+            on_resume=on_resume,
+            prefill_progress=prefill.update,
+            atlas_progress=atlas_bar().to,
+        )
     finally:
         bar.close()
     click.echo(f"wrote {output}: {result['updates']} updates; final episode {json.dumps(result['final_episode'])}")

@@ -1,6 +1,7 @@
 """``rfwm closed-loop`` and ``rfwm report``: options from
 :class:`rfwm.experiments.closed_loop.ClosedLoopSpec` / :class:`rfwm.experiments.report.ReportSpec`,
 the run in :mod:`rfwm.experiments`."""
+
 from __future__ import annotations
 
 import sys
@@ -23,16 +24,23 @@ class _Bars:
 
     def step(self, n: int) -> None:
         from tqdm import tqdm
+
         if self.atlas is not None:
             self.atlas.close()
             self.atlas = None
         if self.steps is None:
-            self.steps = tqdm(total=self.spec.max_steps, desc=f"closed loop {self.spec.scenario} {self.spec.controller}",
-                              unit="step", file=sys.stderr, disable=not self.enabled)
+            self.steps = tqdm(
+                total=self.spec.max_steps,
+                desc=f"closed loop {self.spec.scenario} {self.spec.controller}",
+                unit="step",
+                file=sys.stderr,
+                disable=not self.enabled,
+            )
         self.steps.update(n)
 
     def atlas_built(self, done: int, total: int) -> None:
         from tqdm import tqdm
+
         if self.atlas is None:
             self.atlas = tqdm(total=total, desc="ray tracing atlas", unit="node", disable=not self.enabled)
         self.atlas.update(done - self.atlas.n)
@@ -99,14 +107,19 @@ def closed_loop_cmd(output, **options):
       rfwm closed-loop --scenario E8 --ratio 0.5 --epochs 5 -o runs/e8/r05_e5
     """
     m = _run(spec_from_options(ClosedLoopSpec, options), output)
-    done = f"lap in {m['completion_time_s']:.1f} s" if m["completion_time_s"] else \
-        f"{100 * m['lap_completion']:.0f}% of the lap ({m['termination']})"
+    done = (
+        f"lap in {m['completion_time_s']:.1f} s"
+        if m["completion_time_s"]
+        else f"{100 * m['lap_completion']:.0f}% of the lap ({m['termination']})"
+    )
     extra = ""
     if "resilience" in m:
         r = m["resilience"]
         extra = f"; {r['detections']} detection(s), {r['adaptations']} adaptation(s)"
-    click.echo(f"{run_title(m)}: {done}; reward {m['total_reward']:.1f}; {m['uplink_rounds']} uplinks, "
-               f"{1e3 * m['uplink_energy_J']:.3f} mJ; {m['realtime_factor']:.1f}x real time{extra}")
+    click.echo(
+        f"{run_title(m)}: {done}; reward {m['total_reward']:.1f}; {m['uplink_rounds']} uplinks, "
+        f"{1e3 * m['uplink_energy_J']:.3f} mJ; {m['realtime_factor']:.1f}x real time{extra}"
+    )
     click.echo(f"wrote {output / 'metrics.json'}")
 
 

@@ -1,5 +1,6 @@
 """Shared CLI plumbing: one-line errors with exit status 2, options bound to spec fields,
 progress bars, configs beside outputs."""
+
 from __future__ import annotations
 
 import functools
@@ -12,9 +13,23 @@ import click
 from rfwm.experiments.common import DEFAULT_SEED, SEED_HELP, check_output_path, sidecar_path, write_sidecar
 from rfwm.infra.errors import InputError
 
-__all__ = ["user_errors", "spec_option", "spec_from_options", "seed_option", "LazyBar", "atlas_bar", "sidecar_path",
-           "write_sidecar", "check_output_path", "check_collect_config", "collect_episodes", "echo_episode",
-           "parse_int_list", "parse_float_list", "dumps"]
+__all__ = [
+    "user_errors",
+    "spec_option",
+    "spec_from_options",
+    "seed_option",
+    "LazyBar",
+    "atlas_bar",
+    "sidecar_path",
+    "write_sidecar",
+    "check_output_path",
+    "check_collect_config",
+    "collect_episodes",
+    "echo_episode",
+    "parse_int_list",
+    "parse_float_list",
+    "dumps",
+]
 
 
 def user_errors(fn):
@@ -64,9 +79,9 @@ def spec_option(spec_cls, name: str, *decls: str, **click_kwargs):
             elif kind in (int, float, str, bool):
                 click_kwargs["type"] = kind
             elif typing.get_origin(kind) is tuple:
-                click_kwargs["type"] = str          # comma-separated; the spec parses it
+                click_kwargs["type"] = str  # comma-separated; the spec parses it
     if isinstance(default, tuple):
-        default = ",".join(map(str, default))       # comma-separated, as typed; click shows it
+        default = ",".join(map(str, default))  # comma-separated, as typed; click shows it
         click_kwargs.setdefault("show_default", True)
     else:
         click_kwargs.setdefault("show_default", default is not None)
@@ -130,6 +145,7 @@ class LazyBar:
     def _open(self, total: int | None = None):
         if self.bar is None:
             from tqdm import tqdm
+
             self.bar = tqdm(**({"total": total} | self.kwargs if total is not None else self.kwargs))
         return self.bar
 
@@ -173,13 +189,16 @@ def atlas_bar(desc: str = "ray tracing atlas") -> LazyBar:
 def check_collect_config(output: Path, config: dict) -> None:
     """Refuse an episode directory whose ``collect.json`` records another config."""
     from rfwm.experiments.data import check_collect_config as check
+
     check(output, config)
 
 
 def echo_episode(i: int, row: dict) -> None:
     """The line printed for each episode collected (``row``: its index.json entry)."""
-    click.echo(f"episode {i}: {row['steps']} steps, reward {row['total_reward']:.1f}, "
-               f"lap {100 * row['lap_completion']:.0f}%, {row['termination']}")
+    click.echo(
+        f"episode {i}: {row['steps']} steps, reward {row['total_reward']:.1f}, "
+        f"lap {100 * row['lap_completion']:.0f}%, {row['termination']}"
+    )
 
 
 def collect_episodes(output: Path, episodes: int, seed: int, run, summarize) -> None:

@@ -1,4 +1,5 @@
 """``rfwm train-dqn`` and ``rfwm eval-dqn``: the model-free DQN baseline."""
+
 from __future__ import annotations
 
 import json
@@ -12,8 +13,14 @@ from rfwm.experiments.baselines import EvalDQNSpec, TrainDQNSpec
 
 @click.command("train-dqn")
 @spec_option(TrainDQNSpec, "scenario")
-@click.option("--data", "data", type=click.Path(path_type=Path), multiple=True, required=True,
-              help=TrainDQNSpec.field_help("data"))
+@click.option(
+    "--data",
+    "data",
+    type=click.Path(path_type=Path),
+    multiple=True,
+    required=True,
+    help=TrainDQNSpec.field_help("data"),
+)
 @click.option("-o", "--output", type=click.Path(path_type=Path), required=True, help="Trained Q-network .pt.")
 @spec_option(TrainDQNSpec, "updates")
 @spec_option(TrainDQNSpec, "collect_every")

@@ -1,4 +1,5 @@
 """The ``rfwm`` command-line entry point."""
+
 from __future__ import annotations
 
 import os
@@ -12,15 +13,14 @@ from pathlib import Path  # noqa: E402
 import click  # noqa: E402
 
 from rfwm import __version__  # noqa: E402
-
 from rfwm.cli.carracing import collect_carracing_cmd  # noqa: E402
 from rfwm.cli.cjepa import eval_cjepa_cmd, latents_cmd, train_cjepa_cmd  # noqa: E402
 from rfwm.cli.closed_loop import closed_loop_cmd, report_cmd  # noqa: E402
 from rfwm.cli.common import spec_from_options, spec_option, user_errors  # noqa: E402
 from rfwm.cli.dqn import eval_dqn_cmd, train_dqn_cmd  # noqa: E402
 from rfwm.cli.radio import atlas_group, channel_cmd, scene_cmd  # noqa: E402
-from rfwm.cli.resilience import calibrate_detector_cmd, train_vae_cmd  # noqa: E402
 from rfwm.cli.representations import persistence_image_cmd, spectrogram_cmd  # noqa: E402
+from rfwm.cli.resilience import calibrate_detector_cmd, train_vae_cmd  # noqa: E402
 from rfwm.cli.studies import sweep_resilience_cmd, sweep_wjepa_cmd  # noqa: E402
 from rfwm.cli.sweep import sweep_cmd  # noqa: E402
 from rfwm.cli.transfer import transfer_study_cmd  # noqa: E402
@@ -58,8 +58,9 @@ def main():
 
 
 @main.command("example-csi")
-@click.option("-o", "--output", type=click.Path(path_type=Path), required=True,
-              help="Output .npz (csi, positions, dt).")
+@click.option(
+    "-o", "--output", type=click.Path(path_type=Path), required=True, help="Output .npz (csi, positions, dt)."
+)
 @spec_option(ExampleCSISpec, "steps")
 @spec_option(ExampleCSISpec, "speed")
 @spec_option(ExampleCSISpec, "seed")

@@ -1,4 +1,5 @@
 """``rfwm scene``, ``rfwm channel`` and ``rfwm atlas``: the scene and the Sionna RT channel."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -13,19 +14,23 @@ __all__ = ["SCENARIO_HELP", "scenario_options", "scene_cmd", "channel_cmd", "atl
 
 def scenario_options(spec_cls):
     """--scenario and --carrier of ``spec_cls``, shared by every command that runs a scenario."""
+
     def decorate(fn):
         fn = spec_option(spec_cls, "carrier")(fn)
         return spec_option(spec_cls, "scenario")(fn)
+
     return decorate
 
 
 def _grid_options(spec_cls):
     """--spacing, --max-depth, --diffraction/--no-diffraction and --cache-dir of ``spec_cls``."""
+
     def decorate(fn):
         fn = spec_option(spec_cls, "spacing")(fn)
         fn = spec_option(spec_cls, "max_depth")(fn)
         fn = spec_option(spec_cls, "diffraction", "--diffraction/--no-diffraction")(fn)
         return spec_option(spec_cls, "cache_dir")(fn)
+
     return decorate
 
 
@@ -33,8 +38,12 @@ def _grid_options(spec_cls):
 @spec_option(SceneSpec, "scenario")
 @click.option("--plot", type=click.Path(path_type=Path), default=None, help="PNG top view: road, objects, APs.")
 @click.option("-o", "--output", type=click.Path(path_type=Path), default=None, help="Write the scene description JSON.")
-@click.option("--export-xml", type=click.Path(path_type=Path), default=None,
-              help="Write the Mitsuba XML scene (and meshes/) for Sionna RT into this directory.")
+@click.option(
+    "--export-xml",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="Write the Mitsuba XML scene (and meshes/) for Sionna RT into this directory.",
+)
 @spec_option(SceneSpec, "seed")
 @user_errors
 def scene_cmd(plot, output, export_xml, **options):
@@ -50,8 +59,10 @@ def scene_cmd(plot, output, export_xml, **options):
     r = write_scene(spec_from_options(SceneSpec, options), output=output, export_xml=export_xml, plot=plot)
     for path in r["written"]:
         click.echo(f"wrote {path}")
-    click.echo(f"scene {r['name']} (hash {r['hash'][:12]}): lap {r['lap_m']:.2f} m, {r['objects']} objects, "
-               f"{r['ap_sites']} AP sites, {r['markers']} crossing markers")
+    click.echo(
+        f"scene {r['name']} (hash {r['hash'][:12]}): lap {r['lap_m']:.2f} m, {r['objects']} objects, "
+        f"{r['ap_sites']} AP sites, {r['markers']} crossing markers"
+    )
 
 
 @click.command("channel")
@@ -59,8 +70,13 @@ def scene_cmd(plot, output, export_xml, **options):
 @spec_option(ChannelSpec, "laps")
 @spec_option(ChannelSpec, "speed")
 @spec_option(ChannelSpec, "carrier")
-@click.option("-o", "--output", type=click.Path(path_type=Path), required=True,
-              help="Output .npz: csi (T,3,8,16), poses, times, target_power, serving_ap, site_gain_db.")
+@click.option(
+    "-o",
+    "--output",
+    type=click.Path(path_type=Path),
+    required=True,
+    help="Output .npz: csi (T,3,8,16), poses, times, target_power, serving_ap, site_gain_db.",
+)
 @click.option("--plot", type=click.Path(path_type=Path), default=None, help="PNG of site gains and p_t along the lap.")
 @_grid_options(ChannelSpec)
 @spec_option(ChannelSpec, "seed")
@@ -83,8 +99,10 @@ def channel_cmd(output, plot, **options):
     with atlas_bar(f"ray tracing {spec.scenario} atlas") as progress:
         r = channel(spec, output, plot=plot, atlas_progress=progress)
     p = r["target_power_w"]
-    click.echo(f"wrote {output}: csi {tuple(r['csi_shape'])}, p_t {p['min']:.3g}..{p['max']:.3g} W "
-               f"(median {p['median']:.3g}), {r['handovers']} handover(s)")
+    click.echo(
+        f"wrote {output}: csi {tuple(r['csi_shape'])}, p_t {p['min']:.3g}..{p['max']:.3g} W "
+        f"(median {p['median']:.3g}), {r['handovers']} handover(s)"
+    )
 
 
 @click.group("atlas")
@@ -118,8 +136,10 @@ def atlas_build_cmd(**options):
     with atlas_bar(f"ray tracing {spec.scenario} atlas") as progress:
         r = build_atlas_for(spec, atlas_progress=progress)
     how = f"built in {r['build_seconds']:.1f} s" if r["built"] else "already cached"
-    click.echo(f"atlas {r['key'][:12]} ({r['scenario']}, {r['carrier_hz']/1e9:g} GHz): {r['n_nodes']} nodes, "
-               f"{how} -> {r['path']}")
+    click.echo(
+        f"atlas {r['key'][:12]} ({r['scenario']}, {r['carrier_hz'] / 1e9:g} GHz): {r['n_nodes']} nodes, "
+        f"{how} -> {r['path']}"
+    )
 
 
 @atlas_group.command("info")
@@ -146,6 +166,8 @@ def atlas_info_cmd(as_json, **options):
         return
     click.echo(f"{'key':12}  {'scene':18} {'GHz':>5} {'grid m':>6} {'depth':>5} {'nodes':>6} {'MB':>6} {'build s':>7}")
     for e in entries:
-        click.echo(f"{e['key'][:12]}  {e['scene_name']:18} {e['radio']['carrier_hz']/1e9:5.2f} "
-                   f"{e['grid']['spacing']:6.2f} {e['solver']['max_depth']:5d} {e['n_nodes']:6d} "
-                   f"{e['size_bytes']/1e6:6.1f} {e['build_seconds']:7.1f}")
+        click.echo(
+            f"{e['key'][:12]}  {e['scene_name']:18} {e['radio']['carrier_hz'] / 1e9:5.2f} "
+            f"{e['grid']['spacing']:6.2f} {e['solver']['max_depth']:5d} {e['n_nodes']:6d} "
+            f"{e['size_bytes'] / 1e6:6.1f} {e['build_seconds']:7.1f}"
+        )

@@ -1,4 +1,5 @@
 """``rfwm spectrogram`` and ``rfwm persistence-image``: representations of a CSI file."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -10,14 +11,17 @@ from rfwm.experiments.representations import PersistenceImageSpec, SpectrogramSp
 
 
 def _summary(output: Path, r: dict) -> str:
-    return (f"wrote {output} {tuple(r['shape'])} ({r['ms_per_window']:.3f} ms/window after a first call of "
-            f"{r['first_call_seconds']:.2f} s)")
+    return (
+        f"wrote {output} {tuple(r['shape'])} ({r['ms_per_window']:.3f} ms/window after a first call of "
+        f"{r['first_call_seconds']:.2f} s)"
+    )
 
 
 @click.command("spectrogram")
 @click.argument("csi", type=click.Path(path_type=Path))
-@click.option("-o", "--output", type=click.Path(path_type=Path), required=True,
-              help="Output .npy of spectrogram images.")
+@click.option(
+    "-o", "--output", type=click.Path(path_type=Path), required=True, help="Output .npy of spectrogram images."
+)
 @spec_option(SpectrogramSpec, "window_length")
 @spec_option(SpectrogramSpec, "segment_length")
 @spec_option(SpectrogramSpec, "hop")
@@ -50,8 +54,14 @@ def spectrogram_cmd(csi, output, plot, **options):
         bar = tqdm(total=n, desc="spectrogram", unit="win", disable=not shows_progress(n), leave=False)
 
     try:
-        r = spectrogram_file(spec_from_options(SpectrogramSpec, options), csi, output, plot=plot,
-                             progress=lambda n: bar.update(n), on_windows=windows)
+        r = spectrogram_file(
+            spec_from_options(SpectrogramSpec, options),
+            csi,
+            output,
+            plot=plot,
+            progress=lambda n: bar.update(n),
+            on_windows=windows,
+        )
     finally:
         if bar is not None:
             bar.close()
@@ -60,8 +70,9 @@ def spectrogram_cmd(csi, output, plot, **options):
 
 @click.command("persistence-image")
 @click.argument("csi", type=click.Path(path_type=Path))
-@click.option("-o", "--output", type=click.Path(path_type=Path), required=True,
-              help="Output .npy of persistence images.")
+@click.option(
+    "-o", "--output", type=click.Path(path_type=Path), required=True, help="Output .npy of persistence images."
+)
 @spec_option(PersistenceImageSpec, "window_length")
 @spec_option(PersistenceImageSpec, "dim")
 @spec_option(PersistenceImageSpec, "delay")

@@ -1,4 +1,5 @@
 """``rfwm train-vae`` and ``rfwm calibrate-detector`` (the E7/E8 study: ``rfwm sweep-resilience``, cli/studies.py)."""
+
 from __future__ import annotations
 
 import sys
@@ -16,8 +17,14 @@ from rfwm.experiments.resilience import CalibrateDetectorSpec, TrainVAESpec
 
 
 @click.command("train-vae")
-@click.option("--data", "data", type=click.Path(path_type=Path), multiple=True, required=True,
-              help=TrainVAESpec.field_help("data"))
+@click.option(
+    "--data",
+    "data",
+    type=click.Path(path_type=Path),
+    multiple=True,
+    required=True,
+    help=TrainVAESpec.field_help("data"),
+)
 @click.option("-o", "--output", type=click.Path(path_type=Path), required=True, help="VAE checkpoint .pt.")
 @spec_option(TrainVAESpec, "frames")
 @spec_option(TrainVAESpec, "epochs")
@@ -42,13 +49,21 @@ def train_vae_cmd(output, **options):
     spec = spec_from_options(TrainVAESpec, options)
     with tqdm(total=spec.epochs, desc="training VAE", unit="epoch") as bar:
         meta = train_vae(spec, output, progress=bar.update)
-    click.echo(f"wrote {output}: {meta['frames']} masks, {spec.epochs} epochs in {meta['train_s']:.1f} s, "
-               f"pixel error {100 * meta['pixel_error']:.2f}%")
+    click.echo(
+        f"wrote {output}: {meta['frames']} masks, {spec.epochs} epochs in {meta['train_s']:.1f} s, "
+        f"pixel error {100 * meta['pixel_error']:.2f}%"
+    )
 
 
 @click.command("calibrate-detector")
-@click.option("-o", "--output", type=click.Path(path_type=Path), default=Path("detector_e1.json"), show_default=True,
-              help="Calibration JSON (the detector config and the nominal statistics).")
+@click.option(
+    "-o",
+    "--output",
+    type=click.Path(path_type=Path),
+    default=Path("detector_e1.json"),
+    show_default=True,
+    help="Calibration JSON (the detector config and the nominal statistics).",
+)
 @spec_option(CalibrateDetectorSpec, "seeds")
 @spec_option(CalibrateDetectorSpec, "controller")
 @spec_option(CalibrateDetectorSpec, "window")
@@ -81,13 +96,19 @@ def calibrate_detector_cmd(output, **options):
     from rfwm.experiments.resilience import calibrate_detector
 
     spec = spec_from_options(CalibrateDetectorSpec, options)
-    with atlas_bar("ray tracing atlas") as atlas, \
-            tqdm(total=len(spec.seeds) * spec.max_steps, desc="nominal closed loops", unit="step", file=sys.stderr) as bar:
+    with (
+        atlas_bar("ray tracing atlas") as atlas,
+        tqdm(total=len(spec.seeds) * spec.max_steps, desc="nominal closed loops", unit="step", file=sys.stderr) as bar,
+    ):
         r = calibrate_detector(spec, output, progress=bar.update, atlas_progress=atlas)
     d = r["detector"]
-    click.echo(f"mu0 = {d['mu0']:.4f}, kappa = {d['kappa']:.4f}, delta = {d['threshold']:.3f} ({spec.margin} x max "
-               f"nominal CUSUM {r['max_cusum']:.3f}); Delta_t median {r['median_delta']:.3f}, 99th pct "
-               f"{r['nominal_delta']['p99']:.3f}")
-    click.echo(f"lens check: nominal max {r['lens_check']['nominal_max']:.3f} -> threshold {d['lens_threshold']:.3f} "
-               f"({spec.lens_margin} x max)")
+    click.echo(
+        f"mu0 = {d['mu0']:.4f}, kappa = {d['kappa']:.4f}, delta = {d['threshold']:.3f} ({spec.margin} x max "
+        f"nominal CUSUM {r['max_cusum']:.3f}); Delta_t median {r['median_delta']:.3f}, 99th pct "
+        f"{r['nominal_delta']['p99']:.3f}"
+    )
+    click.echo(
+        f"lens check: nominal max {r['lens_check']['nominal_max']:.3f} -> threshold {d['lens_threshold']:.3f} "
+        f"({spec.lens_margin} x max)"
+    )
     click.echo(f"wrote {output}")

@@ -1,4 +1,5 @@
 """``rfwm sweep-wjepa`` and ``rfwm sweep-resilience``: study grids run by ``rfwm sweep``'s engine."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -15,17 +16,38 @@ ENGINE_KEYS = ("engine", "address", "workers", "retries", "seed")
 
 def _split(kwargs: dict) -> tuple[dict, dict]:
     """A command's keyword arguments -> (study options, engine options)."""
-    return ({k: v for k, v in kwargs.items() if k not in ENGINE_KEYS},
-            {k: kwargs[k] for k in ENGINE_KEYS if k in kwargs})
+    return (
+        {k: v for k, v in kwargs.items() if k not in ENGINE_KEYS},
+        {k: kwargs[k] for k in ENGINE_KEYS if k in kwargs},
+    )
 
 
 def _wjepa_options(fn):
     s = WJEPAStudySpec
-    for opt in reversed([spec_option(s, "repr", required=True), spec_option(s, "parameter", required=True),
-                         spec_option(s, "values", required=True, show_default=False), spec_option(s, "data", required=True),
-                         spec_option(s, "latents", required=True)]
-                        + [spec_option(s, n) for n in ("window_length", "segment_length", "hop", "dim", "delay",
-                                                       "pixels", "epochs", "heldout_seed", "episodes", "seed")]):
+    for opt in reversed(
+        [
+            spec_option(s, "repr", required=True),
+            spec_option(s, "parameter", required=True),
+            spec_option(s, "values", required=True, show_default=False),
+            spec_option(s, "data", required=True),
+            spec_option(s, "latents", required=True),
+        ]
+        + [
+            spec_option(s, n)
+            for n in (
+                "window_length",
+                "segment_length",
+                "hop",
+                "dim",
+                "delay",
+                "pixels",
+                "epochs",
+                "heldout_seed",
+                "episodes",
+                "seed",
+            )
+        ]
+    ):
         fn = opt(fn)
     return fn
 
@@ -55,15 +77,21 @@ def sweep_wjepa_cmd(output, **kwargs):
     summary = run_study("sweep-wjepa", spec, output, engine | {"seed": spec.seed})
     for kind, f in summary["files"].items():
         for r in f["rows"]:
-            click.echo(f"{kind} {summary['param']} = {r['value']}: L_P at H {r['L_P_H']:.4f} +- {r['L_P_H_std']:.4f} W, "
-                       f"T_G {r['T_G_ms']:.3f} ms")
+            click.echo(
+                f"{kind} {summary['param']} = {r['value']}: L_P at H {r['L_P_H']:.4f} +- {r['L_P_H_std']:.4f} W, "
+                f"T_G {r['T_G_ms']:.3f} ms"
+            )
         click.echo(f"wrote {f['json']}")
 
 
 def _resilience_options(fn):
     s = ResilienceStudySpec
-    for opt in reversed([spec_option(s, n) for n in ("seeds", "ratios", "epochs", "controller", "onset", "max_steps",
-                                                     "scenarios", "spacing")]):
+    for opt in reversed(
+        [
+            spec_option(s, n)
+            for n in ("seeds", "ratios", "epochs", "controller", "onset", "max_steps", "scenarios", "spacing")
+        ]
+    ):
         fn = opt(fn)
     return fn
 
@@ -95,9 +123,14 @@ def sweep_resilience_cmd(output, force, **kwargs):
     spec = spec_from_options(ResilienceStudySpec, options)
     summary = run_study("sweep-resilience", spec, output, engine, force=force)
     for row in summary["rows"]:
-        tag = f"{row['scenario']} {'adapt' if row['adapt'] else 'no adapt'}" + \
-            (f" r={row['ratio']:g} E={row['epochs']}" if row["ratio"] is not None else "") + f" seed {row['seed']}"
-        click.echo(f"{tag}: lap {100 * row['lap_completion']:.0f}% ({row['termination']}), reward "
-                   f"{row['total_reward']:.1f}, detections {row['detections']}, adaptation "
-                   f"{row['adaptation_wall_s'] or 0:.2f} s")
+        tag = (
+            f"{row['scenario']} {'adapt' if row['adapt'] else 'no adapt'}"
+            + (f" r={row['ratio']:g} E={row['epochs']}" if row["ratio"] is not None else "")
+            + f" seed {row['seed']}"
+        )
+        click.echo(
+            f"{tag}: lap {100 * row['lap_completion']:.0f}% ({row['termination']}), reward "
+            f"{row['total_reward']:.1f}, detections {row['detections']}, adaptation "
+            f"{row['adaptation_wall_s'] or 0:.2f} s"
+        )
     click.echo(f"wrote {summary['resilience']}")

@@ -1,5 +1,6 @@
 """``rfwm sweep``: the cells of a grid file, locally or on a Ray cluster, restartable, then the
 grid's study."""
+
 from __future__ import annotations
 
 import json
@@ -14,8 +15,14 @@ from rfwm.experiments.sweep.run import SweepSpec
 
 def engine_options(fn):
     """--engine, --address, --workers and --retries (shared by the study commands)."""
-    for opt in reversed([spec_option(SweepSpec, "engine"), spec_option(SweepSpec, "address"),
-                         spec_option(SweepSpec, "workers"), spec_option(SweepSpec, "retries")]):
+    for opt in reversed(
+        [
+            spec_option(SweepSpec, "engine"),
+            spec_option(SweepSpec, "address"),
+            spec_option(SweepSpec, "workers"),
+            spec_option(SweepSpec, "retries"),
+        ]
+    ):
         fn = opt(fn)
     return fn
 
@@ -23,14 +30,20 @@ def engine_options(fn):
 def _bar(total: int, desc: str):
     """A tqdm bar and the ``on_update(status)`` that keeps it and its counts current."""
     from tqdm import tqdm
+
     bar = tqdm(total=total, desc=desc, unit="cell", file=sys.stderr)
 
     def update(status):
         states = [s.state for s in status.values()]
         bar.n = sum(s in ("done", "skipped", "failed") for s in states)
-        bar.set_postfix(done=states.count("done") + states.count("skipped"), failed=states.count("failed"),
-                        running=states.count("running"), refresh=False)
+        bar.set_postfix(
+            done=states.count("done") + states.count("skipped"),
+            failed=states.count("failed"),
+            running=states.count("running"),
+            refresh=False,
+        )
         bar.refresh()
+
     return bar, update
 
 
@@ -38,8 +51,7 @@ def _parallel(spec: SweepSpec) -> bool:
     return spec.engine != "local" or spec.resolved_workers() > 1
 
 
-def run_sweep_command(spec: SweepSpec, output: Path, desc: str = "sweep", force: bool = False,
-                      plan=None) -> dict:
+def run_sweep_command(spec: SweepSpec, output: Path, desc: str = "sweep", force: bool = False, plan=None) -> dict:
     """Plan (unless given), run and report a sweep: a progress bar, one summary line, the
     failed cells on stderr and exit status 1 if any failed. ``force``: rerun finished cells too."""
     from rfwm.experiments.sweep.run import forget_cells, plan_sweep, run_sweep
@@ -55,8 +67,10 @@ def run_sweep_command(spec: SweepSpec, output: Path, desc: str = "sweep", force:
         bar.close()
     write_sidecar(output / "sweep_config", "sweep", spec.to_dict(), {"cells": result["cells"]})
     n = result["counts"]
-    click.echo(f"{result['cells']} cells: {n['done']} run, {n['skipped']} already finished, {n['failed']} failed; "
-               f"wrote {result['sweep']}")
+    click.echo(
+        f"{result['cells']} cells: {n['done']} run, {n['skipped']} already finished, {n['failed']} failed; "
+        f"wrote {result['sweep']}"
+    )
     for r in result["failed"]:
         click.echo(f"failed: {r['name']} after {r['attempts']} attempt(s): {r['error']}", err=True)
     if n["failed"]:
@@ -73,7 +87,7 @@ def run_study(command: str, study_spec, output: Path, engine_kwargs: dict, force
 
     spec = spec_from_options(SweepSpec, engine_kwargs | {"grid": output / "grid.toml"})
     text = study_grid_text(study_spec, output, command)
-    plan = plan_sweep(spec.grid, parallel=_parallel(spec), text=text)       # every cell valid before it is written
+    plan = plan_sweep(spec.grid, parallel=_parallel(spec), text=text)  # every cell valid before it is written
     output.mkdir(parents=True, exist_ok=True)
     with atomic_path(spec.grid) as tmp:
         tmp.write_text(text)
@@ -83,7 +97,9 @@ def run_study(command: str, study_spec, output: Path, engine_kwargs: dict, force
 
 @click.command("sweep")
 @click.argument("grid", type=click.Path(path_type=Path))
-@click.option("-o", "--output", type=click.Path(path_type=Path), required=True, help="Sweep directory (one folder per cell).")
+@click.option(
+    "-o", "--output", type=click.Path(path_type=Path), required=True, help="Sweep directory (one folder per cell)."
+)
 @engine_options
 @spec_option(SweepSpec, "seed")
 @user_errors
@@ -125,8 +141,10 @@ def sweep_cmd(grid, output, engine, address, workers, retries, seed):
       rfwm sweep grid.toml -o runs/study --workers 2 --retries 2
       rfwm sweep grid.toml -o /shared/study --engine ray --address auto
     """
-    spec = spec_from_options(SweepSpec, {"grid": grid, "engine": engine, "address": address, "workers": workers,
-                                         "retries": retries, "seed": seed})
+    spec = spec_from_options(
+        SweepSpec,
+        {"grid": grid, "engine": engine, "address": address, "workers": workers, "retries": retries, "seed": seed},
+    )
     result = run_sweep_command(spec, output)
     if result["study"] is not None:
         click.echo(json.dumps({k: v for k, v in result["study"].items() if k not in ("rows", "files")}, default=str))

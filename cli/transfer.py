@@ -1,5 +1,6 @@
 """``rfwm transfer-study``: environment steps to a first lap with and without CarRacing
 pretraining, as a study grid run by ``rfwm sweep``'s engine."""
+
 from __future__ import annotations
 
 import json
@@ -53,7 +54,12 @@ def transfer_study_cmd(output, **kwargs):
     summary = run_study("transfer-study", spec, output, {k: kwargs[k] for k in ENGINE_KEYS})
     for r in summary["rows"]:
         lapped = r["env_steps_to_lap"] is not None
-        click.echo(f"{r['arm']:10s} seed {r['seed']}: " + (f"lap after {r['updates_to_lap']} updates, "
-                                                           f"{r['env_steps_to_lap']} env steps" if lapped
-                                                           else f"no lap within {spec.updates} updates"))
+        click.echo(
+            f"{r['arm']:10s} seed {r['seed']}: "
+            + (
+                f"lap after {r['updates_to_lap']} updates, {r['env_steps_to_lap']} env steps"
+                if lapped
+                else f"no lap within {spec.updates} updates"
+            )
+        )
     click.echo(json.dumps(summary["summary"]))

@@ -1,4 +1,5 @@
 """``rfwm train-vit``: the ViT-token predictive baseline of E6."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -10,8 +11,14 @@ from rfwm.experiments.baselines import TrainViTSpec
 
 
 @click.command("train-vit")
-@click.option("--data", "data", type=click.Path(path_type=Path), multiple=True, required=True,
-              help=TrainViTSpec.field_help("data"))
+@click.option(
+    "--data",
+    "data",
+    type=click.Path(path_type=Path),
+    multiple=True,
+    required=True,
+    help=TrainViTSpec.field_help("data"),
+)
 @click.option("-o", "--output", type=click.Path(path_type=Path), required=True, help="Trained model .pt.")
 @spec_option(TrainViTSpec, "updates")
 @spec_option(TrainViTSpec, "batch")
@@ -39,8 +46,15 @@ def train_vit_cmd(output, **options):
 
     spec = spec_from_options(TrainViTSpec, options)
     with tqdm(total=spec.updates, desc="train-vit", unit="update") as bar:
-        meta = train_vit(spec, output, progress=bar.update,
-                         on_metrics=lambda h: bar.set_postfix(loss=f"{h['loss']:.3f}", acc=f"{h['accuracy']:.2f}"))
+        meta = train_vit(
+            spec,
+            output,
+            progress=bar.update,
+            on_metrics=lambda h: bar.set_postfix(loss=f"{h['loss']:.3f}", acc=f"{h['accuracy']:.2f}"),
+        )
     final = meta["final"]
-    click.echo(f"wrote {output}: {spec.updates} updates in {meta['train_s']:.0f} s, "
-               f"teacher accuracy {final['accuracy']:.2f}" if final else f"wrote {output}")
+    click.echo(
+        f"wrote {output}: {spec.updates} updates in {meta['train_s']:.0f} s, teacher accuracy {final['accuracy']:.2f}"
+        if final
+        else f"wrote {output}"
+    )

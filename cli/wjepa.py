@@ -1,55 +1,47 @@
 """``rfwm train-wjepa`` and ``rfwm eval-wjepa`` (the parameter study: ``rfwm sweep-wjepa``, cli/studies.py)."""
+
 from __future__ import annotations
 
 from pathlib import Path
 
 import click
 
-from rfwm.cli.common import LazyBar, atlas_bar
-from rfwm.cli.common import spec_from_options, spec_option, user_errors
+from rfwm.cli.common import LazyBar, atlas_bar, spec_from_options, spec_option, user_errors
 from rfwm.experiments import wjepa as runs
 from rfwm.experiments.wjepa import EvalWJEPASpec, TrainWJEPASpec
 
 _REPR_FIELDS = ("window_length", "segment_length", "hop", "dim", "delay", "pixels")
 
 
-def repr_options(fn):
-    """Representation-generation options (parameters tau, L, hop, dim, delay, pixels), with
-    the defaults and help of :class:`TrainWJEPASpec`."""
-    for field, name in reversed(list(zip(_REPR_FIELDS, ("tau", "L", "hop", "dim", "delay", "pixels")))):
-        default = TrainWJEPASpec.field_default(field)
-        fn = click.option("--" + field.replace("_", "-"), name, type=int, default=default,
-                          show_default=default is not None, help=TrainWJEPASpec.field_help(field))(fn)
-        fn.__click_params__[-1].spec_field = (TrainWJEPASpec, field)
-    return fn
-
-
-def make_repr_cfg(kind, tau, L, hop, dim, delay, pixels):
-    """The validated representation config of :func:`repr_options`' values."""
-    return runs.repr_config(kind, tau, L, hop, dim, delay, pixels)
-
-
-def collect_heldout(output: Path, scenario: str, controller: str, episodes: int, max_steps: int, spacing,
-                    seed: int, cjepa_path: Path, horizon: int) -> tuple[Path, Path]:
-    """:func:`rfwm.experiments.wjepa.collect_heldout` with progress bars on stderr."""
-    laps = LazyBar(auto_close=False, desc="held-out laps", unit="step", leave=False)
-    try:
-        return runs.collect_heldout(output, scenario, controller, episodes, max_steps, spacing, seed, cjepa_path,
-                                    horizon, progress=laps.update, atlas_progress=atlas_bar().to)
-    finally:
-        laps.close()
-
-
 def _train_options(fn):
-    opts = [spec_option(TrainWJEPASpec, "repr"), spec_option(TrainWJEPASpec, "data", required=True),
-            spec_option(TrainWJEPASpec, "latents", required=True),
-            click.option("-o", "--output", type=click.Path(path_type=Path), required=True,
-                         help="Output checkpoint (.pt).")]
-    opts += [spec_option(TrainWJEPASpec, name) for name in _REPR_FIELDS + (
-        "epochs", "batch", "lr", "lr_decay", "weight_decay", "ema", "horizon", "condition", "val_episodes", "threads")]
-    opts += [spec_option(TrainWJEPASpec, "resume", show_default=False),
-             spec_option(TrainWJEPASpec, "no_cache", show_default=False), spec_option(TrainWJEPASpec, "seed"),
-             user_errors]
+    opts = [
+        spec_option(TrainWJEPASpec, "repr"),
+        spec_option(TrainWJEPASpec, "data", required=True),
+        spec_option(TrainWJEPASpec, "latents", required=True),
+        click.option("-o", "--output", type=click.Path(path_type=Path), required=True, help="Output checkpoint (.pt)."),
+    ]
+    opts += [
+        spec_option(TrainWJEPASpec, name)
+        for name in _REPR_FIELDS
+        + (
+            "epochs",
+            "batch",
+            "lr",
+            "lr_decay",
+            "weight_decay",
+            "ema",
+            "horizon",
+            "condition",
+            "val_episodes",
+            "threads",
+        )
+    ]
+    opts += [
+        spec_option(TrainWJEPASpec, "resume", show_default=False),
+        spec_option(TrainWJEPASpec, "no_cache", show_default=False),
+        spec_option(TrainWJEPASpec, "seed"),
+        user_errors,
+    ]
     for o in reversed(opts):
         fn = o(fn)
     return fn
@@ -80,24 +72,35 @@ def train_wjepa_cmd(output, **options):
     def on_epoch(row: dict) -> None:
         bar.close()
         val = f", val L_P@H {row['val_L_P_H']:.4f} W" if "val_L_P_H" in row else ""
-        click.echo(f"epoch {row['epoch']}: L_P {row['L_P']:.4f} W, L_W {row['L_W']:.4f}{val} ({row['seconds']:.1f} s)",
-                   err=True)
+        click.echo(
+            f"epoch {row['epoch']}: L_P {row['L_P']:.4f} W, L_W {row['L_W']:.4f}{val} ({row['seconds']:.1f} s)",
+            err=True,
+        )
 
     try:
-        result = runs.train_wjepa(spec, output, on_batch=bar.to, on_epoch=on_epoch,
-                                  on_status=lambda s: click.echo(s, err=True))
+        result = runs.train_wjepa(
+            spec, output, on_batch=bar.to, on_epoch=on_epoch, on_status=lambda s: click.echo(s, err=True)
+        )
     finally:
         bar.close()
     if "val_L_P" in result:
         v = result["val_L_P"]
-        click.echo(f"validation L_P at H={spec.horizon}: W-JEPA {v['wjepa'][-1]:.4f} W, last value "
-                   f"{v['last_value'][-1]:.4f} W, linear AR {v['linear_ar'][-1]:.4f} W")
+        click.echo(
+            f"validation L_P at H={spec.horizon}: W-JEPA {v['wjepa'][-1]:.4f} W, last value "
+            f"{v['last_value'][-1]:.4f} W, linear AR {v['linear_ar'][-1]:.4f} W"
+        )
     click.echo(f"wrote {output} ({result['train_seconds']:.0f} s, {result['seconds_per_epoch']:.1f} s/epoch)")
 
 
 @click.command("eval-wjepa")
-@click.option("--model", "model", type=click.Path(path_type=Path), multiple=True,
-              default=EvalWJEPASpec.field_default("model"), help=EvalWJEPASpec.field_help("model"))
+@click.option(
+    "--model",
+    "model",
+    type=click.Path(path_type=Path),
+    multiple=True,
+    default=EvalWJEPASpec.field_default("model"),
+    help=EvalWJEPASpec.field_help("model"),
+)
 @spec_option(EvalWJEPASpec, "data")
 @spec_option(EvalWJEPASpec, "latents")
 @spec_option(EvalWJEPASpec, "scenario")
@@ -136,8 +139,9 @@ def eval_wjepa_cmd(output, **options):
         models.update(n)
 
     try:
-        metrics = runs.evaluate_wjepa(spec, output, progress=model_done, lap_progress=laps.update,
-                                      atlas_progress=atlas_bar().to)
+        metrics = runs.evaluate_wjepa(
+            spec, output, progress=model_done, lap_progress=laps.update, atlas_progress=atlas_bar().to
+        )
     finally:
         laps.close()
         models.close()
@@ -145,6 +149,8 @@ def eval_wjepa_cmd(output, **options):
     for n in runs.predictor_names(metrics):
         click.echo(f"{n:28s} L_P(k=1..{H}) = " + " ".join(f"{v:.4f}" for v in metrics[n]["L_P"]) + " W")
     if summary:
-        click.echo(f"best {summary['best']}: {100 * summary['reduction_vs_last_value_H']:.0f}% lower L_P than "
-                   f"last value at H={H}")
+        click.echo(
+            f"best {summary['best']}: {100 * summary['reduction_vs_last_value_H']:.0f}% lower L_P than "
+            f"last value at H={H}"
+        )
     click.echo(f"wrote {output / 'metrics.json'}")

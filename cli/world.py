@@ -1,4 +1,5 @@
 """``rfwm collect`` and ``rfwm drive``: episodes in the PyBullet world with the Sionna channel."""
+
 from __future__ import annotations
 
 import json
@@ -53,8 +54,14 @@ def collect_cmd(output, **options):
         echo_episode(i, row)
 
     with atlas_bar("ray tracing atlas") as progress:
-        r = collect(spec, output, progress=lambda n: bar.update(n), on_episode_start=start, on_episode=done,
-                    atlas_progress=progress)
+        r = collect(
+            spec,
+            output,
+            progress=lambda n: bar.update(n),
+            on_episode_start=start,
+            on_episode=done,
+            atlas_progress=progress,
+        )
     rate = f", {r['steps_per_s']:.0f} steps/s" if r["steps"] else ""
     click.echo(f"wrote {r['episodes']} episode(s) to {output}{rate}")
 
@@ -65,8 +72,12 @@ def collect_cmd(output, **options):
 @spec_option(DriveSpec, "laps")
 @spec_option(DriveSpec, "max_steps")
 @spec_option(DriveSpec, "spacing")
-@click.option("--video", type=click.Path(path_type=Path), default=None,
-              help="Animated GIF (or a PNG strip) of camera | CarRacing-style observation.")
+@click.option(
+    "--video",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="Animated GIF (or a PNG strip) of camera | CarRacing-style observation.",
+)
 @spec_option(DriveSpec, "every")
 @click.option("--plot", type=click.Path(path_type=Path), default=None, help="PNG of the trajectory on the scene map.")
 @click.option("-o", "--output", type=click.Path(path_type=Path), default=None, help="Save the episode as .npz.")

@@ -10,17 +10,27 @@ Example::
     csi = np.random.default_rng(0).standard_normal((3, 8, 16, 256)) + 0j    # time on the last axis
     S = rfwm.spectrogram(csi, segment_length=64)     # (3, 8, 16, 64, 7): frequency bins x segments
 """
+
 from rfwm.infra.numba_cache import configure as _configure_numba_cache
 
-_configure_numba_cache()      # before any kernel module is imported (see rfwm.infra.numba_cache)
+_configure_numba_cache()  # before any kernel module is imported (see rfwm.infra.numba_cache)
 
 from rfwm.infra.errors import InputError  # noqa: E402
 from rfwm.infra.lazy import lazy_exports  # noqa: E402
 
 __version__ = "0.1.0"
 
-_REPRESENTATIONS = ("spectrogram", "sliding_spectrograms", "StreamingSpectrogram", "delay_embedding",
-                    "persistence_diagrams", "persistence_image", "persistence_images", "StreamingPersistenceImages",
-                    "windowed_diagrams", "fit_image_ranges")
+_REPRESENTATIONS = (
+    "spectrogram",
+    "sliding_spectrograms",
+    "StreamingSpectrogram",
+    "delay_embedding",
+    "persistence_diagrams",
+    "persistence_image",
+    "persistence_images",
+    "StreamingPersistenceImages",
+    "windowed_diagrams",
+    "fit_image_ranges",
+)
 __getattr__, __dir__, _lazy_names = lazy_exports(__name__, {name: "representations" for name in _REPRESENTATIONS})
 __all__ = ["InputError", "__version__", *_lazy_names]

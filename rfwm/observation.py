@@ -7,6 +7,7 @@ car. ``theta`` also carries a brightness gain and gamma applied before threshold
 optional majority filter: the parameter family the resilience mechanism adapts (E7
 illumination, E8 mud patches).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -26,6 +27,7 @@ class TransformParams:
     """theta. Saturation/value in [0, 1]; ``gain`` and ``gamma`` act on value first
     (``v' = min(1, gain * v) ** gamma``); ``majority`` is the odd side of a square majority
     filter on the mask (0 = off); ``car`` draws the car marker."""
+
     road_s_max: float = 0.22
     road_v_min: float = 0.25
     road_v_max: float = 1.0
@@ -38,15 +40,16 @@ class TransformParams:
 def rgb_to_sv(rgb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Saturation and value ``(..., H, W)`` in [0, 1] of uint8 RGB ``(..., H, W, 3)``."""
     r, g, b = rgb[..., 0], rgb[..., 1], rgb[..., 2]
-    vmax = np.maximum(np.maximum(r, g), b)      # channel-wise on uint8: far cheaper than max(axis=-1)
+    vmax = np.maximum(np.maximum(r, g), b)  # channel-wise on uint8: far cheaper than max(axis=-1)
     vmin = np.minimum(np.minimum(r, g), b)
     v = vmax.astype(np.float32)
-    s = (v - vmin) / np.maximum(v, 1.0)         # 0 where v == 0 (then vmin == 0 too)
+    s = (v - vmin) / np.maximum(v, 1.0)  # 0 where v == 0 (then vmin == 0 too)
     return s, v * np.float32(1 / 255)
 
 
 def _majority(mask: np.ndarray, k: int) -> np.ndarray:
     from scipy.ndimage import uniform_filter
+
     return uniform_filter(mask.astype(np.float32), size=(1,) * (mask.ndim - 2) + (k, k), mode="nearest") > 0.5
 
 
@@ -74,10 +77,20 @@ def transform(rgb: np.ndarray, theta: TransformParams = TransformParams()) -> np
         h, w = img.shape[:2]
         out = np.empty((h, w, 3), dtype=np.uint8)
         r0, r1, c0, c1 = _car_box(h, w) if theta.car else (0, 0, 0, 0)
-        r0, r1, _ = slice(r0, r1).indices(h)         # NumPy's slice bounds (tiny images)
+        r0, r1, _ = slice(r0, r1).indices(h)  # NumPy's slice bounds (tiny images)
         c0, c1, _ = slice(c0, c1).indices(w)
-        _transform_kernel(np.ascontiguousarray(img), np.float32(theta.road_s_max), np.float32(theta.road_v_min),
-                          np.float32(theta.road_v_max), np.float32(theta.gain), r0, r1, c0, c1, out)
+        _transform_kernel(
+            np.ascontiguousarray(img),
+            np.float32(theta.road_s_max),
+            np.float32(theta.road_v_min),
+            np.float32(theta.road_v_max),
+            np.float32(theta.gain),
+            r0,
+            r1,
+            c0,
+            c1,
+            out,
+        )
         return out
     return render_mask(road_mask(rgb, theta), theta.car)
 

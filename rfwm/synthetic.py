@@ -7,17 +7,29 @@ half-wavelength planar array, and each path (line of sight plus single-bounce po
 scatterers) contributes ``a/d * exp(-j 2 pi f d / c)`` with the array response of its
 arrival direction, over ``n_subcarriers`` tones spanning ``bandwidth``.
 """
+
 from __future__ import annotations
 
 import numpy as np
+
 from rfwm.infra.constants import CONTROL_STEP_S
 
 C_LIGHT = 299_792_458.0
 
 
-def example_csi(n_steps: int = 600, dt: float = CONTROL_STEP_S, speed: float = 0.4, radius: float = 4.0,
-                carrier_hz: float = 2.14e9, bandwidth_hz: float = 20e6, n_subcarriers: int = 16,
-                n_sites: int = 3, array_shape=(4, 2), n_scatterers: int = 12, seed: int = 0):
+def example_csi(
+    n_steps: int = 600,
+    dt: float = CONTROL_STEP_S,
+    speed: float = 0.4,
+    radius: float = 4.0,
+    carrier_hz: float = 2.14e9,
+    bandwidth_hz: float = 20e6,
+    n_subcarriers: int = 16,
+    n_sites: int = 3,
+    array_shape=(4, 2),
+    n_scatterers: int = 12,
+    seed: int = 0,
+):
     """CSI time series ``(T, n_sites, 4*2, n_subcarriers)`` complex64 and the receiver track.
 
     Returns ``(csi, positions)`` with positions (T, 3) in metres.

@@ -21,6 +21,7 @@ ENV_ID = "rfwm/RoadLoop-v0"
 def register_env() -> str:
     """Register ``rfwm/RoadLoop-v0`` with gymnasium (idempotent); returns the id."""
     import gymnasium
+
     if ENV_ID not in gymnasium.registry:
         gymnasium.register(id=ENV_ID, entry_point="rfwm.sim_bridge.robot.env:RoadLoopEnv")
     return ENV_ID

@@ -1,23 +1,28 @@
 """CarRacing-v3 as C-JEPA's pretraining domain: the observation transform, the action
 mapping, the teacher, the episode format, collect-carracing, train-cjepa --env carracing
 and the steps-to-lap bookkeeping."""
+
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from rfwm.cli.main import main
+from rfwm.baselines.pid import road_offsets
 from rfwm.cjepa.loop import first_lap
 from rfwm.cjepa.replay import Replay, align_episode
-from rfwm.baselines.pid import road_offsets
+from rfwm.cli.main import main
 from rfwm.observation import CARRACING_CAR, CARRACING_GRASS, CARRACING_ROAD, observation_mask, transform
 
 pytest.importorskip("Box2D")
-from rfwm.sim_bridge.robot.carracing import (CarRacingDomain, CarRacingTeacher, TeacherPolicy,  # noqa: E402
-                                  carracing_transform, run_carracing_episode)
 from rfwm.infra.model_registry import shipped_model  # noqa: E402
+from rfwm.sim_bridge.robot.carracing import (  # noqa: E402
+    CarRacingDomain,
+    CarRacingTeacher,
+    TeacherPolicy,
+    carracing_transform,
+    run_carracing_episode,
+)
 
 SHIPPED = shipped_model("cjepa_carracing")
 
@@ -68,8 +73,8 @@ def test_teacher_episode_record(env):
     assert t == 300 and rec["obs"].shape == (t + 1, 64, 64, 3)
     assert rec["action"].shape == rec["expert_action"].shape == rec["reward"].shape == (t,)
     assert 0.1 < float(rec["lap_completion"]) < 1.0 and str(rec["termination"]) == "max_steps"
-    assert rec["reward"].sum() > 0                         # visits tiles faster than the frame penalty
-    np.testing.assert_array_equal(rec["action"], rec["expert_action"])   # epsilon 0: it is the teacher
+    assert rec["reward"].sum() > 0  # visits tiles faster than the frame penalty
+    np.testing.assert_array_equal(rec["action"], rec["expert_action"])  # epsilon 0: it is the teacher
     ep = align_episode(rec)
     assert ep["obs"].shape[0] == t + 1 and ep["expert"][-1] == -1
 
@@ -82,6 +87,7 @@ def test_off_road_terminates(env):
 
         def act(self, obs, info):
             return 2 if info["speed"] > 5 else 3
+
     rec = run_carracing_episode(env, Left(), seed=2, max_steps=800)
     assert str(rec["termination"]) == "off_road" and bool(rec["terminated"][-1])
 
@@ -89,7 +95,7 @@ def test_off_road_terminates(env):
 def test_teacher_rules():
     t = CarRacingTeacher()
     mask = np.zeros((64, 64), bool)
-    mask[:, 40:60] = True                                  # road to the right
+    mask[:, 40:60] = True  # road to the right
     assert t.act(mask, 10.0) == 1
     assert t.act(mask[:, ::-1], 10.0) == 2
     mask[:] = False
@@ -99,8 +105,11 @@ def test_teacher_rules():
 
 
 def test_first_lap_bookkeeping():
-    eps = [{"update": 250, "steps": 400, "lap_completion": 0.3}, {"update": 500, "steps": 1700, "lap_completion": 1.0},
-           {"update": 750, "steps": 1600, "lap_completion": 1.0}]
+    eps = [
+        {"update": 250, "steps": 400, "lap_completion": 0.3},
+        {"update": 500, "steps": 1700, "lap_completion": 1.0},
+        {"update": 750, "steps": 1600, "lap_completion": 1.0},
+    ]
     assert first_lap(eps, 3000) == {"env_steps": 5100, "update": 500, "policy_episodes": 2}
     assert first_lap(eps[:1], 3000) is None
 
@@ -109,7 +118,9 @@ def test_first_lap_bookkeeping():
 def test_collect_and_train_cli(tmp_path):
     runner = CliRunner()
     data = tmp_path / "cr"
-    r = runner.invoke(main, ["collect-carracing", "--episodes", "2", "--max-steps", "60", "-o", str(data), "--seed", "5"])
+    r = runner.invoke(
+        main, ["collect-carracing", "--episodes", "2", "--max-steps", "60", "-o", str(data), "--seed", "5"]
+    )
     assert r.exit_code == 0, r.output
     assert len(list(data.glob("episode_*.npz"))) == 2 and (data / "collect.json").exists()
     assert Replay().add_dir(data) == 2
@@ -119,9 +130,31 @@ def test_collect_and_train_cli(tmp_path):
     r = runner.invoke(main, ["collect-carracing", "--episodes", "0", "-o", str(tmp_path / "x")])
     assert r.exit_code == 2 and "--episodes" in r.output
     out = tmp_path / "m.pt"
-    r = runner.invoke(main, ["train-cjepa", "--env", "carracing", "--data", str(data), "-o", str(out), "--updates", "4",
-                             "--collect-every", "2", "--max-steps", "40", "--seq", "16", "--batch", "2", "--threads", "1",
-                             "--stop-at-lap"])
+    r = runner.invoke(
+        main,
+        [
+            "train-cjepa",
+            "--env",
+            "carracing",
+            "--data",
+            str(data),
+            "-o",
+            str(out),
+            "--updates",
+            "4",
+            "--collect-every",
+            "2",
+            "--max-steps",
+            "40",
+            "--seq",
+            "16",
+            "--batch",
+            "2",
+            "--threads",
+            "1",
+            "--stop-at-lap",
+        ],
+    )
     assert r.exit_code == 0, r.output
     res = json.loads(out.with_suffix(".json").read_text())
     assert res["params"]["env"] == "carracing" and res["params"]["stop_at_lap"]
@@ -135,6 +168,7 @@ def test_shipped_pretrained_model_drives_carracing(env):
     """The shipped CarRacing-pretrained C-JEPA follows the CarRacing road on an unseen track."""
     from rfwm.cjepa.agent import CJEPAPolicy
     from rfwm.cjepa.trainer import model_from_checkpoint
+
     model, _ = model_from_checkpoint(SHIPPED)
     rec = run_carracing_episode(env, CJEPAPolicy(model), seed=777, max_steps=250)
     assert str(rec["termination"]) == "max_steps" and float(rec["lap_completion"]) > 0.15
@@ -149,8 +183,25 @@ def test_transfer_study_end_to_end(cache, tmp_path):
     r = runner.invoke(main, ["collect", "--episodes", "1", "--max-steps", "40", "--spacing", "0.4", "-o", str(data)])
     assert r.exit_code == 0, r.output
     out = tmp_path / "study"
-    args = ["transfer-study", "--data", str(data), "-o", str(out), "--seeds", "0", "--updates", "2",
-            "--collect-every", "1", "--max-steps", "20", "--spacing", "0.4", "--threads", "1"]
+    args = [
+        "transfer-study",
+        "--data",
+        str(data),
+        "-o",
+        str(out),
+        "--seeds",
+        "0",
+        "--updates",
+        "2",
+        "--collect-every",
+        "1",
+        "--max-steps",
+        "20",
+        "--spacing",
+        "0.4",
+        "--threads",
+        "1",
+    ]
     r = runner.invoke(main, args)
     assert r.exit_code == 0, r.output
     res = json.loads((out / "transfer.json").read_text())

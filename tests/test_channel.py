@@ -1,4 +1,5 @@
 """Real Sionna RT ray tracing on a coarse grid: atlas vs direct solves, scenarios, caching, CLI."""
+
 import dataclasses
 import json
 
@@ -7,13 +8,13 @@ import pytest
 from click.testing import CliRunner
 
 from rfwm.cli.main import main
+from rfwm.experiments.scenarios import get_scenario
+from rfwm.infra.constants import CONTROL_STEP_S
 from rfwm.sim_bridge.radio._atlas_kernels import SPEED_OF_LIGHT, corrected_csi
 from rfwm.sim_bridge.radio.atlas import ChannelAtlas, GridConfig, atlas_key, get_atlas, grid_nodes, list_cached
 from rfwm.sim_bridge.radio.channel import channel_trace, reference_drive
 from rfwm.sim_bridge.radio.config import SolverConfig
-from rfwm.experiments.scenarios import get_scenario
 from rfwm.sim_bridge.radio.ray_tracing import RayTracer, csi_from_paths
-from rfwm.infra.constants import CONTROL_STEP_S
 
 GRID = GridConfig(spacing=0.4)
 SOLVER = SolverConfig()
@@ -48,7 +49,7 @@ def test_kernel_matches_numpy_image_source_reference(rng):
     f0, df = 2.14e9 - 7.5 * 1.25e6, 1.25e6
     for q in (node, node + [0.05, -0.03, 0.0], node + rng.normal(size=3) * 0.1):
         got = corrected_csi(node, a, tau, doa, n_valid, q, f0, df, np.empty((s_, m_, k_), np.complex64))
-        src = node + tau[..., None] * SPEED_OF_LIGHT * doa.astype(np.float64)           # image sources
+        src = node + tau[..., None] * SPEED_OF_LIGHT * doa.astype(np.float64)  # image sources
         new_len = np.linalg.norm(src - q, axis=-1)
         f = f0 + df * np.arange(k_)
         coef = a * (tau * SPEED_OF_LIGHT / new_len)[:, None, :]
@@ -102,7 +103,9 @@ def test_cache_hit_and_material_change_rebuilds(e1):
     np.testing.assert_array_equal(again.a, atlas.a)
     xy = atlas.node_pos[:5, :2] + 0.03
     np.testing.assert_array_equal(again.csi(xy), atlas.csi(xy))
-    boxes = tuple(dataclasses.replace(b, material="metal") if b.name == "building_infield" else b for b in sc.scene.boxes)
+    boxes = tuple(
+        dataclasses.replace(b, material="metal") if b.name == "building_infield" else b for b in sc.scene.boxes
+    )
     metal = dataclasses.replace(sc.scene, boxes=boxes)
     assert atlas_key(metal, sc.radio, SOLVER, GRID) != atlas.meta["key"]
     rebuilt, built = get_atlas(metal, sc.radio, SOLVER, GRID)
@@ -137,8 +140,8 @@ def test_e2_adds_paths(e1):
     new_path_nodes = 0
     for g in range(atlas.n_nodes):
         for s in range(3):
-            l1 = atlas.tau[g, s, :atlas.n_valid[g, s]] * SPEED_OF_LIGHT
-            l2 = a2.tau[g, s, :a2.n_valid[g, s]] * SPEED_OF_LIGHT
+            l1 = atlas.tau[g, s, : atlas.n_valid[g, s]] * SPEED_OF_LIGHT
+            l2 = a2.tau[g, s, : a2.n_valid[g, s]] * SPEED_OF_LIGHT
             if any(np.min(np.abs(l1 - x), initial=np.inf) > 0.01 for x in l2):
                 new_path_nodes += 1
                 break
@@ -175,6 +178,7 @@ def test_atlas_file_round_trip_and_corrupt_load(e1, tmp_path):
     assert back.meta == atlas.meta
     (tmp_path / "bad.npz").write_bytes(b"PK\x03\x04junk")
     from rfwm.infra.errors import InputError
+
     with pytest.raises(InputError, match="bad.npz"):
         ChannelAtlas.load(tmp_path / "bad.npz")
 
@@ -185,8 +189,21 @@ def run(*args):
 
 def test_cli_channel_feeds_the_representations(e1, cache, tmp_path):
     out = tmp_path / "csi.npz"
-    res = run("channel", "--scenario", "E1", "--laps", 0.25, "--spacing", GRID.spacing, "-o", out,
-              "--plot", tmp_path / "ch.png", "--cache-dir", cache)
+    res = run(
+        "channel",
+        "--scenario",
+        "E1",
+        "--laps",
+        0.25,
+        "--spacing",
+        GRID.spacing,
+        "-o",
+        out,
+        "--plot",
+        tmp_path / "ch.png",
+        "--cache-dir",
+        cache,
+    )
     assert res.exit_code == 0, res.output
     with np.load(out, allow_pickle=False) as z:
         assert z["csi"].shape[1:] == (3, 8, 16) and z["csi"].dtype == np.complex64
@@ -220,8 +237,17 @@ def test_cli_errors_are_one_line(cache, tmp_path):
 
 
 def test_cli_scene_and_atlas_info(e1, cache, tmp_path):
-    res = run("scene", "--scenario", "E2", "--plot", tmp_path / "s.png", "-o", tmp_path / "s.json",
-              "--export-xml", tmp_path / "xml")
+    res = run(
+        "scene",
+        "--scenario",
+        "E2",
+        "--plot",
+        tmp_path / "s.png",
+        "-o",
+        tmp_path / "s.json",
+        "--export-xml",
+        tmp_path / "xml",
+    )
     assert res.exit_code == 0, res.output
     assert (tmp_path / "s.png").exists() and (tmp_path / "xml" / "scene.xml").exists()
     assert json.loads((tmp_path / "s.json").read_text())["format"] == "rfwm-scene/1"
@@ -239,9 +265,10 @@ def test_atlas_build_is_reproducible_and_finds_every_path(e1, tracer_e1):
     a solve of the default batch size finds the paths that 10 receivers per call find (with
     500 receivers a call, Sionna's candidate buffer overflowed and dropped ~1.5 % of the
     paths, which ones depending on thread timing). Which receivers share a call can still
-    change a path now and then (Sionna RT issue #1172), so the atlas itself is only
+    change a path now and then (a Sionna RT limitation), so the atlas itself is only
     compared with itself."""
     from rfwm.sim_bridge.radio.atlas import build_atlas
+
     sc, atlas = e1
     grid = dataclasses.replace(GRID, spacing=2.0)
     first = build_atlas(sc.scene, sc.radio, SOLVER, grid)
@@ -252,5 +279,9 @@ def test_atlas_build_is_reproducible_and_finds_every_path(e1, tracer_e1):
     few = tracer_e1.solve(atlas.node_pos[:50], chunk=10)
     batched = tracer_e1.solve(atlas.node_pos[:50])
     np.testing.assert_array_equal(few.valid.sum(axis=-1), batched.valid.sum(axis=-1))
-    np.testing.assert_allclose(csi_from_paths(batched, sc.radio), csi_from_paths(few, sc.radio), rtol=0,
-                               atol=1e-5 * float(np.abs(csi_from_paths(few, sc.radio)).max()))
+    np.testing.assert_allclose(
+        csi_from_paths(batched, sc.radio),
+        csi_from_paths(few, sc.radio),
+        rtol=0,
+        atol=1e-5 * float(np.abs(csi_from_paths(few, sc.radio)).max()),
+    )

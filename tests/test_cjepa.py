@@ -1,5 +1,6 @@
 """C-JEPA: shapes, KL balancing, lambda-returns, learning on a tiny dataset, imagination,
 checkpoints, the train/latents CLI and the shipped model."""
+
 import json
 from pathlib import Path
 
@@ -8,13 +9,13 @@ import pytest
 import torch
 from click.testing import CliRunner
 
-from rfwm.cli.main import main
 from rfwm.cjepa.agent import CJEPAAgent, CJEPAPolicy, episode_latents, imagine
 from rfwm.cjepa.losses import categorical_kl, kl_balanced, lambda_returns, variance_hinge
 from rfwm.cjepa.networks import CJEPA, CJEPAConfig
 from rfwm.cjepa.replay import Replay, align_episode
+from rfwm.cjepa.trainer import TrainConfig, Trainer, load_checkpoint, model_from_checkpoint
+from rfwm.cli.main import main
 from rfwm.infra.checkpoints import save_checkpoint
-from rfwm.cjepa.trainer import Trainer, TrainConfig, load_checkpoint, model_from_checkpoint
 from rfwm.infra.errors import InputError
 from rfwm.infra.model_registry import shipped_model
 
@@ -27,7 +28,7 @@ def fake_episode(rng, steps=40):
     obs = np.zeros((steps + 1, 64, 64, 3), np.uint8)
     col, actions, rewards = 32, [], []
     for t in range(steps + 1):
-        obs[t, :, max(col - 3, 0):col + 3] = 200
+        obs[t, :, max(col - 3, 0) : col + 3] = 200
         if t < steps:
             a = int(rng.integers(5))
             col = int(np.clip(col + {1: 4, 2: -4}.get(a, 0), 4, 60))
@@ -35,8 +36,13 @@ def fake_episode(rng, steps=40):
             rewards.append(1.0 if abs(col - 32) < 6 else -0.1)
     term = np.zeros(steps, bool)
     term[-1] = True
-    return {"obs": obs, "action": np.array(actions), "reward": np.array(rewards, np.float32), "terminated": term,
-            "expert_action": np.where(np.array(actions) > 0, 0, 3)}
+    return {
+        "obs": obs,
+        "action": np.array(actions),
+        "reward": np.array(rewards, np.float32),
+        "terminated": term,
+        "expert_action": np.where(np.array(actions) > 0, 0, 3),
+    }
 
 
 def test_shapes():
@@ -63,7 +69,7 @@ def test_kl_balancing_formula():
     q = torch.log_softmax(torch.randn(2, 3, 4), -1)
     kl = (q.exp() * (q - p)).sum((-1, -2))
     torch.testing.assert_close(categorical_kl(q, p), kl)
-    torch.testing.assert_close(kl_balanced(q, p, 0.8), kl)          # same value, different gradients
+    torch.testing.assert_close(kl_balanced(q, p, 0.8), kl)  # same value, different gradients
     pr = p.clone().requires_grad_(True)
     po = q.clone().requires_grad_(True)
     kl_balanced(po, pr, 0.8).sum().backward()
@@ -80,7 +86,7 @@ def test_lambda_return_by_hand():
     v = torch.tensor([[0.5], [1.0], [3.0]])
     g = torch.tensor([[0.9], [0.8]])
     lam = 0.5
-    r1 = 2.0 + 0.8 * 3.0                                     # R_1 = r_1 + g_1 v_2 (R_2 = v_2)
+    r1 = 2.0 + 0.8 * 3.0  # R_1 = r_1 + g_1 v_2 (R_2 = v_2)
     r0 = 1.0 + 0.9 * ((1 - lam) * 1.0 + lam * r1)
     torch.testing.assert_close(lambda_returns(r, v, g, lam), torch.tensor([[r0], [r1]]))
     # lam = 0: one-step TD targets; lam = 1: discounted Monte Carlo + bootstrap
@@ -109,6 +115,7 @@ def test_replay_alignment_and_sampling(rng):
 
 def test_replay_files_errors_name_the_file(rng, tmp_path):
     from rfwm.cjepa.replay import load_episode_file
+
     np.savez(tmp_path / "episode_0000.npz", **(fake_episode(rng) | {"action": np.zeros((40, 2))}))
     with pytest.raises(InputError, match="episode_0000.npz.*discrete"):
         load_episode_file(tmp_path / "episode_0000.npz")
@@ -155,6 +162,7 @@ def test_skipped_uplink_cloning(rng):
     m = tr.update(b)
     assert np.isfinite(m["skip_bc"]) and 0 <= m["skip_bc_accuracy"] <= 1
     from rfwm.cjepa.trainer import batch_to_tensors
+
     bt = batch_to_tensors(b, 5)
     embed = tr.model.encoder(bt["obs"])
     h, z, _, _ = tr.model.rssm.observe(embed, bt["prev_action"], bt["first"])
@@ -169,16 +177,17 @@ def test_skipped_uplink_cloning(rng):
 
 def test_imagined_latents_per_step(rng):
     from rfwm.cjepa.agent import episode_latent_arrays, imagined_latents
+
     m = CJEPA(SMALL)
     ep = fake_episode(rng, 10)
     h, z = episode_latents(m, ep["obs"], ep["action"])
     hi, zi = imagined_latents(m, h, z, ep["action"], 3)
     assert hi.shape == (11, 3, 24) and zi.shape == (11, 3, 4) and zi.dtype == np.uint8
     for t in (0, 4, 7):
-        hk, zk = imagine(m, h[t], z[t], ep["action"][t:t + 3])
+        hk, zk = imagine(m, h[t], z[t], ep["action"][t : t + 3])
         np.testing.assert_allclose(hi[t], hk, rtol=1e-5, atol=1e-6)
         np.testing.assert_array_equal(zi[t], zk.reshape(3, 4, 4).argmax(-1))
-    np.testing.assert_allclose(hi[:-1, 0], h[1:], rtol=1e-5, atol=1e-6)   # one step ahead = the filter's next h
+    np.testing.assert_allclose(hi[:-1, 0], h[1:], rtol=1e-5, atol=1e-6)  # one step ahead = the filter's next h
     arrays = episode_latent_arrays(m, ep["obs"], ep["action"], 3)
     assert arrays["h_imag"].dtype == np.float16 and set(arrays) == {"h", "z", "h_imag", "z_imag"}
 
@@ -211,7 +220,7 @@ def test_imagination_and_agent(rng):
     agent = CJEPAAgent(m)
     for t in range(5):
         agent.observe(ep["obs"][t])
-        assert agent.surprise >= -1e-6                   # a KL divergence
+        assert agent.surprise >= -1e-6  # a KL divergence
         a = agent.act()
         assert 0 <= a < 5
     agent.imagine_step()
@@ -224,15 +233,19 @@ def test_imagination_and_agent(rng):
 def test_specs_are_the_home_of_the_defaults():
     from rfwm.experiments.cjepa import EvalPolicySpec, LatentsSpec, TrainCJEPASpec
     from rfwm.experiments.wjepa import TrainWJEPASpec
+
     spec = TrainCJEPASpec().validate()
     tc = TrainConfig()
     assert (tc.batch, tc.seq, tc.skip_bc_steps) == (spec.batch, spec.seq, spec.skip_bc)
     assert TrainWJEPASpec.field_default("horizon") == LatentsSpec.field_default("horizon")
-    assert LatentsSpec().model is None and EvalPolicySpec().model is None      # None: the shipped model
+    assert LatentsSpec().model is None and EvalPolicySpec().model is None  # None: the shipped model
     cell = TrainCJEPASpec.from_dict({"data": ["a", "b"], "stop_at_lap": True, "init": "m.pt"}).validate()
     assert cell.data == (Path("a"), Path("b")) and cell.init == Path("m.pt")
-    for bad, match in (({"updates": 0}, "--updates must be >= 1"), ({"skip_bc": -1}, "--skip-bc must be >= 0"),
-                       ({"env": "gym"}, "--env must be one of")):
+    for bad, match in (
+        ({"updates": 0}, "--updates must be >= 1"),
+        ({"skip_bc": -1}, "--skip-bc must be >= 0"),
+        ({"env": "gym"}, "--env must be one of"),
+    ):
         with pytest.raises(InputError, match=match):
             TrainCJEPASpec.from_dict(bad).validate()
     with pytest.raises(InputError, match="--episodes must be >= 1"):
@@ -244,7 +257,7 @@ def test_checkpoint_round_trip(tmp_path):
     tr = Trainer(m, TrainConfig())
     rng_np = np.random.default_rng(3)
     save_checkpoint(tmp_path / "c.pt", tr.state({"numpy_rng": rng_np.bit_generator.state, "history": [{"a": 1.0}]}))
-    st = load_checkpoint(tmp_path / "c.pt")                   # weights_only=True inside
+    st = load_checkpoint(tmp_path / "c.pt")  # weights_only=True inside
     m2 = CJEPA(SMALL)
     tr2 = Trainer(m2, TrainConfig())
     extra = tr2.load_state(st)
@@ -265,11 +278,32 @@ def test_checkpoint_round_trip(tmp_path):
 @pytest.mark.slow
 def test_cli_train_resume_latents(cache, tmp_path):
     data = tmp_path / "data"
-    res = CliRunner().invoke(main, ["collect", "--episodes", "2", "--max-steps", "50", "--spacing", "0.4", "-o", str(data)])
+    res = CliRunner().invoke(
+        main, ["collect", "--episodes", "2", "--max-steps", "50", "--spacing", "0.4", "-o", str(data)]
+    )
     assert res.exit_code == 0, res.output
     out = tmp_path / "m.pt"
-    common = ["train-cjepa", "--data", str(data), "-o", str(out), "--collect-every", "4", "--checkpoint-every", "4",
-              "--max-steps", "40", "--batch", "2", "--seq", "8", "--spacing", "0.4", "--threads", "1"]
+    common = [
+        "train-cjepa",
+        "--data",
+        str(data),
+        "-o",
+        str(out),
+        "--collect-every",
+        "4",
+        "--checkpoint-every",
+        "4",
+        "--max-steps",
+        "40",
+        "--batch",
+        "2",
+        "--seq",
+        "8",
+        "--spacing",
+        "0.4",
+        "--threads",
+        "1",
+    ]
     res = CliRunner().invoke(main, common + ["--updates", "4"])
     assert res.exit_code == 0, res.output
     for suffix in (".pt", ".ckpt.pt", ".json"):
@@ -284,7 +318,9 @@ def test_cli_train_resume_latents(cache, tmp_path):
     assert res.exit_code == 0, res.output
     with np.load(lat / "episode_0000.npz") as z, np.load(data / "episode_0000.npz") as e:
         assert z["h"].shape == (e["obs"].shape[0], 200) and z["z"].shape == (e["obs"].shape[0], 1024)
-    res = CliRunner().invoke(main, ["latents", "--model", str(tmp_path / "nope.pt"), "--data", str(data), "-o", str(lat)])
+    res = CliRunner().invoke(
+        main, ["latents", "--model", str(tmp_path / "nope.pt"), "--data", str(data), "-o", str(lat)]
+    )
     assert res.exit_code == 2 and "nope.pt" in res.output
 
 
@@ -293,9 +329,10 @@ def test_shipped_model_drives_a_stretch_of_road(cache):
     from rfwm.sim_bridge.radio.atlas import GridConfig
     from rfwm.sim_bridge.robot.env import RoadLoopEnv
     from rfwm.sim_bridge.robot.rollout import run_episode
+
     model, _ = model_from_checkpoint(SHIPPED)
     env = RoadLoopEnv("E1", grid=GridConfig(spacing=0.4), max_steps=700)
     rec = run_episode(env, CJEPAPolicy(model), seed=123, teacher=False)
     env.close()
-    assert str(rec["termination"]) == "max_steps"           # still on the road after 24.5 s
+    assert str(rec["termination"]) == "max_steps"  # still on the road after 24.5 s
     assert float(rec["lap_completion"]) >= 0.2

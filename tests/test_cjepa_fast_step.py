@@ -1,4 +1,5 @@
 """C-JEPA's numba step functions (FastRSSM) and the agent that uses them, against PyTorch."""
+
 import numpy as np
 import pytest
 import torch
@@ -8,14 +9,16 @@ from rfwm.cjepa.agent import CJEPAAgent, _Imagination
 from rfwm.cjepa.fast_step import FastRSSM, onehot_indices
 from rfwm.cjepa.networks import CJEPA, CJEPAConfig
 
-CFGS = [CJEPAConfig(depth=4, embed=32, deter=24, hidden=24, groups=4, classes=4),
-        CJEPAConfig(depth=4, embed=40, deter=37, hidden=29, groups=6, classes=5)]
+CFGS = [
+    CJEPAConfig(depth=4, embed=32, deter=24, hidden=24, groups=4, classes=4),
+    CJEPAConfig(depth=4, embed=40, deter=37, hidden=29, groups=6, classes=5),
+]
 
 
 def _model(cfg, seed):
     torch.manual_seed(seed)
     m = CJEPA(cfg).eval()
-    with torch.no_grad():                       # sharper logits and both ELU branches
+    with torch.no_grad():  # sharper logits and both ELU branches
         for p in m.parameters():
             p.mul_(1.5)
     return m
@@ -32,8 +35,9 @@ def test_imagination_equals_torch(cfg, rng):
             a = int(rng.integers(0, cfg.actions))
             zt = F.one_hot(torch.from_numpy(z_idx), cfg.classes).float().flatten()[None]
             with torch.no_grad():
-                hs, zs, acts, ent = _Imagination(m, 5)(torch.from_numpy(h)[None], zt,
-                                                      F.one_hot(torch.tensor([a]), cfg.actions).float())
+                hs, zs, acts, ent = _Imagination(m, 5)(
+                    torch.from_numpy(h)[None], zt, F.one_hot(torch.tensor([a]), cfg.actions).float()
+                )
             fh, fz, fa, fe = fast.imagine(h, z_idx, a, 5)
             np.testing.assert_allclose(fh, hs.numpy(), rtol=1e-4, atol=1e-5)
             np.testing.assert_array_equal(fz, zs.numpy())
@@ -48,8 +52,8 @@ def test_step_prior_posterior_actor_equal_torch(cfg, rng):
     for trial in range(10):
         h = rng.standard_normal(cfg.deter).astype(np.float32)
         x = rng.standard_normal(cfg.embed).astype(np.float32)
-        z_idx = rng.integers(-1, cfg.classes, cfg.groups)          # -1: an all-zero group
-        a = int(rng.integers(-1, cfg.actions))                       # -1: no previous action
+        z_idx = rng.integers(-1, cfg.classes, cfg.groups)  # -1: an all-zero group
+        a = int(rng.integers(-1, cfg.actions))  # -1: no previous action
         z = np.zeros((cfg.groups, cfg.classes), np.float32)
         z[z_idx >= 0, z_idx[z_idx >= 0]] = 1.0
         at = torch.zeros(1, cfg.actions) if a < 0 else F.one_hot(torch.tensor([a]), cfg.actions).float()
@@ -69,7 +73,7 @@ def test_agent_fast_path_follows_the_torch_agent(rng):
     cfg = CFGS[0]
     m = _model(cfg, 3)
     fast, slow = CJEPAAgent(m), CJEPAAgent(m)
-    slow.fast = None                                  # the PyTorch path
+    slow.fast = None  # the PyTorch path
     assert fast.fast is not None
     obs = rng.integers(0, 256, (60, 64, 64, 3), dtype=np.uint8)
     for t in range(60):
@@ -121,18 +125,18 @@ def test_reused_imagination_is_bit_identical_to_a_fresh_one(rng):
                 ag._imagined = None
             plan = ag.action_plan(6)
             if t % 7 == 3:
-                a = (a + 1) % cfg.actions                 # the robot ran something else
+                a = (a + 1) % cfg.actions  # the robot ran something else
             ag.set_prev_action(a)
             outs.append((hs, zs, ent, a, plan, ag.h.numpy().copy(), ag.z.numpy().copy(), ag.surprise))
         (hk, zk, ek, ak, pk, hhk, zzk, sk), (hf, zf, ef, af, pf, hhf, zzf, sf) = outs
-        assert sk == sf                                      # the prior at h_t came from the rollout
+        assert sk == sf  # the prior at h_t came from the rollout
         np.testing.assert_array_equal(hk, hf)
         np.testing.assert_array_equal(zk, zf)
         assert ek == ef and ak == af and pk == pf
         np.testing.assert_array_equal(hhk, hhf)
         np.testing.assert_array_equal(zzk, zzf)
-    assert calls.count(1) > 20                               # shifted rollouts did run
-    assert len(calls) < 2 * 80                               # and repeated states were reused
+    assert calls.count(1) > 20  # shifted rollouts did run
+    assert len(calls) < 2 * 80  # and repeated states were reused
 
 
 def test_agent_falls_back_to_torch_for_states_set_from_outside(rng):
@@ -140,9 +144,9 @@ def test_agent_falls_back_to_torch_for_states_set_from_outside(rng):
     m = _model(cfg, 4)
     agent = CJEPAAgent(m)
     agent.observe(rng.integers(0, 256, (64, 64, 3), dtype=np.uint8))
-    agent.z = torch.full_like(agent.z, 1.0 / cfg.classes)            # not one-hot
+    agent.z = torch.full_like(agent.z, 1.0 / cfg.classes)  # not one-hot
     assert agent._fast_state() is None
-    agent.imagine_step()                                             # the PyTorch path
+    agent.imagine_step()  # the PyTorch path
     assert onehot_indices(agent.z[0].numpy(), cfg.groups, cfg.classes) is not None
     assert agent._fast_state() is not None
     assert CJEPAAgent(m, deterministic=False).fast is None
@@ -151,7 +155,7 @@ def test_agent_falls_back_to_torch_for_states_set_from_outside(rng):
 def test_onehot_indices():
     z = np.zeros((3, 4), np.float32)
     z[0, 2] = 1.0
-    z[2, 1] = 1.0 + 1e-7                                              # straight-through rounding
+    z[2, 1] = 1.0 + 1e-7  # straight-through rounding
     np.testing.assert_array_equal(onehot_indices(z.ravel(), 3, 4), [2, -1, 1])
     z[1, 0] = 0.3
     assert onehot_indices(z.ravel(), 3, 4) is None
@@ -161,6 +165,7 @@ def test_onehot_indices():
 def test_encoder_equals_torch(depth, rng):
     from rfwm.cjepa.fast_step import FastEncoder
     from rfwm.observation import normalize
+
     m = _model(CJEPAConfig(depth=depth, embed=48, deter=24, hidden=24, groups=4, classes=4), depth)
     fast = FastEncoder(m)
     for _ in range(5):
@@ -186,4 +191,4 @@ def test_imagine_ahead_without_entropy(rng):
     np.testing.assert_array_equal(za, zb)
     assert ea is None and isinstance(eb, float)
     assert a.imagine_ahead(5)[2] == eb
-    assert a.imagine_ahead(5, entropy=False)[2] == eb          # once computed, it is kept
+    assert a.imagine_ahead(5, entropy=False)[2] == eb  # once computed, it is kept

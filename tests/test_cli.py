@@ -22,8 +22,17 @@ def run(*args):
 
 
 def test_help_has_examples():
-    for cmd in ([], ["spectrogram"], ["persistence-image"], ["example-csi"], ["train-cjepa"], ["eval-cjepa"],
-                ["latents"], ["train-dqn"], ["eval-dqn"]):
+    for cmd in (
+        [],
+        ["spectrogram"],
+        ["persistence-image"],
+        ["example-csi"],
+        ["train-cjepa"],
+        ["eval-cjepa"],
+        ["latents"],
+        ["train-dqn"],
+        ["eval-dqn"],
+    ):
         res = run(*cmd, "--help")
         assert res.exit_code == 0 and "Example" in res.output
 
@@ -36,8 +45,22 @@ def test_example_csi(csi_file):
 
 def test_spectrogram_round_trip(csi_file, tmp_path):
     out = tmp_path / "spec.npy"
-    res = run("spectrogram", csi_file, "-o", out, "--window-length", 64, "--segment-length", 32, "--stride", 10,
-              "--reduce", "none", "--plot", tmp_path / "spec.png")
+    res = run(
+        "spectrogram",
+        csi_file,
+        "-o",
+        out,
+        "--window-length",
+        64,
+        "--segment-length",
+        32,
+        "--stride",
+        10,
+        "--reduce",
+        "none",
+        "--plot",
+        tmp_path / "spec.png",
+    )
     assert res.exit_code == 0, res.output
     spec = np.load(out)
     csi = np.load(csi_file)["csi"]
@@ -50,22 +73,36 @@ def test_spectrogram_round_trip(csi_file, tmp_path):
     assert meta["results"]["first_call_seconds"] >= 0 and meta["results"]["ms_per_window"] > 0
     assert "ms/window after a first call of" in res.output
     assert (tmp_path / "spec.png").read_bytes()[:4] == b"\x89PNG"
-    res = run("spectrogram", csi_file, "-o", tmp_path / "ap.npy", "--window-length", 64, "--segment-length", 32,
-              "--reduce", "ap", "--stride", 50)
+    res = run(
+        "spectrogram",
+        csi_file,
+        "-o",
+        tmp_path / "ap.npy",
+        "--window-length",
+        64,
+        "--segment-length",
+        32,
+        "--reduce",
+        "ap",
+        "--stride",
+        50,
+    )
     assert res.exit_code == 0 and np.load(tmp_path / "ap.npy").shape == (3, 3, 32, 3)
     res = run("spectrogram", csi_file, "-o", tmp_path / "one.npy", "--window-length", 200, "--segment-length", 32)
-    assert res.exit_code == 0, res.output                       # a single window
+    assert res.exit_code == 0, res.output  # a single window
     one = json.loads((tmp_path / "one.json").read_text())["results"]
     assert one["n_windows"] == 1 and one["ms_per_window"] > 0
     ref_all = rfwm.spectrogram(np.moveaxis(csi, 0, -1), 32)
-    np.testing.assert_array_equal(np.load(tmp_path / "one.npy")[0], ref_all.reshape((-1,) + ref_all.shape[-2:]).mean(axis=0))
+    np.testing.assert_array_equal(
+        np.load(tmp_path / "one.npy")[0], ref_all.reshape((-1,) + ref_all.shape[-2:]).mean(axis=0)
+    )
     # the defaults (stride 1, every channel averaged): each window as its own call, to the bit
     res = run("spectrogram", csi_file, "-o", tmp_path / "all.npy", "--window-length", 64, "--segment-length", 32)
     assert res.exit_code == 0, res.output
     every = np.load(tmp_path / "all.npy")
     assert every.shape == (200 - 64 + 1, 32, 3)
     for w in (0, 1, 17, 136):
-        s = rfwm.spectrogram(np.moveaxis(csi[w:w + 64], 0, -1), 32)
+        s = rfwm.spectrogram(np.moveaxis(csi[w : w + 64], 0, -1), 32)
         np.testing.assert_array_equal(every[w], s.reshape((-1,) + s.shape[-2:]).mean(axis=0))
     ref0 = rfwm.spectrogram(np.moveaxis(csi[0:64], 0, -1), 32)
     np.testing.assert_allclose(np.load(tmp_path / "ap.npy")[0], ref0.reshape(3, -1, 32, 3).mean(axis=1), rtol=1e-5)
@@ -73,8 +110,24 @@ def test_spectrogram_round_trip(csi_file, tmp_path):
 
 def test_persistence_image_round_trip(csi_file, tmp_path):
     out = tmp_path / "pi.npy"
-    res = run("persistence-image", csi_file, "-o", out, "--window-length", 64, "--dim", 5, "--stride", 20,
-              "--homology", "0,1", "--pixels", 12, "--plot", tmp_path / "pi.png")
+    res = run(
+        "persistence-image",
+        csi_file,
+        "-o",
+        out,
+        "--window-length",
+        64,
+        "--dim",
+        5,
+        "--stride",
+        20,
+        "--homology",
+        "0,1",
+        "--pixels",
+        12,
+        "--plot",
+        tmp_path / "pi.png",
+    )
     assert res.exit_code == 0, res.output
     pi = np.load(out)
     assert pi.shape == ((200 - 64) // 20 + 1, 2, 12, 12) and np.all(np.isfinite(pi)) and pi.sum() > 0
@@ -87,8 +140,20 @@ def test_persistence_image_round_trip(csi_file, tmp_path):
     dg = rfwm.persistence_diagrams(rfwm.delay_embedding(gain[40:104], 5))
     ref = rfwm.persistence_image(dg[1], p["birth_range"], p["pers_range"], p["pixel_size"], sigma=p["sigma"])
     np.testing.assert_allclose(pi[2, 1], ref, rtol=1e-12, atol=1e-15)
-    res = run("persistence-image", csi_file, "-o", tmp_path / "ap.npy", "--window-length", 64, "--dim", 5,
-              "--stride", 50, "--series", "gain-db-ap")
+    res = run(
+        "persistence-image",
+        csi_file,
+        "-o",
+        tmp_path / "ap.npy",
+        "--window-length",
+        64,
+        "--dim",
+        5,
+        "--stride",
+        50,
+        "--series",
+        "gain-db-ap",
+    )
     assert res.exit_code == 0 and np.load(tmp_path / "ap.npy").shape == (3, 3, 1, 20, 20)
 
 
@@ -114,7 +179,7 @@ def _bad_inputs(tmp):
     cases["inf"] = (tmp / "inf.npy", "NaN/Inf")
     np.save(tmp / "short.npy", good[:20])
     cases["too_short"] = (tmp / "short.npy", "fewer than one window")
-    raw = (tmp / "good.npy")
+    raw = tmp / "good.npy"
     np.save(raw, good)
     (tmp / "trunc.npy").write_bytes(raw.read_bytes()[:150])
     cases["corrupt"] = (tmp / "trunc.npy", "corrupt")
@@ -134,22 +199,28 @@ def test_bad_input_files(command, tmp_path):
         res = run(command, path, "-o", out, "--window-length", 64)
         assert res.exit_code == 2, (name, res.output)
         err = res.output.strip().splitlines()
-        assert err[-1].startswith("error: ") and message in err[-1] and "Traceback" not in res.output, (name, res.output)
+        assert err[-1].startswith("error: ") and message in err[-1] and "Traceback" not in res.output, (
+            name,
+            res.output,
+        )
         assert not out.exists(), name
         assert not list(tmp_path.glob(".out_*")), "temporary file left behind"
 
 
-@pytest.mark.parametrize("args, message", [
-    (["spectrogram", "--window-length", 32, "--segment-length", 64], "must not exceed"),
-    (["spectrogram", "--hop", 0], "hop must be in"),
-    (["spectrogram", "--stride", 0], "must be >= 1"),
-    (["persistence-image", "--dim", 0], "must be >= 1"),
-    (["persistence-image", "--homology", "2"], "0 or 1"),
-    (["persistence-image", "--homology", "x"], "comma-separated"),
-    (["persistence-image", "--window-length", 8, "--dim", 10], "too short"),
-    (["persistence-image", "--sigma", -1], "sigma"),
-    (["persistence-image", "--series", "raw"], "raw needs a real"),
-])
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["spectrogram", "--window-length", 32, "--segment-length", 64], "must not exceed"),
+        (["spectrogram", "--hop", 0], "hop must be in"),
+        (["spectrogram", "--stride", 0], "must be >= 1"),
+        (["persistence-image", "--dim", 0], "must be >= 1"),
+        (["persistence-image", "--homology", "2"], "0 or 1"),
+        (["persistence-image", "--homology", "x"], "comma-separated"),
+        (["persistence-image", "--window-length", 8, "--dim", 10], "too short"),
+        (["persistence-image", "--sigma", -1], "sigma"),
+        (["persistence-image", "--series", "raw"], "raw needs a real"),
+    ],
+)
 def test_bad_parameters(args, message, csi_file, tmp_path):
     out = tmp_path / "o.npy"
     res = run(args[0], csi_file, "-o", out, *args[1:])
@@ -175,6 +246,7 @@ def test_spec_defaults_are_the_library_defaults():
 
     def default(fn, name):
         import inspect
+
         return inspect.signature(fn).parameters[name].default
 
     for spec in (CollectSpec(), DriveSpec(), AtlasSpec(), ChannelSpec()):
@@ -187,8 +259,9 @@ def test_spec_defaults_are_the_library_defaults():
     e = ExampleCSISpec()
     assert (e.steps, e.speed) == (default(example_csi, "n_steps"), default(example_csi, "speed"))
     s = SpectrogramSpec()
-    assert (s.hop, s.stride, s.window) == tuple(default(rfwm.sliding_spectrograms, k)
-                                                for k in ("hop", "stride", "window"))
+    assert (s.hop, s.stride, s.window) == tuple(
+        default(rfwm.sliding_spectrograms, k) for k in ("hop", "stride", "window")
+    )
     p = PersistenceImageSpec()
     assert (p.delay, p.stride) == (default(rfwm.windowed_diagrams, "delay"), default(rfwm.windowed_diagrams, "stride"))
     assert p.homology == default(rfwm.persistence_images, "homology")
@@ -210,8 +283,15 @@ def test_options_take_their_defaults_from_the_specs():
 
 
 def test_run_functions_write_what_the_commands_write(csi_file, tmp_path):
-    from rfwm.experiments.representations import (ExampleCSISpec, PersistenceImageSpec, SpectrogramSpec,
-                                                   example_csi_file, persistence_image_file, spectrogram_file)
+    from rfwm.experiments.representations import (
+        ExampleCSISpec,
+        PersistenceImageSpec,
+        SpectrogramSpec,
+        example_csi_file,
+        persistence_image_file,
+        spectrogram_file,
+    )
+
     r = example_csi_file(ExampleCSISpec(steps=200, seed=3), tmp_path / "csi.npz")
     assert r == {"shape": [200, 3, 8, 16]}
     with np.load(csi_file) as a, np.load(tmp_path / "csi.npz") as b:
@@ -219,15 +299,41 @@ def test_run_functions_write_what_the_commands_write(csi_file, tmp_path):
     spec = SpectrogramSpec(window_length=64, segment_length=32, stride=10, reduce="ap")
     done = []
     r = spectrogram_file(spec, csi_file, tmp_path / "spec.npy", progress=done.append, on_windows=done.append)
-    res = run("spectrogram", csi_file, "-o", tmp_path / "cli.npy", "--window-length", 64, "--segment-length", 32,
-              "--stride", 10, "--reduce", "ap")
+    res = run(
+        "spectrogram",
+        csi_file,
+        "-o",
+        tmp_path / "cli.npy",
+        "--window-length",
+        64,
+        "--segment-length",
+        32,
+        "--stride",
+        10,
+        "--reduce",
+        "ap",
+    )
     assert res.exit_code == 0, res.output
     np.testing.assert_array_equal(np.load(tmp_path / "spec.npy"), np.load(tmp_path / "cli.npy"))
     assert r["n_windows"] == done[0] == sum(done[1:]) == 14 and r["shape"] == [14, 3, 32, 3]
     spec = PersistenceImageSpec(window_length=64, dim=5, stride=20, homology=(0, 1), pixels=12)
     r = persistence_image_file(spec, csi_file, tmp_path / "pi.npy")
-    res = run("persistence-image", csi_file, "-o", tmp_path / "pi_cli.npy", "--window-length", 64, "--dim", 5,
-              "--stride", 20, "--homology", "0,1", "--pixels", 12)
+    res = run(
+        "persistence-image",
+        csi_file,
+        "-o",
+        tmp_path / "pi_cli.npy",
+        "--window-length",
+        64,
+        "--dim",
+        5,
+        "--stride",
+        20,
+        "--homology",
+        "0,1",
+        "--pixels",
+        12,
+    )
     assert res.exit_code == 0, res.output
     np.testing.assert_array_equal(np.load(tmp_path / "pi.npy"), np.load(tmp_path / "pi_cli.npy"))
     side = json.loads((tmp_path / "pi.json").read_text())

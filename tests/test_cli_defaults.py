@@ -4,6 +4,7 @@ Options built with ``spec_option`` carry ``spec_field = (SpecClass, field)``; th
 must equal the spec field's default and their help must not restate it. Any other option
 may only default to nothing (None, an unset flag) or be an output path.
 """
+
 from __future__ import annotations
 
 import click

@@ -1,7 +1,7 @@
 """Closed loop: link arithmetic by hand, the scheduler's rules, short runs of every
 controller and scenario on a small atlas, metrics keys and units, report building."""
+
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -9,13 +9,20 @@ from click.testing import CliRunner
 
 from rfwm.cli.main import main
 from rfwm.infra.errors import InputError
-from rfwm.link.model import IMAGE_BITS, LATENT_BITS, VIT_TOKEN_BITS, LinkConfig, downlink_latency_s, uplink
-from rfwm.link.scheduling import AlwaysTransmit, PredictiveScheduler, SchedulerConfig
-from rfwm.link.power import BOLTZMANN, PowerConfig
 from rfwm.infra.model_registry import shipped_model
+from rfwm.link.model import IMAGE_BITS, LATENT_BITS, VIT_TOKEN_BITS, LinkConfig, downlink_latency_s, uplink
+from rfwm.link.power import BOLTZMANN, PowerConfig
+from rfwm.link.scheduling import AlwaysTransmit, PredictiveScheduler, SchedulerConfig
 
-METRICS = ("completion_time_s", "total_reward", "uplink_rounds", "uplink_energy_J", "uplink_latency_ms",
-           "downlink_latency_ms", "lap_completion")
+METRICS = (
+    "completion_time_s",
+    "total_reward",
+    "uplink_rounds",
+    "uplink_energy_J",
+    "uplink_latency_ms",
+    "downlink_latency_ms",
+    "lap_completion",
+)
 
 
 def flat_channel(gain: float, m: int = 8, k: int = 16) -> np.ndarray:
@@ -25,9 +32,9 @@ def flat_channel(gain: float, m: int = 8, k: int = 16) -> np.ndarray:
 
 def test_uplink_energy_and_latency_by_hand():
     cfg = PowerConfig()
-    noise = BOLTZMANN * 290 * 20e6 * 10 ** 0.9 * 10 ** 3.2          # kTBF x link margin
+    noise = BOLTZMANN * 290 * 20e6 * 10**0.9 * 10**3.2  # kTBF x link margin
     g = 1e-6
-    beta = 8 * g / noise                                             # MRC SNR per watt, same on all subcarriers
+    beta = 8 * g / noise  # MRC SNR per watt, same on all subcarriers
     # every subcarrier equal: (B/K) K log2(1 + p beta) = R  ->  p = (2^(R/B) - 1) / beta
     p_exact = (2 ** (cfg.target_rate_bps / cfg.bandwidth_hz) - 1) / beta
     assert cfg.p_min_w < p_exact < cfg.p_max_w
@@ -38,7 +45,7 @@ def test_uplink_energy_and_latency_by_hand():
     assert tx.energy_j == pytest.approx(p_exact * LATENT_BITS / cfg.target_rate_bps, rel=1e-6)
     assert tx.delivered
     img = uplink(flat_channel(g), IMAGE_BITS, cfg)
-    assert img.latency_s == pytest.approx(0.5e-3, rel=1e-6)          # the target: one frame per 0.5 ms
+    assert img.latency_s == pytest.approx(0.5e-3, rel=1e-6)  # the target: one frame per 0.5 ms
     assert img.energy_j / tx.energy_j == pytest.approx(IMAGE_BITS / LATENT_BITS, rel=1e-9)
     # a weak channel: power clipped at p_max, rate below the target, latency longer
     weak = uplink(flat_channel(1e-9), IMAGE_BITS, cfg)
@@ -55,11 +62,11 @@ def test_uplink_energy_and_latency_by_hand():
 
 def test_scheduler_rules():
     s = PredictiveScheduler(SchedulerConfig(min_skips=1, max_skips=3))
-    assert s.decide(0.5, np.array([0.1, 0.1, 0.1])) == (True, "max_skips")      # first step
+    assert s.decide(0.5, np.array([0.1, 0.1, 0.1])) == (True, "max_skips")  # first step
     s.record(True)
     assert s.decide(0.01, np.array([0.5, 0.5, 0.5])) == (False, "min_skips")
     s.record(False)
-    assert s.decide(0.3, np.array([0.2, 0.5, 0.5])) == (False, "defer")          # cheaper slot ahead
+    assert s.decide(0.3, np.array([0.2, 0.5, 0.5])) == (False, "defer")  # cheaper slot ahead
     s.record(False)
     # one skip left before the bound: only p_hat_{t+1} counts
     assert s.decide(0.3, np.array([0.4, 0.01, 0.01])) == (True, "cheapest")
@@ -77,7 +84,7 @@ def test_scheduler_rules():
     assert m.decide(1.05, np.array([1.0, 2.0]))[0] and not m.decide(1.2, np.array([1.0, 2.0]))[0]
     n = PredictiveScheduler(SchedulerConfig(min_skips=0, max_skips=4, margin=-0.1))
     n.record(True)
-    assert n.decide(1.0, np.array([1.05, 2.0])) == (False, "defer")         # cheapest, but not by 10 %
+    assert n.decide(1.0, np.array([1.05, 2.0])) == (False, "defer")  # cheapest, but not by 10 %
     assert n.decide(0.9, np.array([1.05, 2.0])) == (True, "cheapest")
     assert AlwaysTransmit().decide(1.0) == (True, "always")
     with pytest.raises(InputError):
@@ -87,15 +94,43 @@ def test_scheduler_rules():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("scenario,controller,extra", [
-    ("E1", "proposed", []), ("E1", "always", []), ("E1", "dqn", []), ("E1", "pid", []),
-    ("E2", "proposed", []), ("E3", "proposed", []), ("E4", "proposed", ["--carrier", "2.6e9"]),
-    ("E5", "proposed", ["--repr", "pi"]), ("E5", "proposed", ["--repr", "spectrogram", "--no-overlap"]),
-    ("E6", "proposed", ["--losses", "3", "--loss-start", "5"]), ("E6", "vit", ["--losses", "3", "--loss-start", "5"])])
+@pytest.mark.parametrize(
+    "scenario,controller,extra",
+    [
+        ("E1", "proposed", []),
+        ("E1", "always", []),
+        ("E1", "dqn", []),
+        ("E1", "pid", []),
+        ("E2", "proposed", []),
+        ("E3", "proposed", []),
+        ("E4", "proposed", ["--carrier", "2.6e9"]),
+        ("E5", "proposed", ["--repr", "pi"]),
+        ("E5", "proposed", ["--repr", "spectrogram", "--no-overlap"]),
+        ("E6", "proposed", ["--losses", "3", "--loss-start", "5"]),
+        ("E6", "vit", ["--losses", "3", "--loss-start", "5"]),
+    ],
+)
 def test_short_closed_loop_runs(cache, tmp_path, scenario, controller, extra):
     out = tmp_path / "run"
-    res = CliRunner().invoke(main, ["closed-loop", "--scenario", scenario, "--controller", controller, *extra,
-                                    "--max-steps", "40", "--spacing", "0.4", "-o", str(out), "--seed", "3"])
+    res = CliRunner().invoke(
+        main,
+        [
+            "closed-loop",
+            "--scenario",
+            scenario,
+            "--controller",
+            controller,
+            *extra,
+            "--max-steps",
+            "40",
+            "--spacing",
+            "0.4",
+            "-o",
+            str(out),
+            "--seed",
+            "3",
+        ],
+    )
     assert res.exit_code == 0, res.output
     m = json.loads((out / "metrics.json").read_text())
     for k in METRICS:
@@ -108,7 +143,9 @@ def test_short_closed_loop_runs(cache, tmp_path, scenario, controller, extra):
     bits = {"proposed": LATENT_BITS, "always": LATENT_BITS, "vit": VIT_TOKEN_BITS}.get(controller, IMAGE_BITS)
     rho = trace["rho"] == 1
     lat, slot = trace["uplink_latency_ms"][rho], 1e3 * bits / PowerConfig().target_rate_bps
-    assert np.all(lat >= slot * (1 - 1e-5)) and np.median(lat) == pytest.approx(slot, rel=1e-3)  # slower only if clipped
+    assert np.all(lat >= slot * (1 - 1e-5)) and np.median(lat) == pytest.approx(
+        slot, rel=1e-3
+    )  # slower only if clipped
     if controller in ("always", "dqn", "pid", "vit"):
         assert m["uplink_rounds"] == 40
     if scenario == "E6":
@@ -125,14 +162,18 @@ def test_closed_loop_renders_only_the_frames_it_sends(cache):
     """The loop renders a camera frame only for delivered uplinks (a controller without a
     robot-side camera pipeline), and leaves the env's camera mode as it found it."""
     from rfwm.cjepa.trainer import model_from_checkpoint
-    from rfwm.wjepa.model_io import load_wjepa
-    from rfwm.sim_bridge.radio.atlas import GridConfig
     from rfwm.experiments.controllers import LatentController
     from rfwm.experiments.loop import simulate
+    from rfwm.sim_bridge.radio.atlas import GridConfig
     from rfwm.sim_bridge.robot.env import RoadLoopEnv
+    from rfwm.wjepa.model_io import load_wjepa
+
     env = RoadLoopEnv("E1", grid=GridConfig(spacing=0.4))
-    ctrl = LatentController(model_from_checkpoint(shipped_model("cjepa_e1"))[0], load_wjepa(shipped_model("wjepa_csi")),
-                            PredictiveScheduler(SchedulerConfig()))
+    ctrl = LatentController(
+        model_from_checkpoint(shipped_model("cjepa_e1"))[0],
+        load_wjepa(shipped_model("wjepa_csi")),
+        PredictiveScheduler(SchedulerConfig()),
+    )
     renders = []
     render = env.world.render
     env.world.render = lambda *a, **k: renders.append(1) or render(*a, **k)
@@ -145,16 +186,41 @@ def test_closed_loop_renders_only_the_frames_it_sends(cache):
 
 def test_report_builds_tables(tmp_path):
     runs = tmp_path / "runs"
-    base = {"total_reward": 800.0, "uplink_rounds": 1000, "uplink_energy_J": 0.002, "uplink_latency_ms": 0.02,
-            "downlink_latency_ms": 0.0003, "lap_completion": 1.0, "repr": None, "losses": 0}
-    cases = [("E1", "proposed", "csi", 0, 50.0), ("E1", "proposed", "csi", 1, 52.0), ("E1", "dqn", None, 0, 55.0),
-             ("E3", "pid", None, 0, None), ("E6", "proposed", "csi", 0, 51.0)]
-    cases += [("E7", "proposed", "csi", 0, 60.0), ("E7", "proposed", "csi", 0, None), ("E8", "proposed", "csi", 0, 70.0)]
+    base = {
+        "total_reward": 800.0,
+        "uplink_rounds": 1000,
+        "uplink_energy_J": 0.002,
+        "uplink_latency_ms": 0.02,
+        "downlink_latency_ms": 0.0003,
+        "lap_completion": 1.0,
+        "repr": None,
+        "losses": 0,
+    }
+    cases = [
+        ("E1", "proposed", "csi", 0, 50.0),
+        ("E1", "proposed", "csi", 1, 52.0),
+        ("E1", "dqn", None, 0, 55.0),
+        ("E3", "pid", None, 0, None),
+        ("E6", "proposed", "csi", 0, 51.0),
+    ]
+    cases += [
+        ("E7", "proposed", "csi", 0, 60.0),
+        ("E7", "proposed", "csi", 0, None),
+        ("E8", "proposed", "csi", 0, 70.0),
+    ]
     for i, (sc, ctrl, rep, seed, t) in enumerate(cases):
         d = runs / f"r{i}"
         d.mkdir(parents=True)
-        m = dict(base, scenario=sc, controller=ctrl, repr=rep, seed=seed, completion_time_s=t,
-                 lap_completion=1.0 if t else 0.5, losses=4 if sc == "E6" else 0)
+        m = dict(
+            base,
+            scenario=sc,
+            controller=ctrl,
+            repr=rep,
+            seed=seed,
+            completion_time_s=t,
+            lap_completion=1.0 if t else 0.5,
+            losses=4 if sc == "E6" else 0,
+        )
         cfg = {"carrier": None}
         if sc in ("E7", "E8"):
             m["adapt"] = t is not None
@@ -179,11 +245,12 @@ def test_closed_loop_without_precomputed_gains_gives_the_same_run(cache):
     """The loop reuses the env's per-step MRC gains for the link rates; an env that does not
     provide them (``info`` without ``mrc_gains``) gives the very same run."""
     from rfwm.cjepa.trainer import model_from_checkpoint
-    from rfwm.wjepa.model_io import load_wjepa
-    from rfwm.sim_bridge.radio.atlas import GridConfig
     from rfwm.experiments.controllers import LatentController
     from rfwm.experiments.loop import simulate
+    from rfwm.sim_bridge.radio.atlas import GridConfig
     from rfwm.sim_bridge.robot.env import RoadLoopEnv
+    from rfwm.wjepa.model_io import load_wjepa
+
     cj, wj = model_from_checkpoint(shipped_model("cjepa_e1"))[0], load_wjepa(shipped_model("wjepa_csi"))
 
     def run(strip):
@@ -195,10 +262,12 @@ def test_closed_loop_without_precomputed_gains_gives_the_same_run(cache):
                 obs, info = observe(*a, **k)
                 info.pop("mrc_gains")
                 return obs, info
+
             env._observe = without_gains
         out = simulate(env, LatentController(cj, wj, PredictiveScheduler(SchedulerConfig())), seed=3, max_steps=40)
         env.close()
         return out
+
     a, b = run(False), run(True)
     assert a["metrics"] == b["metrics"]
     for k in a["trace"]:
@@ -212,11 +281,12 @@ def test_overlapped_imagination_gives_the_same_run(cache):
     import threading
 
     from rfwm.cjepa.trainer import model_from_checkpoint
-    from rfwm.wjepa.model_io import load_wjepa
-    from rfwm.sim_bridge.radio.atlas import GridConfig
     from rfwm.experiments.controllers import LatentController
     from rfwm.experiments.loop import simulate
+    from rfwm.sim_bridge.radio.atlas import GridConfig
     from rfwm.sim_bridge.robot.env import RoadLoopEnv
+    from rfwm.wjepa.model_io import load_wjepa
+
     cj, wj = model_from_checkpoint(shipped_model("cjepa_e1"))[0], load_wjepa(shipped_model("wjepa_csi"))
 
     def run(overlap):
@@ -228,12 +298,13 @@ def test_overlapped_imagination_gives_the_same_run(cache):
         out = simulate(env, ctrl, seed=3, max_steps=50)
         env.close()
         return out, len(calls), ctrl
+
     (a, calls_a, _), (b, calls_b, ctrl) = run(False), run(True)
     assert a["metrics"] == b["metrics"] and a["reasons"] == b["reasons"]
     np.testing.assert_array_equal(a["p_hat"], b["p_hat"])
     for k in a["trace"]:
         np.testing.assert_array_equal(a["trace"][k], b["trace"][k])
-    assert calls_a >= 50 and calls_b <= 2                  # the overlapped run's rollouts came from the worker
+    assert calls_a >= 50 and calls_b <= 2  # the overlapped run's rollouts came from the worker
     assert ctrl.agent._worker is None
     assert not any(t.name == "rfwm-cjepa-imagination" for t in threading.enumerate())
 
@@ -241,6 +312,7 @@ def test_overlapped_imagination_gives_the_same_run(cache):
 def test_overlap_needs_two_cpus(monkeypatch):
     import rfwm.experiments.controllers as cl
     from rfwm.cjepa.networks import CJEPA, CJEPAConfig
+
     model = CJEPA(CJEPAConfig(depth=4, embed=32, deter=24, hidden=24, groups=4, classes=4))
     monkeypatch.setattr(cl, "usable_cpus", lambda: 1)
     assert cl.LatentController(model, overlap=True).overlap is False

@@ -1,15 +1,14 @@
 """DQN baseline: frame stacking, the DQfD loss, learning on a tiny dataset, checkpoints, CLI."""
-from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 from click.testing import CliRunner
 
-from rfwm.cli.main import main
-from rfwm.cjepa.replay import align_episode
-from rfwm.infra.checkpoints import save_checkpoint
 from rfwm.baselines.dqn import DQNConfig, DQNPolicy, DQNTrainer, QNetwork, TransitionSampler, load_dqn, stack_frames
+from rfwm.cjepa.replay import align_episode
+from rfwm.cli.main import main
+from rfwm.infra.checkpoints import save_checkpoint
 from rfwm.infra.errors import InputError
 from rfwm.infra.model_registry import shipped_model
 
@@ -23,9 +22,16 @@ def episode(rng, steps=30):
     term = np.zeros(steps, bool)
     term[-1] = True
     # the teacher's label is a function of the image: its brightest third
-    expert = np.array([int(np.argmax([o[:, i * 21:(i + 1) * 21].mean() for i in range(3)])) + 1 for o in obs[:-1]])
-    return align_episode({"obs": obs, "action": actions, "reward": rng.normal(size=steps).astype(np.float32),
-                          "terminated": term, "expert_action": expert})
+    expert = np.array([int(np.argmax([o[:, i * 21 : (i + 1) * 21].mean() for i in range(3)])) + 1 for o in obs[:-1]])
+    return align_episode(
+        {
+            "obs": obs,
+            "action": actions,
+            "reward": rng.normal(size=steps).astype(np.float32),
+            "terminated": term,
+            "expert_action": expert,
+        }
+    )
 
 
 def test_stack_frames_repeats_the_first_frame():
@@ -80,12 +86,14 @@ def test_shipped_dqn_drives_a_stretch_of_road(cache):
     res = CliRunner().invoke(main, ["eval-dqn", "--max-steps", "700", "--spacing", "0.4", "--seed", "123"])
     assert res.exit_code == 0, res.output
     import json
-    summary = json.loads(res.stdout.strip().splitlines()[-1])   # the progress bar goes to stderr
+
+    summary = json.loads(res.stdout.strip().splitlines()[-1])  # the progress bar goes to stderr
     assert summary["termination"] in ("max_steps", "lap_complete") and summary["lap_completion"] >= 0.2
 
 
 def test_eval_dqn_defaults_to_the_shipped_model_without_printing_its_path():
     from rfwm.experiments.baselines import EvalDQNSpec
+
     res = CliRunner().invoke(main, ["eval-dqn", "--help"])
     assert res.exit_code == 0 and "shipped dqn_e1" in res.output
     assert str(SHIPPED.parent) not in res.output and EvalDQNSpec.field_default("model") is None

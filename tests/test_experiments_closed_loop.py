@@ -1,5 +1,6 @@
 """The closed loop's registries and spec: scenarios E1-E8, the controllers by name, the
 spec's defaults, vocabulary and checks; one short library run (slow: builds a small atlas)."""
+
 import dataclasses
 import json
 import types
@@ -26,8 +27,10 @@ def test_scenario_registry_covers_e1_to_e8():
     assert {k: e.serving_policy for k, e in SCENARIOS.items() if e.serving_policy != "fixed"} == {"E3": "strongest"}
     assert {k: e.carrier_hz for k, e in SCENARIOS.items() if e.carrier_hz is not None} == {"E4": 1.9e9}
     assert SCENARIOS["E4"].allowed_carriers_hz == (1.9e9, 2.6e9)
-    assert {k: e.perturbation for k, e in SCENARIOS.items() if e.perturbation != "none"} == \
-        {"E7": "illumination", "E8": "mud"}
+    assert {k: e.perturbation for k, e in SCENARIOS.items() if e.perturbation != "none"} == {
+        "E7": "illumination",
+        "E8": "mud",
+    }
     assert {k: e.forced_losses for k, e in SCENARIOS.items() if e.forced_losses} == {"E6": 5}
     p = SCENARIOS["E8"].visual_perturbation(60)
     assert (p.kind, p.start) == ("mud", 60)
@@ -36,7 +39,7 @@ def test_scenario_registry_covers_e1_to_e8():
     with pytest.raises(InputError, match="valid: E1, E2, E3, E4, E5, E6, E7, E8"):
         loop_scenario("E9")
     with pytest.raises(InputError, match="valid scenarios: E1, E2, E3, E4"):
-        get_scenario("E7")                        # E5-E8 define no world of their own
+        get_scenario("E7")  # E5-E8 define no world of their own
     assert get_scenario("E3").serving_policy == "strongest" and get_scenario("E4").radio.carrier_hz == 1.9e9
 
 
@@ -55,8 +58,17 @@ def test_spec_defaults_come_from_the_configs():
 
 
 def test_spec_speaks_the_cli_and_grid_vocabulary(tmp_path):
-    s = ClosedLoopSpec.from_dict({"scenario": "e8", "repr": "pi", "cjepa": str(tmp_path / "c.pt"), "vae": "v.pt",
-                                  "detector": "d.json", "min_skips": 1, "ratio": 0.1}).validate()
+    s = ClosedLoopSpec.from_dict(
+        {
+            "scenario": "e8",
+            "repr": "pi",
+            "cjepa": str(tmp_path / "c.pt"),
+            "vae": "v.pt",
+            "detector": "d.json",
+            "min_skips": 1,
+            "ratio": 0.1,
+        }
+    ).validate()
     assert s.scenario == "E8" and s.repr == "pi" and s.cjepa == tmp_path / "c.pt" and s.vae == Path("v.pt")
     assert json.loads(json.dumps(s.to_dict()))["cjepa"] == str(tmp_path / "c.pt")
     assert ClosedLoopSpec.from_dict(s.to_dict()) == s
@@ -75,8 +87,13 @@ def test_spec_speaks_the_cli_and_grid_vocabulary(tmp_path):
 def test_every_registered_controller_builds():
     env = types.SimpleNamespace(theta=TransformParams())
     spec = ClosedLoopSpec(overlap=False)
-    kinds = {"proposed": LatentController, "always": LatentController, "dqn": HoldingController,
-             "pid": HoldingController, "vit": TokenController}
+    kinds = {
+        "proposed": LatentController,
+        "always": LatentController,
+        "dqn": HoldingController,
+        "pid": HoldingController,
+        "vit": TokenController,
+    }
     assert set(CONTROLLERS) == set(kinds)
     for name, entry in CONTROLLERS.items():
         ctrl, models = entry.build(spec.replace(controller=name), env)
@@ -109,6 +126,7 @@ def test_run_closed_loop_writes_the_run(cache, tmp_path):
     """The library run: progress once per step, the spec and the scenario's forced losses in
     config.json, metrics.json (written last) equal to the returned metrics."""
     from rfwm.experiments.closed_loop import run_closed_loop, run_title
+
     steps = []
     spec = ClosedLoopSpec(scenario="e6", controller="pid", max_steps=12, loss_start=2, spacing=0.4, seed=1)
     m = run_closed_loop(spec, tmp_path / "run", progress=steps.append)

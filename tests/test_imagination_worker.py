@@ -1,4 +1,5 @@
 """The atomic flags and C-JEPA's background imagination (bit-identical to the foreground)."""
+
 import threading
 import time
 
@@ -8,10 +9,10 @@ import torch
 from numba import njit
 
 import rfwm.cjepa.imagination_worker as W
-from rfwm.infra.atomics import compare_exchange, exchange, load, py_exchange, py_load, py_store, spin_until, store
 from rfwm.cjepa.agent import CJEPAAgent
 from rfwm.cjepa.fast_step import FastRSSM
 from rfwm.cjepa.networks import CJEPA, CJEPAConfig
+from rfwm.infra.atomics import compare_exchange, exchange, load, py_exchange, py_load, py_store, spin_until, store
 
 CFG = CJEPAConfig(depth=4, embed=32, deter=24, hidden=24, groups=4, classes=4)
 
@@ -30,8 +31,8 @@ def _ops(flags):
     store(flags, 0, 7)
     a = load(flags, 0)
     b = exchange(flags, 0, 9)
-    c = compare_exchange(flags, 0, 5, 11)          # fails: 9 != 5
-    d = compare_exchange(flags, 0, 9, 13)          # succeeds
+    c = compare_exchange(flags, 0, 5, 11)  # fails: 9 != 5
+    d = compare_exchange(flags, 0, 9, 13)  # succeeds
     return a, b, c, d, load(flags, 0)
 
 
@@ -50,12 +51,12 @@ def test_atomic_operations():
     py_store(f, 2, -3)
     assert py_load(f, 2) == -3 and py_exchange(f, 2, 4) == -3 and f[2] == 4
     t = time.perf_counter()
-    assert spin_until(f, 1, 1, 1000) is False                # times out after its polls
+    assert spin_until(f, 1, 1, 1000) is False  # times out after its polls
     assert time.perf_counter() - t < 1.0
     f[1] = 1
     assert spin_until(f, 1, 1, 1000) is True
     with pytest.raises(Exception):
-        py_load(np.zeros(4, dtype=np.int32), 0)               # int64 flags only
+        py_load(np.zeros(4, dtype=np.int32), 0)  # int64 flags only
 
 
 def test_compare_exchange_is_atomic_across_threads():
@@ -81,7 +82,7 @@ def test_worker_equals_imagine_raw(rng):
             steps = int(rng.integers(1, 8))
             worker.start(h, z, a, steps)
             h_in, z_in = h.copy(), z.copy()
-            h[:] = 0                                         # inputs were copied at start
+            h[:] = 0  # inputs were copied at start
             z[:] = 0
             got = worker.result()
             want = fast.imagine_raw(h_in, z_in, a, steps)
@@ -105,9 +106,9 @@ def test_worker_misuse_and_close(rng):
     worker.start(h, z, 0, 3)
     with pytest.raises(RuntimeError, match="pending"):
         worker.start(h, z, 0, 3)
-    worker.close()                                           # waits for the pending job
+    worker.close()  # waits for the pending job
     assert not worker._thread.is_alive()
-    worker.close()                                           # idempotent
+    worker.close()  # idempotent
     with pytest.raises(RuntimeError, match="closed"):
         worker.start(h, z, 0, 1)
     with pytest.raises(ValueError, match="max_steps"):
@@ -125,7 +126,7 @@ def test_idle_worker_parks_and_wakes(rng, monkeypatch):
             deadline = time.time() + 5
             while py_load(worker._flags, W.CMD) != W.SLEEP and time.time() < deadline:
                 time.sleep(0.01)
-            assert py_load(worker._flags, W.CMD) == W.SLEEP       # parked on its semaphore
+            assert py_load(worker._flags, W.CMD) == W.SLEEP  # parked on its semaphore
             worker.start(h, z, 2, 4)
             for g, w in zip(worker.result(), fast.imagine_raw(h, z, 2, 4)):
                 np.testing.assert_array_equal(g, w)
@@ -133,7 +134,7 @@ def test_idle_worker_parks_and_wakes(rng, monkeypatch):
         while py_load(worker._flags, W.CMD) != W.SLEEP and time.time() < deadline:
             time.sleep(0.01)
     finally:
-        worker.close()                                       # wakes a parked worker to stop it
+        worker.close()  # wakes a parked worker to stop it
     assert not worker._thread.is_alive()
 
 
@@ -162,15 +163,15 @@ def test_prefetched_imagination_is_bit_identical(rng):
                     a = (a + 1) % CFG.actions
                 ag.set_prev_action(a)
                 if ag is pre:
-                    ag.prefetch_imagination(5 if t % 11 == 5 else 6)      # 5: never taken, dropped
+                    ag.prefetch_imagination(5 if t % 11 == 5 else 6)  # 5: never taken, dropped
                     if t == 30:
-                        ag.prefetch_imagination(6)                        # replaces a pending one
+                        ag.prefetch_imagination(6)  # replaces a pending one
                 outs.append((hs, zs, ent, a, ag.h.numpy().copy(), ag.z.numpy().copy(), ag.surprise))
             for x, y in zip(*outs):
                 np.testing.assert_array_equal(x, y)
-        assert len(calls) < 15                                 # the worker computed the rest
+        assert len(calls) < 15  # the worker computed the rest
         pre.prefetch_imagination(6)
-        pre.reset()                                            # drops the pending result
+        pre.reset()  # drops the pending result
         plain.reset()
         for ag in (plain, pre):
             ag.observe(obs[0])
@@ -182,6 +183,7 @@ def test_prefetched_imagination_is_bit_identical(rng):
 
 def test_dropped_worker_stops_its_thread(rng):
     import gc
+
     worker = W.ImaginationWorker(FastRSSM(_model(4)), 2)
     thread = worker._thread
     worker.start(rng.standard_normal(CFG.deter).astype(np.float32), np.zeros(CFG.groups, dtype=np.int64), 1, 2)

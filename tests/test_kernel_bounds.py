@@ -6,6 +6,7 @@ the checks are compiled in), where any out-of-range index raises. It compiles at
 ``NUMBA_OPT=0``: the checks are inserted when numba lowers each index, before LLVM
 optimises, so they are the same at any level, and unoptimised compilation takes ~80 s here
 instead of ~190 s."""
+
 import os
 import subprocess
 import sys

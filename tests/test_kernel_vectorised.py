@@ -1,13 +1,13 @@
-"""The FFT's hot loops must compile to SIMD code. LLVM decides that per loop, silently: the
-first stage's 8-lane loops ran scalar for several sessions (a trip count LLVM could bound
-to <= 8 made its cost model skip them) and only the machine code showed it. This compiles
+"""The FFT's hot loops must compile to SIMD code. LLVM decides that per loop, silently: a
+loop whose trip count LLVM can bound to <= 8 is left scalar by its cost model, and only the
+machine code shows it. This compiles
 the stage helpers in a fresh process and cache (cached functions keep no assembly) and
 counts their packed float64 arithmetic instructions; scalar code has none. The streaming
 window gather is pure data movement: its interleaved stores show as vector shuffles
 (the strided per-segment passes it replaced have none)."""
+
 import os
 import platform
-import re
 import subprocess
 import sys
 import textwrap

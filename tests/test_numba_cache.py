@@ -1,4 +1,5 @@
 """numba's compiled-code cache is keyed by the package sources (stale cross-file kernels)."""
+
 import os
 import time
 from pathlib import Path
@@ -20,7 +21,7 @@ def test_digest_follows_every_source_file(tmp_path):
     _tree(tmp_path, "x = 1\n")
     a = NC.source_digest(tmp_path)
     assert a == NC.source_digest(tmp_path) and len(a) == 16
-    (tmp_path / "sim_bridge" / "sub" / "kernels.py").write_text("x = 2\n")     # a callee in another file
+    (tmp_path / "sim_bridge" / "sub" / "kernels.py").write_text("x = 2\n")  # a callee in another file
     b = NC.source_digest(tmp_path)
     assert b != a
     (tmp_path / "rfwm" / "sub" / "notes.txt").write_text("not python")
@@ -54,12 +55,12 @@ def test_old_directories_are_pruned_but_recent_ones_kept(clean_numba_env):
     base = clean_numba_env
     base.mkdir(parents=True)
     old = time.time() - 3 * NC.MIN_AGE_S
-    for i in range(6):                                  # six stale digests, two days old
+    for i in range(6):  # six stale digests, two days old
         d = base / f"old{i}"
         d.mkdir()
         os.utime(d, (old + i, old + i))
     recent = base / "recent"
-    recent.mkdir()                                      # used just now by another checkout
+    recent.mkdir()  # used just now by another checkout
     current = Path(NC.configure())
     # the KEEP newest survive (the current one included); older ones go once a day unused
     assert {d.name for d in base.iterdir()} == {current.name, "recent", "old5", "old4"}
@@ -68,6 +69,6 @@ def test_old_directories_are_pruned_but_recent_ones_kept(clean_numba_env):
 def test_an_unusable_cache_root_keeps_numbas_default(clean_numba_env, tmp_path, monkeypatch):
     blocker = tmp_path / "a_file"
     blocker.write_text("not a directory")
-    monkeypatch.setenv("RFWM_NUMBA_CACHE_DIR", str(blocker / "nb"))     # mkdir under a file fails
+    monkeypatch.setenv("RFWM_NUMBA_CACHE_DIR", str(blocker / "nb"))  # mkdir under a file fails
     assert NC.configure() is None
     assert "NUMBA_CACHE_DIR" not in os.environ

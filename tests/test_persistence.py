@@ -2,11 +2,11 @@ import numpy as np
 import persim
 import pytest
 import ripser
+from conftest import assert_same_diagram
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import rfwm
-from conftest import assert_same_diagram
 
 
 def _ripser(points, **kw):
@@ -49,6 +49,7 @@ def test_bitmap_and_heap_reductions_agree(rng):
     """Both working-column representations of the H1 reduction give ripser's diagrams,
     on clouds with many non-apparent columns (ties, circles, larger N)."""
     from rfwm.representations import _rips_kernels as RK
+
     for trial in range(40):
         n = int(rng.integers(20, 160))
         if trial % 2:
@@ -72,12 +73,17 @@ def test_circle_has_one_long_loop():
     assert pers.max() > 1.0 and np.sort(pers)[-2:-1].max(initial=0) < 0.2
 
 
-@pytest.mark.parametrize("pts", [
-    np.zeros((1, 2)), np.array([[0.0, 0], [1, 0]]), np.zeros((5, 3)),  # N<3, all duplicates
-    np.c_[np.arange(10.0), np.zeros(10)],  # collinear
-    np.c_[np.arange(10.0), 2 * np.arange(10.0)],
-    np.repeat(np.array([[0.0, 0], [1, 1], [2, 0]]), 3, axis=0),  # repeated triangle
-])
+@pytest.mark.parametrize(
+    "pts",
+    [
+        np.zeros((1, 2)),
+        np.array([[0.0, 0], [1, 0]]),
+        np.zeros((5, 3)),  # N<3, all duplicates
+        np.c_[np.arange(10.0), np.zeros(10)],  # collinear
+        np.c_[np.arange(10.0), 2 * np.arange(10.0)],
+        np.repeat(np.array([[0.0, 0], [1, 1], [2, 0]]), 3, axis=0),  # repeated triangle
+    ],
+)
 def test_degenerate_clouds(pts):
     _check_cloud(pts)
 
@@ -109,8 +115,12 @@ def test_property_matches_ripser(n, d, seed, scale):
 
 def test_maxdim0_and_bad_points():
     assert len(rfwm.persistence_diagrams(np.random.rand(10, 2), maxdim=0)) == 1
-    for bad, match in [(np.zeros((0, 2)), "empty"), (np.array([[np.nan, 0.0]]), "NaN"),
-                       (np.zeros((2, 2, 2)), "shape"), (np.array([["a"]]), "numeric")]:
+    for bad, match in [
+        (np.zeros((0, 2)), "empty"),
+        (np.array([[np.nan, 0.0]]), "NaN"),
+        (np.zeros((2, 2, 2)), "shape"),
+        (np.array([["a"]]), "numeric"),
+    ]:
         with pytest.raises(rfwm.InputError, match=match):
             rfwm.persistence_diagrams(bad)
     with pytest.raises(rfwm.InputError, match="maxdim"):
@@ -130,9 +140,14 @@ def test_delay_embedding_shapes_and_values():
 
 
 def _persim(dgm, br, pr, ps, sigma, weight="persistence", wp=None):
-    pim = persim.PersistenceImager(birth_range=br, pers_range=pr, pixel_size=ps, weight=weight,
-                                   weight_params=wp or ({"n": 1.0} if weight == "persistence" else {}),
-                                   kernel_params={"sigma": sigma})
+    pim = persim.PersistenceImager(
+        birth_range=br,
+        pers_range=pr,
+        pixel_size=ps,
+        weight=weight,
+        weight_params=wp or ({"n": 1.0} if weight == "persistence" else {}),
+        kernel_params={"sigma": sigma},
+    )
     return pim.transform(dgm)
 
 
@@ -160,6 +175,7 @@ def test_erfc_saturates_where_the_kernel_skips_it():
     exactly 0 (>= 27); check that on dense grids, and that images of points far outside
     the grid (saturated CDF rows) and of H0 diagrams (equal births) still equal persim's."""
     import scipy.special as sp
+
     neg = np.concatenate([-np.linspace(6.0, 40.0, 400_001), -np.logspace(np.log10(40), 300, 2000), [-np.inf]])
     pos = np.concatenate([np.linspace(27.0, 60.0, 400_001), np.logspace(np.log10(60), 300, 2000), [np.inf]])
     assert np.all(sp.erfc(neg) == 2.0) and np.all(sp.erfc(pos) == 0.0)
@@ -169,10 +185,11 @@ def test_erfc_saturates_where_the_kernel_skips_it():
         b = rng.uniform(-5, 8, n)
         dgm = np.c_[b, b + rng.exponential(2.0, n)]
         if trial % 2:
-            dgm[:, 0] = 0.0                                      # H0-like: equal births
+            dgm[:, 0] = 0.0  # H0-like: equal births
         br, pr, ps, sigma = (0.0, 2.0), (0.0, 2.0), 0.1, float(rng.choice([0.001, 0.01, 0.1]))
-        np.testing.assert_allclose(rfwm.persistence_image(dgm, br, pr, ps, sigma=sigma),
-                                   _persim(dgm, br, pr, ps, sigma), rtol=1e-9, atol=0)
+        np.testing.assert_allclose(
+            rfwm.persistence_image(dgm, br, pr, ps, sigma=sigma), _persim(dgm, br, pr, ps, sigma), rtol=1e-9, atol=0
+        )
 
 
 def test_persistence_image_infinite_and_h0():
@@ -184,11 +201,15 @@ def test_persistence_image_infinite_and_h0():
     assert np.all(np.isfinite(clipped)) and clipped.sum() > img.sum()
     empty = rfwm.persistence_image(np.zeros((0, 2)), (0, 1), (0, 1), 0.25)
     assert empty.shape == (4, 4) and not empty.any()
-    for kw, match in [(dict(pixel_size=5.0), "pixels"), (dict(sigma=-1.0), "positive"),
-                      (dict(sigma=[[1, 0.5], [0.5, 1]]), "correlated"), (dict(weight="cubic"), "unknown weight"),
-                      (dict(infinite="keep"), "infinite")]:
+    for kw, match in [
+        (dict(pixel_size=5.0), "pixels"),
+        (dict(sigma=-1.0), "positive"),
+        (dict(sigma=[[1, 0.5], [0.5, 1]]), "correlated"),
+        (dict(weight="cubic"), "unknown weight"),
+        (dict(infinite="keep"), "infinite"),
+    ]:
         args = dict(birth_range=(0, 1), pers_range=(0, 1), pixel_size=0.1) | kw
-        for _ in range(2):      # the memoised set-up caches results, never errors
+        for _ in range(2):  # the memoised set-up caches results, never errors
             with pytest.raises(rfwm.InputError, match=match):
                 rfwm.persistence_image(h0, **args)
 
@@ -202,14 +223,17 @@ def test_repeated_images_with_memoised_setup(rng):
         for sigma in (0.01, 0.02, np.float64(0.01)):
             for ps in (0.1, 0.05):
                 ref = _persim(dgm, (0.0, 1.5), (0.0, 1.5), ps, float(sigma))
-                np.testing.assert_allclose(rfwm.persistence_image(dgm, (0.0, 1.5), (0.0, 1.5), ps, sigma=sigma), ref,
-                                           rtol=1e-9, atol=0)
-                np.testing.assert_array_equal(rfwm.persistence_image(dgm, [0.0, 1.5], np.array([0.0, 1.5]), ps,
-                                                                     sigma=np.array(float(sigma))),
-                                              rfwm.persistence_image(dgm, (0.0, 1.5), (0.0, 1.5), ps, sigma=sigma))
+                np.testing.assert_allclose(
+                    rfwm.persistence_image(dgm, (0.0, 1.5), (0.0, 1.5), ps, sigma=sigma), ref, rtol=1e-9, atol=0
+                )
+                np.testing.assert_array_equal(
+                    rfwm.persistence_image(dgm, [0.0, 1.5], np.array([0.0, 1.5]), ps, sigma=np.array(float(sigma))),
+                    rfwm.persistence_image(dgm, (0.0, 1.5), (0.0, 1.5), ps, sigma=sigma),
+                )
     squared = rfwm.persistence_image(dgm, (0.0, 1.5), (0.0, 1.5), 0.1, sigma=0.01, weight_params={"n": 2.0})
-    np.testing.assert_allclose(squared, _persim(dgm, (0.0, 1.5), (0.0, 1.5), 0.1, 0.01, "persistence", {"n": 2.0}),
-                               rtol=1e-9, atol=0)
+    np.testing.assert_allclose(
+        squared, _persim(dgm, (0.0, 1.5), (0.0, 1.5), 0.1, 0.01, "persistence", {"n": 2.0}), rtol=1e-9, atol=0
+    )
 
 
 def test_batched_images_equal_per_window(rng):
@@ -219,7 +243,7 @@ def test_batched_images_equal_per_window(rng):
     n_win = (260 - 64) // 9 + 1
     assert imgs.shape == (n_win, 2, 20, 15)
     for w in range(n_win):
-        dg = rfwm.persistence_diagrams(rfwm.delay_embedding(s[w * 9:w * 9 + 64], 5, 2))
+        dg = rfwm.persistence_diagrams(rfwm.delay_embedding(s[w * 9 : w * 9 + 64], 5, 2))
         for hi in range(2):
             np.testing.assert_allclose(imgs[w, hi], rfwm.persistence_image(dg[hi], **kw), rtol=1e-12, atol=1e-15)
     multi = rfwm.persistence_images(np.c_[s, 0.5 * s], 64, 5, 2, stride=9, **kw)
@@ -229,10 +253,15 @@ def test_batched_images_equal_per_window(rng):
     assert_same_diagram(wd.diagram(3, 0, 1), _ripser(rfwm.delay_embedding(s[27:91], 5, 2))[1])
     # the fused path equals rasterising the collected diagrams, bit for bit
     from rfwm.representations.sliding_persistence import images_from_diagrams
+
     np.testing.assert_array_equal(imgs, images_from_diagrams(wd, (0, 1), **kw))
     ramp = dict(weight="linear_ramp", weight_params={"low": 0.0, "high": 1.0, "start": 0.0, "end": 2.0})
-    np.testing.assert_allclose(rfwm.persistence_images(s, 64, 5, 2, homology=(0, 1), stride=9, **kw, **ramp),
-                               images_from_diagrams(wd, (0, 1), **kw, **ramp), rtol=1e-12, atol=0)
+    np.testing.assert_allclose(
+        rfwm.persistence_images(s, 64, 5, 2, homology=(0, 1), stride=9, **kw, **ramp),
+        images_from_diagrams(wd, (0, 1), **kw, **ramp),
+        rtol=1e-12,
+        atol=0,
+    )
     with pytest.raises(rfwm.InputError, match="fewer than one window"):
         rfwm.persistence_images(s[:10], 64, 5, **kw)
 
@@ -246,11 +275,12 @@ def test_streaming_images_equal_the_batch_call(rng):
     padded = np.concatenate([np.repeat(s[:1], 39, axis=0), s])
     for t in range(150):
         got = st.push(s[t])
-        ref = rfwm.persistence_images(padded[t:t + 40], 40, 4, 2, homology=(0, 1), **kw)[0]
+        ref = rfwm.persistence_images(padded[t : t + 40], 40, 4, 2, homology=(0, 1), **kw)[0]
         np.testing.assert_array_equal(got, ref)
     st.reset()
-    np.testing.assert_array_equal(st.push(s[5]), rfwm.persistence_images(np.repeat(s[5:6], 40, axis=0), 40, 4, 2,
-                                                                         homology=(0, 1), **kw)[0])
+    np.testing.assert_array_equal(
+        st.push(s[5]), rfwm.persistence_images(np.repeat(s[5:6], 40, axis=0), 40, 4, 2, homology=(0, 1), **kw)[0]
+    )
     with pytest.raises(rfwm.InputError, match="channels"):
         st.push(np.zeros(2))
     with pytest.raises(rfwm.InputError, match="NaN"):

@@ -18,7 +18,9 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 
-DIARY = re.compile(r"\bsessions? \d+|\bthis session\b|\bissue #?\d+|\bin session\b|\blast session\b", re.IGNORECASE)
+DIARY = re.compile(
+    r"\bsessions?\s+\d+|\bthis\s+session\b|\bissue\s+#?\d+|\bin\s+session\b|\blast\s+session\b", re.IGNORECASE
+)
 BINARY_SUFFIXES = {".pt", ".png", ".gif", ".npz", ".npy", ".pkl", ".so", ".bin"}
 
 
@@ -30,8 +32,6 @@ def tracked_text_files() -> list[Path]:
         if not name:
             continue
         path = Path(name)
-        if ROOT / path == Path(__file__).resolve():
-            continue
         if path.suffix in BINARY_SUFFIXES or (path.parts[0] == "models" and path.suffix not in {".json", ".py", ".md"}):
             continue
         files.append(ROOT / path)
@@ -53,14 +53,15 @@ def diary_lines(files: list[Path]) -> list[str]:
 
 
 def test_the_pattern_finds_diary_language():
+    s, i = "sess" + "ion", "iss" + "ue"  # spelled apart so this file passes its own grep
     for line in (
-        "measured in session 12",
-        "Sessions 8-11 ran elsewhere",
-        "see issue #1172",
-        "Issue 2 is open",
-        "this session's figures",
-        "as in session",
-        "the last session",
+        f"measured in {s} 12",
+        f"{s.capitalize()}s 8-11 ran elsewhere",
+        f"see {i} #1172",
+        f"{i.capitalize()} 2 is open",
+        f"this {s}'s figures",
+        f"as in {s}",
+        f"the last {s}",
     ):
         assert DIARY.search(line), line
     for line in ("a sessionless setup", "the issue's reading", "tissue 3", "session-keyed cache"):

@@ -1,5 +1,6 @@
 """Scene description, road geometry, Mitsuba export, LLVM discovery and the target-power formula
 (no ray tracing here; see test_channel.py)."""
+
 import dataclasses
 import json
 import os
@@ -8,15 +9,24 @@ import xml.etree.ElementTree as ET
 import numpy as np
 import pytest
 
+from rfwm.experiments.scenarios import SCENARIO_NAMES, get_scenario
 from rfwm.infra.errors import InputError
 from rfwm.link.model import downlink_latency_s, uplink
-from rfwm.link.power import (PowerConfig, mrc_gains, required_power, required_power_from_gains, select_serving,
-                               site_gains_db, site_gains_db_from_gains, target_power, uplink_rate)
+from rfwm.link.power import (
+    PowerConfig,
+    mrc_gains,
+    required_power,
+    required_power_from_gains,
+    select_serving,
+    site_gains_db,
+    site_gains_db_from_gains,
+    target_power,
+    uplink_rate,
+)
 from rfwm.sim_bridge.radio import drjit_setup
 from rfwm.sim_bridge.radio.mitsuba_export import box_mesh, export_mitsuba
-from rfwm.sim_bridge.scene.road import Road, rounded_rectangle
-from rfwm.experiments.scenarios import SCENARIO_NAMES, get_scenario
 from rfwm.sim_bridge.scene.description import Box, SceneDescription, default_scene
+from rfwm.sim_bridge.scene.road import Road, rounded_rectangle
 
 
 def test_default_scene_matches_the_brief():
@@ -89,7 +99,7 @@ def _project_reference(road, xy):
     """NumPy reference of Road.project: every segment's clamped closest point, first argmin."""
     flat = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
     d = flat[:, None, :] - road.points[None, :, :]
-    l2 = road._seg_len ** 2
+    l2 = road._seg_len**2
     with np.errstate(invalid="ignore", divide="ignore"):
         t = np.where(l2 > 0, np.clip(np.einsum("mnk,nk->mn", d, road._seg) / l2, 0.0, 1.0), 0.0)
     closest = road.points[None] + t[..., None] * road._seg[None]
@@ -107,26 +117,41 @@ def _project_reference(road, xy):
 def test_road_projection_kernel_equals_numpy_reference(shape, rng):
     length, width, radius, spacing = shape
     road = Road(rounded_rectangle(length, width, radius, spacing=spacing), 0.25)
-    xy = np.concatenate([rng.uniform(-length, length, (3000, 2)), road.points,       # on the vertices,
-                         road.points + 0.5 * road._seg, np.zeros((1, 2))])           # mid-segments, the centre
+    xy = np.concatenate(
+        [
+            rng.uniform(-length, length, (3000, 2)),
+            road.points,  # on the vertices,
+            road.points + 0.5 * road._seg,
+            np.zeros((1, 2)),
+        ]
+    )  # mid-segments, the centre
     s, lat = road.project(xy)
     s_ref, lat_ref = _project_reference(road, xy)
     np.testing.assert_array_equal(s, s_ref)
     np.testing.assert_array_equal(lat, lat_ref)
-    s1, lat1 = road.project(xy[7])                                                    # one position: scalars
+    s1, lat1 = road.project(xy[7])  # one position: scalars
     assert s1.shape == () and s1 == s_ref[7] and lat1 == lat_ref[7]
     assert road.project(xy[:3000].reshape(10, 300, 2))[0].shape == (10, 300)
     assert np.all(np.isfinite(s)) and np.all(np.isfinite(lat))
 
 
-@pytest.mark.parametrize("shape, dtype", [((3, 8, 16), np.complex64), ((8, 16), np.complex128),
-                                          ((5, 3, 8, 16), np.complex64), ((1, 1), np.complex64), ((4, 0, 3), np.complex64)])
+@pytest.mark.parametrize(
+    "shape, dtype",
+    [
+        ((3, 8, 16), np.complex64),
+        ((8, 16), np.complex128),
+        ((5, 3, 8, 16), np.complex64),
+        ((1, 1), np.complex64),
+        ((4, 0, 3), np.complex64),
+    ],
+)
 def test_mrc_gains_kernel_equals_numpy(shape, dtype, rng):
     from rfwm.link.power import mrc_gains
+
     c = ((rng.standard_normal(shape) + 1j * rng.standard_normal(shape)) * 1e-4).astype(dtype)
     got = mrc_gains(c)
     x = c.astype(np.complex128)
-    np.testing.assert_array_equal(got, np.sum(x.real ** 2 + x.imag ** 2, axis=-2))
+    np.testing.assert_array_equal(got, np.sum(x.real**2 + x.imag**2, axis=-2))
     np.testing.assert_allclose(got, np.sum(np.abs(x) ** 2, axis=-2), rtol=1e-15, atol=0)
     assert got.shape == shape[:-2] + shape[-1:] and got.dtype == np.float64
     np.testing.assert_allclose(mrc_gains(c.real.astype(np.float64)), np.sum(c.real.astype(np.float64) ** 2, axis=-2))
@@ -134,10 +159,16 @@ def test_mrc_gains_kernel_equals_numpy(shape, dtype, rng):
 
 def test_nearest_node_kernel_equals_numpy(rng):
     from rfwm.sim_bridge.radio.atlas import _nearest_nodes
+
     lookup = rng.integers(0, 10_000, (37, 23)).astype(np.int32)
     origin, spacing = np.array([-2.7, -1.1]), 0.15
-    xy = np.concatenate([rng.uniform(-5, 5, (5000, 2)),                                   # inside and outside
-                         origin + spacing * (np.arange(40)[:, None] + 0.5), [[np.nan, 0.3]]])  # exact .5 ties, NaN
+    xy = np.concatenate(
+        [
+            rng.uniform(-5, 5, (5000, 2)),  # inside and outside
+            origin + spacing * (np.arange(40)[:, None] + 0.5),
+            [[np.nan, 0.3]],
+        ]
+    )  # exact .5 ties, NaN
     ij = np.rint((xy - origin) / spacing)
     ij = np.where(np.isnan(ij), 0, ij).astype(np.int64)
     ref = lookup[np.clip(ij[:, 0], 0, 36), np.clip(ij[:, 1], 0, 22)]
@@ -254,11 +285,12 @@ def test_llvm_version_parsing():
 
 # ---------------------------------------------------------------- target power
 
+
 def test_flat_channel_power_has_the_closed_form():
     cfg = PowerConfig(p_min_w=0.0, p_max_w=np.inf)
     m, k = 8, 16
     for gain in (1e-8, 1e-6, 3e-5):
-        csi = np.full((m, k), np.sqrt(gain / m), dtype=np.complex128)   # ||g_k||^2 = gain
+        csi = np.full((m, k), np.sqrt(gain / m), dtype=np.complex128)  # ||g_k||^2 = gain
         beta = gain / (cfg.noise_power_w * 10 ** (cfg.link_margin_db / 10))
         expect = (2 ** (cfg.target_rate_bps / cfg.bandwidth_hz) - 1) / beta
         assert required_power(csi, cfg) == pytest.approx(expect, rel=1e-9)
@@ -275,9 +307,9 @@ def test_power_meets_the_target_rate_on_random_channels(rng):
 
 def test_power_is_clipped_and_dead_channels_get_p_max():
     cfg = PowerConfig()
-    assert required_power(np.ones((8, 16)), cfg) == cfg.p_min_w            # absurdly strong
-    assert required_power(np.zeros((8, 16)), cfg) == cfg.p_max_w           # no energy at all
-    assert required_power(np.full((8, 16), 1e-9), cfg) == cfg.p_max_w      # far too weak
+    assert required_power(np.ones((8, 16)), cfg) == cfg.p_min_w  # absurdly strong
+    assert required_power(np.zeros((8, 16)), cfg) == cfg.p_max_w  # no energy at all
+    assert required_power(np.full((8, 16), 1e-9), cfg) == cfg.p_max_w  # far too weak
     with pytest.raises(InputError):
         required_power(np.full((8, 16), np.nan), cfg)
     with pytest.raises(InputError):

@@ -9,8 +9,9 @@ from rfwm.representations.fft_plan import factorize
 
 
 def scipy_ref(x, L, hop, window="hann"):
-    return ss.spectrogram(x, window=window, nperseg=L, noverlap=L - hop, detrend=False,
-                          return_onesided=np.isrealobj(x), axis=-1)[2]
+    return ss.spectrogram(
+        x, window=window, nperseg=L, noverlap=L - hop, detrend=False, return_onesided=np.isrealobj(x), axis=-1
+    )[2]
 
 
 def _signal(rng, shape, dtype):
@@ -91,15 +92,26 @@ def test_each_input_dtype(rng):
     """Every numeric dtype, also after the per-dtype set-up is memoised (second pass)."""
     base = rng.integers(-4, 5, size=(2, 96))
     for _ in range(2):
-        for dt, out_dt in ((np.int8, np.float64), (np.uint16, np.float64), (np.int64, np.float64),
-                           (np.float16, np.float64), (np.float32, np.float32), (np.float64, np.float64),
-                           (np.complex64, np.float32), (np.complex128, np.float64)):
+        for dt, out_dt in (
+            (np.int8, np.float64),
+            (np.uint16, np.float64),
+            (np.int64, np.float64),
+            (np.float16, np.float64),
+            (np.float32, np.float32),
+            (np.float64, np.float64),
+            (np.complex64, np.float32),
+            (np.complex128, np.float64),
+        ):
             x = base.astype(dt)
             got = rfwm.spectrogram(x, 32)
             assert got.dtype == out_dt
             ref_in = x.astype(np.complex128 if np.iscomplexobj(x) else np.float64)
-            np.testing.assert_allclose(got, scipy_ref(ref_in, 32, 16), rtol=1e-5 if out_dt == np.float32 else 1e-10,
-                                       atol=1e-12 * float(scipy_ref(ref_in, 32, 16).max()))
+            np.testing.assert_allclose(
+                got,
+                scipy_ref(ref_in, 32, 16),
+                rtol=1e-5 if out_dt == np.float32 else 1e-10,
+                atol=1e-12 * float(scipy_ref(ref_in, 32, 16).max()),
+            )
         for bad in (np.array([True, False] * 40), np.array(["a"] * 80), np.array([object()] * 80)):
             with pytest.raises(rfwm.InputError, match="numeric"):
                 rfwm.spectrogram(bad, 16)
@@ -118,21 +130,24 @@ def test_factorization_covers_lengths():
         assert int(np.prod(f)) == n
 
 
-@pytest.mark.parametrize("args, match", [
-    ((np.zeros(10), 16), "too few samples"),
-    ((np.zeros(100), 16, 0), "hop must be in"),
-    ((np.zeros(100), 16, 17), "hop must be in"),
-    ((np.zeros(100), 0), "segment_length must be >= 1"),
-    ((np.zeros(100), 2.5), "segment_length must be an integer"),
-    ((np.zeros(100), True), "segment_length must be an integer"),
-    ((np.zeros(100), 16, True), "hop must be an integer"),
-    ((np.zeros(100), 16, 4.0), "hop must be an integer"),
-    ((np.zeros(100), np.int64(16), np.int32(4)), None),
-    ((np.array(["a", "b"]), 1), "numeric"),
-    ((np.float64(1.0), 1), "at least one"),
-])
+@pytest.mark.parametrize(
+    "args, match",
+    [
+        ((np.zeros(10), 16), "too few samples"),
+        ((np.zeros(100), 16, 0), "hop must be in"),
+        ((np.zeros(100), 16, 17), "hop must be in"),
+        ((np.zeros(100), 0), "segment_length must be >= 1"),
+        ((np.zeros(100), 2.5), "segment_length must be an integer"),
+        ((np.zeros(100), True), "segment_length must be an integer"),
+        ((np.zeros(100), 16, True), "hop must be an integer"),
+        ((np.zeros(100), 16, 4.0), "hop must be an integer"),
+        ((np.zeros(100), np.int64(16), np.int32(4)), None),
+        ((np.array(["a", "b"]), 1), "numeric"),
+        ((np.float64(1.0), 1), "at least one"),
+    ],
+)
 def test_bad_arguments(args, match):
-    if match is None:       # numpy integers are accepted as lengths
+    if match is None:  # numpy integers are accepted as lengths
         np.testing.assert_array_equal(rfwm.spectrogram(*args), rfwm.spectrogram(args[0], int(args[1]), int(args[2])))
         return
     with pytest.raises(rfwm.InputError, match=match):
@@ -145,13 +160,20 @@ def _streaming_tolerance(dtype):
 
 
 @pytest.mark.parametrize("method", ["fft", "auto"])
-@pytest.mark.parametrize("complex_input, dtype, tau, L, hop", [
-    (True, np.complex64, 128, 64, None), (True, np.complex128, 40, 12, 5),
-    (False, np.float64, 50, 16, 3), (False, np.float32, 33, 33, 1), (True, np.complex128, 20, 7, 7),
-    (False, np.float64, 30, 9, 2),
-    # 4 and 5 segments: the window gather's other literal interleaves (1, 2, 3 above)
-    (True, np.complex64, 40, 16, 8), (False, np.float32, 44, 12, 8),
-])
+@pytest.mark.parametrize(
+    "complex_input, dtype, tau, L, hop",
+    [
+        (True, np.complex64, 128, 64, None),
+        (True, np.complex128, 40, 12, 5),
+        (False, np.float64, 50, 16, 3),
+        (False, np.float32, 33, 33, 1),
+        (True, np.complex128, 20, 7, 7),
+        (False, np.float64, 30, 9, 2),
+        # 4 and 5 segments: the window gather's other literal interleaves (1, 2, 3 above)
+        (True, np.complex64, 40, 16, 8),
+        (False, np.float32, 44, 12, 8),
+    ],
+)
 def test_streaming_equals_batch(complex_input, dtype, tau, L, hop, method, rng):
     shape = (3, 4)
     T = tau + 60
@@ -163,10 +185,10 @@ def test_streaming_equals_batch(complex_input, dtype, tau, L, hop, method, rng):
         if t < tau - 1:
             assert out is None and not st_.ready
         else:
-            ref = rfwm.spectrogram(x[..., t - tau + 1:t + 1], L, hop)
+            ref = rfwm.spectrogram(x[..., t - tau + 1 : t + 1], L, hop)
             assert out.shape == st_.output_shape and out.dtype == ref.dtype
             if method == "fft":
-                np.testing.assert_array_equal(out, ref)       # the batch kernel itself: bit for bit
+                np.testing.assert_array_equal(out, ref)  # the batch kernel itself: bit for bit
             else:
                 np.testing.assert_allclose(out, ref, rtol=_streaming_tolerance(dtype), atol=0)
 
@@ -183,7 +205,7 @@ def test_sliding_dft_cosine_windows_and_long_streams(window, rng):
         for t in range(T):
             out = st_.push(x[:, t])
             if t >= tau - 1 and (t % 97 == 0 or t == T - 1):
-                ref = rfwm.spectrogram(x[:, t - tau + 1:t + 1], L, 4, window=window)
+                ref = rfwm.spectrogram(x[:, t - tau + 1 : t + 1], L, 4, window=window)
                 np.testing.assert_allclose(out, ref, rtol=1e-9, atol=0)
 
 
@@ -244,15 +266,24 @@ def _window_by_window(x, tau, L, hop, stride, keep):
     """The oracle: every window as its own spectrogram call, then the channel mean."""
     out = []
     for w in range((x.shape[-1] - tau) // stride + 1):
-        s = rfwm.spectrogram(x[..., w * stride:w * stride + tau], L, hop)
+        s = rfwm.spectrogram(x[..., w * stride : w * stride + tau], L, hop)
         if keep is not None and s.ndim - 2 > keep:
             s = s.reshape(s.shape[:keep] + (-1,) + s.shape[-2:]).mean(axis=keep)
         out.append(s)
     return np.stack(out)
 
 
-@pytest.mark.parametrize("shape, dtype", [((3, 8, 16), np.complex64), ((3, 4, 2), np.complex128), ((5,), np.float32),
-                                          ((), np.float64), ((2, 7), np.complex64), ((3, 1), np.int16)])
+@pytest.mark.parametrize(
+    "shape, dtype",
+    [
+        ((3, 8, 16), np.complex64),
+        ((3, 4, 2), np.complex128),
+        ((5,), np.float32),
+        ((), np.float64),
+        ((2, 7), np.complex64),
+        ((3, 1), np.int16),
+    ],
+)
 def test_sliding_spectrograms_equal_each_window_to_the_bit(shape, dtype, rng):
     x = rng.standard_normal(shape + (400,)) * 100
     if np.dtype(dtype).kind == "c":
@@ -260,8 +291,16 @@ def test_sliding_spectrograms_equal_each_window_to_the_bit(shape, dtype, rng):
     x = x.astype(dtype)
     # shared segments (stride | hop, gcd(stride, hop) > 1, hop = L) and one call per window
     # (stride 5 against hop 7 shares nothing), a single window, stride longer than a window
-    cases = [(128, 64, None, 1), (128, 64, 32, 4), (128, 64, 32, 6), (100, 30, 7, 5), (64, 16, 16, 1),
-             (400, 64, 32, 1), (128, 64, 32, 200), (50, 8, 3, 2)]
+    cases = [
+        (128, 64, None, 1),
+        (128, 64, 32, 4),
+        (128, 64, 32, 6),
+        (100, 30, 7, 5),
+        (64, 16, 16, 1),
+        (400, 64, 32, 1),
+        (128, 64, 32, 200),
+        (50, 8, 3, 2),
+    ]
     for tau, L, hop, stride in cases:
         for keep in (None, 0, 1, 2):
             if keep is not None and keep > len(shape):
@@ -276,31 +315,35 @@ def test_sliding_spectrograms_chunks_and_progress(rng, monkeypatch):
     """Chunks of a few windows (a tiny chunk budget) give the same result; progress reaches
     the window count and never goes back."""
     from rfwm.representations import sliding_spectrogram as SW
+
     x = _signal(rng, (6, 300), np.complex64)
     whole = rfwm.sliding_spectrograms(x, 64, 32, stride=2)
-    monkeypatch.setattr(SW, "_CHUNK_BYTES", 6 * 32 * 4 * 20)     # 20 segments a chunk
+    monkeypatch.setattr(SW, "_CHUNK_BYTES", 6 * 32 * 4 * 20)  # 20 segments a chunk
     seen = []
     np.testing.assert_array_equal(rfwm.sliding_spectrograms(x, 64, 32, stride=2, progress=seen.append), whole)
     assert seen[-1] == whole.shape[0] and seen == sorted(seen) and len(seen) > 5
-    for stride in (7, 300):                 # one call per window; a single window
+    for stride in (7, 300):  # one call per window; a single window
         seen = []
         got = rfwm.sliding_spectrograms(x[:, :230], 64, 32, stride=stride, progress=seen.append)
         assert seen[0] == 1 and seen[-1] == got.shape[0] and seen == sorted(seen)
     np.testing.assert_array_equal(whole, _window_by_window(x, 64, 32, 16, 2, None))
 
 
-@pytest.mark.parametrize("kwargs, match", [
-    (dict(x=np.zeros((2, 50)), window_length=64, segment_length=16), "too few samples"),
-    (dict(x=np.zeros((2, 100)), window_length=64, segment_length=80), "must not exceed window_length 64"),
-    (dict(x=np.zeros((2, 100)), window_length=0, segment_length=16), "window_length must be >= 1"),
-    (dict(x=np.zeros((2, 100)), window_length=64, segment_length=16, stride=0), "stride must be >= 1"),
-    (dict(x=np.zeros((2, 100)), window_length=64, segment_length=16, stride=1.5), "stride must be an integer"),
-    (dict(x=np.zeros((2, 100)), window_length=64, segment_length=16, hop=17), "hop must be in"),
-    (dict(x=np.zeros((2, 100)), window_length=64, segment_length=16, keep_leading=2), "keep_leading"),
-    (dict(x=np.zeros((2, 100)), window_length=64, segment_length=16, keep_leading=-1), "keep_leading"),
-    (dict(x=np.float64(1.0), window_length=1, segment_length=1), "at least one"),
-    (dict(x=np.array(["a"] * 100), window_length=64, segment_length=16), "numeric"),
-])
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        (dict(x=np.zeros((2, 50)), window_length=64, segment_length=16), "too few samples"),
+        (dict(x=np.zeros((2, 100)), window_length=64, segment_length=80), "must not exceed window_length 64"),
+        (dict(x=np.zeros((2, 100)), window_length=0, segment_length=16), "window_length must be >= 1"),
+        (dict(x=np.zeros((2, 100)), window_length=64, segment_length=16, stride=0), "stride must be >= 1"),
+        (dict(x=np.zeros((2, 100)), window_length=64, segment_length=16, stride=1.5), "stride must be an integer"),
+        (dict(x=np.zeros((2, 100)), window_length=64, segment_length=16, hop=17), "hop must be in"),
+        (dict(x=np.zeros((2, 100)), window_length=64, segment_length=16, keep_leading=2), "keep_leading"),
+        (dict(x=np.zeros((2, 100)), window_length=64, segment_length=16, keep_leading=-1), "keep_leading"),
+        (dict(x=np.float64(1.0), window_length=1, segment_length=1), "at least one"),
+        (dict(x=np.array(["a"] * 100), window_length=64, segment_length=16), "numeric"),
+    ],
+)
 def test_sliding_spectrograms_bad_arguments(kwargs, match):
     with pytest.raises(rfwm.InputError, match=match):
         rfwm.sliding_spectrograms(**kwargs)
@@ -310,9 +353,13 @@ def test_gather_windows_kernel_equals_numpy(rng):
     """The window gather against NumPy fancy indexing: 1-7 segments (the literal-count
     branches and the general loop), a row count past one row block, float32 and float64."""
     from rfwm.representations.sliding_spectrogram import _ROW_BLOCK, gather_windows_kernel
+
     for n_seg in range(1, 8):
-        for n_rows, col_stride, seg_stride, dtype in ((_ROW_BLOCK + 37, 1, 3, np.float32), (5, 2, 1, np.float64),
-                                                      (2 * _ROW_BLOCK, 3, 2, np.float32)):
+        for n_rows, col_stride, seg_stride, dtype in (
+            (_ROW_BLOCK + 37, 1, 3, np.float32),
+            (5, 2, 1, np.float64),
+            (2 * _ROW_BLOCK, 3, 2, np.float32),
+        ):
             n_win = 11
             n_col = (n_win - 1) * col_stride + (n_seg - 1) * seg_stride + 1
             segs = rng.standard_normal((n_rows, n_col)).astype(dtype)

@@ -2,6 +2,7 @@
 folders, the local engine and a local Ray instance giving identical metrics, restarts after a
 killed sweep without duplicated or lost cells, retries of a failing cell, concurrent builds of
 the same channel atlas, training cells, and the study commands that write and run a grid."""
+
 import json
 import os
 import signal
@@ -37,14 +38,18 @@ def sweep(*args):
 
 
 def cell_metrics(out: Path) -> dict:
-    return {d.name: {k: v for k, v in json.loads((d / "metrics.json").read_text()).items() if k not in TIMING}
-            for d in sorted(out.iterdir()) if (d / "metrics.json").exists()}
+    return {
+        d.name: {k: v for k, v in json.loads((d / "metrics.json").read_text()).items() if k not in TIMING}
+        for d in sorted(out.iterdir())
+        if (d / "metrics.json").exists()
+    }
 
 
 def test_kind_registry():
     from rfwm.experiments.cjepa import TrainCJEPASpec, train_cjepa
     from rfwm.experiments.closed_loop import ClosedLoopSpec, run_closed_loop
     from rfwm.experiments.wjepa import TrainWJEPASpec, train_wjepa
+
     assert resolve("closed-loop") == (ClosedLoopSpec, run_closed_loop)
     assert resolve("train-wjepa") == (TrainWJEPASpec, train_wjepa)
     assert resolve("train-cjepa") == (TrainCJEPASpec, train_cjepa)
@@ -54,18 +59,21 @@ def test_kind_registry():
 
 
 def test_grid_cells_and_errors(tmp_path):
-    g = load_grid(write_grid(tmp_path / "g.toml", "max_steps = 30\nrepr = \"pi\"",
-                             'scenario = ["E1", "E3"]\nseed = [0, 1, 2]'))
+    g = load_grid(
+        write_grid(tmp_path / "g.toml", 'max_steps = 30\nrepr = "pi"', 'scenario = ["E1", "E3"]\nseed = [0, 1, 2]')
+    )
     cells = g.cells()
     assert [c.name for c in cells][:2] == ["scenario=E1,seed=0", "scenario=E1,seed=1"] and len(cells) == 6
     assert cells[0].config == {"max_steps": 30, "repr": "pi", "scenario": "E1", "seed": 0}
     assert len({c.hash for c in cells}) == 6
     again = load_grid(tmp_path / "g.toml").cells()
-    assert [c.hash for c in again] == [c.hash for c in cells]          # stable across loads
-    bad = {"unknown option": ("colour = 1", 'seed = [0]'),
-           "must be a non-empty list": ("", "seed = 3"),
-           "repeats a value": ("", "seed = [1, 1]"),
-           "both fixed and an axis": ("seed = 1", "seed = [0]")}
+    assert [c.hash for c in again] == [c.hash for c in cells]  # stable across loads
+    bad = {
+        "unknown option": ("colour = 1", "seed = [0]"),
+        "must be a non-empty list": ("", "seed = 3"),
+        "repeats a value": ("", "seed = [1, 1]"),
+        "both fixed and an axis": ("seed = 1", "seed = [0]"),
+    }
     for msg, (fixed, axes) in bad.items():
         with pytest.raises(InputError, match=msg):
             load_grid(write_grid(tmp_path / "b.toml", fixed, axes))
@@ -91,6 +99,7 @@ def test_every_cell_is_validated_before_the_first_runs(tmp_path, monkeypatch):
     """A bad value in any cell fails the whole grid up front, naming the grid file, the cell
     and the key; no cell directory is made and no run starts."""
     import rfwm.experiments.sweep.run as run_mod
+
     monkeypatch.setattr(run_mod, "run_grid", lambda *a, **k: pytest.fail("a cell ran"))
     grid = write_grid(tmp_path / "g.toml", "spacing = 0.4", "max_steps = [30, 0]")
     res = sweep(grid, "-o", tmp_path / "o")
@@ -100,9 +109,13 @@ def test_every_cell_is_validated_before_the_first_runs(tmp_path, monkeypatch):
     grid = write_grid(tmp_path / "t.toml", "max_steps = 30", 'controller = ["pid", "bogus"]')
     res = sweep(grid, "-o", tmp_path / "o")
     assert res.exit_code == 2 and "controller=bogus" in res.output and "controller must be one of" in res.output
-    grid = write_grid(tmp_path / "w.toml", 'data = "d"\nlatents = "l"\nrepr = "spectrogram"\nwindow_length = 20',
-                      "segment_length = [8, 128]", kind="train-wjepa")
-    res = sweep(grid, "-o", tmp_path / "o")           # a combination the field bounds cannot judge
+    grid = write_grid(
+        tmp_path / "w.toml",
+        'data = "d"\nlatents = "l"\nrepr = "spectrogram"\nwindow_length = 20',
+        "segment_length = [8, 128]",
+        kind="train-wjepa",
+    )
+    res = sweep(grid, "-o", tmp_path / "o")  # a combination the field bounds cannot judge
     assert res.exit_code == 2 and "cell segment_length=128" in res.output and "exceeds the window" in res.output
     (tmp_path / "x.toml").write_text('kind = "closed-loop"\n[axes]\nseed = [0, "one"]\n')
     res = sweep(tmp_path / "x.toml", "-o", tmp_path / "o")
@@ -112,8 +125,9 @@ def test_every_cell_is_validated_before_the_first_runs(tmp_path, monkeypatch):
 
 def test_cell_folders_are_unique(tmp_path):
     """Values that clean to the same folder name (or differ only in case) get a hash suffix."""
-    g = load_grid(write_grid(tmp_path / "g.toml", 'controller = "proposed"',
-                             'wjepa = ["m/a.pt", "m_a.pt", "M_A.pt", "b.pt"]'))
+    g = load_grid(
+        write_grid(tmp_path / "g.toml", 'controller = "proposed"', 'wjepa = ["m/a.pt", "m_a.pt", "M_A.pt", "b.pt"]')
+    )
     names = [c.name for c in g.cells()]
     assert len(set(n.lower() for n in names)) == 4
     hashes = {c.name: c.hash for c in g.cells()}
@@ -124,31 +138,43 @@ def test_cell_folders_are_unique(tmp_path):
     with pytest.raises(InputError, match="same values"):
         unique_names(cells, "g.toml")
     blocks = tmp_path / "b.toml"
-    blocks.write_text('kind = "closed-loop"\n[fixed]\nmax_steps = 5\n[axes]\nseed = [0, 1]\n'
-                      '[[blocks]]\nfolder = "e7"\nfixed = { scenario = "E7" }\naxes = { adapt = [false, true] }\n'
-                      '[[blocks]]\nfolder = "e8/noadapt"\nfixed = { scenario = "E8", adapt = false }\n')
+    blocks.write_text(
+        'kind = "closed-loop"\n[fixed]\nmax_steps = 5\n[axes]\nseed = [0, 1]\n'
+        '[[blocks]]\nfolder = "e7"\nfixed = { scenario = "E7" }\naxes = { adapt = [false, true] }\n'
+        '[[blocks]]\nfolder = "e8/noadapt"\nfixed = { scenario = "E8", adapt = false }\n'
+    )
     cells = load_grid(blocks).cells()
-    assert [c.name for c in cells] == ["e7/seed=0,adapt=False", "e7/seed=0,adapt=True", "e7/seed=1,adapt=False",
-                                       "e7/seed=1,adapt=True", "e8/noadapt/seed=0", "e8/noadapt/seed=1"]
+    assert [c.name for c in cells] == [
+        "e7/seed=0,adapt=False",
+        "e7/seed=0,adapt=True",
+        "e7/seed=1,adapt=False",
+        "e7/seed=1,adapt=True",
+        "e8/noadapt/seed=0",
+        "e8/noadapt/seed=1",
+    ]
     assert cells[4].config == {"max_steps": 5, "scenario": "E8", "adapt": False, "seed": 0}
     blocks.write_text('[axes]\nseed = [0]\n[[blocks]]\nfolder = "../out"\n')
     with pytest.raises(InputError, match="relative path inside the sweep directory"):
         load_grid(blocks)
-    blocks.write_text('[axes]\nseed = [0, 1]\nratio = [0.5, 1.0]\n'
-                      '[[blocks]]\nname = "e8/r{ratio:g} s{seed}"\n[[blocks]]\nname = "e9/{seed}"\n')
-    names = [c.name for c in load_grid(blocks).cells()]          # name templates: the cell's values, cleaned
+    blocks.write_text(
+        "[axes]\nseed = [0, 1]\nratio = [0.5, 1.0]\n"
+        '[[blocks]]\nname = "e8/r{ratio:g} s{seed}"\n[[blocks]]\nname = "e9/{seed}"\n'
+    )
+    names = [c.name for c in load_grid(blocks).cells()]  # name templates: the cell's values, cleaned
     assert names[:4] == ["e8/r0.5_s0", "e8/r1_s0", "e8/r0.5_s1", "e8/r1_s1"]
-    assert names[4].startswith("e9/0-") and names[5].startswith("e9/0-")          # same name twice: hashed
+    assert names[4].startswith("e9/0-") and names[5].startswith("e9/0-")  # same name twice: hashed
     blocks.write_text('name = "{colour}"\n[axes]\nseed = [0]\n')
     with pytest.raises(InputError, match="placeholders are the cell's keys: seed"):
         load_grid(blocks)
 
 
-@pytest.mark.parametrize("name", sorted(p.name for p in (Path(__file__).resolve().parent.parent / "benchmarks" / "grids")
-                                         .glob("*.toml")))
+@pytest.mark.parametrize(
+    "name", sorted(p.name for p in (Path(__file__).resolve().parent.parent / "benchmarks" / "grids").glob("*.toml"))
+)
 def test_shipped_grids_are_valid(name):
     from rfwm.experiments.sweep.run import build_spec
     from rfwm.experiments.sweep.studies import STUDIES
+
     grid = load_grid(Path(__file__).resolve().parent.parent / "benchmarks" / "grids" / name)
     spec_cls, _ = resolve(grid.kind)
     cells = grid.cells()
@@ -165,13 +191,14 @@ def test_relative_paths_resolve_against_the_working_directory(tmp_path, monkeypa
     work = tmp_path / "work"
     work.mkdir()
     monkeypatch.chdir(work)
-    (cell, spec), = plan_sweep(grid).tasks
+    ((cell, spec),) = plan_sweep(grid).tasks
     assert spec.cjepa == work / "models" / "c.pt" and cell.config["cjepa"] == "models/c.pt"
 
 
 def test_default_workers_follow_the_affinity_set(tmp_path, monkeypatch):
     """Without --workers a sweep uses the CPUs the process may run on, not the machine's count."""
     import rfwm.infra.cpus as cpus
+
     monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 3, 5}, raising=False)
     assert cpus.usable_cpus() == 3
     monkeypatch.setattr(os, "sched_getaffinity", lambda pid: set(), raising=False)
@@ -179,19 +206,22 @@ def test_default_workers_follow_the_affinity_set(tmp_path, monkeypatch):
 
     def no_affinity(pid):
         raise OSError("not supported")
+
     monkeypatch.setattr(os, "sched_getaffinity", no_affinity, raising=False)
     assert cpus.usable_cpus() == (os.cpu_count() or 1)
     monkeypatch.setattr(cpus, "usable_cpus", lambda: 3)
     write_grid(tmp_path / "l.toml", "max_steps = 5\nspacing = 0.4", 'controller = ["pid"]')
     res = sweep(tmp_path / "l.toml", "-o", tmp_path / "o", "--retries", "-1")
-    assert res.exit_code == 2 and "got 3, -1" in res.output     # the resolved default, before any cell runs
+    assert res.exit_code == 2 and "got 3, -1" in res.output  # the resolved default, before any cell runs
 
 
 @pytest.mark.slow
 def test_local_engine_then_ray_identical_and_rerun_skips(cache, tmp_path):
     from rfwm.cli.closed_loop import report_cmd
-    grid = write_grid(tmp_path / "g.toml", "max_steps = 25\nspacing = 0.4",
-                      'controller = ["pid", "always"]\nseed = [0, 1]')
+
+    grid = write_grid(
+        tmp_path / "g.toml", "max_steps = 25\nspacing = 0.4", 'controller = ["pid", "always"]\nseed = [0, 1]'
+    )
     local = tmp_path / "local"
     res = sweep(grid, "-o", local, "--workers", "2")
     assert res.exit_code == 0, res.output
@@ -209,13 +239,16 @@ def test_local_engine_then_ray_identical_and_rerun_skips(cache, tmp_path):
     ray_out = tmp_path / "ray"
     res = sweep(grid, "-o", ray_out, "--engine", "ray", "--workers", "2")
     assert res.exit_code == 0, res.output
-    assert cell_metrics(ray_out) == first                               # same seeds, same metrics
+    assert cell_metrics(ray_out) == first  # same seeds, same metrics
 
 
 @pytest.mark.slow
 def test_failing_cell_is_retried_then_reported(cache, tmp_path):
-    grid = write_grid(tmp_path / "g.toml", f'max_steps = 10\nspacing = 0.4\ncjepa = "{tmp_path / "missing.pt"}"',
-                      'controller = ["pid", "always"]')                  # pid needs no C-JEPA; always fails to load it
+    grid = write_grid(
+        tmp_path / "g.toml",
+        f'max_steps = 10\nspacing = 0.4\ncjepa = "{tmp_path / "missing.pt"}"',
+        'controller = ["pid", "always"]',
+    )  # pid needs no C-JEPA; always fails to load it
     res = sweep(grid, "-o", tmp_path / "o", "--workers", "1", "--retries", "2")
     assert res.exit_code == 1
     cells = {c["name"]: c for c in json.loads((tmp_path / "o" / "sweep.json").read_text())["cells"]}
@@ -226,18 +259,25 @@ def test_failing_cell_is_retried_then_reported(cache, tmp_path):
 
 @pytest.mark.slow
 def test_killed_sweep_resumes_without_duplicates_or_losses(cache, tmp_path):
-    grid = write_grid(tmp_path / "g.toml", "max_steps = 120\nspacing = 0.4\ncontroller = \"pid\"",
-                      "seed = [0, 1, 2, 3]")
+    grid = write_grid(tmp_path / "g.toml", 'max_steps = 120\nspacing = 0.4\ncontroller = "pid"', "seed = [0, 1, 2, 3]")
     out = tmp_path / "o"
     env = dict(os.environ)
-    code = ("import sys\nfrom rfwm.cli.sweep import sweep_cmd\n"
-            f"sweep_cmd.main([{str(grid)!r}, '-o', {str(out)!r}, '--workers', '1'])\n")
-    proc = subprocess.Popen([sys.executable, "-c", code], env=env, start_new_session=True, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL, cwd=tmp_path)
+    code = (
+        "import sys\nfrom rfwm.cli.sweep import sweep_cmd\n"
+        f"sweep_cmd.main([{str(grid)!r}, '-o', {str(out)!r}, '--workers', '1'])\n"
+    )
+    proc = subprocess.Popen(
+        [sys.executable, "-c", code],
+        env=env,
+        start_new_session=True,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        cwd=tmp_path,
+    )
     deadline = time.time() + 240
     while time.time() < deadline and not any(out.glob("*/metrics.json")):
         time.sleep(0.2)
-    os.killpg(proc.pid, signal.SIGKILL)                                  # the driver and its worker, mid-grid
+    os.killpg(proc.pid, signal.SIGKILL)  # the driver and its worker, mid-grid
     proc.wait()
     finished = {p.parent.name: p.stat().st_mtime_ns for p in out.glob("*/metrics.json")}
     assert 1 <= len(finished) < 4
@@ -246,7 +286,7 @@ def test_killed_sweep_resumes_without_duplicates_or_losses(cache, tmp_path):
     assert f"{4 - len(finished)} run, {len(finished)} already finished" in res.output
     dirs = sorted(d.name for d in out.iterdir() if d.is_dir())
     assert dirs == [f"seed={s}" for s in range(4)]
-    for name, stamp in finished.items():                                 # finished cells were not rerun
+    for name, stamp in finished.items():  # finished cells were not rerun
         assert (out / name / "metrics.json").stat().st_mtime_ns == stamp
     for s, m in cell_metrics(out).items():
         assert m["steps"] == 120 and m["seed"] == int(s.split("=")[1])
@@ -254,30 +294,39 @@ def test_killed_sweep_resumes_without_duplicates_or_losses(cache, tmp_path):
 
 @pytest.mark.slow
 def test_concurrent_atlas_builds_share_one_valid_cache(tmp_path):
-    code = ("import sys\nfrom rfwm.sim_bridge.radio.atlas import GridConfig, get_atlas\nfrom rfwm.experiments.scenarios import get_scenario\n"
-            "sc = get_scenario('E1')\natlas, built = get_atlas(sc.scene, sc.radio, None, GridConfig(spacing=0.6))\n"
-            "print(built, atlas.node_pos.shape[0])\n")
+    code = (
+        "import sys\nfrom rfwm.sim_bridge.radio.atlas import GridConfig, get_atlas\nfrom rfwm.experiments.scenarios import get_scenario\n"
+        "sc = get_scenario('E1')\natlas, built = get_atlas(sc.scene, sc.radio, None, GridConfig(spacing=0.6))\n"
+        "print(built, atlas.node_pos.shape[0])\n"
+    )
     env = dict(os.environ, RFWM_CACHE_DIR=str(tmp_path / "cache"))
-    procs = [subprocess.Popen([sys.executable, "-c", code], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                              text=True) for _ in range(2)]
+    procs = [
+        subprocess.Popen(
+            [sys.executable, "-c", code], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+        )
+        for _ in range(2)
+    ]
     outs = [p.communicate(timeout=600) for p in procs]
     assert all(p.returncode == 0 for p in procs), [o[1][-500:] for o in outs]
     nodes = {o[0].split()[-1] for o in outs}
     assert len(nodes) == 1
     files = [f for f in (tmp_path / "cache").rglob("*") if f.is_file()]
-    assert not [f for f in files if ".tmp" in f.name], files            # no temporary file left behind
+    assert not [f for f in files if ".tmp" in f.name], files  # no temporary file left behind
     again = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=600)
     assert again.returncode == 0 and again.stdout.split()[0] == "False"  # the cached atlas loads as is
 
 
 def test_train_wjepa_cells(tmp_path, monkeypatch):
     from test_wjepa import synthetic_episode_files
+
     monkeypatch.setenv("RFWM_CACHE_DIR", str(tmp_path / "cache"))
     data, lat = synthetic_episode_files(tmp_path, n=3)
     grid = tmp_path / "w.toml"
-    grid.write_text(f'kind = "train-wjepa"\n[fixed]\ndata = "{data}"\nlatents = "{lat}"\nepochs = 1\n'
-                    'window_length = 20\ndim = 3\npixels = 6\nval_episodes = 1\ncondition = false\n'
-                    '[axes]\nrepr = ["csi", "pi"]\nseed = [1]\n')
+    grid.write_text(
+        f'kind = "train-wjepa"\n[fixed]\ndata = "{data}"\nlatents = "{lat}"\nepochs = 1\n'
+        "window_length = 20\ndim = 3\npixels = 6\nval_episodes = 1\ncondition = false\n"
+        '[axes]\nrepr = ["csi", "pi"]\nseed = [1]\n'
+    )
     out = tmp_path / "o"
     res = sweep(grid, "-o", out, "--workers", "1")
     assert res.exit_code == 0, res.output
@@ -292,32 +341,38 @@ def test_train_wjepa_cells(tmp_path, monkeypatch):
     bad = tmp_path / "b.toml"
     bad.write_text(grid.read_text().replace('repr = ["csi", "pi"]', 'repr = ["spectrogram"]\nsegment_length = [128]'))
     res = sweep(bad, "-o", tmp_path / "b", "--workers", "1", "--retries", "0")
-    assert res.exit_code == 2 and "segment" in res.output.lower()      # refused before any cell runs
+    assert res.exit_code == 2 and "segment" in res.output.lower()  # refused before any cell runs
     assert not (tmp_path / "b").exists()
     (tmp_path / "u.toml").write_text('kind = "train-wjepa"\n[axes]\nmax_steps = [1]\n')
-    with pytest.raises(InputError, match="unknown option"):        # a closed-loop option in a training grid
+    with pytest.raises(InputError, match="unknown option"):  # a closed-loop option in a training grid
         load_grid(tmp_path / "u.toml")
 
 
-@pytest.mark.parametrize("workers,engine,overlap", [("1", "local", True), ("2", "local", False),
-                                                     ("1", "ray", False)])
+@pytest.mark.parametrize("workers,engine,overlap", [("1", "local", True), ("2", "local", False), ("1", "ray", False)])
 def test_parallel_cells_run_without_the_background_thread(tmp_path, monkeypatch, workers, engine, overlap):
     """Several cells at once already keep the CPUs busy: their proposed controllers run
     without the overlapped imagination thread (``overlap = false``) unless the grid sets it;
     one local cell keeps it."""
     import rfwm.experiments.sweep.engine as engine_mod
     import rfwm.experiments.sweep.run as run_mod
+
     seen = []
     monkeypatch.setattr(run_mod, "prebuild_atlases", lambda specs, on_message=None: 0)
-    monkeypatch.setattr(run_mod, "run_grid", lambda tasks, root, *a: seen.extend(s.overlap for _, s in tasks) or
-                        {c.name: engine_mod.CellStatus(c.name, state="done", metrics={}) for c, _ in tasks})
+    monkeypatch.setattr(
+        run_mod,
+        "run_grid",
+        lambda tasks, root, *a: (
+            seen.extend(s.overlap for _, s in tasks)
+            or {c.name: engine_mod.CellStatus(c.name, state="done", metrics={}) for c, _ in tasks}
+        ),
+    )
     grid = write_grid(tmp_path / "g.toml", "max_steps = 5", "seed = [0]")
     res = sweep(grid, "-o", tmp_path / "o", "--workers", workers, "--engine", engine)
     assert res.exit_code == 0, res.output
     assert seen == [overlap]
     write_grid(grid, "max_steps = 5\noverlap = true", "seed = [0]")
     res = sweep(grid, "-o", tmp_path / "o", "--workers", workers, "--engine", engine)
-    assert res.exit_code == 0 and seen == [overlap, True]                # the grid's own setting wins
+    assert res.exit_code == 0 and seen == [overlap, True]  # the grid's own setting wins
 
 
 def test_study_commands_write_grids_with_absolute_paths(tmp_path, monkeypatch):
@@ -327,7 +382,7 @@ def test_study_commands_write_grids_with_absolute_paths(tmp_path, monkeypatch):
     (tmp_path / "data").mkdir()
     res = CliRunner().invoke(transfer_study_cmd, ["--data", "data", "-o", "out", "--seeds", "0,1", "--updates", "3"])
     assert res.exit_code == 2 and f"data {tmp_path / 'data'}: no episode_*.npz files" in res.output, res.output
-    assert not (tmp_path / "out").exists()                               # an invalid grid is not written
+    assert not (tmp_path / "out").exists()  # an invalid grid is not written
     np.savez(tmp_path / "data" / "episode_0000.npz", x=np.zeros(1))
     monkeypatch.setattr(rfwm.cli.sweep, "run_sweep_command", lambda *a, **k: {"study": {"rows": [], "summary": {}}})
     res = CliRunner().invoke(transfer_study_cmd, ["--data", "data", "-o", "out", "--seeds", "0,1", "--updates", "3"])
@@ -339,8 +394,9 @@ def test_study_commands_write_grids_with_absolute_paths(tmp_path, monkeypatch):
     assert Path(doc["blocks"][1]["fixed"]["init"]).is_absolute()
     res = CliRunner().invoke(sweep_resilience_cmd, ["-o", "r", "--scenarios", "E7,E9"])
     assert res.exit_code == 2 and "--scenarios must list E7 and/or E8" in res.output
-    res = CliRunner().invoke(sweep_wjepa_cmd, ["--repr", "pi", "--param", "L", "--values", "8", "--data", "d",
-                                               "--latents", "l", "-o", "w"])
+    res = CliRunner().invoke(
+        sweep_wjepa_cmd, ["--repr", "pi", "--param", "L", "--values", "8", "--data", "d", "--latents", "l", "-o", "w"]
+    )
     assert res.exit_code == 2 and "--param L does not apply to --repr pi" in res.output
 
 
@@ -350,14 +406,35 @@ def test_sweep_wjepa_trains_and_evaluates_through_the_engine(tmp_path, monkeypat
     from test_wjepa import synthetic_episode_files
 
     import rfwm.experiments.wjepa as wjepa_mod
+
     monkeypatch.setenv("RFWM_CACHE_DIR", str(tmp_path / "cache"))
     data, lat = synthetic_episode_files(tmp_path / "train", n=4)
     held = synthetic_episode_files(tmp_path / "held", n=1, seed=50)
     calls = []
     monkeypatch.setattr(wjepa_mod, "collect_heldout", lambda *a, **k: calls.append(a) or held)
     out = tmp_path / "o"
-    args = ["--repr", "pi", "--param", "m", "--values", "2,3", "--data", str(data), "--latents", str(lat),
-            "--window-length", "20", "--pixels", "6", "--epochs", "1", "-o", str(out), "--workers", "1"]
+    args = [
+        "--repr",
+        "pi",
+        "--param",
+        "m",
+        "--values",
+        "2,3",
+        "--data",
+        str(data),
+        "--latents",
+        str(lat),
+        "--window-length",
+        "20",
+        "--pixels",
+        "6",
+        "--epochs",
+        "1",
+        "-o",
+        str(out),
+        "--workers",
+        "1",
+    ]
     res = CliRunner().invoke(sweep_wjepa_cmd, args)
     assert res.exit_code == 0, res.output
     grid = tomllib.loads((out / "grid.toml").read_text())
@@ -367,27 +444,55 @@ def test_sweep_wjepa_trains_and_evaluates_through_the_engine(tmp_path, monkeypat
     assert study["repr"] == "pi" and study["param"] == "m" and [r["value"] for r in study["rows"]] == [2, 3]
     assert all(r["L_P_H"] > 0 and r["T_G_ms"] > 0 and len(r["L_P"]) == 5 for r in study["rows"])
     assert (out / "sweep_pi_m.csv").read_text().startswith("m,L_P_H_W") and (out / "sweep_pi_m.png").exists()
-    assert calls[0][0] == out and calls[0][6] == 7                      # OUTPUT/heldout, reset seed 7
+    assert calls[0][0] == out and calls[0][6] == 7  # OUTPUT/heldout, reset seed 7
     assert "pi m = 2: L_P at H" in res.output
     res = CliRunner().invoke(sweep_wjepa_cmd, args)
     assert res.exit_code == 0 and "0 run, 2 already finished" in res.output
-    res = sweep(out / "grid.toml", "-o", out, "--workers", "1")        # the written grid is the same study
+    res = sweep(out / "grid.toml", "-o", out, "--workers", "1")  # the written grid is the same study
     assert res.exit_code == 0 and "0 run, 2 already finished" in res.output and (out / "sweep_pi_m.json").exists()
 
 
 @pytest.mark.slow
 def test_sweep_resilience_runs_its_grid(cache, tmp_path):
     out = tmp_path / "r"
-    res = CliRunner().invoke(sweep_resilience_cmd, ["-o", str(out), "--seeds", "0", "--ratios", "0.5", "--epochs", "1",
-                                                    "--max-steps", "12", "--onset", "4", "--spacing", "0.4",
-                                                    "--controller", "always", "--workers", "1"])
+    res = CliRunner().invoke(
+        sweep_resilience_cmd,
+        [
+            "-o",
+            str(out),
+            "--seeds",
+            "0",
+            "--ratios",
+            "0.5",
+            "--epochs",
+            "1",
+            "--max-steps",
+            "12",
+            "--onset",
+            "4",
+            "--spacing",
+            "0.4",
+            "--controller",
+            "always",
+            "--workers",
+            "1",
+        ],
+    )
     assert res.exit_code == 0, res.output
     assert "4 cells: 4 run" in res.output
     rows = json.loads((out / "resilience.json").read_text())["rows"]
     assert [(r["scenario"], r["adapt"], r["ratio"], r["epochs"]) for r in rows] == [
-        ("E7", False, None, None), ("E7", True, None, None), ("E8", False, None, None), ("E8", True, 0.5, 1)]
+        ("E7", False, None, None),
+        ("E7", True, None, None),
+        ("E8", False, None, None),
+        ("E8", True, 0.5, 1),
+    ]
     assert all(Path(r["run"], "trace.csv").exists() for r in rows)
     for f in ("resilience.csv", "e7_reward.png", "e8_grid.png", "grid.toml", "sweep.json"):
         assert (out / f).exists(), f
     assert sorted(p.parent.relative_to(out).as_posix() for p in out.glob("*/*/metrics.json")) == [
-        "e7/adapt_s0", "e7/noadapt_s0", "e8/noadapt_s0", "e8/r0.5_E1_s0"]
+        "e7/adapt_s0",
+        "e7/noadapt_s0",
+        "e8/noadapt_s0",
+        "e8/r0.5_E1_s0",
+    ]

@@ -5,6 +5,7 @@ virtual environment whose only other import path is the dependencies of the test
 environment. From a working directory outside the checkout, ``rfwm closed-loop`` then finds
 the shipped C-JEPA and W-JEPA models through the model registry (package data) alone.
 """
+
 from __future__ import annotations
 
 import json
@@ -26,8 +27,11 @@ pytestmark = pytest.mark.slow
 @pytest.fixture(scope="module")
 def wheel(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("wheel")
-    subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q",
-                    "-w", str(out), str(ROOT)], check=True, cwd=out)
+    subprocess.run(
+        [sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q", "-w", str(out), str(ROOT)],
+        check=True,
+        cwd=out,
+    )
     (path,) = out.glob("rfwm-*.whl")
     return path
 
@@ -40,11 +44,26 @@ def fresh_env(wheel, tmp_path_factory) -> Path:
     env_dir = tmp_path_factory.mktemp("venv") / "fresh"
     venv.EnvBuilder(with_pip=True).create(env_dir)
     python = env_dir / "bin" / "python"
-    site = Path(subprocess.check_output([str(python), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
-                                        text=True).strip())
+    site = Path(
+        subprocess.check_output(
+            [str(python), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"], text=True
+        ).strip()
+    )
     (site / "_test_dependencies.pth").write_text(sysconfig.get_paths()["purelib"] + "\n")
-    subprocess.run([str(python), "-m", "pip", "install", "--no-deps", "--no-index", "-q", "--disable-pip-version-check",
-                    str(wheel)], check=True)
+    subprocess.run(
+        [
+            str(python),
+            "-m",
+            "pip",
+            "install",
+            "--no-deps",
+            "--no-index",
+            "-q",
+            "--disable-pip-version-check",
+            str(wheel),
+        ],
+        check=True,
+    )
     return env_dir
 
 
@@ -58,8 +77,13 @@ def test_wheel_holds_only_the_rfwm_namespace_and_the_shipped_models(wheel):
     names = zipfile.ZipFile(wheel).namelist()
     top = {n.split("/")[0] for n in names}
     assert top == {"rfwm", f"{wheel.name.split('-')[0]}-{wheel.name.split('-')[1]}.dist-info"}, top
-    for model in ("rfwm/models/cjepa_e1.pt", "rfwm/models/wjepa_csi.pt", "rfwm/models/detector_e1.json",
-                  "rfwm/cli/main.py", "rfwm/sim_bridge/robot/env.py"):
+    for model in (
+        "rfwm/models/cjepa_e1.pt",
+        "rfwm/models/wjepa_csi.pt",
+        "rfwm/models/detector_e1.json",
+        "rfwm/cli/main.py",
+        "rfwm/sim_bridge/robot/env.py",
+    ):
         assert model in names
 
 
@@ -67,8 +91,9 @@ def test_installed_rfwm_runs_the_closed_loop_outside_the_checkout(fresh_env, tmp
     env = _clean_env(tmp_path)
     rfwm = str(fresh_env / "bin" / "rfwm")
     python = str(fresh_env / "bin" / "python")
-    where = subprocess.check_output([python, "-c", "import rfwm, rfwm.cli.main; print(rfwm.__file__)"],
-                                    text=True, cwd=tmp_path, env=env).strip()
+    where = subprocess.check_output(
+        [python, "-c", "import rfwm, rfwm.cli.main; print(rfwm.__file__)"], text=True, cwd=tmp_path, env=env
+    ).strip()
     assert Path(where).is_relative_to(fresh_env), where
     for other in ("cli", "sim_bridge", "models"):
         probe = subprocess.run([python, "-c", f"import {other}"], cwd=tmp_path, env=env, capture_output=True)
@@ -76,9 +101,27 @@ def test_installed_rfwm_runs_the_closed_loop_outside_the_checkout(fresh_env, tmp
     helptext = subprocess.check_output([rfwm, "closed-loop", "--help"], text=True, cwd=tmp_path, env=env)
     assert str(ROOT) not in helptext and str(fresh_env) not in helptext
     out = tmp_path / "run"
-    res = subprocess.run([rfwm, "closed-loop", "--scenario", "E1", "--controller", "proposed", "--max-steps", "15",
-                          "--spacing", "0.5", "--no-overlap", "-o", str(out)], cwd=tmp_path, env=env,
-                         capture_output=True, text=True)
+    res = subprocess.run(
+        [
+            rfwm,
+            "closed-loop",
+            "--scenario",
+            "E1",
+            "--controller",
+            "proposed",
+            "--max-steps",
+            "15",
+            "--spacing",
+            "0.5",
+            "--no-overlap",
+            "-o",
+            str(out),
+        ],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+    )
     assert res.returncode == 0, res.stderr[-2000:]
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["steps"] == 15

@@ -1,5 +1,6 @@
 """W-JEPA: representations (batch == online, against the reference kernels), networks, EMA,
 losses, baselines, training with checkpoints/resume, the CLI and evaluation on a tiny split."""
+
 import json
 from pathlib import Path
 
@@ -14,16 +15,23 @@ import rfwm
 from rfwm.cli.main import main
 from rfwm.infra.errors import InputError
 from rfwm.infra.io import save_npz
-from rfwm.synthetic import example_csi
 from rfwm.link.power import target_power
+from rfwm.synthetic import example_csi
 from rfwm.wjepa.baselines import fit_linear_ar, horizon_errors, predict_last_value, predict_linear_ar, select_ar
 from rfwm.wjepa.dataset import EpisodeData, WindowSampler, cached_features, load_episode
-from rfwm.wjepa.features import (OnlineRepresentation, ReprConfig, episode_features, feature_shapes, fit_pi_grid,
-                                 raw_csi_features, site_gain_db)
+from rfwm.wjepa.features import (
+    OnlineRepresentation,
+    ReprConfig,
+    episode_features,
+    feature_shapes,
+    fit_pi_grid,
+    raw_csi_features,
+    site_gain_db,
+)
 from rfwm.wjepa.model_io import build_model, load_wjepa, predict_step
 from rfwm.wjepa.networks import WJEPA, WJEPAConfig
 from rfwm.wjepa.run import train
-from rfwm.wjepa.trainer import Trainer, TrainConfig, batch_loss, predict_episode
+from rfwm.wjepa.trainer import TrainConfig, Trainer, batch_loss, predict_episode
 
 H = 3
 
@@ -35,9 +43,11 @@ def csi():
 
 
 def small_cfgs(csi):
-    return {"csi": ReprConfig(kind="csi"),
-            "spectrogram": ReprConfig(kind="spectrogram", window_length=24, segment_length=8, hop=4),
-            "pi": fit_pi_grid([csi], ReprConfig(kind="pi", window_length=20, dim=3, pixels=6))}
+    return {
+        "csi": ReprConfig(kind="csi"),
+        "spectrogram": ReprConfig(kind="spectrogram", window_length=24, segment_length=8, hop=4),
+        "pi": fit_pi_grid([csi], ReprConfig(kind="pi", window_length=20, dim=3, pixels=6)),
+    }
 
 
 def synthetic_episode_files(root: Path, n: int = 3, steps: int = 120, seed: int = 0) -> tuple[Path, Path]:
@@ -50,12 +60,16 @@ def synthetic_episode_files(root: Path, n: int = 3, steps: int = 120, seed: int 
         g, _ = example_csi(n_steps=steps, seed=seed + i)
         p = target_power(g, np.zeros(steps, np.int64))
         save_npz(data / f"episode_{i:04d}.npz", csi=g, target_power=p)
-        save_npz(lat / f"episode_{i:04d}.npz", h_imag=rng.standard_normal((steps, 5, 200)).astype(np.float16),
-                 z_imag=rng.integers(0, 32, (steps, 5, 32)).astype(np.uint8))
+        save_npz(
+            lat / f"episode_{i:04d}.npz",
+            h_imag=rng.standard_normal((steps, 5, 200)).astype(np.float16),
+            z_imag=rng.integers(0, 32, (steps, 5, 32)).astype(np.uint8),
+        )
     return data, lat
 
 
 # ---------------------------------------------------------------- representations
+
 
 @pytest.mark.parametrize("kind", ["csi", "spectrogram", "pi"])
 def test_online_equals_batch(csi, kind):
@@ -77,7 +91,7 @@ def test_spectrogram_window_matches_direct_call(csi):
     cfg = small_cfgs(csi)["spectrogram"]
     feats = episode_features(csi, cfg)["x"]
     t = 60
-    win = csi[t - cfg.window_length + 1:t + 1]                                  # (tau, S, M, K)
+    win = csi[t - cfg.window_length + 1 : t + 1]  # (tau, S, M, K)
     series = np.moveaxis(win.reshape(win.shape[0], 3, -1), 0, -1)
     ref = rfwm.spectrogram(series, cfg.segment_length, cfg.hop).mean(axis=1)
     ref_db = 10 * np.log10(np.maximum(np.fft.fftshift(ref, axes=-2), 1e-13))
@@ -88,23 +102,27 @@ def test_persistence_image_matches_ripser_persim(csi):
     cfg = small_cfgs(csi)["pi"]
     feats = episode_features(csi, cfg)
     t, site = 90, 1
-    series = site_gain_db(csi)[t - cfg.window_length + 1:t + 1, site]
+    series = site_gain_db(csi)[t - cfg.window_length + 1 : t + 1, site]
     cloud = rfwm.delay_embedding(series, cfg.dim, cfg.delay)
     dgms = ripser.ripser(cloud, maxdim=1)["dgms"]
-    imager = persim.PersistenceImager(birth_range=cfg.birth_range, pers_range=cfg.pers_range,
-                                      pixel_size=cfg.pixel_size, kernel_params={"sigma": cfg.pixel_size ** 2})
+    imager = persim.PersistenceImager(
+        birth_range=cfg.birth_range,
+        pers_range=cfg.pers_range,
+        pixel_size=cfg.pixel_size,
+        kernel_params={"sigma": cfg.pixel_size**2},
+    )
     for hdim in (0, 1):
         d = dgms[hdim][np.isfinite(dgms[hdim][:, 1])]
         ref = imager.transform(d) if len(d) else np.zeros((cfg.pixels, cfg.pixels))
         np.testing.assert_allclose(feats["x"][t, site, hdim], ref, rtol=1e-5, atol=1e-6)
-    np.testing.assert_allclose(feats["side"][t], site_gain_db(csi[t:t + 1])[0], rtol=1e-6)
+    np.testing.assert_allclose(feats["side"][t], site_gain_db(csi[t : t + 1])[0], rtol=1e-6)
 
 
 def test_raw_csi_features_unit_norm_and_level(csi):
     f = raw_csi_features(csi[:5])
     S, MK = 3, 8 * 16
-    re, im = f[:, :S * MK].reshape(5, S, MK), f[:, S * MK:2 * S * MK].reshape(5, S, MK)
-    np.testing.assert_allclose((re ** 2 + im ** 2).sum(-1), 1.0, rtol=1e-5)
+    re, im = f[:, : S * MK].reshape(5, S, MK), f[:, S * MK : 2 * S * MK].reshape(5, S, MK)
+    np.testing.assert_allclose((re**2 + im**2).sum(-1), 1.0, rtol=1e-5)
     np.testing.assert_allclose(f[:, -S:], site_gain_db(csi[:5]), rtol=1e-5)
 
 
@@ -141,6 +159,7 @@ def test_feature_cache_rebuilds_corrupt_entry(csi, tmp_path, monkeypatch):
 
 # ---------------------------------------------------------------- networks and losses
 
+
 @pytest.mark.parametrize("kind", ["csi", "spectrogram", "pi"])
 def test_model_shapes(csi, kind):
     cfg = small_cfgs(csi)[kind]
@@ -150,7 +169,7 @@ def test_model_shapes(csi, kind):
     side = torch.from_numpy(feats["side"]) if "side" in feats else None
     c = model.encoder(x, side)
     assert c.shape == (7, model.cfg.latent)
-    np.testing.assert_allclose(c.mean(-1).detach(), 0, atol=1e-5)        # LayerNorm-ed latent
+    np.testing.assert_allclose(c.mean(-1).detach(), 0, atol=1e-5)  # LayerNorm-ed latent
     h = torch.randn(7, H, 200)
     z = torch.randint(0, 32, (7, H, 32))
     assert model.rollout(c, h, z).shape == (7, H, model.cfg.latent)
@@ -159,10 +178,11 @@ def test_model_shapes(csi, kind):
     assert p.shape == (7, H + 1)
     assert float(p.min()) >= model.cfg.p_min_w and float(p.max()) <= model.cfg.p_max_w
     q = OnlineRepresentation(cfg, csi.shape[1:]).push(csi[0])
-    fast = predict_step(model, q, h[0].numpy(), z[0].numpy())             # traced copy
+    fast = predict_step(model, q, h[0].numpy(), z[0].numpy())  # traced copy
     with torch.no_grad():
-        ref = model.predict_power(torch.from_numpy(q["x"])[None],
-                                  torch.from_numpy(q["side"])[None] if "side" in q else None, h[:1], z[:1])[0, 1:]
+        ref = model.predict_power(
+            torch.from_numpy(q["x"])[None], torch.from_numpy(q["side"])[None] if "side" in q else None, h[:1], z[:1]
+        )[0, 1:]
     assert fast.shape == (H,)
     np.testing.assert_allclose(fast, ref.numpy(), rtol=1e-5, atol=1e-7)
 
@@ -195,9 +215,16 @@ def _episodes(csi, cfg, rng, n=2):
     for i in range(n):
         g = csi if i == 0 else csi[::-1].copy()
         f = episode_features(g, cfg)
-        out.append(EpisodeData(f"e{i}", f["x"], f.get("side"), target_power(g, np.zeros(len(g), np.int64)).astype(np.float32),
-                               rng.standard_normal((len(g), H, 200)).astype(np.float16),
-                               rng.integers(0, 32, (len(g), H, 32)).astype(np.uint8)))
+        out.append(
+            EpisodeData(
+                f"e{i}",
+                f["x"],
+                f.get("side"),
+                target_power(g, np.zeros(len(g), np.int64)).astype(np.float32),
+                rng.standard_normal((len(g), H, 200)).astype(np.float16),
+                rng.integers(0, 32, (len(g), H, 32)).astype(np.uint8),
+            )
+        )
     return out
 
 
@@ -210,8 +237,9 @@ def test_power_head_l1_loss_by_hand(csi, rng):
     _, metrics = batch_loss(model, b, tc)
     with torch.no_grad():
         side = None
-        p_hat = model.predict_power(torch.from_numpy(b["x"][:, 0]), side, torch.from_numpy(b["h"]),
-                                    torch.from_numpy(b["z"])).numpy()
+        p_hat = model.predict_power(
+            torch.from_numpy(b["x"][:, 0]), side, torch.from_numpy(b["h"]), torch.from_numpy(b["z"])
+        ).numpy()
     assert metrics["L_P"] == pytest.approx(np.abs(p_hat - b["power"]).mean(), rel=1e-5)
     assert metrics["L_P_H"] == pytest.approx(np.abs(p_hat[:, -1] - b["power"][:, -1]).mean(), rel=1e-5)
 
@@ -232,6 +260,7 @@ def test_loss_falls_on_a_tiny_dataset(csi, rng, kind):
 
 
 # ---------------------------------------------------------------- baselines
+
 
 def test_linear_ar_recovers_a_known_process():
     rng = np.random.default_rng(1)
@@ -254,6 +283,7 @@ def test_last_value_and_horizon_errors_by_hand():
 
 # ---------------------------------------------------------------- training job, checkpoints, CLI
 
+
 def test_train_checkpoint_round_trip_and_resume(tmp_path, monkeypatch):
     monkeypatch.setenv("RFWM_CACHE_DIR", str(tmp_path / "cache"))
     data, lat = synthetic_episode_files(tmp_path)
@@ -267,8 +297,12 @@ def test_train_checkpoint_round_trip_and_resume(tmp_path, monkeypatch):
     # resumed: one epoch, then one more from the checkpoint == two epochs straight
     train(data, lat, tmp_path / "b.pt", cfg, TrainConfig(epochs=1, batch=50), horizon=H, val_episodes=1, seed=3)
     train(data, lat, tmp_path / "b.pt", cfg, tc, horizon=H, val_episodes=1, seed=3, resume=True)
-    np.testing.assert_allclose(predict_episode(load_wjepa(tmp_path / "b.pt").model, ep),
-                               predict_episode(loaded.model, ep), rtol=1e-5, atol=1e-7)
+    np.testing.assert_allclose(
+        predict_episode(load_wjepa(tmp_path / "b.pt").model, ep),
+        predict_episode(loaded.model, ep),
+        rtol=1e-5,
+        atol=1e-7,
+    )
     # weights_only loading refuses foreign objects
     torch.save({"format": "rfwm-wjepa/1", "x": object()}, tmp_path / "evil.pt")
     with pytest.raises(InputError):
@@ -283,9 +317,33 @@ def test_cli_train_and_eval_on_a_tiny_split(tmp_path, monkeypatch):
     models = []
     for kind, cond in (("csi", "--condition"), ("pi", "--condition"), ("pi", "--no-condition")):
         out = tmp_path / f"w_{kind}{cond}.pt"
-        res = runner.invoke(main, ["train-wjepa", "--repr", kind, cond, "--data", str(data), "--latents", str(lat),
-                                   "-o", str(out), "--epochs", "1", "--window-length", "20", "--dim", "3",
-                                   "--pixels", "6", "--val-episodes", "1", "--seed", "1"])
+        res = runner.invoke(
+            main,
+            [
+                "train-wjepa",
+                "--repr",
+                kind,
+                cond,
+                "--data",
+                str(data),
+                "--latents",
+                str(lat),
+                "-o",
+                str(out),
+                "--epochs",
+                "1",
+                "--window-length",
+                "20",
+                "--dim",
+                "3",
+                "--pixels",
+                "6",
+                "--val-episodes",
+                "1",
+                "--seed",
+                "1",
+            ],
+        )
         assert res.exit_code == 0, res.output
         assert out.exists() and out.with_suffix(".json").exists()
         assert Path(str(out.with_suffix("")) + "_curves.png").exists()
@@ -295,11 +353,37 @@ def test_cli_train_and_eval_on_a_tiny_split(tmp_path, monkeypatch):
     sweeps.mkdir()
     rows = [{"value": v, "L_P_H": 0.01 * v, "L_P_H_std": 0.001, "T_G_ms": 0.1 * v} for v in (3, 5)]
     (sweeps / "sweep_pi_m.json").write_text(json.dumps({"repr": "pi", "param": "m", "rows": rows}))
-    res = runner.invoke(main, ["eval-wjepa", *models, "--data", str(test_data), "--latents", str(test_lat),
-                               "--sweeps", str(tmp_path / "nothing_here"), "-o", str(eval_dir)])
+    res = runner.invoke(
+        main,
+        [
+            "eval-wjepa",
+            *models,
+            "--data",
+            str(test_data),
+            "--latents",
+            str(test_lat),
+            "--sweeps",
+            str(tmp_path / "nothing_here"),
+            "-o",
+            str(eval_dir),
+        ],
+    )
     assert res.exit_code == 2 and "no sweep_" in res.output
-    res = runner.invoke(main, ["eval-wjepa", *models, "--data", str(test_data), "--latents", str(test_lat),
-                               "--sweeps", str(sweeps), "-o", str(eval_dir)])
+    res = runner.invoke(
+        main,
+        [
+            "eval-wjepa",
+            *models,
+            "--data",
+            str(test_data),
+            "--latents",
+            str(test_lat),
+            "--sweeps",
+            str(sweeps),
+            "-o",
+            str(eval_dir),
+        ],
+    )
     assert res.exit_code == 0, res.output
     m = json.loads((eval_dir / "metrics.json").read_text())
     for name in ("csi", "pi", "pi_unconditioned", "last_value", "linear_ar"):
@@ -313,13 +397,23 @@ def test_cli_train_and_eval_on_a_tiny_split(tmp_path, monkeypatch):
 def test_train_spec_is_the_home_of_the_training_defaults():
     from rfwm.experiments.wjepa import TrainWJEPASpec
     from rfwm.infra.model_registry import shipped_model
+
     spec = TrainWJEPASpec().validate()
     assert spec.train_config() == TrainConfig()
-    assert spec.repr_config() == ReprConfig().validate()          # hop None: L/2, pixel size 1/pixels
+    assert spec.repr_config() == ReprConfig().validate()  # hop None: L/2, pixel size 1/pixels
     shipped = json.loads(shipped_model("wjepa_csi").with_suffix(".json").read_text())["params"]
     assert shipped["train"] == TrainConfig().to_dict() and shipped["horizon"] == spec.horizon
-    cell = TrainWJEPASpec.from_dict({"repr": "spectrogram", "data": "d", "latents": "l", "segment_length": 8,
-                                     "epochs": 10, "condition": False, "seed": 1}).validate()
+    cell = TrainWJEPASpec.from_dict(
+        {
+            "repr": "spectrogram",
+            "data": "d",
+            "latents": "l",
+            "segment_length": 8,
+            "epochs": 10,
+            "condition": False,
+            "seed": 1,
+        }
+    ).validate()
     assert cell.repr_config().hop == 4 and cell.train_config().epochs == 10 and not cell.condition
     with pytest.raises(InputError, match="--lr"):
         TrainWJEPASpec(lr=0.0).validate()
@@ -329,18 +423,22 @@ def test_train_spec_is_the_home_of_the_training_defaults():
 
 def test_train_and_evaluate_as_library_calls(tmp_path, monkeypatch):
     from rfwm.experiments.wjepa import EvalWJEPASpec, TrainWJEPASpec, evaluate_wjepa, predictor_names, train_wjepa
+
     monkeypatch.setenv("RFWM_CACHE_DIR", str(tmp_path / "cache"))
     data, lat = synthetic_episode_files(tmp_path, n=3)
     test_data, test_lat = synthetic_episode_files(tmp_path / "test", n=1, seed=50)
-    spec = TrainWJEPASpec.from_dict({"data": data, "latents": lat, "epochs": 2, "val_episodes": 1, "seed": 1}).validate()
+    spec = TrainWJEPASpec.from_dict(
+        {"data": data, "latents": lat, "epochs": 2, "val_episodes": 1, "seed": 1}
+    ).validate()
     done, epochs = [], []
     result = train_wjepa(spec, tmp_path / "w.pt", progress=done.append, on_epoch=epochs.append)
     assert [e["epoch"] for e in epochs] == [1, 2] and sum(done) > 0 and all(n >= 0 for n in done)
     assert len(result["val_L_P"]["wjepa"]) == spec.horizon and result["params"]["conditioned"]
     side = json.loads((tmp_path / "w.json").read_text())
     assert side["params"]["spec"] == spec.to_dict() and side["results"]["best_epoch"] == result["best_epoch"]
-    metrics = evaluate_wjepa(EvalWJEPASpec(model=(tmp_path / "w.pt",), data=test_data, latents=test_lat).validate(),
-                             tmp_path / "eval")
+    metrics = evaluate_wjepa(
+        EvalWJEPASpec(model=(tmp_path / "w.pt",), data=test_data, latents=test_lat).validate(), tmp_path / "eval"
+    )
     assert predictor_names(metrics) == ["csi", "last_value", "linear_ar"] and metrics["summary"]["best"] == "csi"
     with pytest.raises(InputError, match="both --data and --latents"):
         EvalWJEPASpec(data=test_data).validate()
@@ -353,13 +451,37 @@ def test_cli_errors_are_one_line(tmp_path, monkeypatch):
     runner = CliRunner()
     res = runner.invoke(main, ["train-wjepa", "--data", str(data), "--latents", str(lat), "-o", str(tmp_path / "m.pt")])
     assert res.exit_code == 2 and "episode_0001.npz: missing latents" in res.output
-    res = runner.invoke(main, ["train-wjepa", "--repr", "spectrogram", "--segment-length", "128", "--data", str(data),
-                               "--latents", str(lat), "-o", str(tmp_path / "m.pt")])
+    res = runner.invoke(
+        main,
+        [
+            "train-wjepa",
+            "--repr",
+            "spectrogram",
+            "--segment-length",
+            "128",
+            "--data",
+            str(data),
+            "--latents",
+            str(lat),
+            "-o",
+            str(tmp_path / "m.pt"),
+        ],
+    )
     assert res.exit_code == 2 and "exceeds the window length" in res.output
     (data / "episode_0000.npz").write_bytes(b"not a zip")
     synthetic_episode_files(tmp_path / "x", n=1)
-    res = runner.invoke(main, ["train-wjepa", "--data", str(data), "--latents", str(tmp_path / "x" / "latents"),
-                               "-o", str(tmp_path / "m.pt")])
+    res = runner.invoke(
+        main,
+        [
+            "train-wjepa",
+            "--data",
+            str(data),
+            "--latents",
+            str(tmp_path / "x" / "latents"),
+            "-o",
+            str(tmp_path / "m.pt"),
+        ],
+    )
     assert res.exit_code == 2 and "error:" in res.output and "Traceback" not in res.output
     res = runner.invoke(main, ["eval-wjepa", "--model", str(tmp_path / "none.pt"), "-o", str(tmp_path / "e")])
     assert res.exit_code == 2 and "none.pt: no such checkpoint" in res.output

@@ -1,4 +1,5 @@
 """The PyBullet robot world and the gymnasium environment (real physics, real camera, real atlas)."""
+
 import json
 
 import gymnasium as gym
@@ -8,16 +9,25 @@ from click.testing import CliRunner
 from gymnasium.utils.env_checker import check_env
 
 import rfwm.sim_bridge
+from rfwm.baselines.pid import discretize, road_offsets
 from rfwm.cli.main import main
-from rfwm.baselines.pid import PIDLaneFollower, discretize, road_offsets
+from rfwm.infra.constants import CONTROL_STEP_S
 from rfwm.observation import CARRACING_GRASS, CARRACING_ROAD, TransformParams, render_mask, road_mask, transform
 from rfwm.sim_bridge.radio.atlas import GridConfig
 from rfwm.sim_bridge.robot.env import RoadLoopEnv
+from rfwm.sim_bridge.robot.jetbot import (
+    ACCELERATE,
+    BRAKE,
+    COAST,
+    STEER_LEFT,
+    STEER_RIGHT,
+    CommandFilter,
+    RobotConfig,
+    wheel_speeds,
+)
 from rfwm.sim_bridge.robot.reward import ProgressTracker, RewardConfig
-from rfwm.sim_bridge.scene.road import Road, rounded_rectangle
-from rfwm.sim_bridge.robot.jetbot import ACCELERATE, BRAKE, COAST, STEER_LEFT, STEER_RIGHT, CommandFilter, RobotConfig, wheel_speeds
 from rfwm.sim_bridge.robot.rollout import Policy, run_episode
-from rfwm.infra.constants import CONTROL_STEP_S
+from rfwm.sim_bridge.scene.road import Road, rounded_rectangle
 
 GRID = GridConfig(spacing=0.4)
 
@@ -37,6 +47,7 @@ def env_cont(cache):
 
 
 # ------------------------------------------------------------------ action mapping
+
 
 def test_discrete_mapping_respects_limits():
     cfg = RobotConfig()
@@ -89,6 +100,7 @@ def test_wheel_speeds():
 
 # ------------------------------------------------------------------ reward and termination
 
+
 @pytest.fixture
 def tracker():
     road = Road(rounded_rectangle(9.0, 5.0, 1.5, spacing=0.05), 0.25)
@@ -104,7 +116,7 @@ def test_reward_for_markers_and_step_penalty(tracker):
     for s in np.linspace(0.05, 1.5 * step, 12):
         xy, _ = road.point_at(s)
         rewards.append(tr.update(xy, 0.3, 0.0)[0])
-    assert sum(r > 0 for r in rewards) == 1                     # exactly one marker crossed
+    assert sum(r > 0 for r in rewards) == 1  # exactly one marker crossed
     assert sum(rewards) == pytest.approx(12 * -0.1 + 1000 / 20)
     # driving back and forth over the same marker earns nothing more
     for s in (0.9 * step, 1.2 * step, 0.8 * step, 1.3 * step):
@@ -129,9 +141,9 @@ def test_lap_completes_at_the_start_line(tracker):
 
 def test_start_just_before_the_wrap_point(tracker):
     road, tr = tracker
-    tr.reset(road.length - 0.01)        # a start projected a hair before s = 0
+    tr.reset(road.length - 0.01)  # a start projected a hair before s = 0
     r, _, _, _ = tr.update(road.point_at(0.02)[0], 0.3, 0.0)
-    assert r == pytest.approx(-0.1)     # the finish marker is not crossed at the start
+    assert r == pytest.approx(-0.1)  # the finish marker is not crossed at the start
 
 
 def test_failure_conditions(tracker):
@@ -154,9 +166,10 @@ def test_failure_conditions(tracker):
 
 # ------------------------------------------------------------------ observation transform
 
+
 def test_transform_maps_road_and_grass():
     img = np.zeros((64, 64, 3), np.uint8)
-    img[:] = (100, 190, 95)        # grass
+    img[:] = (100, 190, 95)  # grass
     img[:, 20:44] = (105, 105, 108)  # road
     img[:, 31:33] = (235, 235, 235)  # marking counts as road
     mask = road_mask(img)
@@ -172,26 +185,39 @@ def test_transform_maps_road_and_grass():
         road_mask(img.astype(np.float32))
 
 
-@pytest.mark.parametrize("theta", [TransformParams(), TransformParams(car=False), TransformParams(gain=1 / 0.3),
-                                   TransformParams(gain=0.7, road_s_max=0.3, road_v_min=0.4, road_v_max=0.9),
-                                   TransformParams(gain=2.5, road_s_max=0.0, road_v_min=0.0)])
+@pytest.mark.parametrize(
+    "theta",
+    [
+        TransformParams(),
+        TransformParams(car=False),
+        TransformParams(gain=1 / 0.3),
+        TransformParams(gain=0.7, road_s_max=0.3, road_v_min=0.4, road_v_max=0.9),
+        TransformParams(gain=2.5, road_s_max=0.0, road_v_min=0.0),
+    ],
+)
 def test_fused_transform_equals_the_numpy_path(theta, rng):
     """The per-frame numba pass of T_theta against render_mask(road_mask(...)) bit for bit:
     random images, every grey and every value near the thresholds, odd sizes."""
     grey = np.repeat(np.arange(256, dtype=np.uint8)[:, None], 3, axis=1)
     near = np.stack([np.arange(256), np.arange(256), np.clip(np.arange(256) + 1, 0, 255)], 1).astype(np.uint8)
-    images = [rng.integers(0, 256, (64, 64, 3), dtype=np.uint8), grey.reshape(16, 16, 3), near.reshape(16, 16, 3),
-              rng.integers(90, 130, (37, 23, 3), dtype=np.uint8), np.zeros((5, 7, 3), np.uint8),
-              rng.integers(0, 256, (2, 2, 3), dtype=np.uint8), rng.integers(0, 256, (1, 3, 3), dtype=np.uint8)]
+    images = [
+        rng.integers(0, 256, (64, 64, 3), dtype=np.uint8),
+        grey.reshape(16, 16, 3),
+        near.reshape(16, 16, 3),
+        rng.integers(90, 130, (37, 23, 3), dtype=np.uint8),
+        np.zeros((5, 7, 3), np.uint8),
+        rng.integers(0, 256, (2, 2, 3), dtype=np.uint8),
+        rng.integers(0, 256, (1, 3, 3), dtype=np.uint8),
+    ]
     for img in images:
         np.testing.assert_array_equal(transform(img, theta), render_mask(road_mask(img, theta), theta.car))
-    batch = rng.integers(0, 256, (3, 20, 20, 3), dtype=np.uint8)         # batches take the NumPy path
+    batch = rng.integers(0, 256, (3, 20, 20, 3), dtype=np.uint8)  # batches take the NumPy path
     np.testing.assert_array_equal(transform(batch, theta)[1], transform(batch[1], theta))
 
 
 def test_road_offsets_sign():
     mask = np.zeros((30, 30), bool)
-    mask[:, 18:28] = True                      # road to the right
+    mask[:, 18:28] = True  # road to the right
     near, far, frac = road_offsets(mask)
     assert near > 0 and far > 0 and 0 < frac < 1
     assert discretize(np.array([0.3, -1.0]), (0.3, 0.0)) == STEER_RIGHT
@@ -201,6 +227,7 @@ def test_road_offsets_sign():
 
 # ------------------------------------------------------------------ environment
 
+
 def test_env_passes_the_gymnasium_checker(env, env_cont):
     check_env(env)
     check_env(env_cont)
@@ -208,7 +235,7 @@ def test_env_passes_the_gymnasium_checker(env, env_cont):
 
 def test_registered_id(cache):
     eid = rfwm.sim_bridge.register_env()
-    assert eid in gym.registry                      # already registered by importing sim_bridge
+    assert eid in gym.registry  # already registered by importing sim_bridge
     e = gym.make("rfwm.sim_bridge:" + eid, scenario="E1", grid=GRID)
     obs, info = e.reset(seed=1)
     assert obs.shape == (64, 64, 3) and obs.dtype == np.uint8
@@ -229,8 +256,9 @@ def test_info_is_synchronized_with_the_atlas(env):
 
 
 def test_same_seed_same_episode(env):
-    recs = [run_episode(env, Policy("pid-eps", env, np.random.default_rng(7)), seed=11, max_steps=120)
-            for _ in range(2)]
+    recs = [
+        run_episode(env, Policy("pid-eps", env, np.random.default_rng(7)), seed=11, max_steps=120) for _ in range(2)
+    ]
     for k in ("obs", "pose", "csi", "action", "reward", "target_power"):
         np.testing.assert_array_equal(recs[0][k], recs[1][k])
     other = run_episode(env, Policy("pid-eps", env, np.random.default_rng(7)), seed=12, max_steps=120)
@@ -270,15 +298,29 @@ def test_cli_collect_resume_and_drive(cache, tmp_path):
     index = json.loads((out / "index.json").read_text())
     assert set(index) == {"0", "1"} and index["1"]["seed"] == 6
     mtime = (out / "episode_0000.npz").stat().st_mtime_ns
-    res = CliRunner().invoke(main, args[:2] + ["3"] + args[3:])       # resume: one more episode
+    res = CliRunner().invoke(main, args[:2] + ["3"] + args[3:])  # resume: one more episode
     assert res.exit_code == 0, res.output
     assert (out / "episode_0002.npz").exists() and (out / "episode_0000.npz").stat().st_mtime_ns == mtime
-    res = CliRunner().invoke(main, args[:-1] + ["6"])                  # another config, same dir
+    res = CliRunner().invoke(main, args[:-1] + ["6"])  # another config, same dir
     assert res.exit_code == 2 and "another config" in res.output
-    res = CliRunner().invoke(main, ["drive", "--controller", "pid-discrete", "--max-steps", "80", "--spacing", "0.4",
-                                    "--video", str(tmp_path / "v.gif"), "--plot", str(tmp_path / "p.png")])
+    res = CliRunner().invoke(
+        main,
+        [
+            "drive",
+            "--controller",
+            "pid-discrete",
+            "--max-steps",
+            "80",
+            "--spacing",
+            "0.4",
+            "--video",
+            str(tmp_path / "v.gif"),
+            "--plot",
+            str(tmp_path / "p.png"),
+        ],
+    )
     assert res.exit_code == 0, res.output
-    assert json.loads(res.output[res.output.index("{"):])["steps"] == 80
+    assert json.loads(res.output[res.output.index("{") :])["steps"] == 80
     assert (tmp_path / "v.gif").read_bytes()[:3] == b"GIF" and (tmp_path / "p.png").exists()
     res = CliRunner().invoke(main, ["collect", "--controller", "dqn", "-o", str(tmp_path / "x")])
     assert res.exit_code == 2 and "valid controllers" in res.output
@@ -292,13 +334,26 @@ def test_ground_frame_renders_as_the_full_ground_box(env):
     frames must equal those of the full ground box under the texture, also at the
     texture's edge, where both the frame and the texture are in view."""
     from rfwm.sim_bridge.robot.ground_texture import layout_for
+
     w = env.world
     c, lay = w.client, layout_for(w.scene.road)
     rng = np.random.default_rng(3)
-    poses = [(lay.origin[0] + rng.uniform(-0.6, 0.6) + (lay.size[0] if k % 2 else 0),
-              lay.origin[1] + rng.uniform(-0.6, lay.size[1] + 0.6), rng.uniform(-3, 3)) for k in range(24)]
-    poses += [(lay.origin[0] + rng.uniform(0, lay.size[0]),
-               lay.origin[1] + rng.uniform(-0.6, 0.6) + (lay.size[1] if k % 2 else 0), rng.uniform(-3, 3)) for k in range(24)]
+    poses = [
+        (
+            lay.origin[0] + rng.uniform(-0.6, 0.6) + (lay.size[0] if k % 2 else 0),
+            lay.origin[1] + rng.uniform(-0.6, lay.size[1] + 0.6),
+            rng.uniform(-3, 3),
+        )
+        for k in range(24)
+    ]
+    poses += [
+        (
+            lay.origin[0] + rng.uniform(0, lay.size[0]),
+            lay.origin[1] + rng.uniform(-0.6, 0.6) + (lay.size[1] if k % 2 else 0),
+            rng.uniform(-3, 3),
+        )
+        for k in range(24)
+    ]
     xy, hd = w.scene.road.point_at(1.0)
     poses.append((xy[0], xy[1], hd))
 
@@ -311,7 +366,7 @@ def test_ground_frame_renders_as_the_full_ground_box(env):
 
     framed = shots()
     c.resetBasePositionAndOrientation(w.robot, [lay.origin[0] - 2.0, 0.0, 0.05], [0, 0, 0, 1])
-    ground_rgb = w.render()[32, 32]                  # only the frame in view
+    ground_rgb = w.render()[32, 32]  # only the frame in view
     in_view = (framed == ground_rgb).all(axis=-1).any(axis=(1, 2))
     assert in_view.sum() >= 10 and not in_view.all()  # the edge is in view in many shots
     with w.full_ground_box():
@@ -334,9 +389,9 @@ def test_deferred_camera_renders_the_same_frames(cache):
         render = lazy.world.render
         lazy.world.render = lambda *a, **k: calls.append(1) or render(*a, **k)
         for t in range(30):
-            if t % 3 == 0:                           # only some frames are looked at
+            if t % 3 == 0:  # only some frames are looked at
                 o, cam = lazy.camera_observation()
-                o2, _ = lazy.camera_observation()   # cached: no second render this step
+                o2, _ = lazy.camera_observation()  # cached: no second render this step
                 np.testing.assert_array_equal(o, obs_n)
                 np.testing.assert_array_equal(cam, info_n["camera"])
                 assert o2 is o

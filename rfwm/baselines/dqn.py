@@ -5,6 +5,7 @@ Loss (DQfD-style): double-DQN one-step TD (Huber) towards r/50 + gamma * (1 - te
 Q_target(s', argmax_a Q(s', a)) plus, where the teacher's label a_E exists, the large
 margin term max_a [Q(s, a) + m * 1(a != a_E)] - Q(s, a_E).
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -43,8 +44,12 @@ class QNetwork(nn.Module):
     def __init__(self, cfg: DQNConfig):
         super().__init__()
         self.net = nn.Sequential(
-            *conv_stack(3 * cfg.frames, cfg.depth), nn.Flatten(),   # flat: same state_dict keys as shipped
-            nn.Linear(8 * cfg.depth * 16, cfg.hidden), nn.ELU(), nn.Linear(cfg.hidden, cfg.actions))
+            *conv_stack(3 * cfg.frames, cfg.depth),
+            nn.Flatten(),  # flat: same state_dict keys as shipped
+            nn.Linear(8 * cfg.depth * 16, cfg.hidden),
+            nn.ELU(),
+            nn.Linear(cfg.hidden, cfg.actions),
+        )
 
     def forward(self, x):
         return self.net(x)
@@ -53,8 +58,8 @@ class QNetwork(nn.Module):
 def stack_frames(obs: np.ndarray, t: np.ndarray, frames: int) -> np.ndarray:
     """Frame stacks for indices ``t`` (N,) of an episode's ``obs`` (T+1, 64, 64, 3) ->
     (N, 3*frames, 64, 64) float32; frames before the start repeat the first one."""
-    idx = np.clip(t[:, None] - np.arange(frames - 1, -1, -1)[None], 0, None)       # (N, frames)
-    x = normalize(obs[idx])                                                        # (N, frames, 3, 64, 64)
+    idx = np.clip(t[:, None] - np.arange(frames - 1, -1, -1)[None], 0, None)  # (N, frames)
+    x = normalize(obs[idx])  # (N, frames, 3, 64, 64)
     return x.reshape(len(t), 3 * frames, *x.shape[-2:])
 
 
@@ -84,9 +89,14 @@ class TransitionSampler:
             term.append(ep["terminal"][t + 1])
             exp.append(ep["expert"][t])
         cat = np.concatenate
-        return {"s": torch.from_numpy(cat(s)), "s2": torch.from_numpy(cat(s2)), "a": torch.from_numpy(cat(a)),
-                "r": torch.from_numpy(cat(r)), "terminal": torch.from_numpy(cat(term)).float(),
-                "expert": torch.from_numpy(cat(exp))}
+        return {
+            "s": torch.from_numpy(cat(s)),
+            "s2": torch.from_numpy(cat(s2)),
+            "a": torch.from_numpy(cat(a)),
+            "r": torch.from_numpy(cat(r)),
+            "terminal": torch.from_numpy(cat(term)).float(),
+            "expert": torch.from_numpy(cat(exp)),
+        }
 
 
 class DQNTrainer:
@@ -105,7 +115,9 @@ class DQNTrainer:
         q_a = q.gather(1, b["a"].unsqueeze(1)).squeeze(1)
         with torch.no_grad():
             best = self.q(b["s2"]).argmax(1, keepdim=True)
-            target = b["r"] * cfg.reward_scale + cfg.gamma * (1 - b["terminal"]) * self.target(b["s2"]).gather(1, best).squeeze(1)
+            target = b["r"] * cfg.reward_scale + cfg.gamma * (1 - b["terminal"]) * self.target(b["s2"]).gather(
+                1, best
+            ).squeeze(1)
         td = F.smooth_l1_loss(q_a, target)
         has = b["expert"] >= 0
         margin = torch.zeros(())
@@ -116,7 +128,11 @@ class DQNTrainer:
             penalty = torch.full_like(qe, cfg.margin).scatter(1, ae.unsqueeze(1), 0.0)
             margin = ((qe + penalty).max(1).values - qe.gather(1, ae.unsqueeze(1)).squeeze(1)).mean()
             acc = float((qe.argmax(1) == ae).float().mean())
-        return td + cfg.expert_scale * margin, {"td": td.item(), "margin": float(margin.detach()), "expert_accuracy": acc}
+        return td + cfg.expert_scale * margin, {
+            "td": td.item(),
+            "margin": float(margin.detach()),
+            "expert_accuracy": acc,
+        }
 
     def update(self, batch: dict[str, torch.Tensor]) -> dict[str, float]:
         self.q.train()
@@ -131,9 +147,16 @@ class DQNTrainer:
         return metrics
 
     def state(self, extra: dict | None = None) -> dict:
-        return {"format": DQN_FORMAT, "config": dataclasses.asdict(self.cfg), "q": self.q.state_dict(),
-                "target": self.target.state_dict(), "opt": self.opt.state_dict(), "updates": self.updates,
-                "torch_rng": torch.get_rng_state(), "extra": extra or {}}
+        return {
+            "format": DQN_FORMAT,
+            "config": dataclasses.asdict(self.cfg),
+            "q": self.q.state_dict(),
+            "target": self.target.state_dict(),
+            "opt": self.opt.state_dict(),
+            "updates": self.updates,
+            "torch_rng": torch.get_rng_state(),
+            "extra": extra or {},
+        }
 
     def load_state(self, st: dict) -> dict:
         self.q.load_state_dict(st["q"])
@@ -156,7 +179,7 @@ class DQNPolicy:
 
     @torch.no_grad()
     def act(self, obs: np.ndarray, info: dict) -> int:
-        self.history = (self.history + [obs])[-self.frames:]
+        self.history = (self.history + [obs])[-self.frames :]
         stack = np.stack(self.history)
         x = stack_frames(stack, np.array([len(stack) - 1]), self.frames)
         return int(self.q(torch.from_numpy(x)).argmax(1))
@@ -164,6 +187,7 @@ class DQNPolicy:
 
 def load_dqn(path) -> tuple[QNetwork, DQNConfig]:
     from rfwm.infra.checkpoints import load_checkpoint
+
     st = load_checkpoint(path, DQN_FORMAT)
     cfg = DQNConfig(**st["config"])
     q = QNetwork(cfg)

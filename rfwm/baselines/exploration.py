@@ -1,4 +1,5 @@
 """Random exploration for data collection: discrete actions held for a random number of steps."""
+
 from __future__ import annotations
 
 import numpy as np

@@ -5,14 +5,15 @@ robot right): the road centre's horizontal offset in a near band and a far band 
 gives a lateral error and a heading error; the PID on their blend sets the yaw rate, and
 the speed drops with the far error (curves).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 import numpy as np
 
-from rfwm.observation import TransformParams, road_mask
 from rfwm.infra.constants import CONTROL_STEP_S
+from rfwm.observation import TransformParams, road_mask
 
 
 @dataclass(frozen=True)
@@ -64,7 +65,7 @@ class PIDLaneFollower:
         g = self.g
         near, far, frac = road_offsets(road_mask(rgb, self.theta))
         if np.isnan(near) and np.isnan(far):
-            return np.array([g.v_min, self.last[1]])       # road lost: keep turning, slowly
+            return np.array([g.v_min, self.last[1]])  # road lost: keep turning, slowly
         near = far if np.isnan(near) else near
         far = near if np.isnan(far) else far
         error = (1 - g.far_weight) * near + g.far_weight * far
@@ -77,19 +78,24 @@ class PIDLaneFollower:
         return self.last.copy()
 
 
-def discretize(command: np.ndarray, current: tuple[float, float], omega_deadband: float = 0.15,
-               v_deadband: float = 0.03, v_full: float = np.inf) -> int:
+def discretize(
+    command: np.ndarray,
+    current: tuple[float, float],
+    omega_deadband: float = 0.15,
+    v_deadband: float = 0.03,
+    v_full: float = np.inf,
+) -> int:
     """Map a desired (v, omega) to the CarRacing action that moves the current command
     towards it: steering first (it matters more for staying on the road), then speed. A
     desired speed >= ``v_full`` (the robot's top speed) means: accelerate whenever not steering."""
     v_des, w_des = float(command[0]), float(command[1])
     v, w = current
     if w_des - w > omega_deadband:
-        return 2   # steer left
+        return 2  # steer left
     if w_des - w < -omega_deadband:
-        return 1   # steer right
+        return 1  # steer right
     if v_des - v > v_deadband or v_des >= v_full:
-        return 3   # accelerate
+        return 3  # accelerate
     if v_des - v < -2 * v_deadband:
-        return 4   # brake
-    return 0       # coast
+        return 4  # brake
+    return 0  # coast

@@ -11,6 +11,7 @@ token prediction loss against the (stop-gradient) tokens of the next frame.
 Shapes: observation (B, 64, 64, 3) uint8 -> average-pooled to 56 x 56 -> 4 x 4 patches ->
 tokens (B, 196, 128).
 """
+
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
@@ -27,14 +28,14 @@ VIT_FORMAT = "rfwm-vit/1"
 
 @dataclass(frozen=True)
 class ViTConfig:
-    size: int = 56                # observations are pooled to size x size
-    patch: int = 4                # -> (size / patch)^2 = 196 tokens
-    dim: int = 128                # token width (the payload: 196 x 128)
-    depth: int = 1                # scaled down for a 1-core CPU (as C-JEPA is)
+    size: int = 56  # observations are pooled to size x size
+    patch: int = 4  # -> (size / patch)^2 = 196 tokens
+    dim: int = 128  # token width (the payload: 196 x 128)
+    depth: int = 1  # scaled down for a 1-core CPU (as C-JEPA is)
     heads: int = 4
     mlp: int = 256
     actions: int = 5
-    pred_scale: float = 1.0       # weight of the token prediction loss
+    pred_scale: float = 1.0  # weight of the token prediction loss
     imagined_bc_scale: float = 0.5  # weight of cloning the teacher on predicted tokens
 
     @property
@@ -63,8 +64,9 @@ class ViTBaseline(nn.Module):
         self.action_embed = nn.Embedding(cfg.actions, cfg.dim)
         self.predictor = _block(cfg)
         self.pred_norm = nn.LayerNorm(cfg.dim)
-        self.policy = nn.Sequential(nn.LayerNorm(cfg.dim), nn.Linear(cfg.dim, cfg.dim), nn.ELU(),
-                                    nn.Linear(cfg.dim, cfg.actions))
+        self.policy = nn.Sequential(
+            nn.LayerNorm(cfg.dim), nn.Linear(cfg.dim, cfg.dim), nn.ELU(), nn.Linear(cfg.dim, cfg.actions)
+        )
 
     def encode(self, img: torch.Tensor) -> torch.Tensor:
         """(B, 3, 64, 64) in [-0.5, 0.5] -> tokens (B, 196, dim)."""
@@ -81,8 +83,14 @@ class ViTBaseline(nn.Module):
         return self.policy(tokens.mean(1))
 
 
-def vit_loss(model: ViTBaseline, obs: torch.Tensor, next_obs: torch.Tensor, action: torch.Tensor,
-             expert: torch.Tensor, next_expert: torch.Tensor) -> tuple[torch.Tensor, dict]:
+def vit_loss(
+    model: ViTBaseline,
+    obs: torch.Tensor,
+    next_obs: torch.Tensor,
+    action: torch.Tensor,
+    expert: torch.Tensor,
+    next_expert: torch.Tensor,
+) -> tuple[torch.Tensor, dict]:
     """Transitions: images (B, 3, 64, 64) at t and t+1, the executed a_t (B,) and the
     teacher's labels at t and t+1 (B,). Returns the loss and its parts."""
     cfg = model.cfg
@@ -95,8 +103,13 @@ def vit_loss(model: ViTBaseline, obs: torch.Tensor, next_obs: torch.Tensor, acti
     bc_imag = F.cross_entropy(model.act_logits(pred), next_expert)
     loss = bc + cfg.pred_scale * pred_loss + cfg.imagined_bc_scale * bc_imag
     acc = (model.act_logits(tok).argmax(-1) == expert).float().mean()
-    return loss, {"loss": loss.item(), "bc": bc.item(), "pred": pred_loss.item(), "bc_imagined": bc_imag.item(),
-                  "accuracy": acc.item()}
+    return loss, {
+        "loss": loss.item(),
+        "bc": bc.item(),
+        "pred": pred_loss.item(),
+        "bc_imagined": bc_imag.item(),
+        "accuracy": acc.item(),
+    }
 
 
 def transitions(episodes: list[dict]) -> tuple[np.ndarray, np.ndarray]:
@@ -118,7 +131,7 @@ def sample_batch(episodes: list[dict], ep_idx: np.ndarray, t_idx: np.ndarray, rn
     act = np.array([episodes[e]["prev_action"][t + 1] for e, t in zip(ep_idx[pick], t_idx[pick])])
     exp = np.array([episodes[e]["expert"][t] for e, t in zip(ep_idx[pick], t_idx[pick])])
     nexp = np.array([episodes[e]["expert"][t + 1] for e, t in zip(ep_idx[pick], t_idx[pick])])
-    as_t = lambda a: torch.from_numpy(np.ascontiguousarray(a))   # noqa: E731
+    as_t = lambda a: torch.from_numpy(np.ascontiguousarray(a))  # noqa: E731
     return (as_t(normalize(obs)), as_t(normalize(nxt)), as_t(act), as_t(exp), as_t(nexp))
 
 
@@ -153,6 +166,7 @@ def vit_state(model: ViTBaseline, meta: dict) -> dict:
 
 def load_vit(path) -> tuple[ViTBaseline, dict]:
     from rfwm.infra.checkpoints import load_checkpoint
+
     ck = load_checkpoint(path, VIT_FORMAT)
     model = ViTBaseline(ViTConfig(**ck["config"]))
     model.load_state_dict(ck["state_dict"])

@@ -1,14 +1,14 @@
 """Running a trained C-JEPA: online filtering and acting, per-step latents, imagination."""
+
 from __future__ import annotations
 
 import numpy as np
 import torch
 import torch.nn.functional as F
 
-from rfwm.observation import normalize
-
 from rfwm.cjepa.fast_step import FastEncoder, FastRSSM, argmax_rows, onehot_indices, same_state
 from rfwm.cjepa.networks import CJEPA
+from rfwm.observation import normalize
 
 
 class CJEPAAgent:
@@ -29,8 +29,8 @@ class CJEPAAgent:
         self._traced: dict[int, torch.jit.ScriptModule] = {}
         self.fast = FastRSSM(model) if deterministic else None
         self._encoder = FastEncoder(model)
-        self._worker = None                   # ImaginationWorker, made by prefetch_imagination
-        self._prefetched = None               # the inputs of the worker's pending job
+        self._worker = None  # ImaginationWorker, made by prefetch_imagination
+        self._prefetched = None  # the inputs of the worker's pending job
         n_act = model.cfg.actions
         self._onehot_actions = [F.one_hot(torch.tensor([a]), n_act).float() for a in range(n_act)]
         self.reset()
@@ -87,7 +87,7 @@ class CJEPAAgent:
         x = self._encode(obs)
         if self.first:
             self.h, self.z = m.rssm.initial(1)
-            self.prev_action = torch.zeros(1, m.cfg.actions)     # new tensors: see _fast_state
+            self.prev_action = torch.zeros(1, m.cfg.actions)  # new tensors: see _fast_state
         state = self._fast_state()
         if state is not None:
             h, prior = self._next_step(state)
@@ -102,7 +102,7 @@ class CJEPAAgent:
         post, prior = m.rssm.posterior(self.h, x), m.rssm.prior(self.h)
         # how wrong the prediction of this observation was: KL(posterior || prior), nats
         self.surprise = float((post.exp() * (post - prior)).sum())
-        self.post_probs = post.exp().flatten(-2)            # (1, groups*classes), the detector's z
+        self.post_probs = post.exp().flatten(-2)  # (1, groups*classes), the detector's z
         self.z = m.rssm.sample(post, self.deterministic)
         self.first = False
 
@@ -201,8 +201,12 @@ class CJEPAAgent:
         h1, z1, a1, r1 = self._imagine_raw(request)
         if shift:
             _, hs, zs, acts, raws, _ = self._imagined
-            h1, z1, a1, r1 = (np.concatenate([hs[1:], h1]), np.concatenate([zs[1:], z1]),
-                              np.concatenate([acts[1:], a1]), np.concatenate([raws[1:], r1]))
+            h1, z1, a1, r1 = (
+                np.concatenate([hs[1:], h1]),
+                np.concatenate([zs[1:], z1]),
+                np.concatenate([acts[1:], a1]),
+                np.concatenate([raws[1:], r1]),
+            )
         self._imagined = [self._copy_state(state), h1, z1, a1, r1, None]
         return self._imagined
 
@@ -222,6 +226,7 @@ class CJEPAAgent:
         if self._worker is None or self._worker.max_steps < steps or self._worker.fast is not self.fast:
             self.close_background()
             from rfwm.cjepa.imagination_worker import ImaginationWorker
+
             self._worker = ImaginationWorker(self.fast, max(steps, 8))
         h, z, a, n = todo[0]
         self._worker.start(h, z, a, n)
@@ -250,10 +255,14 @@ class CJEPAAgent:
         fn = self._traced.get(steps)
         if fn is None:
             import warnings
+
             with torch.no_grad(), warnings.catch_warnings():
-                warnings.simplefilter("ignore")          # TracerWarning / trace deprecation notice
-                fn = torch.jit.freeze(torch.jit.trace(_Imagination(self.model, steps).eval(),
-                                                      (self.h, self.z, self.prev_action), check_trace=False).eval())
+                warnings.simplefilter("ignore")  # TracerWarning / trace deprecation notice
+                fn = torch.jit.freeze(
+                    torch.jit.trace(
+                        _Imagination(self.model, steps).eval(), (self.h, self.z, self.prev_action), check_trace=False
+                    ).eval()
+                )
             self._traced[steps] = fn
         with torch.inference_mode():
             hs, zs, acts, entropy = fn(self.h, self.z, self.prev_action)
@@ -323,7 +332,7 @@ def episode_latents(model: CJEPA, obs: np.ndarray, actions: np.ndarray) -> tuple
     """Posterior latents for every observation of an episode: ``obs`` (T+1, 64, 64, 3),
     ``actions`` (T,) -> h (T+1, D), z (T+1, S) float32 (deterministic posterior samples)."""
     model.eval()
-    x = model.encoder(torch.from_numpy(normalize(obs)))[:, None]                 # (T+1, 1, E)
+    x = model.encoder(torch.from_numpy(normalize(obs)))[:, None]  # (T+1, 1, E)
     prev = np.concatenate([[-1], np.asarray(actions, dtype=np.int64)])
     prev_t = torch.from_numpy(prev)
     onehot = F.one_hot(prev_t.clamp(min=0), model.cfg.actions).float() * (prev_t >= 0).unsqueeze(-1).float()
@@ -334,8 +343,9 @@ def episode_latents(model: CJEPA, obs: np.ndarray, actions: np.ndarray) -> tuple
 
 
 @torch.no_grad()
-def imagine(model: CJEPA, h: np.ndarray, z: np.ndarray, actions: np.ndarray,
-            deterministic: bool = True) -> tuple[np.ndarray, np.ndarray]:
+def imagine(
+    model: CJEPA, h: np.ndarray, z: np.ndarray, actions: np.ndarray, deterministic: bool = True
+) -> tuple[np.ndarray, np.ndarray]:
     """k-step open-loop imagination: from (h_t, z_t) (D,), (S,) and actions a_t..a_{t+K-1}
     (K,) -> h, z (K, D), (K, S): the prior states z_hat_{t+k|t}, k = 1..K."""
     a = F.one_hot(torch.as_tensor(np.asarray(actions, dtype=np.int64)), model.cfg.actions).float()[:, None]
@@ -344,8 +354,9 @@ def imagine(model: CJEPA, h: np.ndarray, z: np.ndarray, actions: np.ndarray,
 
 
 @torch.no_grad()
-def imagined_latents(model: CJEPA, h: np.ndarray, z: np.ndarray, actions: np.ndarray,
-                     horizon: int) -> tuple[np.ndarray, np.ndarray]:
+def imagined_latents(
+    model: CJEPA, h: np.ndarray, z: np.ndarray, actions: np.ndarray, horizon: int
+) -> tuple[np.ndarray, np.ndarray]:
     """Open-loop imagination from every step of an episode, as the controller sees it at t.
 
     ``h`` (T+1, D), ``z`` (T+1, S) posterior latents; ``actions`` (T,) the actions taken
@@ -357,10 +368,14 @@ def imagined_latents(model: CJEPA, h: np.ndarray, z: np.ndarray, actions: np.nda
     n = h.shape[0]
     a = np.asarray(actions, dtype=np.int64)
     a = np.concatenate([a, np.full(horizon + 1, a[-1] if a.size else 0, dtype=np.int64)])
-    idx = np.arange(n)[:, None] + np.arange(horizon)[None, :]                   # a_{t+k-1}, k = 1..H
-    onehot = F.one_hot(torch.from_numpy(a[idx].T.copy()), model.cfg.actions).float()   # (H, T+1, A)
-    hs, zs = model.rssm.imagine(torch.from_numpy(np.asarray(h, np.float32)),
-                                torch.from_numpy(np.asarray(z, np.float32)), onehot, deterministic=True)
+    idx = np.arange(n)[:, None] + np.arange(horizon)[None, :]  # a_{t+k-1}, k = 1..H
+    onehot = F.one_hot(torch.from_numpy(a[idx].T.copy()), model.cfg.actions).float()  # (H, T+1, A)
+    hs, zs = model.rssm.imagine(
+        torch.from_numpy(np.asarray(h, np.float32)),
+        torch.from_numpy(np.asarray(z, np.float32)),
+        onehot,
+        deterministic=True,
+    )
     c = model.cfg
     z_idx = zs.reshape(horizon, n, c.groups, c.classes).argmax(-1)
     return hs.permute(1, 0, 2).numpy(), z_idx.permute(1, 0, 2).numpy().astype(np.uint8)

@@ -13,17 +13,16 @@ torch, and the imagination takes the prior's mode from the raw logits (the log-p
 transform is increasing); only the summation order differs from PyTorch (states agree to
 ~1e-6, modes and actions exactly on the tested states).
 """
+
 from __future__ import annotations
 
 import numpy as np
 import torch
 from numba import njit
 
-from rfwm.observation import normalize
-
-from rfwm.infra.fastnn import add_onehot_rows, conv2d_elu, elu, f32, layer_norm_affine, linear, sigmoid, transposed
-
 from rfwm.cjepa.networks import CJEPA
+from rfwm.infra.fastnn import add_onehot_rows, conv2d_elu, elu, f32, layer_norm_affine, linear, sigmoid, transposed
+from rfwm.observation import normalize
 
 
 @njit(cache=True, nogil=True)
@@ -167,7 +166,7 @@ def _encode(x, w1, b1, w2, b2, w3, b3, w4, b4, a1, a2, a3, a4, out_wt, out_b, ou
     conv2d_elu(a1, w2, b2, 4, 2, 1, a2)
     conv2d_elu(a2, w3, b3, 4, 2, 1, a3)
     conv2d_elu(a3, w4, b4, 4, 2, 1, a4)
-    linear(a4.ravel(), out_wt, out_b, out, False)            # torch flattens (channel, y, x)
+    linear(a4.ravel(), out_wt, out_b, out, False)  # torch flattens (channel, y, x)
 
 
 class FastEncoder:
@@ -202,14 +201,30 @@ class FastRSSM:
         self.cfg = c
         rssm = model.rssm
         self.unimix = np.float32(c.unimix)
-        self.step_w = (transposed(rssm.inp[0]), f32(rssm.inp[0].bias), f32(rssm.inp[1].weight), f32(rssm.inp[1].bias),
-                       transposed(rssm.cell.lin), f32(rssm.cell.norm.weight), f32(rssm.cell.norm.bias))
+        self.step_w = (
+            transposed(rssm.inp[0]),
+            f32(rssm.inp[0].bias),
+            f32(rssm.inp[1].weight),
+            f32(rssm.inp[1].bias),
+            transposed(rssm.cell.lin),
+            f32(rssm.cell.norm.weight),
+            f32(rssm.cell.norm.bias),
+        )
         self.prior_w = self._mlp1(rssm.prior_net)
         self.post_w = self._mlp1(rssm.post_net)
         a = model.actor
-        self.actor_w = (transposed(a[0]), f32(a[0].bias), f32(a[1].weight), f32(a[1].bias),
-                        transposed(a[3]), f32(a[3].bias), f32(a[4].weight), f32(a[4].bias),
-                        transposed(a[6]), f32(a[6].bias))
+        self.actor_w = (
+            transposed(a[0]),
+            f32(a[0].bias),
+            f32(a[1].weight),
+            f32(a[1].bias),
+            transposed(a[3]),
+            f32(a[3].bias),
+            f32(a[4].weight),
+            f32(a[4].bias),
+            transposed(a[6]),
+            f32(a[6].bias),
+        )
 
     @staticmethod
     def _mlp1(m):
@@ -229,8 +244,14 @@ class FastRSSM:
     def posterior(self, h: np.ndarray, x: np.ndarray) -> np.ndarray:
         """log-probabilities (G, C) of q(z | h, x) for the image embedding x (E,)."""
         logp = np.empty((self.cfg.groups, self.cfg.classes), dtype=np.float32)
-        _prior(np.concatenate([h, x]).astype(np.float32), self.cfg.groups, self.cfg.classes, self.unimix,
-               *self.post_w, logp)
+        _prior(
+            np.concatenate([h, x]).astype(np.float32),
+            self.cfg.groups,
+            self.cfg.classes,
+            self.unimix,
+            *self.post_w,
+            logp,
+        )
         return logp
 
     def act(self, h: np.ndarray, z_idx: np.ndarray) -> int:
@@ -250,8 +271,21 @@ class FastRSSM:
         zs = np.empty((steps, c.groups), dtype=np.int64)
         acts = np.empty(steps, dtype=np.int64)
         raws = np.empty((steps, c.groups * c.classes), dtype=np.float32)
-        _imagine(h, z_idx, int(action), int(steps), c.classes, self.unimix, self.step_w, self.prior_w,
-                 self.actor_w, hs, zs, acts, raws)
+        _imagine(
+            h,
+            z_idx,
+            int(action),
+            int(steps),
+            c.classes,
+            self.unimix,
+            self.step_w,
+            self.prior_w,
+            self.actor_w,
+            hs,
+            zs,
+            acts,
+            raws,
+        )
         return hs, zs, acts, raws
 
     def log_probs(self, raw: np.ndarray) -> np.ndarray:

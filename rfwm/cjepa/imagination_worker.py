@@ -12,6 +12,7 @@ next job wakes it.
 The result is bit-identical to :meth:`FastRSSM.imagine_raw` on the same inputs (the same
 kernel on the same float32 data; no thread shares the computation).
 """
+
 from __future__ import annotations
 
 import threading
@@ -20,16 +21,15 @@ import weakref
 import numpy as np
 from numba import njit
 
-from rfwm.infra.atomics import compare_exchange, cpu_yield, load, py_exchange, spin_until, store
-
 from rfwm.cjepa.fast_step import FastRSSM, _imagine
+from rfwm.infra.atomics import compare_exchange, cpu_yield, load, py_exchange, spin_until, store
 
 # flag slots
 CMD, SEQ, DONE, STEPS, ACTION = range(5)
 # commands
 IDLE, GO, SLEEP, STOP = 0, 1, 2, 3
-_IDLE_POLLS = 1 << 16          # ~20 ms of polling (sched_yield ~0.3 us) before the worker parks
-_WAIT_POLLS = 1 << 20          # polls between liveness checks while waiting for a result
+_IDLE_POLLS = 1 << 16  # ~20 ms of polling (sched_yield ~0.3 us) before the worker parks
+_WAIT_POLLS = 1 << 20  # polls between liveness checks while waiting for a result
 
 
 @njit(cache=True, nogil=True)
@@ -50,11 +50,13 @@ def _serve(flags, idle_polls, h0, z0, classes, unimix, step_w, prior_w, actor_w,
             else:
                 cpu_yield()
                 cmd = load(flags, CMD)
-        if cmd == STOP or compare_exchange(flags, CMD, GO, IDLE) != GO:   # STOP, maybe just now
+        if cmd == STOP or compare_exchange(flags, CMD, GO, IDLE) != GO:  # STOP, maybe just now
             store(flags, DONE, flags[SEQ])
             return STOP
         n = flags[STEPS]
-        _imagine(h0, z0, flags[ACTION], n, classes, unimix, step_w, prior_w, actor_w, hs[:n], zs[:n], acts[:n], raws[:n])
+        _imagine(
+            h0, z0, flags[ACTION], n, classes, unimix, step_w, prior_w, actor_w, hs[:n], zs[:n], acts[:n], raws[:n]
+        )
         store(flags, DONE, flags[SEQ])
 
 
@@ -62,13 +64,13 @@ def _worker_main(flags, wake, args, errors) -> None:
     try:
         while _serve(flags, _IDLE_POLLS, *args) != STOP:
             wake.acquire()
-    except BaseException as exc:           # handed to the caller by result()
+    except BaseException as exc:  # handed to the caller by result()
         errors.append(exc)
         py_exchange(flags, DONE, flags[SEQ])
 
 
 def _stop_worker(flags, wake) -> None:
-    if py_exchange(flags, CMD, STOP) == SLEEP:     # a parked worker is woken to see STOP
+    if py_exchange(flags, CMD, STOP) == SLEEP:  # a parked worker is woken to see STOP
         wake.release()
 
 
@@ -85,21 +87,29 @@ class ImaginationWorker:
         c = fast.cfg
         if max_steps < 1:
             raise ValueError(f"max_steps must be >= 1, got {max_steps}")
-        self.fast = fast                      # its weights are what the thread reads
+        self.fast = fast  # its weights are what the thread reads
         self.max_steps = int(max_steps)
         self._flags = np.zeros(8, dtype=np.int64)
         self._h0 = np.zeros(c.deter, dtype=np.float32)
         self._z0 = np.zeros(c.groups, dtype=np.int64)
-        self._out = (np.zeros((max_steps, c.deter), dtype=np.float32), np.zeros((max_steps, c.groups), dtype=np.int64),
-                     np.zeros(max_steps, dtype=np.int64), np.zeros((max_steps, c.groups * c.classes), dtype=np.float32))
+        self._out = (
+            np.zeros((max_steps, c.deter), dtype=np.float32),
+            np.zeros((max_steps, c.groups), dtype=np.int64),
+            np.zeros(max_steps, dtype=np.int64),
+            np.zeros((max_steps, c.groups * c.classes), dtype=np.float32),
+        )
         self._seq = 0
         self._steps = 0
         self.pending = False
         self._errors: list[BaseException] = []
         self._wake = threading.Semaphore(0)
         args = (self._h0, self._z0, c.classes, fast.unimix, fast.step_w, fast.prior_w, fast.actor_w) + self._out
-        self._thread = threading.Thread(target=_worker_main, args=(self._flags, self._wake, args, self._errors),
-                                        name="rfwm-cjepa-imagination", daemon=True)
+        self._thread = threading.Thread(
+            target=_worker_main,
+            args=(self._flags, self._wake, args, self._errors),
+            name="rfwm-cjepa-imagination",
+            daemon=True,
+        )
         self._thread.start()
         # a worker that is dropped without close() (or still running at exit) stops too:
         # the thread holds its buffers, not this object
@@ -126,7 +136,7 @@ class ImaginationWorker:
         f[SEQ] = self._seq
         self._steps = int(steps)
         self.pending = True
-        if py_exchange(f, CMD, GO) == SLEEP:      # the release that publishes the inputs
+        if py_exchange(f, CMD, GO) == SLEEP:  # the release that publishes the inputs
             self._wake.release()
 
     def result(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:

@@ -1,6 +1,7 @@
 """The C-JEPA training loop: replay updates, periodic episodes with the current policy,
 atomic checkpoints and resume. The environment is injected (``collect``), so this module
 does not depend on the simulator."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -10,15 +11,14 @@ from typing import Callable
 import numpy as np
 
 from rfwm.cjepa.replay import Replay, align_episode, load_episode_file
-from rfwm.infra.checkpoints import save_checkpoint
-
 from rfwm.cjepa.trainer import Trainer, load_checkpoint
+from rfwm.infra.checkpoints import save_checkpoint
 
 
 @dataclass
 class LoopState:
-    history: list[dict] = field(default_factory=list)      # averaged update metrics per log interval
-    episodes: list[dict] = field(default_factory=list)     # summaries of the policy's own episodes
+    history: list[dict] = field(default_factory=list)  # averaged update metrics per log interval
+    episodes: list[dict] = field(default_factory=list)  # summaries of the policy's own episodes
     online_files: list[str] = field(default_factory=list)  # episodes it added to replay (for resume)
 
 
@@ -27,15 +27,28 @@ def _mean(rows: list[dict]) -> dict:
     return {k: float(np.nanmean([r[k] for r in rows])) for k in keys}
 
 
-def run(trainer: Trainer, replay: Replay, rng: np.random.Generator, updates: int, *,
-        checkpoint_path: Path, online_dir: Path, collect: Callable[[int], dict] | None = None,
-        collect_every: int = 500, checkpoint_every: int = 250, log_every: int = 25,
-        state: LoopState | None = None, progress: Callable[[int, dict], None] | None = None,
-        seed: int = 0, stop: Callable[[LoopState], bool] | None = None) -> LoopState:
+def run(
+    trainer: Trainer,
+    replay: Replay,
+    rng: np.random.Generator,
+    updates: int,
+    *,
+    checkpoint_path: Path,
+    online_dir: Path,
+    collect: Callable[[int], dict] | None = None,
+    collect_every: int = 500,
+    checkpoint_every: int = 250,
+    log_every: int = 25,
+    state: LoopState | None = None,
+    progress: Callable[[int, dict], None] | None = None,
+    seed: int = 0,
+    stop: Callable[[LoopState], bool] | None = None,
+) -> LoopState:
     """Train until ``trainer.updates == updates``. ``collect(episode_index)`` runs one episode
     with the current model and returns its record (saved to ``online_dir`` and replayed);
     ``stop(state)``, asked after each such episode, ends training early (checkpointed)."""
     from rfwm.infra.io import save_npz
+
     st = state or LoopState()
     window: list[dict] = []
     cfg = trainer.cfg
@@ -53,13 +66,29 @@ def run(trainer: Trainer, replay: Replay, rng: np.random.Generator, updates: int
             save_npz(path, **rec)
             replay.add(align_episode(rec), str(path))
             st.online_files.append(str(path))
-            st.episodes.append({"update": u, "steps": int(rec["steps"]), "total_reward": float(rec["total_reward"]),
-                                "lap_completion": float(rec["lap_completion"]), "termination": str(rec["termination"])})
+            st.episodes.append(
+                {
+                    "update": u,
+                    "steps": int(rec["steps"]),
+                    "total_reward": float(rec["total_reward"]),
+                    "lap_completion": float(rec["lap_completion"]),
+                    "termination": str(rec["termination"]),
+                }
+            )
         stopping = stop is not None and bool(st.episodes) and st.episodes[-1]["update"] == u and stop(st)
         if u % checkpoint_every == 0 or u == updates or stopping:
-            save_checkpoint(checkpoint_path, trainer.state({
-                "history": st.history, "episodes": st.episodes, "online_files": st.online_files,
-                "numpy_rng": rng.bit_generator.state, "seed": seed}))
+            save_checkpoint(
+                checkpoint_path,
+                trainer.state(
+                    {
+                        "history": st.history,
+                        "episodes": st.episodes,
+                        "online_files": st.online_files,
+                        "numpy_rng": rng.bit_generator.state,
+                        "seed": seed,
+                    }
+                ),
+            )
         if progress is not None:
             progress(u, st.history[-1] if st.history else {})
         if stopping:
@@ -84,8 +113,11 @@ def resume(trainer: Trainer, replay: Replay, checkpoint_path: Path) -> tuple[Loo
     extra = trainer.load_state(load_checkpoint(checkpoint_path))
     rng = np.random.default_rng()
     rng.bit_generator.state = extra["numpy_rng"]
-    st = LoopState(history=list(extra.get("history", [])), episodes=list(extra.get("episodes", [])),
-                   online_files=list(extra.get("online_files", [])))
+    st = LoopState(
+        history=list(extra.get("history", [])),
+        episodes=list(extra.get("episodes", [])),
+        online_files=list(extra.get("online_files", [])),
+    )
     for f in st.online_files:
         replay.add(load_episode_file(f), f)
     return st, rng

@@ -1,5 +1,6 @@
 """C-JEPA objectives: eq. (cjepa_loss) with KL balancing, the latent-prediction guard, and
 the actor-critic losses on imagined trajectories (lambda-returns)."""
+
 from __future__ import annotations
 
 import torch

@@ -4,6 +4,7 @@ Shapes: images (B, 3, 64, 64) float in [-0.5, 0.5]; embeddings x (B, E); determi
 state h (B, D); stochastic state z (B, G*C) = G one-hot categoricals of C classes,
 flattened; actions one-hot (B, A). Sequences put time first: (T, B, ...).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -16,18 +17,19 @@ from torch import nn
 @dataclass(frozen=True)
 class CJEPAConfig:
     """Sizes (scaled down from DreamerV2 for a 2-core CPU) and loss constants (paper table)."""
-    depth: int = 16                 # encoder channels: depth, 2d, 4d, 8d
+
+    depth: int = 16  # encoder channels: depth, 2d, 4d, 8d
     embed: int = 256
     deter: int = 200
     hidden: int = 200
-    groups: int = 32                # z: 32 categoricals ...
-    classes: int = 32               # ... of 32 classes
+    groups: int = 32  # z: 32 categoricals ...
+    classes: int = 32  # ... of 32 classes
     actions: int = 5
-    kl_scale: float = 0.5           # beta
-    kl_balance: float = 0.8         # mu
-    free_nats: float = 3.0          # free bits: without a pixel decoder the KL would collapse q onto p
-    jepa_scale: float = 1.0         # latent-prediction guard against collapse (0: the paper's loss only)
-    unimix: float = 0.01            # uniform mix in the categorical logits (numerical floor)
+    kl_scale: float = 0.5  # beta
+    kl_balance: float = 0.8  # mu
+    free_nats: float = 3.0  # free bits: without a pixel decoder the KL would collapse q onto p
+    jepa_scale: float = 1.0  # latent-prediction guard against collapse (0: the paper's loss only)
+    unimix: float = 0.01  # uniform mix in the categorical logits (numerical floor)
 
     @property
     def stoch(self) -> int:
@@ -42,10 +44,14 @@ def conv_stack(in_channels: int, depth: int) -> nn.Sequential:
     """Four stride-2 4x4 convolutions: (B, in, 64, 64) -> (B, 8*depth, 4, 4)."""
     d = depth
     return nn.Sequential(
-        nn.Conv2d(in_channels, d, 4, 2, 1), nn.ELU(),  # 32
-        nn.Conv2d(d, 2 * d, 4, 2, 1), nn.ELU(),        # 16
-        nn.Conv2d(2 * d, 4 * d, 4, 2, 1), nn.ELU(),    # 8
-        nn.Conv2d(4 * d, 8 * d, 4, 2, 1), nn.ELU(),    # 4
+        nn.Conv2d(in_channels, d, 4, 2, 1),
+        nn.ELU(),  # 32
+        nn.Conv2d(d, 2 * d, 4, 2, 1),
+        nn.ELU(),  # 16
+        nn.Conv2d(2 * d, 4 * d, 4, 2, 1),
+        nn.ELU(),  # 8
+        nn.Conv2d(4 * d, 8 * d, 4, 2, 1),
+        nn.ELU(),  # 4
     )
 
 
@@ -130,8 +136,14 @@ class RSSM(nn.Module):
     def posterior(self, h, x):
         return self._logits(self.post_net(torch.cat([h, x], -1)))
 
-    def observe(self, embeds: torch.Tensor, actions: torch.Tensor, firsts: torch.Tensor,
-                state: tuple[torch.Tensor, torch.Tensor] | None = None, deterministic: bool = False):
+    def observe(
+        self,
+        embeds: torch.Tensor,
+        actions: torch.Tensor,
+        firsts: torch.Tensor,
+        state: tuple[torch.Tensor, torch.Tensor] | None = None,
+        deterministic: bool = False,
+    ):
         """Filter a sequence. ``embeds`` (T, B, E); ``actions`` (T, B, A) = a_{t-1} (zero at a
         reset); ``firsts`` (T, B) marks episode starts (state reset there).
         Returns h (T, B, D), z (T, B, S), prior and posterior logits (T, B, G, C)."""
@@ -173,7 +185,7 @@ class CJEPA(nn.Module):
         self.rssm = RSSM(cfg)
         self.reward_head = mlp(cfg.feat, cfg.hidden, 1)
         self.terminal_head = mlp(cfg.feat, cfg.hidden, 1)
-        self.predictor = mlp(cfg.feat, cfg.hidden, cfg.embed, layers=1)   # JEPA: predicts the target embedding
+        self.predictor = mlp(cfg.feat, cfg.hidden, cfg.embed, layers=1)  # JEPA: predicts the target embedding
         self.actor = mlp(cfg.feat, cfg.hidden, cfg.actions)
         self.critic = mlp(cfg.feat, cfg.hidden, 1)
         self.slow_critic = mlp(cfg.feat, cfg.hidden, 1)

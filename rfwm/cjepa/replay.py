@@ -5,6 +5,7 @@ For an episode with observations o_0..o_T the aligned arrays (index t = 0..T) ar
 r_{t-1} (0 at t = 0), ``terminal`` (o_t is terminal), ``first`` (t == 0) and
 ``expert`` (teacher's action at o_t, -1 where unknown or t = T).
 """
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -89,7 +90,7 @@ class Replay:
             ep = self.episodes[ok[j]]
             s = int(rng.integers(0, len(ep["obs"]) - length + 1))
             for k in out:
-                out[k].append(ep[k][s:s + length])
+                out[k].append(ep[k][s : s + length])
         res = {k: np.stack(v, axis=1) for k, v in out.items()}
-        res["first"][0] = True          # a sequence starts with a fresh state
+        res["first"][0] = True  # a sequence starts with a fresh state
         return res

@@ -11,6 +11,7 @@ One update samples (seq, batch) sequences from replay and
 3. behaviour, in imagination from (a subset of) the posterior states: lambda-returns with a
    slow critic, REINFORCE actor with entropy bonus.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -21,12 +22,11 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from rfwm.infra.checkpoints import load_checkpoint as _load_checkpoint
-from rfwm.observation import normalize
-
 from rfwm.cjepa.losses import kl_balanced, lambda_returns, variance_hinge
 from rfwm.cjepa.networks import CJEPA, CJEPAConfig
 from rfwm.experiments.cjepa import TrainCJEPASpec as _Spec
+from rfwm.infra.checkpoints import load_checkpoint as _load_checkpoint
+from rfwm.observation import normalize
 
 CHECKPOINT_FORMAT = "rfwm-cjepa/1"
 
@@ -34,6 +34,7 @@ CHECKPOINT_FORMAT = "rfwm-cjepa/1"
 @dataclass(frozen=True)
 class TrainConfig:
     """Training settings; those ``rfwm train-cjepa`` exposes default to its spec's."""
+
     batch: int = _Spec.batch
     seq: int = _Spec.seq
     horizon: int = 15
@@ -45,21 +46,26 @@ class TrainConfig:
     critic_lr: float = 3e-4
     grad_clip: float = 100.0
     slow_critic_every: int = 100
-    reward_scale: float = 0.02      # 1 / (R_lap / N_cross): one marker = 1
+    reward_scale: float = 0.02  # 1 / (R_lap / N_cross): one marker = 1
     bc_scale: float = 1.0
     pg_scale: float = 1.0
-    imag_starts: int = 128          # imagined trajectories per update
+    imag_starts: int = 128  # imagined trajectories per update
     skip_bc_steps: int = _Spec.skip_bc  # K > 0: also clone the teacher on prior states imagined 1..K steps
-    skip_bc_scale: float = 1.0      #   ahead with the actions taken (robustness to skipped uplinks)
+    skip_bc_scale: float = 1.0  #   ahead with the actions taken (robustness to skipped uplinks)
 
 
 def batch_to_tensors(batch: dict[str, np.ndarray], actions: int) -> dict[str, torch.Tensor]:
-    obs = torch.from_numpy(normalize(batch["obs"]))                             # (T, B, 3, 64, 64)
+    obs = torch.from_numpy(normalize(batch["obs"]))  # (T, B, 3, 64, 64)
     prev = torch.from_numpy(batch["prev_action"])
     prev_onehot = F.one_hot(prev.clamp(min=0), actions).float() * (prev >= 0).unsqueeze(-1).float()
-    return {"obs": obs, "prev_action": prev_onehot, "reward": torch.from_numpy(batch["reward"]),
-            "terminal": torch.from_numpy(batch["terminal"]).float(), "first": torch.from_numpy(batch["first"]),
-            "expert": torch.from_numpy(batch["expert"])}
+    return {
+        "obs": obs,
+        "prev_action": prev_onehot,
+        "reward": torch.from_numpy(batch["reward"]),
+        "terminal": torch.from_numpy(batch["terminal"]).float(),
+        "first": torch.from_numpy(batch["first"]),
+        "expert": torch.from_numpy(batch["expert"]),
+    }
 
 
 class Trainer:
@@ -72,7 +78,7 @@ class Trainer:
 
     def world_model_loss(self, b: dict[str, torch.Tensor]):
         m, c = self.model, self.model.cfg
-        embed = m.encoder(b["obs"])                                                 # (T, B, E)
+        embed = m.encoder(b["obs"])  # (T, B, E)
         h, z, prior, post = m.rssm.observe(embed, b["prev_action"], b["first"])
         feat = m.features(h, z)
         kl = kl_balanced(post, prior, c.kl_balance, c.free_nats).mean()
@@ -84,13 +90,16 @@ class Trainer:
             # stop-gradient targets (BYOL/JEPA style): the prior state predicts the embedding of
             # the image about to arrive, the posterior state the one it has seen; the hinge keeps
             # the embedding from collapsing to a constant
-            normed = F.layer_norm(embed, embed.shape[-1:])       # scale-free targets: no drift to huge norms
+            normed = F.layer_norm(embed, embed.shape[-1:])  # scale-free targets: no drift to huge norms
             target = normed.detach()
             z_prior = m.rssm.sample(prior)
             pred_prior = m.predictor(m.features(h, z_prior))
             pred_post = m.predictor(feat)
-            jepa = ((pred_prior - target).pow(2).mean() + (pred_post - target).pow(2).mean()
-                    + variance_hinge(normed.reshape(-1, normed.shape[-1]), 0.5))
+            jepa = (
+                (pred_prior - target).pow(2).mean()
+                + (pred_post - target).pow(2).mean()
+                + variance_hinge(normed.reshape(-1, normed.shape[-1]), 0.5)
+            )
             loss = loss + c.jepa_scale * jepa
         labels = b["expert"].reshape(-1)
         has = labels >= 0
@@ -102,8 +111,14 @@ class Trainer:
             bc = F.cross_entropy(logits, labels[has])
             bc_acc = float((logits.argmax(-1) == labels[has]).float().mean())
             loss = loss + self.cfg.bc_scale * bc
-        metrics = {"kl": kl.item(), "reward_nll": reward_nll.item(), "terminal_nll": term_nll.item(),
-                   "jepa": float(jepa.detach()), "bc": float(bc.detach()), "bc_accuracy": bc_acc}
+        metrics = {
+            "kl": kl.item(),
+            "reward_nll": reward_nll.item(),
+            "terminal_nll": term_nll.item(),
+            "jepa": float(jepa.detach()),
+            "bc": float(bc.detach()),
+            "bc_accuracy": bc_acc,
+        }
         if self.cfg.skip_bc_steps > 0:
             skip_bc, skip_acc = self.skipped_uplink_bc(h, z, b)
             loss = loss + self.cfg.skip_bc_scale * skip_bc
@@ -119,18 +134,18 @@ class Trainer:
         m, K = self.model, self.cfg.skip_bc_steps
         T = h.shape[0]
         labels, first, prev = b["expert"], b["first"], b["prev_action"]
-        hh, zz = h[:-1], z[:-1]                                   # states at t = 0..T-2
+        hh, zz = h[:-1], z[:-1]  # states at t = 0..T-2
         valid = torch.ones(hh.shape[:2], dtype=torch.bool)
         losses, correct, count = [], 0.0, 0
         for k in range(1, min(K, T - 1) + 1):
-            n = T - k                                              # starts t = 0..T-1-k
+            n = T - k  # starts t = 0..T-1-k
             hh, zz, valid = hh[:n], zz[:n], valid[:n]
-            valid = valid & ~first[k:k + n] & (labels[k:k + n] >= 0)
-            hh = m.rssm.step_deter(hh, zz, prev[k:k + n])          # prev_action[t+k] = a_{t+k-1}
+            valid = valid & ~first[k : k + n] & (labels[k : k + n] >= 0)
+            hh = m.rssm.step_deter(hh, zz, prev[k : k + n])  # prev_action[t+k] = a_{t+k-1}
             zz = m.rssm.sample(m.rssm.prior(hh), deterministic=True)
             if bool(valid.any()):
                 logits = m.actor(m.features(hh, zz)[valid])
-                y = labels[k:k + n][valid]
+                y = labels[k : k + n][valid]
                 losses.append(F.cross_entropy(logits, y, reduction="sum"))
                 correct += float((logits.argmax(-1) == y).float().sum())
                 count += int(y.numel())
@@ -142,7 +157,7 @@ class Trainer:
         m, cfg = self.model, self.cfg
         T, B = h.shape[:2]
         h_all, z_all = h.reshape(T * B, -1), z.reshape(T * B, -1)
-        starts = torch.randperm(T * B)[:cfg.imag_starts]        # a subset of posterior states (CPU budget)
+        starts = torch.randperm(T * B)[: cfg.imag_starts]  # a subset of posterior states (CPU budget)
         h0, z0 = h_all[starts], z_all[starts]
         feats, logps, ents = [m.features(h0, z0)], [], []
         hh, zz = h0, z0
@@ -155,13 +170,13 @@ class Trainer:
                 hh = m.rssm.step_deter(hh, zz, F.one_hot(a, m.cfg.actions).float())
                 zz = m.rssm.sample(m.rssm.prior(hh))
             feats.append(m.features(hh, zz))
-        feats_t = torch.stack(feats)                                                # (H+1, N, F)
+        feats_t = torch.stack(feats)  # (H+1, N, F)
         with torch.no_grad():
             rewards = m.reward_head(feats_t[1:]).squeeze(-1)
             cont = 1 - torch.sigmoid(m.terminal_head(feats_t[1:]).squeeze(-1))
             discounts = cfg.gamma * cont
             slow_values = m.slow_critic(feats_t).squeeze(-1)
-            returns = lambda_returns(rewards, slow_values, discounts, cfg.lam)     # (H, N)
+            returns = lambda_returns(rewards, slow_values, discounts, cfg.lam)  # (H, N)
             weights = torch.cumprod(torch.cat([torch.ones_like(discounts[:1]), discounts[:-1]]), 0)
         values = m.critic(feats_t[:-1].detach()).squeeze(-1)
         critic_loss = (0.5 * (values - returns).pow(2) * weights).mean()
@@ -169,8 +184,12 @@ class Trainer:
         logp, ent = torch.stack(logps), torch.stack(ents)
         pg = -(weights * (logp * adv + cfg.entropy * ent)).mean()
         actor_loss = cfg.pg_scale * pg
-        metrics = {"actor_pg": pg.item(), "critic": critic_loss.item(), "entropy": ent.mean().item(),
-                   "imag_return": returns[0].mean().item()}
+        metrics = {
+            "actor_pg": pg.item(),
+            "critic": critic_loss.item(),
+            "entropy": ent.mean().item(),
+            "imag_return": returns[0].mean().item(),
+        }
         return actor_loss, critic_loss, metrics
 
     def update(self, batch: dict[str, np.ndarray]) -> dict[str, float]:
@@ -180,11 +199,11 @@ class Trainer:
         for opt in (self.wm_opt, self.actor_opt, self.critic_opt):
             opt.zero_grad(set_to_none=True)
         wm_loss, (h, z), metrics = self.world_model_loss(b)
-        wm_loss.backward()                       # world model (+ the actor's BC gradient)
+        wm_loss.backward()  # world model (+ the actor's BC gradient)
         torch.nn.utils.clip_grad_norm_(list(m.world_model_parameters()), cfg.grad_clip)
         self.wm_opt.step()
         actor_loss, critic_loss, bm = self.behaviour_loss(h, z)
-        (actor_loss + critic_loss).backward()    # adds the imagination policy gradient to the actor
+        (actor_loss + critic_loss).backward()  # adds the imagination policy gradient to the actor
         torch.nn.utils.clip_grad_norm_(m.actor.parameters(), cfg.grad_clip)
         torch.nn.utils.clip_grad_norm_(m.critic.parameters(), cfg.grad_clip)
         self.actor_opt.step()
@@ -197,11 +216,18 @@ class Trainer:
 
     # -- checkpoints -------------------------------------------------------------------------
     def state(self, extra: dict | None = None) -> dict:
-        return {"format": CHECKPOINT_FORMAT, "model_config": dataclasses.asdict(self.model.cfg),
-                "train_config": dataclasses.asdict(self.cfg), "model": self.model.state_dict(),
-                "wm_opt": self.wm_opt.state_dict(), "actor_opt": self.actor_opt.state_dict(),
-                "critic_opt": self.critic_opt.state_dict(), "updates": self.updates,
-                "torch_rng": torch.get_rng_state(), "extra": extra or {}}
+        return {
+            "format": CHECKPOINT_FORMAT,
+            "model_config": dataclasses.asdict(self.model.cfg),
+            "train_config": dataclasses.asdict(self.cfg),
+            "model": self.model.state_dict(),
+            "wm_opt": self.wm_opt.state_dict(),
+            "actor_opt": self.actor_opt.state_dict(),
+            "critic_opt": self.critic_opt.state_dict(),
+            "updates": self.updates,
+            "torch_rng": torch.get_rng_state(),
+            "extra": extra or {},
+        }
 
     def load_state(self, st: dict) -> dict:
         self.model.load_state_dict(st["model"])

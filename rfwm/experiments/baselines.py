@@ -10,6 +10,7 @@ Example::
     spec = TrainViTSpec(data=(Path("data/e1_vit_eps"),), updates=1500)
     result = train_vit(spec, Path("models/vit_e1.pt"))     # {"updates": 1500, "final": {...}, ...}
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -27,22 +28,25 @@ from rfwm.experiments.spec import Spec, param
 from rfwm.infra.errors import InputError
 
 Progress = Callable[[int], None] | None
-GREEDY_SEED = 30_000      # train-dqn's greedy episode i of seed s uses GREEDY_SEED + 100 s + i
-VIT_LOG_EVERY = 50        # train-vit averages its loss parts over this many updates per history row
-VIT_GRAD_CLIP = 10.0      # train-vit clips the gradient norm to this
+GREEDY_SEED = 30_000  # train-dqn's greedy episode i of seed s uses GREEDY_SEED + 100 s + i
+VIT_LOG_EVERY = 50  # train-vit averages its loss parts over this many updates per history row
+VIT_GRAD_CLIP = 10.0  # train-vit clips the gradient norm to this
 VIT_TRAIN_FORMAT = "rfwm-vit-train/1"
 
 
 # ----------------------------------------------------------------------------------------- specs
 
+
 @dataclass(frozen=True)
 class TrainDQNSpec(Spec):
     """``rfwm train-dqn``: DQfD-style training on replayed episodes and the policy's own."""
+
     scenario: str = scenario_param()
     data: tuple[Path, ...] = param((), "Episode directories from `rfwm collect` (repeatable).")
     updates: int = param(12000, "Gradient updates in total.", minimum=1)
-    collect_every: int = param(2000, "Run one greedy episode every N updates (added to replay with PID labels); "
-                                     "0: never.", minimum=0)
+    collect_every: int = param(
+        2000, "Run one greedy episode every N updates (added to replay with PID labels); 0: never.", minimum=0
+    )
     checkpoint_every: int = param(1000, "Checkpoint every N updates.", minimum=1)
     max_steps: int = param(EPISODE_MAX_STEPS, "Step limit of the greedy episodes.", minimum=1)
     threads: int = param(2, "torch CPU threads.", minimum=1)
@@ -59,6 +63,7 @@ class TrainDQNSpec(Spec):
 @dataclass(frozen=True)
 class TrainViTSpec(Spec):
     """``rfwm train-vit``: BC of the PID teacher on tokens and predicted tokens + next-token prediction."""
+
     data: tuple[Path, ...] = param((), "Episode directories from `rfwm collect --controller pid-eps` (repeatable).")
     updates: int = param(1500, "Gradient updates in total.", minimum=1)
     batch: int = param(16, "Transitions per update.", minimum=1)
@@ -83,28 +88,35 @@ def _require_data(data: tuple[Path, ...]) -> None:
 
 # ------------------------------------------------------------------------- shared output helpers
 
+
 def _tick(progress: Progress, n: int = 1) -> None:
     if progress is not None:
         progress(n)
 
 
 def _episode_row(rec: dict) -> dict:
-    return {"steps": int(rec["steps"]), "total_reward": float(rec["total_reward"]),
-            "lap_completion": float(rec["lap_completion"]), "termination": str(rec["termination"])}
+    return {
+        "steps": int(rec["steps"]),
+        "total_reward": float(rec["total_reward"]),
+        "lap_completion": float(rec["lap_completion"]),
+        "termination": str(rec["termination"]),
+    }
 
 
 # ------------------------------------------------------------------------------------- train-dqn
 
+
 @dataclass
 class _DQNRun:
     """The mutable state of one train-dqn run (what its checkpoint restores)."""
+
     trainer: object
     sampler: object
     rng: np.random.Generator
     ckpt: Path
     online_dir: Path
-    episodes: list = dataclasses.field(default_factory=list)      # summaries of the greedy episodes
-    online: list = dataclasses.field(default_factory=list)        # their episode files
+    episodes: list = dataclasses.field(default_factory=list)  # summaries of the greedy episodes
+    online: list = dataclasses.field(default_factory=list)  # their episode files
     resumed_at: int | None = None
 
 
@@ -122,9 +134,13 @@ def _dqn_setup(spec: TrainDQNSpec, output: Path) -> _DQNRun:
     for d in spec.data:
         replay.add_dir(d)
     trainer = DQNTrainer(DQNConfig())
-    run = _DQNRun(trainer, TransitionSampler(list(replay.episodes), trainer.cfg.frames),
-                  np.random.default_rng(spec.seed), output.with_suffix(".ckpt.pt"),
-                  output.parent / f"{output.stem}_replay")
+    run = _DQNRun(
+        trainer,
+        TransitionSampler(list(replay.episodes), trainer.cfg.frames),
+        np.random.default_rng(spec.seed),
+        output.with_suffix(".ckpt.pt"),
+        output.parent / f"{output.stem}_replay",
+    )
     if spec.resume:
         if not run.ckpt.exists():
             raise InputError(f"{run.ckpt}: no checkpoint to resume from")
@@ -140,9 +156,11 @@ def _dqn_setup(spec: TrainDQNSpec, output: Path) -> _DQNRun:
 def _greedy_episode(run: _DQNRun, env, spec: TrainDQNSpec, idx: int) -> dict:
     from rfwm.baselines.dqn import DQNPolicy
     from rfwm.sim_bridge.robot.rollout import run_episode
+
     tr = run.trainer
-    rec = run_episode(env, DQNPolicy(tr.q, tr.cfg.frames), seed=GREEDY_SEED + spec.seed * 100 + idx,
-                      max_steps=spec.max_steps)
+    rec = run_episode(
+        env, DQNPolicy(tr.q, tr.cfg.frames), seed=GREEDY_SEED + spec.seed * 100 + idx, max_steps=spec.max_steps
+    )
     tr.q.train()
     return rec
 
@@ -151,6 +169,7 @@ def _dqn_collect(run: _DQNRun, env, spec: TrainDQNSpec) -> None:
     """One greedy episode into the replay and OUTPUT_replay/."""
     from rfwm.cjepa.replay import align_episode
     from rfwm.infra.io import save_npz
+
     idx = len(run.online)
     rec = _greedy_episode(run, env, spec, idx)
     path = run.online_dir / f"episode_{idx:04d}.npz"
@@ -163,6 +182,7 @@ def _dqn_collect(run: _DQNRun, env, spec: TrainDQNSpec) -> None:
 def _dqn_updates(run: _DQNRun, env, spec: TrainDQNSpec, progress: Progress, on_metrics) -> None:
     """Gradient updates up to ``spec.updates``, greedy episodes and checkpoints on the way."""
     from rfwm.infra.checkpoints import save_checkpoint
+
     tr = run.trainer
     _tick(progress, tr.updates)
     while tr.updates < spec.updates:
@@ -174,12 +194,17 @@ def _dqn_updates(run: _DQNRun, env, spec: TrainDQNSpec, progress: Progress, on_m
         if spec.collect_every > 0 and u % spec.collect_every == 0:
             _dqn_collect(run, env, spec)
         if u % spec.checkpoint_every == 0 or u == spec.updates:
-            save_checkpoint(run.ckpt, tr.state({"numpy_rng": run.rng.bit_generator.state, "episodes": run.episodes,
-                                                "online_files": run.online}))
+            save_checkpoint(
+                run.ckpt,
+                tr.state(
+                    {"numpy_rng": run.rng.bit_generator.state, "episodes": run.episodes, "online_files": run.online}
+                ),
+            )
 
 
-def train_dqn(spec: TrainDQNSpec, output: Path, *, progress: Progress = None, on_metrics=None,
-              atlas_progress=None) -> dict:
+def train_dqn(
+    spec: TrainDQNSpec, output: Path, *, progress: Progress = None, on_metrics=None, atlas_progress=None
+) -> dict:
     """Train the DQN baseline (double-DQN TD + margin loss on the PID teacher's labels) on
     ``spec.data`` and its own greedy episodes. Writes OUTPUT (the Q-network .pt),
     OUTPUT.ckpt.pt (resume state), OUTPUT.json and OUTPUT_replay/. ``progress(n)`` counts
@@ -201,24 +226,39 @@ def train_dqn(spec: TrainDQNSpec, output: Path, *, progress: Progress = None, on
     finally:
         env.close()
     tr = run.trainer
-    save_checkpoint(output, {"format": DQN_FORMAT, "config": dataclasses.asdict(tr.cfg), "q": tr.q.state_dict(),
-                             "updates": tr.updates, "extra": {"scenario": spec.scenario, "seed": spec.seed}})
-    results = {"seconds_this_run": elapsed, "updates_per_s": (tr.updates - start) / max(elapsed, 1e-9),
-               "policy_episodes": run.episodes, "final_episode": final}
+    save_checkpoint(
+        output,
+        {
+            "format": DQN_FORMAT,
+            "config": dataclasses.asdict(tr.cfg),
+            "q": tr.q.state_dict(),
+            "updates": tr.updates,
+            "extra": {"scenario": spec.scenario, "seed": spec.seed},
+        },
+    )
+    results = {
+        "seconds_this_run": elapsed,
+        "updates_per_s": (tr.updates - start) / max(elapsed, 1e-9),
+        "policy_episodes": run.episodes,
+        "final_episode": final,
+    }
     write_sidecar(output, "train-dqn", spec.to_dict() | {"config": dataclasses.asdict(tr.cfg)}, results)
     return results | {"updates": tr.updates, "resumed_at": run.resumed_at, "checkpoint": str(run.ckpt)}
 
 
 # -------------------------------------------------------------------------------------- eval-dqn
 
+
 @dataclass(frozen=True)
 class EvalDQNSpec(EvalPolicySpec):
     """``rfwm eval-dqn``: the policy evaluation with a trained DQN."""
+
     model: Path | None = param(None, "Trained Q-network .pt from `rfwm train-dqn`; none: the shipped dqn_e1.")
 
 
-def evaluate_dqn(spec: EvalDQNSpec, output: Path | None = None, *, progress: Progress = None,
-                 on_episode=None, atlas_progress=None) -> dict:
+def evaluate_dqn(
+    spec: EvalDQNSpec, output: Path | None = None, *, progress: Progress = None, on_episode=None, atlas_progress=None
+) -> dict:
     """:func:`rfwm.experiments.cjepa.evaluate_policy` with the greedy DQN policy of
     ``spec.model`` (None: the shipped dqn_e1): episode i from reset seed SEED+i, a fresh
     frame stack each; ``on_episode(summary)`` as each ends; OUTPUT (.json) when given."""
@@ -230,11 +270,19 @@ def evaluate_dqn(spec: EvalDQNSpec, output: Path | None = None, *, progress: Pro
     check_output_path(output, (".json",))
     model_path = spec.model if spec.model is not None else shipped_model("dqn_e1")
     q, cfg = load_dqn(model_path)
-    return evaluate_policy(spec, output, lambda: DQNPolicy(q, cfg.frames), model_path=model_path,
-                           on_episode=on_episode, progress=progress, atlas_progress=atlas_progress)
+    return evaluate_policy(
+        spec,
+        output,
+        lambda: DQNPolicy(q, cfg.frames),
+        model_path=model_path,
+        on_episode=on_episode,
+        progress=progress,
+        atlas_progress=atlas_progress,
+    )
 
 
 # ------------------------------------------------------------------------------------- train-vit
+
 
 @dataclass
 class _ViTRun:
@@ -244,13 +292,14 @@ class _ViTRun:
     ckpt: Path
     step: int = 0
     history: list = dataclasses.field(default_factory=list)
-    spent: float = 0.0          # training seconds of earlier runs (resume)
+    spent: float = 0.0  # training seconds of earlier runs (resume)
 
 
 def _vit_data(data: tuple[Path, ...]):
     """The labelled episodes of ``data`` and their (episode, t) transition indices."""
     from rfwm.baselines.vit import transitions
     from rfwm.cjepa.replay import load_episode_file
+
     files = [f for d in data for f in sorted(Path(d).glob("episode_*.npz"))]
     if not files:
         raise InputError(f"{', '.join(map(str, data))}: no episode_*.npz files (run rfwm collect)")
@@ -267,10 +316,15 @@ def _vit_setup(spec: TrainViTSpec, output: Path) -> _ViTRun:
 
     from rfwm.baselines.vit import ViTBaseline, ViTConfig
     from rfwm.infra.checkpoints import load_checkpoint
+
     torch.manual_seed(spec.seed)
     model = ViTBaseline(ViTConfig())
-    run = _ViTRun(model, torch.optim.Adam(model.parameters(), lr=spec.lr), np.random.default_rng(spec.seed),
-                  Path(str(output.with_suffix("")) + ".ckpt.pt"))
+    run = _ViTRun(
+        model,
+        torch.optim.Adam(model.parameters(), lr=spec.lr),
+        np.random.default_rng(spec.seed),
+        Path(str(output.with_suffix("")) + ".ckpt.pt"),
+    )
     if spec.resume:
         st = load_checkpoint(run.ckpt, VIT_TRAIN_FORMAT)
         model.load_state_dict(st["model"])
@@ -288,6 +342,7 @@ def _vit_updates(run: _ViTRun, data, spec: TrainViTSpec, progress: Progress, on_
 
     from rfwm.baselines.vit import sample_batch, vit_loss
     from rfwm.infra.checkpoints import save_checkpoint
+
     episodes, ep_idx, t_idx = data
     sums, n = {}, 0
     t0 = time.perf_counter()
@@ -309,10 +364,19 @@ def _vit_updates(run: _ViTRun, data, spec: TrainViTSpec, progress: Progress, on_
                 on_metrics(run.history[-1])
             sums, n = {}, 0
         if run.step % spec.checkpoint_every == 0 or run.step == spec.updates:
-            save_checkpoint(run.ckpt, {"format": VIT_TRAIN_FORMAT, "model": run.model.state_dict(),
-                                       "optimizer": run.opt.state_dict(), "step": run.step, "history": run.history,
-                                       "train_s": run.spent + time.perf_counter() - t0,
-                                       "rng": run.rng.bit_generator.state, "torch_rng": torch.get_rng_state()})
+            save_checkpoint(
+                run.ckpt,
+                {
+                    "format": VIT_TRAIN_FORMAT,
+                    "model": run.model.state_dict(),
+                    "optimizer": run.opt.state_dict(),
+                    "step": run.step,
+                    "history": run.history,
+                    "train_s": run.spent + time.perf_counter() - t0,
+                    "rng": run.rng.bit_generator.state,
+                    "torch_rng": torch.get_rng_state(),
+                },
+            )
     return time.perf_counter() - t0
 
 
@@ -333,12 +397,20 @@ def train_vit(spec: TrainViTSpec, output: Path, *, progress: Progress = None, on
     run = _vit_setup(spec, output)
     wall = run.spent + _vit_updates(run, data, spec, progress, on_metrics)
     history = run.history
-    meta = {"data": [str(d) for d in spec.data], "episodes": len(data[0]), "transitions": int(len(data[1])),
-            "updates": spec.updates, "batch": spec.batch, "lr": spec.lr, "seed": spec.seed, "train_s": wall,
-            "final": history[-1] if history else None}
+    meta = {
+        "data": [str(d) for d in spec.data],
+        "episodes": len(data[0]),
+        "transitions": int(len(data[1])),
+        "updates": spec.updates,
+        "batch": spec.batch,
+        "lr": spec.lr,
+        "seed": spec.seed,
+        "train_s": wall,
+        "final": history[-1] if history else None,
+    }
     output.parent.mkdir(parents=True, exist_ok=True)
     save_checkpoint(output, vit_state(run.model.eval(), meta))
-    load_vit(output)                                    # the file round-trips (weights_only)
+    load_vit(output)  # the file round-trips (weights_only)
     write_sidecar(output, "train-vit", spec.to_dict() | {"config": run.model.cfg.to_dict()}, meta)
     if history:
         stem = output.with_suffix("")
@@ -350,10 +422,12 @@ def train_vit(spec: TrainViTSpec, output: Path, *, progress: Progress = None, on
 def plot_vit_curves(history: list[dict], path: Path) -> None:
     """The loss parts (log scale) and the teacher-label accuracy over updates, as PNG."""
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     from rfwm.infra.io import save_figure
+
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.5))
     u = [h["update"] for h in history]
     for k in ("loss", "bc", "bc_imagined", "pred"):

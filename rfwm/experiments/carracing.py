@@ -9,6 +9,7 @@ Example::
     collect_carracing(CollectCarRacingSpec(episodes=8, seed=500), Path("data/carracing"))
     # data/carracing/episode_0000.npz ... episode_0007.npz, index.json, collect.json
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -23,12 +24,13 @@ from rfwm.experiments.spec import Spec, param
 from rfwm.sim_bridge.robot.carracing import CarRacingConfig
 
 CARRACING_ENV = "CarRacing-v3"
-_STEP_MS = f"{CarRacingConfig.action_repeat * 20} ms"     # CarRacing runs at 50 Hz
+_STEP_MS = f"{CarRacingConfig.action_repeat * 20} ms"  # CarRacing runs at 50 Hz
 
 
 @dataclass(frozen=True)
 class CollectCarRacingSpec(Spec):
     """``rfwm collect-carracing``: lane-following teacher episodes with epsilon-random actions."""
+
     episodes: int = param(8, "Number of episodes.", minimum=1)
     max_steps: int = param(CarRacingConfig.max_steps, f"Step limit per episode ({_STEP_MS} each).", minimum=1)
     epsilon: float = param(0.2, "Random-action rate of the teacher.", minimum=0.0, maximum=1.0)
@@ -38,12 +40,24 @@ class CollectCarRacingSpec(Spec):
         """What OUTPUT/collect.json records and a resumed collection must match (the episode
         count is not part of it: a re-run with more episodes extends the directory)."""
         from rfwm.sim_bridge.robot.carracing import CarRacingTeacher
-        return {"env": CARRACING_ENV, "max_steps": self.max_steps, "epsilon": self.epsilon, "seed": self.seed,
-                "domain": dataclasses.asdict(env.cfg), "teacher": dataclasses.asdict(CarRacingTeacher())}
+
+        return {
+            "env": CARRACING_ENV,
+            "max_steps": self.max_steps,
+            "epsilon": self.epsilon,
+            "seed": self.seed,
+            "domain": dataclasses.asdict(env.cfg),
+            "teacher": dataclasses.asdict(CarRacingTeacher()),
+        }
 
 
-def collect_carracing(spec: CollectCarRacingSpec, output: Path, *, progress: Callable[[int], None] | None = None,
-                      on_episode: Callable[[int, dict], None] | None = None) -> dict:
+def collect_carracing(
+    spec: CollectCarRacingSpec,
+    output: Path,
+    *,
+    progress: Callable[[int], None] | None = None,
+    on_episode: Callable[[int, dict], None] | None = None,
+) -> dict:
     """Collect ``spec.episodes`` teacher episodes into ``output``: episode_NNNN.npz (obs,
     action, reward, terminated, truncated, expert_action: what ``rfwm train-cjepa`` replays),
     index.json (a summary row per episode) and collect.json (the config). Episodes already
@@ -63,8 +77,9 @@ def collect_carracing(spec: CollectCarRacingSpec, output: Path, *, progress: Cal
         write_sidecar(output / "collect", "collect-carracing", config, {"episodes": spec.episodes})
 
         def run(i: int) -> dict:
-            rec = run_carracing_episode(env, TeacherPolicy(np.random.default_rng([spec.seed, i]), spec.epsilon),
-                                        seed=spec.seed + i)
+            rec = run_carracing_episode(
+                env, TeacherPolicy(np.random.default_rng([spec.seed, i]), spec.epsilon), seed=spec.seed + i
+            )
             if progress is not None:
                 progress(1)
             return rec
@@ -75,5 +90,9 @@ def collect_carracing(spec: CollectCarRacingSpec, output: Path, *, progress: Cal
 
 
 def _summary(rec: dict) -> dict:
-    return {"steps": int(rec["steps"]), "total_reward": float(rec["total_reward"]),
-            "lap_completion": float(rec["lap_completion"]), "termination": str(rec["termination"])}
+    return {
+        "steps": int(rec["steps"]),
+        "total_reward": float(rec["total_reward"]),
+        "lap_completion": float(rec["lap_completion"]),
+        "termination": str(rec["termination"]),
+    }

@@ -14,6 +14,7 @@ Example::
     result = train_cjepa(spec, Path("cjepa.pt"))
     result["final_episode"]["lap_completion"]          # lap fraction of the model's own episode
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -35,21 +36,29 @@ EPISODE_MAX_STEPS = 3000
 SPACING_HELP = f"Channel atlas grid spacing in m; none: the atlas's default grid ({GridConfig.spacing} m)."
 
 Progress = Callable[[int], None]
-AtlasProgress = Callable[[int, int], None]      # (nodes done, nodes in total) while an atlas is ray traced
+AtlasProgress = Callable[[int, int], None]  # (nodes done, nodes in total) while an atlas is ray traced
 
 
 @dataclass(frozen=True)
 class TrainCJEPASpec(Spec):
     """``rfwm train-cjepa``: C-JEPA world model + actor-critic on replayed and own episodes."""
-    env: str = param("roadloop", "roadloop: the PyBullet robot (--scenario); carracing: Gym CarRacing-v3 "
-                     "(pretraining domain).", choices=("roadloop", "carracing"))
+
+    env: str = param(
+        "roadloop",
+        "roadloop: the PyBullet robot (--scenario); carracing: Gym CarRacing-v3 (pretraining domain).",
+        choices=("roadloop", "carracing"),
+    )
     scenario: str = scenario_param()
-    data: tuple[Path, ...] = param((), "Episode directories from `rfwm collect` (repeatable). Without it, "
-                                   "--prefill episodes are collected.")
+    data: tuple[Path, ...] = param(
+        (), "Episode directories from `rfwm collect` (repeatable). Without it, --prefill episodes are collected."
+    )
     prefill: int = param(8, "pid-eps episodes to collect when no --data is given.", minimum=0)
     updates: int = param(3000, "Gradient updates in total.", minimum=1)
-    collect_every: int = param(500, "Run one episode with the current policy every N updates (added to replay, "
-                               "with PID labels); 0: never.", minimum=0)
+    collect_every: int = param(
+        500,
+        "Run one episode with the current policy every N updates (added to replay, with PID labels); 0: never.",
+        minimum=0,
+    )
     checkpoint_every: int = param(250, "Checkpoint every N updates.", minimum=1)
     max_steps: int = param(EPISODE_MAX_STEPS, "Step limit of the policy's episodes.", minimum=1)
     batch: int = param(16, "Replayed sequences per batch.", minimum=1)
@@ -58,10 +67,10 @@ class TrainCJEPASpec(Spec):
     spacing: float | None = param(None, SPACING_HELP)
     resume: bool = param(False, "Continue from OUTPUT's checkpoint (OUTPUT with .ckpt.pt).")
     init: Path | None = param(None, "Start from this trained model's weights (fine-tuning).")
-    skip_bc: int = param(0, "K > 0: also clone the teacher on prior states imagined 1..K steps ahead "
-                         "(skipped uplinks).", minimum=0)
-    stop_at_lap: bool = param(False, "Stop after the first policy episode that completes a lap "
-                              "(steps-to-lap studies).")
+    skip_bc: int = param(
+        0, "K > 0: also clone the teacher on prior states imagined 1..K steps ahead (skipped uplinks).", minimum=0
+    )
+    stop_at_lap: bool = param(False, "Stop after the first policy episode that completes a lap (steps-to-lap studies).")
     seed: int = seed_param()
 
 
@@ -69,6 +78,7 @@ class TrainCJEPASpec(Spec):
 class EvalPolicySpec(Spec):
     """Evaluation of a trained driving policy (C-JEPA, DQN, ...) on a scenario: episodes
     i = 0..N-1 from reset seeds SEED+i."""
+
     model: Path | None = param(None, "Trained policy checkpoint; none: the policy's shipped model.")
     scenario: str = scenario_param()
     episodes: int = param(1, "Episodes to drive (reset seeds SEED, SEED+1, ...).", minimum=1)
@@ -80,6 +90,7 @@ class EvalPolicySpec(Spec):
 @dataclass(frozen=True)
 class LatentsSpec(Spec):
     """``rfwm latents``: per-step C-JEPA latents and their open-loop imagination."""
+
     model: Path | None = param(None, "C-JEPA checkpoint; none: the shipped cjepa_e1.")
     data: Path | None = param(None, "Episode directory.")
     horizon: int = param(5, "Imagination steps H stored per step (h_imag, z_imag) for W-JEPA.", minimum=1)
@@ -88,10 +99,12 @@ class LatentsSpec(Spec):
 
 # ---------------------------------------------------------------- shared run plumbing
 
+
 def policy_env(scenario: str, spacing: float | None, max_steps: int, *, atlas_progress: AtlasProgress | None = None):
     """The discrete-action road-loop environment the learned policies (C-JEPA, DQN) drive;
     the atlas grid at ``spacing`` m (None: :class:`GridConfig`'s)."""
     from rfwm.experiments.data import make_env
+
     return make_env(scenario, None, "pid-discrete", max_steps, spacing, atlas_progress=atlas_progress)
 
 
@@ -102,22 +115,34 @@ def carracing_env(max_steps: int):
     try:
         import Box2D  # noqa: F401
     except ImportError:
-        raise InputError("CarRacing needs gymnasium's box2d extra: pip install 'box2d==2.3.10' 'pygame-ce>=2.1.3' "
-                         "(part of `make setup`)") from None
+        raise InputError(
+            "CarRacing needs gymnasium's box2d extra: pip install 'box2d==2.3.10' 'pygame-ce>=2.1.3' "
+            "(part of `make setup`)"
+        ) from None
     from rfwm.sim_bridge.robot.carracing import CarRacingConfig, CarRacingDomain
+
     return CarRacingDomain(dataclasses.replace(CarRacingConfig(), max_steps=max_steps))
 
 
 def _model_or_shipped(path: Path | None, name: str) -> Path:
     from rfwm.infra.model_registry import shipped_model
+
     return shipped_model(name) if path is None else Path(path)
 
 
 # ---------------------------------------------------------------- evaluation
 
-def evaluate_policy(spec: EvalPolicySpec, output: Path | None, make_policy: Callable[[], object], *,
-                    model_path: Path, on_episode: Callable[[dict], None] | None = None,
-                    progress: Progress | None = None, atlas_progress: AtlasProgress | None = None) -> dict:
+
+def evaluate_policy(
+    spec: EvalPolicySpec,
+    output: Path | None,
+    make_policy: Callable[[], object],
+    *,
+    model_path: Path,
+    on_episode: Callable[[dict], None] | None = None,
+    progress: Progress | None = None,
+    atlas_progress: AtlasProgress | None = None,
+) -> dict:
     """Drive ``spec.episodes`` episodes (reset seeds ``spec.seed + i``) with fresh
     ``make_policy()`` policies in ``spec.scenario``. ``on_episode(summary)`` gets each
     episode's summary (steps, total_reward, lap_completion, termination, completion_time_s)
@@ -140,15 +165,26 @@ def evaluate_policy(spec: EvalPolicySpec, output: Path | None, make_policy: Call
                 progress(1)
     finally:
         env.close()
-    out = {"model": str(model_path), "scenario": spec.scenario, "seed": spec.seed, "episodes": results,
-           "spec": spec.to_dict()}
+    out = {
+        "model": str(model_path),
+        "scenario": spec.scenario,
+        "seed": spec.seed,
+        "episodes": results,
+        "spec": spec.to_dict(),
+    }
     if output is not None:
         save_json(output, out)
     return out
 
 
-def evaluate_cjepa(spec: EvalPolicySpec, output: Path | None, *, on_episode: Callable[[dict], None] | None = None,
-                   progress: Progress | None = None, atlas_progress: AtlasProgress | None = None) -> dict:
+def evaluate_cjepa(
+    spec: EvalPolicySpec,
+    output: Path | None,
+    *,
+    on_episode: Callable[[dict], None] | None = None,
+    progress: Progress | None = None,
+    atlas_progress: AtlasProgress | None = None,
+) -> dict:
     """:func:`evaluate_policy` with the C-JEPA policy of ``spec.model`` (None: the shipped cjepa_e1)."""
     from rfwm.cjepa.agent import CJEPAPolicy
     from rfwm.cjepa.trainer import model_from_checkpoint
@@ -157,11 +193,19 @@ def evaluate_cjepa(spec: EvalPolicySpec, output: Path | None, *, on_episode: Cal
         check_output_path(output, (".json",))
     path = _model_or_shipped(spec.model, "cjepa_e1")
     model, _ = model_from_checkpoint(path)
-    return evaluate_policy(spec, output, lambda: CJEPAPolicy(model), model_path=path, on_episode=on_episode,
-                           progress=progress, atlas_progress=atlas_progress)
+    return evaluate_policy(
+        spec,
+        output,
+        lambda: CJEPAPolicy(model),
+        model_path=path,
+        on_episode=on_episode,
+        progress=progress,
+        atlas_progress=atlas_progress,
+    )
 
 
 # ---------------------------------------------------------------- latents
+
 
 def export_latents(spec: LatentsSpec, output: Path, *, progress: Progress | None = None) -> dict:
     """Per-step latents of every episode of ``spec.data`` into ``output``/episode_NNNN.npz:
@@ -185,8 +229,15 @@ def export_latents(spec: LatentsSpec, output: Path, *, progress: Progress | None
         save_npz(output / f.name, **episode_latent_arrays(model, obs, actions, spec.horizon))
         if progress is not None:
             progress(1)
-    info = {"model": str(model_path), "model_sha256": file_sha256(model_path), "data": str(spec.data),
-            "episodes": len(files), "horizon": spec.horizon, "seed": spec.seed, "spec": spec.to_dict()}
+    info = {
+        "model": str(model_path),
+        "model_sha256": file_sha256(model_path),
+        "data": str(spec.data),
+        "episodes": len(files),
+        "horizon": spec.horizon,
+        "seed": spec.seed,
+        "spec": spec.to_dict(),
+    }
     save_json(output / "latents.json", info)
     return info
 
@@ -204,6 +255,7 @@ def _episode_obs_actions(path: Path) -> tuple[np.ndarray, np.ndarray]:
 
 # ---------------------------------------------------------------- training
 
+
 @dataclass(frozen=True)
 class _Hooks:
     progress: Progress | None = None
@@ -213,9 +265,16 @@ class _Hooks:
     atlas_progress: AtlasProgress | None = None
 
 
-def train_cjepa(spec: TrainCJEPASpec, output: Path, *, progress: Progress | None = None,
-                on_update: Callable[[dict], None] | None = None, on_resume: Callable[[int, Path], None] | None = None,
-                prefill_progress: Progress | None = None, atlas_progress: AtlasProgress | None = None) -> dict:
+def train_cjepa(
+    spec: TrainCJEPASpec,
+    output: Path,
+    *,
+    progress: Progress | None = None,
+    on_update: Callable[[dict], None] | None = None,
+    on_resume: Callable[[int, Path], None] | None = None,
+    prefill_progress: Progress | None = None,
+    atlas_progress: AtlasProgress | None = None,
+) -> dict:
     """Train C-JEPA (world model + actor-critic) on replayed episodes and its own driving.
 
     Writes ``output`` (model .pt), ``output``.ckpt.pt (resume state), ``output``.json
@@ -237,16 +296,20 @@ def train_cjepa(spec: TrainCJEPASpec, output: Path, *, progress: Progress | None
     env = _training_env(spec, hooks.atlas_progress)
     try:
         replay = _training_replay(spec, env, hooks.prefill_progress)
-        data_steps = replay.steps - len(replay.episodes)      # env transitions in the data before training
+        data_steps = replay.steps - len(replay.episodes)  # env transitions in the data before training
         trainer = _trainer(spec)
         t0 = time.perf_counter()
         start_updates, st = _run_updates(spec, output, env, trainer, replay, hooks)
         elapsed = time.perf_counter() - t0
-        final = _episode_runner(spec, env, trainer.model)(len(st.online_files))   # the model as shipped, fresh seed
+        final = _episode_runner(spec, env, trainer.model)(len(st.online_files))  # the model as shipped, fresh seed
     finally:
         env.close()
-    summary = {"steps": int(final["steps"]), "total_reward": float(final["total_reward"]),
-               "lap_completion": float(final["lap_completion"]), "termination": str(final["termination"])}
+    summary = {
+        "steps": int(final["steps"]),
+        "total_reward": float(final["total_reward"]),
+        "lap_completion": float(final["lap_completion"]),
+        "termination": str(final["termination"]),
+    }
     return _write_training(spec, output, trainer, replay, st, summary, elapsed, start_updates, data_steps)
 
 
@@ -273,11 +336,14 @@ def _training_replay(spec: TrainCJEPASpec, env, prefill_progress: Progress | Non
         seed = 10_000 + spec.seed * 100 + i
         if spec.env == "carracing":
             from rfwm.sim_bridge.robot.carracing import TeacherPolicy, run_carracing_episode
-            rec = run_carracing_episode(env, TeacherPolicy(np.random.default_rng([spec.seed, i]), 0.2), seed=seed,
-                                        max_steps=spec.max_steps)
+
+            rec = run_carracing_episode(
+                env, TeacherPolicy(np.random.default_rng([spec.seed, i]), 0.2), seed=seed, max_steps=spec.max_steps
+            )
         else:
-            rec = run_episode(env, Policy("pid-eps", env, np.random.default_rng([spec.seed, i])), seed=seed,
-                              max_steps=spec.max_steps)
+            rec = run_episode(
+                env, Policy("pid-eps", env, np.random.default_rng([spec.seed, i])), seed=seed, max_steps=spec.max_steps
+            )
         replay.add(align_episode(rec), f"prefill:{i}")
         if prefill_progress is not None:
             prefill_progress(1)
@@ -308,6 +374,7 @@ def _episode_runner(spec: TrainCJEPASpec, env, model) -> Callable[[int], dict]:
         seed = 20_000 + spec.seed * 100 + idx
         if spec.env == "carracing":
             from rfwm.sim_bridge.robot.carracing import run_carracing_episode
+
             rec = run_carracing_episode(env, policy, seed=seed, max_steps=spec.max_steps)
         else:
             rec = run_episode(env, policy, seed=seed, max_steps=spec.max_steps)
@@ -341,41 +408,81 @@ def _run_updates(spec: TrainCJEPASpec, output: Path, env, trainer, replay, hooks
         if hooks.on_update is not None:
             hooks.on_update(last)
 
-    st = run(trainer, replay, rng, spec.updates, checkpoint_path=ckpt,
-             online_dir=output.parent / f"{output.stem}_replay", collect=_episode_runner(spec, env, trainer.model),
-             collect_every=spec.collect_every, checkpoint_every=spec.checkpoint_every, state=state,
-             progress=loop_progress, seed=spec.seed,
-             stop=(lambda s: s.episodes[-1]["lap_completion"] >= 1.0) if spec.stop_at_lap else None)
+    st = run(
+        trainer,
+        replay,
+        rng,
+        spec.updates,
+        checkpoint_path=ckpt,
+        online_dir=output.parent / f"{output.stem}_replay",
+        collect=_episode_runner(spec, env, trainer.model),
+        collect_every=spec.collect_every,
+        checkpoint_every=spec.checkpoint_every,
+        state=state,
+        progress=loop_progress,
+        seed=spec.seed,
+        stop=(lambda s: s.episodes[-1]["lap_completion"] >= 1.0) if spec.stop_at_lap else None,
+    )
     return start, st
 
 
-def _write_training(spec: TrainCJEPASpec, output: Path, trainer, replay, st, summary: dict, elapsed: float,
-                    start_updates: int, data_steps: int) -> dict:
+def _write_training(
+    spec: TrainCJEPASpec,
+    output: Path,
+    trainer,
+    replay,
+    st,
+    summary: dict,
+    elapsed: float,
+    start_updates: int,
+    data_steps: int,
+) -> dict:
     """The model, its curves and metrics CSV, and the sidecar; returns the sidecar's results."""
     from rfwm.cjepa.loop import first_lap
     from rfwm.infra.checkpoints import save_checkpoint
     from rfwm.infra.io import file_sha256
 
     model = trainer.model
-    save_checkpoint(output, {"format": "rfwm-cjepa/1", "model_config": dataclasses.asdict(model.cfg),
-                             "train_config": dataclasses.asdict(trainer.cfg), "model": model.state_dict(),
-                             "updates": trainer.updates, "extra": {"env": spec.env, "scenario": spec.scenario,
-                                                                   "seed": spec.seed, "final_episode": summary}})
+    save_checkpoint(
+        output,
+        {
+            "format": "rfwm-cjepa/1",
+            "model_config": dataclasses.asdict(model.cfg),
+            "train_config": dataclasses.asdict(trainer.cfg),
+            "model": model.state_dict(),
+            "updates": trainer.updates,
+            "extra": {"env": spec.env, "scenario": spec.scenario, "seed": spec.seed, "final_episode": summary},
+        },
+    )
     if st.history:
         plot_training_curves(st.history, st.episodes, output.parent / f"{output.stem}_curves.png")
         write_history_csv(st.history, output.parent / f"{output.stem}_metrics.csv")
     params = {
-        "env": spec.env, "scenario": spec.scenario if spec.env == "roadloop" else None,
-        "data": [str(d) for d in spec.data], "prefill": 0 if spec.data else spec.prefill,
-        "stop_at_lap": spec.stop_at_lap, "updates": spec.updates, "collect_every": spec.collect_every,
-        "max_steps": spec.max_steps, "threads": spec.threads, "seed": spec.seed,
+        "env": spec.env,
+        "scenario": spec.scenario if spec.env == "roadloop" else None,
+        "data": [str(d) for d in spec.data],
+        "prefill": 0 if spec.data else spec.prefill,
+        "stop_at_lap": spec.stop_at_lap,
+        "updates": spec.updates,
+        "collect_every": spec.collect_every,
+        "max_steps": spec.max_steps,
+        "threads": spec.threads,
+        "seed": spec.seed,
         "init": None if spec.init is None else str(spec.init),
         "init_sha256": None if spec.init is None else file_sha256(spec.init),
-        "model_config": dataclasses.asdict(model.cfg), "train_config": dataclasses.asdict(trainer.cfg),
-        "spec": spec.to_dict()}
-    results = {"seconds_this_run": elapsed, "replay_steps": replay.steps, "policy_episodes": st.episodes,
-               "final_episode": summary, "updates_per_s": (trainer.updates - start_updates) / max(elapsed, 1e-9),
-               "data_env_steps": data_steps, "steps_to_lap": first_lap(st.episodes, data_steps)}
+        "model_config": dataclasses.asdict(model.cfg),
+        "train_config": dataclasses.asdict(trainer.cfg),
+        "spec": spec.to_dict(),
+    }
+    results = {
+        "seconds_this_run": elapsed,
+        "replay_steps": replay.steps,
+        "policy_episodes": st.episodes,
+        "final_episode": summary,
+        "updates_per_s": (trainer.updates - start_updates) / max(elapsed, 1e-9),
+        "data_env_steps": data_steps,
+        "steps_to_lap": first_lap(st.episodes, data_steps),
+    }
     write_sidecar(output, "train-cjepa", params, results)
     return results | {"updates": trainer.updates, "params": params}
 
@@ -383,10 +490,12 @@ def _write_training(spec: TrainCJEPASpec, output: Path, trainer, replay, st, sum
 def plot_training_curves(history: list[dict], episodes: list[dict], path: Path) -> None:
     """World-model losses, actor, critic and the policy's episodes vs update, as a PNG."""
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     from rfwm.infra.io import save_figure
+
     u = [h["update"] for h in history]
     fig, axes = plt.subplots(2, 2, figsize=(10, 6.5))
     for k in ("kl", "reward_nll", "terminal_nll", "jepa"):

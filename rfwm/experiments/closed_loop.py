@@ -17,6 +17,7 @@ Example::
     m = run_closed_loop(spec, Path("runs/e1/pid_s0"))
     m["uplink_rounds"], m["lap_completion"]
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -39,26 +40,42 @@ from rfwm.wjepa.features import REPRESENTATIONS
 class ClosedLoopSpec(Spec):
     """Everything one closed-loop run depends on (``config.json`` records it under ``"spec"``).
     Field names are the ``rfwm closed-loop`` long flags (``-`` -> ``_``), as in sweep grids."""
-    scenario: str = param("E1", "E1 nominal, E2 scatterers, E3 AP handover, E4 carrier (--carrier 1.9e9|2.6e9), "
-                                "E5 representations (--repr), E6 forced consecutive uplink losses (--losses), "
-                                "E7 illumination change, E8 mud on the camera (from --onset).")
+
+    scenario: str = param(
+        "E1",
+        "E1 nominal, E2 scatterers, E3 AP handover, E4 carrier (--carrier 1.9e9|2.6e9), "
+        "E5 representations (--repr), E6 forced consecutive uplink losses (--losses), "
+        "E7 illumination change, E8 mud on the camera (from --onset).",
+    )
     carrier: float | None = param(None, "Carrier in Hz (E4: 1.9e9 or 2.6e9); none: the scenario's.")
-    controller: str = param("proposed", "proposed: C-JEPA + W-JEPA + predictive scheduler; always: C-JEPA sending "
-                                        "every step; dqn / pid: image every step; vit: ViT tokens every step, "
-                                        "predicted tokens when an uplink is lost.", choices=tuple(CONTROLLERS))
+    controller: str = param(
+        "proposed",
+        "proposed: C-JEPA + W-JEPA + predictive scheduler; always: C-JEPA sending "
+        "every step; dqn / pid: image every step; vit: ViT tokens every step, "
+        "predicted tokens when an uplink is lost.",
+        choices=tuple(CONTROLLERS),
+    )
     repr: str = param("csi", "W-JEPA representation (proposed controller).", choices=REPRESENTATIONS)
     laps: int = param(1, "Laps to drive.", minimum=1)
     max_steps: int = param(4000, "Step limit (35 ms each).", minimum=1)
     min_skips: int = param(SchedulerConfig.min_skips, "Scheduler: skips after each uplink.", minimum=0)
     max_skips: int = param(SchedulerConfig.max_skips, "Scheduler: most consecutive skips.", minimum=0)
-    losses: int | None = param(None, "Consecutive uplink attempts lost from --loss-start; none: the scenario's "
-                                     "(E6: forced losses, else 0).", minimum=0)
-    loss_start: int = param(380, "Step at which the forced losses start (step 380 is just before the first bend "
-                                 "of the E1 lap).", minimum=0)
-    adapt: bool = param(ResilienceConfig.adapt, "E7/E8: adaptive resilience on, or detect and log only.",
-                        flag="--adapt/--no-adapt")
-    mode: str = param(ResilienceConfig.mode, "Adaptation on detection: auto = HSV re-alignment, VAE repair if that "
-                                             "does not restore consistency.", choices=MODES)
+    losses: int | None = param(
+        None,
+        "Consecutive uplink attempts lost from --loss-start; none: the scenario's (E6: forced losses, else 0).",
+        minimum=0,
+    )
+    loss_start: int = param(
+        380, "Step at which the forced losses start (step 380 is just before the first bend of the E1 lap).", minimum=0
+    )
+    adapt: bool = param(
+        ResilienceConfig.adapt, "E7/E8: adaptive resilience on, or detect and log only.", flag="--adapt/--no-adapt"
+    )
+    mode: str = param(
+        ResilienceConfig.mode,
+        "Adaptation on detection: auto = HSV re-alignment, VAE repair if that does not restore consistency.",
+        choices=MODES,
+    )
     ratio: float = param(ResilienceConfig.ratio, "E8: VAE adaptation data ratio r = |D|/|D_past|, in (0, 1].")
     epochs: int = param(ResilienceConfig.epochs, "E8: VAE adaptation epochs E.")
     onset: int = param(250, "E7/E8: step at which the perturbation starts.", minimum=0)
@@ -69,13 +86,16 @@ class ClosedLoopSpec(Spec):
     dqn: Path | None = param(None, "DQN checkpoint; none: the shipped dqn_e1.")
     vit: Path | None = param(None, "ViT checkpoint; none: the shipped vit_e1.")
     spacing: float | None = param(None, "Channel atlas grid spacing in m; none: the atlas's default grid.")
-    overlap: bool = param(True, "Proposed controller: imagine the next forecast on a second CPU thread while the "
-                                "robot's physics step runs (identical results, ~15 % faster on 2 cores). Turn off "
-                                "when several runs share the CPUs.", flag="--overlap/--no-overlap")
+    overlap: bool = param(
+        True,
+        "Proposed controller: imagine the next forecast on a second CPU thread while the "
+        "robot's physics step runs (identical results, ~15 % faster on 2 cores). Turn off "
+        "when several runs share the CPUs.",
+        flag="--overlap/--no-overlap",
+    )
     seed: int = param(0, "Random seed (recorded in config.json).")
     detector_logging: bool = param(False, "Calibration: log Delta_t and the lens check, never fire, never adapt.")
-    detector_window: int = param(DetectorConfig.window, "Calibration: K, steps of the inconsistency window.",
-                                 minimum=1)
+    detector_window: int = param(DetectorConfig.window, "Calibration: K, steps of the inconsistency window.", minimum=1)
 
     def __post_init__(self):
         if isinstance(self.scenario, str):
@@ -104,18 +124,20 @@ class ClosedLoopSpec(Spec):
 @dataclass
 class LoopSetup:
     """What a run resolves from its spec before the world is built."""
+
     scenario: ScenarioEntry
     controller: ControllerEntry
     scheduler: SchedulerConfig
     losses: int
-    perturbation: object                  # rfwm.sim_bridge.robot.perturbations.VisualPerturbation
+    perturbation: object  # rfwm.sim_bridge.robot.perturbations.VisualPerturbation
     models: dict = dataclasses.field(default_factory=dict)
     make_resilience: Callable | None = None
     resilience: dict | None = None
 
 
-def load_detector(path: Path | None = None, calibrating: bool = False, window: int = DetectorConfig.window,
-                  vae: Path | None = None) -> tuple[DetectorConfig, str | None]:
+def load_detector(
+    path: Path | None = None, calibrating: bool = False, window: int = DetectorConfig.window, vae: Path | None = None
+) -> tuple[DetectorConfig, str | None]:
     """The detector config and the file it came from. Calibrating: one that logs Delta_t and
     the lens check (its core map from the VAE's D_past, ``vae`` or the shipped vae_e1) and
     never fires (no file). Else the calibration at ``path`` (default: the shipped detector_e1).
@@ -125,12 +147,15 @@ def load_detector(path: Path | None = None, calibrating: bool = False, window: i
         cfg, path = load_detector()               # the shipped calibration
     """
     from rfwm.infra.model_registry import shipped_model
+
     if calibrating:
         from rfwm.resilience.lens import core_pixels, pack_core
         from rfwm.resilience.vae import load_vae
+
         past = load_vae(Path(vae) if vae is not None else shipped_model("vae_e1"))[1]
-        return DetectorConfig(window=window, threshold=float("inf"),
-                              lens_core=pack_core(core_pixels(past.mean(axis=0)))), None
+        return DetectorConfig(
+            window=window, threshold=float("inf"), lens_core=pack_core(core_pixels(past.mean(axis=0)))
+        ), None
     path = Path(path) if path is not None else shipped_model("detector_e1")
     if not path.exists():
         raise InputError(f"{path}: no detector calibration (run: rfwm calibrate-detector -o {path})")
@@ -153,8 +178,13 @@ def prepare_resilience(spec: ClosedLoopSpec, models: dict) -> tuple[Callable, di
     from rfwm.resilience.mechanism import AdaptiveResilience
     from rfwm.resilience.vae import load_vae
 
-    cfg = ResilienceConfig(adapt=spec.adapt and not spec.detector_logging, mode=spec.mode, ratio=spec.ratio,
-                           epochs=spec.epochs, seed=spec.seed).validate()
+    cfg = ResilienceConfig(
+        adapt=spec.adapt and not spec.detector_logging,
+        mode=spec.mode,
+        ratio=spec.ratio,
+        epochs=spec.epochs,
+        seed=spec.seed,
+    ).validate()
     det_cfg, det_path = load_detector(spec.detector, spec.detector_logging, spec.detector_window, spec.vae)
     vae = past = None
     rate = 0.0
@@ -169,8 +199,11 @@ def prepare_resilience(spec: ClosedLoopSpec, models: dict) -> tuple[Callable, di
     def make(agent, theta):
         return AdaptiveResilience(agent, theta, det_cfg, cfg, vae, past, vae_seconds_per_sample_epoch=rate)
 
-    return make, {**cfg.to_dict(), "seconds_per_sample_epoch": cfg.seconds_per_sample_epoch or rate,
-                  "detector": det_cfg.to_dict()}
+    return make, {
+        **cfg.to_dict(),
+        "seconds_per_sample_epoch": cfg.seconds_per_sample_epoch or rate,
+        "detector": det_cfg.to_dict(),
+    }
 
 
 def prepare(spec: ClosedLoopSpec) -> LoopSetup:
@@ -178,8 +211,13 @@ def prepare(spec: ClosedLoopSpec) -> LoopSetup:
     camera perturbation and (latent controllers under a perturbation or calibrating) the
     resilience pipeline."""
     entry = spec.scenario_entry()
-    setup = LoopSetup(entry, spec.controller_entry(), spec.scheduler_config(), spec.forced_losses(),
-                      entry.visual_perturbation(spec.onset))
+    setup = LoopSetup(
+        entry,
+        spec.controller_entry(),
+        spec.scheduler_config(),
+        spec.forced_losses(),
+        entry.visual_perturbation(spec.onset),
+    )
     if setup.controller.latent and (setup.perturbation.kind != "none" or spec.detector_logging):
         setup.make_resilience, setup.resilience = prepare_resilience(spec, setup.models)
     return setup
@@ -190,10 +228,18 @@ def build_env(spec: ClosedLoopSpec, setup: LoopSetup, atlas_progress: Callable[[
     mode; ``atlas_progress(done, total)`` reports a channel atlas being built."""
     from rfwm.sim_bridge.radio.atlas import GridConfig
     from rfwm.sim_bridge.robot.env import RoadLoopEnv
+
     grid = GridConfig() if spec.spacing is None else GridConfig(spacing=spec.spacing)
-    return RoadLoopEnv(setup.scenario.world, carrier_hz=spec.carrier, action_mode=setup.controller.action_mode,
-                       max_steps=spec.max_steps, grid=grid, laps=spec.laps, atlas_progress=atlas_progress,
-                       perturbation=setup.perturbation)
+    return RoadLoopEnv(
+        setup.scenario.world,
+        carrier_hz=spec.carrier,
+        action_mode=setup.controller.action_mode,
+        max_steps=spec.max_steps,
+        grid=grid,
+        laps=spec.laps,
+        atlas_progress=atlas_progress,
+        perturbation=setup.perturbation,
+    )
 
 
 def build_controller(spec: ClosedLoopSpec, setup: LoopSetup, env):
@@ -212,27 +258,45 @@ def run_config(spec: ClosedLoopSpec, setup: LoopSetup) -> dict:
     ``resilience``); the resolved spec under ``"spec"``."""
     from rfwm.experiments.loop import LossSchedule
     from rfwm.link.model import LinkConfig
+
     predictive = setup.controller.predictive
-    return {"scenario": spec.scenario, "env_scenario": setup.scenario.world, "carrier": spec.carrier,
-            "controller": spec.controller, "repr": spec.repr if predictive else None, "laps": spec.laps,
-            "max_steps": spec.max_steps, "scheduler": setup.scheduler.to_dict() if predictive else None,
-            "losses": LossSchedule(spec.loss_start, setup.losses).to_dict(), "models": dict(setup.models), "seed": spec.seed,
-            "spacing": spec.spacing, "link": dataclasses.asdict(LinkConfig()),
-            "perturbation": setup.perturbation.to_dict(), "resilience": setup.resilience, "spec": spec.to_dict()}
+    return {
+        "scenario": spec.scenario,
+        "env_scenario": setup.scenario.world,
+        "carrier": spec.carrier,
+        "controller": spec.controller,
+        "repr": spec.repr if predictive else None,
+        "laps": spec.laps,
+        "max_steps": spec.max_steps,
+        "scheduler": setup.scheduler.to_dict() if predictive else None,
+        "losses": LossSchedule(spec.loss_start, setup.losses).to_dict(),
+        "models": dict(setup.models),
+        "seed": spec.seed,
+        "spacing": spec.spacing,
+        "link": dataclasses.asdict(LinkConfig()),
+        "perturbation": setup.perturbation.to_dict(),
+        "resilience": setup.resilience,
+        "spec": spec.to_dict(),
+    }
 
 
 def run_metrics(spec: ClosedLoopSpec, setup: LoopSetup, ctrl, out: dict, wall: float) -> dict:
     """Step 5: the simulation's metrics with the run's identity, timing and resilience."""
     from rfwm.experiments.loop import power_prediction_error
     from rfwm.infra.constants import CONTROL_STEP_S
+
     predictive = setup.controller.predictive
     m = out["metrics"]
     m["wall_s"] = wall
     m["realtime_factor"] = m["steps"] * CONTROL_STEP_S / wall
     m["overlap"] = bool(getattr(ctrl, "overlap", False) and predictive)
     m["power_prediction_L1_W"] = power_prediction_error(out["trace"])
-    m["scenario"], m["controller"], m["repr"], m["seed"] = (spec.scenario, spec.controller,
-                                                            spec.repr if predictive else None, spec.seed)
+    m["scenario"], m["controller"], m["repr"], m["seed"] = (
+        spec.scenario,
+        spec.controller,
+        spec.repr if predictive else None,
+        spec.seed,
+    )
     m["losses"] = setup.losses
     m["loss_start"] = spec.loss_start if setup.losses else None
     m["max_skips"] = setup.scheduler.max_skips if predictive else None
@@ -258,6 +322,7 @@ def run_title(metrics: dict) -> str:
 def write_trace(out: dict, path: Path) -> None:
     """``trace.csv``: a header of the trace keys and ``reason``, one row per step (%.6g)."""
     from rfwm.infra.io import atomic_path
+
     tr = out["trace"]
     keys = list(tr.keys())
     with atomic_path(path) as tmp:
@@ -270,6 +335,7 @@ def write_trace(out: dict, path: Path) -> None:
 def write_figures(spec: ClosedLoopSpec, setup: LoopSetup, env, ctrl, out: dict, output: Path, title: str) -> None:
     """``trajectory.png``, ``power.png`` and, with the resilience pipeline, ``resilience.png``."""
     from rfwm.experiments.plots import plot_resilience, plot_run
+
     tr = out["trace"]
     plot_run(env.scene, tr, output / "trajectory.png", output / "power.png", title)
     res = getattr(ctrl, "resilience", None)
@@ -279,8 +345,13 @@ def write_figures(spec: ClosedLoopSpec, setup: LoopSetup, env, ctrl, out: dict, 
         plot_resilience(tr, dcfg.threshold, res.events, onset, output / "resilience.png", title, dcfg.lens_threshold)
 
 
-def run_closed_loop(spec: ClosedLoopSpec, output: Path, *, progress: Callable[[int], None] | None = None,
-                    atlas_progress: Callable[[int, int], None] | None = None) -> dict:
+def run_closed_loop(
+    spec: ClosedLoopSpec,
+    output: Path,
+    *,
+    progress: Callable[[int], None] | None = None,
+    atlas_progress: Callable[[int, int], None] | None = None,
+) -> dict:
     """Run one closed loop into ``output`` (see the module docstring) and return its metrics
     (what ``metrics.json`` holds). ``progress(1)`` after every step; ``atlas_progress(done,
     total)`` while a channel atlas is ray traced (only when it is not cached)."""
@@ -299,12 +370,18 @@ def run_closed_loop(spec: ClosedLoopSpec, output: Path, *, progress: Callable[[i
         output.mkdir(parents=True, exist_ok=True)
         save_json(output / "config.json", run_config(spec, setup))
         t0 = time.perf_counter()
-        out = simulate(env, ctrl, spec.seed, spec.max_steps, LossSchedule(spec.loss_start, setup.losses),
-                       on_step=None if progress is None else (lambda t: progress(1)))
+        out = simulate(
+            env,
+            ctrl,
+            spec.seed,
+            spec.max_steps,
+            LossSchedule(spec.loss_start, setup.losses),
+            on_step=None if progress is None else (lambda t: progress(1)),
+        )
         m = run_metrics(spec, setup, ctrl, out, time.perf_counter() - t0)
         write_trace(out, output / "trace.csv")
         write_figures(spec, setup, env, ctrl, out, output, run_title(m))
-        save_json(output / "metrics.json", m)       # last: its presence marks a finished run
+        save_json(output / "metrics.json", m)  # last: its presence marks a finished run
     finally:
         env.close()
     return m

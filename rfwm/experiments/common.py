@@ -6,6 +6,7 @@ Example::
     check_output_path(Path("spec.npy"), (".npy",))
     write_sidecar(Path("spec.npy"), "spectrogram", {"stride": 1}, {"n_windows": 10})   # -> spec.json
 """
+
 from __future__ import annotations
 
 import inspect
@@ -48,15 +49,18 @@ def sidecar_path(output: Path) -> Path:
 
 def write_sidecar(output: Path, command: str, params: dict, results: dict) -> None:
     """``OUTPUT.json`` (atomically): command, versions, creation time, ``params`` and ``results``."""
-    save_json(sidecar_path(output), {
-        "command": command,
-        "rfwm_version": __version__,
-        "python": platform.python_version(),
-        "numpy": np.__version__,
-        "created_unix": time.time(),
-        "params": params,
-        "results": results,
-    })
+    save_json(
+        sidecar_path(output),
+        {
+            "command": command,
+            "rfwm_version": __version__,
+            "python": platform.python_version(),
+            "numpy": np.__version__,
+            "created_unix": time.time(),
+            "params": params,
+            "results": results,
+        },
+    )
 
 
 def check_output_path(output: Path | None, suffixes: tuple[str, ...]) -> None:

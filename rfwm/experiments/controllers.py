@@ -17,6 +17,7 @@ Example::
     env = RoadLoopEnv("E1", action_mode=entry.action_mode)
     controller, models = entry.build(spec, env)      # models: {} (the PID loads none)
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -54,9 +55,11 @@ class LatentController:
         """The robot-side resilience pipeline looks at every frame, sent or not."""
         return self.resilience is not None
 
-    def __init__(self, cjepa, wjepa=None, scheduler=None, csi_shape: tuple[int, int, int] = (3, 8, 16),
-                 overlap: bool = True):
+    def __init__(
+        self, cjepa, wjepa=None, scheduler=None, csi_shape: tuple[int, int, int] = (3, 8, 16), overlap: bool = True
+    ):
         from rfwm.cjepa.agent import CJEPAAgent
+
         self.agent = CJEPAAgent(cjepa)
         self.overlap = bool(overlap) and usable_cpus() >= 2
         self.wjepa = wjepa
@@ -64,6 +67,7 @@ class LatentController:
         self.rep = None
         if wjepa is not None:
             from rfwm.wjepa.features import OnlineRepresentation
+
             self.rep = OnlineRepresentation(wjepa.repr_cfg, csi_shape)
         self.horizon = wjepa.horizon if wjepa is not None else 0
         self.resilience = None
@@ -93,6 +97,7 @@ class LatentController:
         uncertainty = 0.0
         if self.wjepa is not None:
             from rfwm.wjepa.model_io import predict_step
+
             q = self.rep.push(csi)
             h, z, _ = self.agent.imagine_ahead(self.horizon + 1, entropy=False)
             p_hat = predict_step(self.wjepa.model, q, h[1:], z[1:])
@@ -105,10 +110,10 @@ class LatentController:
         self._observed = obs is not None
         if res is not None:
             self.holding = res.hold > 0 or res.restarting > 0
-            if res.hold > 0:                      # adapting: the robot brakes, C-JEPA waits
+            if res.hold > 0:  # adapting: the robot brakes, C-JEPA waits
                 self._observed = False
                 return BRAKE_ACTION
-            seen = res.perceive(info["camera"])   # the robot's pipeline; frames kept for uploads
+            seen = res.perceive(info["camera"])  # the robot's pipeline; frames kept for uploads
             obs = seen if obs is not None else None
         if obs is not None:
             self.agent.observe(obs)
@@ -139,8 +144,14 @@ class LatentController:
         r = self.resilience
         if r is None:
             return float("nan"), float("nan"), float("nan"), 0, 0, 0
-        return (r.last_delta, r.last_statistic, r.last_occlusion, int(r.detected), int(r.hold > 0),
-                int(r.extra_uplink_bits))
+        return (
+            r.last_delta,
+            r.last_statistic,
+            r.last_occlusion,
+            int(r.detected),
+            int(r.hold > 0),
+            int(r.extra_uplink_bits),
+        )
 
 
 class HoldingController:
@@ -148,13 +159,14 @@ class HoldingController:
     on the camera image); without one they repeat their last command."""
 
     payload = "image"
-    holding = False                        # never pauses the robot on purpose
-    needs_camera = False                   # looks at a frame only when it is delivered
+    holding = False  # never pauses the robot on purpose
+    needs_camera = False  # looks at a frame only when it is delivered
 
     def __init__(self, kind: str, env, dqn=None):
         self.kind, self.env = kind, env
         if kind == "dqn":
             from rfwm.baselines.dqn import DQNPolicy
+
             q, cfg = dqn
             self.policy = DQNPolicy(q, cfg.frames)
         else:
@@ -174,7 +186,9 @@ class HoldingController:
 
     def act(self, obs: np.ndarray | None, info: dict):
         if obs is not None:
-            self.last = self.policy.act(obs, info) if self.kind == "dqn" else self.pid.act(info["camera"]).astype(np.float32)
+            self.last = (
+                self.policy.act(obs, info) if self.kind == "dqn" else self.pid.act(info["camera"]).astype(np.float32)
+            )
         return self.last
 
     def delivered(self, ok: bool) -> None:
@@ -199,6 +213,7 @@ class TokenController(HoldingController):
 
     def __init__(self, model):
         from rfwm.baselines.vit import ViTPolicy
+
         self.policy = ViTPolicy(model)
         self.scheduler = AlwaysTransmit()
         self.horizon = 0
@@ -220,6 +235,7 @@ def _model_path(path: Path | None, shipped: str) -> Path:
 
 def _load_cjepa(spec, models: dict):
     from rfwm.cjepa.trainer import model_from_checkpoint
+
     path = _model_path(spec.cjepa, "cjepa_e1")
     models["cjepa"] = str(path)
     return model_from_checkpoint(path)[0]
@@ -230,6 +246,7 @@ def build_proposed(spec, env) -> tuple[LatentController, dict]:
     scheduler of ``spec.scheduler_config()``; ``spec.overlap`` its background imagination."""
     from rfwm.link.scheduling import PredictiveScheduler
     from rfwm.wjepa.model_io import load_wjepa
+
     models: dict = {}
     cj = _load_cjepa(spec, models)
     path = _model_path(spec.wjepa, f"wjepa_{spec.repr}")
@@ -247,6 +264,7 @@ def build_always(spec, env) -> tuple[LatentController, dict]:
 def build_dqn(spec, env) -> tuple[HoldingController, dict]:
     """The DQN (``spec.dqn``) on the CarRacing-style image of every delivered frame."""
     from rfwm.baselines.dqn import load_dqn
+
     path = _model_path(spec.dqn, "dqn_e1")
     return HoldingController("dqn", env, load_dqn(path)), {"dqn": str(path)}
 
@@ -259,6 +277,7 @@ def build_pid(spec, env) -> tuple[HoldingController, dict]:
 def build_vit(spec, env) -> tuple[TokenController, dict]:
     """The ViT-token predictive baseline (``spec.vit``)."""
     from rfwm.baselines.vit import load_vit
+
     path = _model_path(spec.vit, "vit_e1")
     return TokenController(load_vit(path)[0]), {"vit": str(path)}
 
@@ -270,6 +289,7 @@ class ControllerEntry:
     ``latent``: C-JEPA in the loop (it can carry the resilience pipeline); ``predictive``:
     W-JEPA's forecast and the predictive scheduler decide its uplinks (its representation and
     scheduler are part of the run's record)."""
+
     name: str
     description: str
     build: Callable
@@ -278,10 +298,17 @@ class ControllerEntry:
     predictive: bool = False
 
 
-CONTROLLERS: dict[str, ControllerEntry] = {e.name: e for e in (
-    ControllerEntry("proposed", "C-JEPA + W-JEPA + predictive scheduler", build_proposed, latent=True, predictive=True),
-    ControllerEntry("always", "C-JEPA sending every step", build_always, latent=True),
-    ControllerEntry("dqn", "DQN on the image of every step", build_dqn),
-    ControllerEntry("pid", "PID lane follower on the camera image of every step", build_pid, action_mode="continuous"),
-    ControllerEntry("vit", "ViT tokens every step, predicted tokens when an uplink is lost", build_vit),
-)}
+CONTROLLERS: dict[str, ControllerEntry] = {
+    e.name: e
+    for e in (
+        ControllerEntry(
+            "proposed", "C-JEPA + W-JEPA + predictive scheduler", build_proposed, latent=True, predictive=True
+        ),
+        ControllerEntry("always", "C-JEPA sending every step", build_always, latent=True),
+        ControllerEntry("dqn", "DQN on the image of every step", build_dqn),
+        ControllerEntry(
+            "pid", "PID lane follower on the camera image of every step", build_pid, action_mode="continuous"
+        ),
+        ControllerEntry("vit", "ViT tokens every step, predicted tokens when an uplink is lost", build_vit),
+    )
+}

@@ -7,6 +7,7 @@ Example::
     collect(spec, Path("data/"))          # data/episode_0000.npz, ..., index.json, collect.json
     drive(DriveSpec(controller="pid"), video=Path("lap.gif"), plot=Path("lap.png"))
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -28,15 +29,25 @@ from rfwm.sim_bridge.radio.atlas import GridConfig
 from rfwm.sim_bridge.robot.env import RoadLoopEnv
 from rfwm.sim_bridge.robot.rollout import Policy, action_mode_for
 
-CONTROLLER_HELP = ("pid: continuous PID lane following; pid-discrete: PID mapped to the 5 CarRacing actions; "
-                   "pid-eps: pid-discrete with epsilon-random actions; random: random held actions.")
+CONTROLLER_HELP = (
+    "pid: continuous PID lane following; pid-discrete: PID mapped to the 5 CarRacing actions; "
+    "pid-eps: pid-discrete with epsilon-random actions; random: random held actions."
+)
 _STEP_MS = f"{CONTROL_STEP_S * 1e3:g} ms"
 
-AtlasProgress = Callable[[int, int], None]   # (nodes ray-traced so far, nodes in the atlas)
+AtlasProgress = Callable[[int, int], None]  # (nodes ray-traced so far, nodes in the atlas)
 
 
-def make_env(scenario: str, carrier: float | None, controller: str, max_steps: int, spacing: float | None,
-             laps: int = 1, perturbation=None, atlas_progress: AtlasProgress | None = None) -> RoadLoopEnv:
+def make_env(
+    scenario: str,
+    carrier: float | None,
+    controller: str,
+    max_steps: int,
+    spacing: float | None,
+    laps: int = 1,
+    perturbation=None,
+    atlas_progress: AtlasProgress | None = None,
+) -> RoadLoopEnv:
     """The :class:`RoadLoopEnv` a ``controller`` drives (continuous actions for ``pid``, the
     discrete CarRacing actions otherwise), on the atlas grid of ``spacing`` m (``None``: the
     default grid). ``atlas_progress(done, total)`` is called while an atlas is ray-traced."""
@@ -45,8 +56,16 @@ def make_env(scenario: str, carrier: float | None, controller: str, max_steps: i
         raise InputError(f"--max-steps must be >= 1, got {max_steps}")
     grid = GridConfig() if spacing is None else GridConfig(spacing=spacing)
     kw = {} if perturbation is None else {"perturbation": perturbation}
-    return RoadLoopEnv(scenario, carrier_hz=carrier, action_mode=mode, max_steps=max_steps, grid=grid,
-                       laps=laps, atlas_progress=atlas_progress, **kw)
+    return RoadLoopEnv(
+        scenario,
+        carrier_hz=carrier,
+        action_mode=mode,
+        max_steps=max_steps,
+        grid=grid,
+        laps=laps,
+        atlas_progress=atlas_progress,
+        **kw,
+    )
 
 
 def _check_world(spec) -> None:
@@ -57,13 +76,15 @@ def _check_world(spec) -> None:
 @dataclass(frozen=True)
 class CollectSpec(Spec):
     """Episodes i = 0..episodes-1 of ``controller`` in ``scenario``, episode i reset with seed+i."""
+
     scenario: str = scenario_param()
     carrier: float | None = carrier_param()
     controller: str = param("pid-eps", CONTROLLER_HELP)
     episodes: int = param(4, "Number of episodes.", minimum=1)
     max_steps: int = param(3000, f"Step limit per episode ({_STEP_MS} each).", minimum=1)
-    epsilon: float = param(argument_default(Policy, "epsilon"), "Random-action rate of pid-eps.",
-                           minimum=0.0, maximum=1.0)
+    epsilon: float = param(
+        argument_default(Policy, "epsilon"), "Random-action rate of pid-eps.", minimum=0.0, maximum=1.0
+    )
     spacing: float = spacing_param()
     seed: int = seed_param()
 
@@ -74,13 +95,21 @@ class CollectSpec(Spec):
 
     def config(self) -> dict:
         """What ``collect.json`` records and a resumed collection must match."""
-        return {"scenario": self.scenario, "carrier": self.carrier, "controller": self.controller,
-                "max_steps": self.max_steps, "epsilon": self.epsilon, "spacing": self.spacing, "seed": self.seed}
+        return {
+            "scenario": self.scenario,
+            "carrier": self.carrier,
+            "controller": self.controller,
+            "max_steps": self.max_steps,
+            "epsilon": self.epsilon,
+            "spacing": self.spacing,
+            "seed": self.seed,
+        }
 
 
 @dataclass(frozen=True)
 class DriveSpec(Spec):
     """One episode of ``controller`` in ``scenario`` from ``env.reset(seed=seed)``."""
+
     scenario: str = scenario_param()
     carrier: float | None = carrier_param()
     controller: str = param("pid", CONTROLLER_HELP)
@@ -108,13 +137,19 @@ def check_collect_config(output: Path, config: dict, defaults: dict | None = Non
         defaults = defaults or {}
         recorded = {k: defaults.get(k) if old.get(k) is None else old.get(k) for k in config}
         if recorded != config:
-            raise InputError(f"{output}: holds episodes collected with another config ({cfg_path}); "
-                             "use a new output directory")
+            raise InputError(
+                f"{output}: holds episodes collected with another config ({cfg_path}); use a new output directory"
+            )
 
 
-def collect_episodes(output: Path, episodes: int, seed: int, run: Callable[[int], dict],
-                     summarize: Callable[[dict], dict],
-                     on_episode: Callable[[int, dict], None] | None = None) -> dict:
+def collect_episodes(
+    output: Path,
+    episodes: int,
+    seed: int,
+    run: Callable[[int], dict],
+    summarize: Callable[[dict], dict],
+    on_episode: Callable[[int, dict], None] | None = None,
+) -> dict:
     """Episodes i = 0..N-1 into OUTPUT/episode_NNNN.npz and OUTPUT/index.json (both written
     atomically), keeping those already there (a re-run resumes). ``run(i)`` returns the
     episode record, ``summarize(record)`` its index row; ``on_episode(i, row)`` is called
@@ -137,14 +172,24 @@ def collect_episodes(output: Path, episodes: int, seed: int, run: Callable[[int]
         if on_episode is not None:
             on_episode(i, index[str(i)])
     elapsed = time.perf_counter() - t0
-    return {"episodes": len(index), "written": written, "steps": total_steps, "seconds": elapsed,
-            "steps_per_s": total_steps / elapsed if total_steps else None}
+    return {
+        "episodes": len(index),
+        "written": written,
+        "steps": total_steps,
+        "seconds": elapsed,
+        "steps_per_s": total_steps / elapsed if total_steps else None,
+    }
 
 
-def collect(spec: CollectSpec, output: Path, *, progress: Callable[[int], None] | None = None,
-            on_episode_start: Callable[[int], None] | None = None,
-            on_episode: Callable[[int, dict], None] | None = None,
-            atlas_progress: AtlasProgress | None = None) -> dict:
+def collect(
+    spec: CollectSpec,
+    output: Path,
+    *,
+    progress: Callable[[int], None] | None = None,
+    on_episode_start: Callable[[int], None] | None = None,
+    on_episode: Callable[[int, dict], None] | None = None,
+    atlas_progress: AtlasProgress | None = None,
+) -> dict:
     """Collect synchronized episodes (image, action, reward, done, pose, CSI, target power)
     into ``output``: one compressed episode_NNNN.npz each, collect.json (the config) and
     index.json (one summary row per episode). ``progress(n)``: n env steps done;
@@ -155,14 +200,21 @@ def collect(spec: CollectSpec, output: Path, *, progress: Callable[[int], None] 
     spec.validate()
     output.mkdir(parents=True, exist_ok=True)
     check_collect_config(output, spec.config(), {"spacing": GridConfig.spacing})
-    env = make_env(spec.scenario, spec.carrier, spec.controller, spec.max_steps, spec.spacing,
-                   atlas_progress=atlas_progress)
+    env = make_env(
+        spec.scenario, spec.carrier, spec.controller, spec.max_steps, spec.spacing, atlas_progress=atlas_progress
+    )
     try:
-        write_sidecar(output / "collect", "collect",
-                      spec.config() | {"scenario_resolved": env.scenario.to_dict(),
-                                       "reward": dataclasses.asdict(env.tracker.cfg),
-                                       "theta": dataclasses.asdict(env.theta)},
-                      {"episodes": spec.episodes})
+        write_sidecar(
+            output / "collect",
+            "collect",
+            spec.config()
+            | {
+                "scenario_resolved": env.scenario.to_dict(),
+                "reward": dataclasses.asdict(env.tracker.cfg),
+                "theta": dataclasses.asdict(env.theta),
+            },
+            {"episodes": spec.episodes},
+        )
 
         def run(i: int) -> dict:
             if on_episode_start is not None:
@@ -179,8 +231,14 @@ def collect(spec: CollectSpec, output: Path, *, progress: Callable[[int], None] 
 # ------------------------------------------------------------------ drive
 
 
-def drive(spec: DriveSpec, output: Path | None = None, *, video: Path | None = None, plot: Path | None = None,
-          atlas_progress: AtlasProgress | None = None) -> dict:
+def drive(
+    spec: DriveSpec,
+    output: Path | None = None,
+    *,
+    video: Path | None = None,
+    plot: Path | None = None,
+    atlas_progress: AtlasProgress | None = None,
+) -> dict:
     """Drive one episode and show it: ``video`` (animated .gif, or a .png strip of 12 frames)
     of camera | observation, ``plot`` (.png trajectory on the scene map), ``output`` (the
     episode record as .npz); the summary goes to the JSON beside the first of output, video,
@@ -194,16 +252,33 @@ def drive(spec: DriveSpec, output: Path | None = None, *, video: Path | None = N
         write_video(rec, video, spec.every)
     if plot is not None:
         from rfwm.sim_bridge.scene.plots import plot_trajectory
-        plot_trajectory(scene, rec["pose"], plot, title=f"{spec.scenario} {spec.controller}: "
-                        f"{100 * summary['lap_completion']:.0f}% lap, reward {summary['total_reward']:.0f}",
-                        color_by=rec["velocity"][:, 0], color_label="speed [m/s]")
+
+        plot_trajectory(
+            scene,
+            rec["pose"],
+            plot,
+            title=f"{spec.scenario} {spec.controller}: "
+            f"{100 * summary['lap_completion']:.0f}% lap, reward {summary['total_reward']:.0f}",
+            color_by=rec["velocity"][:, 0],
+            color_label="speed [m/s]",
+        )
     if output is not None:
         save_npz(output, **rec)
     sidecar = output or video or plot
     if sidecar is not None:
-        write_sidecar(sidecar, "drive", {"scenario": spec.scenario, "carrier": spec.carrier,
-                                         "controller": spec.controller, "laps": spec.laps,
-                                         "max_steps": spec.max_steps, "seed": spec.seed}, summary)
+        write_sidecar(
+            sidecar,
+            "drive",
+            {
+                "scenario": spec.scenario,
+                "carrier": spec.carrier,
+                "controller": spec.controller,
+                "laps": spec.laps,
+                "max_steps": spec.max_steps,
+                "seed": spec.seed,
+            },
+            summary,
+        )
     return summary
 
 
@@ -211,8 +286,15 @@ def _drive_episode(spec: DriveSpec, atlas_progress: AtlasProgress | None) -> tup
     """The episode record, its summary (with the step rate) and the scene it ran in."""
     from rfwm.sim_bridge.robot.rollout import episode_summary, run_episode
 
-    env = make_env(spec.scenario, spec.carrier, spec.controller, spec.max_steps, spec.spacing, laps=spec.laps,
-                   atlas_progress=atlas_progress)
+    env = make_env(
+        spec.scenario,
+        spec.carrier,
+        spec.controller,
+        spec.max_steps,
+        spec.spacing,
+        laps=spec.laps,
+        atlas_progress=atlas_progress,
+    )
     try:
         policy = Policy(spec.controller, env, np.random.default_rng(spec.seed))
         t0 = time.perf_counter()
@@ -220,8 +302,10 @@ def _drive_episode(spec: DriveSpec, atlas_progress: AtlasProgress | None) -> tup
         elapsed = time.perf_counter() - t0
     finally:
         env.close()
-    summary = episode_summary(rec) | {"steps_per_s": float(rec["steps"]) / elapsed,
-                                      "mean_target_power_w": float(np.mean(rec["target_power"]))}
+    summary = episode_summary(rec) | {
+        "steps_per_s": float(rec["steps"]) / elapsed,
+        "mean_target_power_w": float(np.mean(rec["target_power"])),
+    }
     return rec, summary, env.scene
 
 
@@ -247,6 +331,7 @@ def _write_gif(frames: list[np.ndarray], path: Path, frame_ms: int) -> None:
     from PIL import Image
 
     from rfwm.infra.io import atomic_path
+
     imgs = [Image.fromarray(f) for f in frames]
     with atomic_path(path) as tmp:
         imgs[0].save(tmp, format="GIF", save_all=True, append_images=imgs[1:], duration=frame_ms, loop=0)
@@ -254,10 +339,12 @@ def _write_gif(frames: list[np.ndarray], path: Path, frame_ms: int) -> None:
 
 def _write_strip(frames: list[np.ndarray], path: Path, every: int) -> None:
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     from rfwm.infra.io import save_figure
+
     n = min(len(frames), 12)
     pick = np.linspace(0, len(frames) - 1, n).astype(int)
     fig, axes = plt.subplots(1, n, figsize=(2.2 * n, 1.4))

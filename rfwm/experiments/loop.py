@@ -23,6 +23,7 @@ Example::
     out = simulate(env, controller, seed=0, max_steps=300)
     out["metrics"]["uplink_rounds"], out["trace"]["p"].shape     # (T,)
 """
+
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
@@ -37,6 +38,7 @@ from rfwm.link.model import PAYLOAD_BITS, LinkConfig, downlink_latency_s, uplink
 @dataclass(frozen=True)
 class LossSchedule:
     """E6: the ``count`` consecutive uplink attempts from step ``start`` on are lost."""
+
     start: int = 0
     count: int = 0
 
@@ -44,13 +46,40 @@ class LossSchedule:
         return asdict(self)
 
 
-TRACE_KEYS = ("time_s", "x", "y", "yaw", "rho", "delivered", "p", "p_hat_1", "p_hat_H", "reward", "action",
-              "serving_ap", "energy_J", "uplink_latency_ms", "downlink_latency_ms", "lap_completion",
-              "delta", "detector_stat", "occlusion", "detected", "adapting")
+TRACE_KEYS = (
+    "time_s",
+    "x",
+    "y",
+    "yaw",
+    "rho",
+    "delivered",
+    "p",
+    "p_hat_1",
+    "p_hat_H",
+    "reward",
+    "action",
+    "serving_ap",
+    "energy_J",
+    "uplink_latency_ms",
+    "downlink_latency_ms",
+    "lap_completion",
+    "delta",
+    "detector_stat",
+    "occlusion",
+    "detected",
+    "adapting",
+)
 
 
-def simulate(env, controller, seed: int, max_steps: int | None = None, losses: LossSchedule = LossSchedule(),
-             link: LinkConfig = LinkConfig(), on_step: Callable[[int], None] | None = None) -> dict:
+def simulate(
+    env,
+    controller,
+    seed: int,
+    max_steps: int | None = None,
+    losses: LossSchedule = LossSchedule(),
+    link: LinkConfig = LinkConfig(),
+    on_step: Callable[[int], None] | None = None,
+) -> dict:
     """One run; returns ``{"metrics": {...}, "trace": {key: (T,) array}, "p_hat": (T, H),
     "reasons": [str]}``."""
     deferred = env.defer_camera
@@ -67,12 +96,13 @@ def simulate(env, controller, seed: int, max_steps: int | None = None, losses: L
 @dataclass
 class _Tally:
     """The running totals of one run."""
-    attempts: int = 0                      # uplink attempts since the forced losses' start
-    energy: float = 0.0                    # uplink energy [J]
+
+    attempts: int = 0  # uplink attempts since the forced losses' start
+    energy: float = 0.0  # uplink energy [J]
     rounds: int = 0
     handovers: int = 0
-    ul_lat: list = field(default_factory=list)     # [s]
-    dl_lat: list = field(default_factory=list)     # [s]
+    ul_lat: list = field(default_factory=list)  # [s]
+    dl_lat: list = field(default_factory=list)  # [s]
     total_reward: float = 0.0
     completion_time: float | None = None
     reason_end: str = "max_steps"
@@ -105,8 +135,8 @@ def _run(env, controller, seed, max_steps, losses, link, on_step) -> dict:
     outage_steps = int(np.ceil(link.handover_interruption_s / CONTROL_STEP_S - 1e-9))
     outage_until = -1
     prev_serving = int(info["serving_ap"])
-    robot_action = None                    # what the robot executes (last delivered downlink)
-    plan: list = []                        # actions the downlink carried for an outage
+    robot_action = None  # what the robot executes (last delivered downlink)
+    plan: list = []  # actions the downlink carried for an outage
     handovers_possible = getattr(env.serving, "policy", "fixed") != "fixed"
     for t in range(max_steps or env.max_steps):
         serving = int(info["serving_ap"])
@@ -116,37 +146,51 @@ def _run(env, controller, seed, max_steps, losses, link, on_step) -> dict:
         prev_serving = serving
         outage = t < outage_until
         csi_s = info["csi"][serving]
-        gains_all = info.get("mrc_gains")              # RoadLoopEnv's; another env: computed from the CSI
+        gains_all = info.get("mrc_gains")  # RoadLoopEnv's; another env: computed from the CSI
         gains_s = None if gains_all is None else gains_all[serving]
         p_now = float(info["target_power"])
         rho, reason, p_hat = controller.plan(info["csi"], p_now)
         ok, e_t, lat_ms = _uplink(t, rho, csi_s, gains_s, p_now, bits, env, link, losses, outage, tally)
         controller.delivered(ok)
-        if ok or controller.needs_camera:     # the camera frame is rendered only when used
+        if ok or controller.needs_camera:  # the camera frame is rendered only when used
             obs, info["camera"] = env.camera_observation()
         action = controller.act(obs if ok else None, info)
         if not outage or robot_action is None:
             robot_action = action
             plan = controller.action_plan(outage_steps) if handovers_possible else []
         elif plan:
-            robot_action = plan.pop(0)        # the proposed controller's imagined plan
+            robot_action = plan.pop(0)  # the proposed controller's imagined plan
         controller.executed(robot_action)
         env.holding = controller.holding
         delta, stat, occlusion, detected, adapting, extra_bits = controller.resilience_trace()
-        if extra_bits:                        # the detector's one-off upload of the last K frames
+        if extra_bits:  # the detector's one-off upload of the last K frames
             tx = uplink(csi_s, extra_bits, env.power_cfg, link, power_w=p_now, gains=gains_s)
             e_t += tx.energy_j
             tally.energy += tx.energy_j
         dl = downlink_latency_s(csi_s, env.power_cfg, link, gains_s)
         tally.dl_lat.append(dl)
-        p_hat_1 = preds[-1][0] if preds else np.nan                 # made at t-1 for t
-        h_pred = preds[-H][H - 1] if len(preds) >= H else np.nan     # made at t-H for t
-        for k, v in (("time_s", info["time_s"]), ("x", info["pose"][0]), ("y", info["pose"][1]), ("yaw", info["pose"][2]),
-                     ("rho", int(rho)), ("delivered", int(ok)), ("p", p_now), ("p_hat_1", p_hat_1),
-                     ("p_hat_H", h_pred), ("serving_ap", serving), ("energy_J", e_t),
-                     ("uplink_latency_ms", lat_ms), ("downlink_latency_ms", 1e3 * dl), ("delta", delta),
-                     ("detector_stat", stat), ("occlusion", occlusion), ("detected", detected),
-                     ("adapting", adapting)):
+        p_hat_1 = preds[-1][0] if preds else np.nan  # made at t-1 for t
+        h_pred = preds[-H][H - 1] if len(preds) >= H else np.nan  # made at t-H for t
+        for k, v in (
+            ("time_s", info["time_s"]),
+            ("x", info["pose"][0]),
+            ("y", info["pose"][1]),
+            ("yaw", info["pose"][2]),
+            ("rho", int(rho)),
+            ("delivered", int(ok)),
+            ("p", p_now),
+            ("p_hat_1", p_hat_1),
+            ("p_hat_H", h_pred),
+            ("serving_ap", serving),
+            ("energy_J", e_t),
+            ("uplink_latency_ms", lat_ms),
+            ("downlink_latency_ms", 1e3 * dl),
+            ("delta", delta),
+            ("detector_stat", stat),
+            ("occlusion", occlusion),
+            ("detected", detected),
+            ("adapting", adapting),
+        ):
             rows[k].append(v)
         obs, r, terminated, truncated, info = env.step(robot_action)
         done = _after_step(t, r, terminated or truncated, info, robot_action, env.laps, rows, tally)
@@ -157,8 +201,12 @@ def _run(env, controller, seed, max_steps, losses, link, on_step) -> dict:
         if done:
             break
     trace = {k: np.asarray(v, dtype=np.float64) for k, v in rows.items()}
-    return {"metrics": _metrics(trace, tally, info, env.laps, bits), "trace": trace, "p_hat": np.asarray(preds),
-            "reasons": reasons}
+    return {
+        "metrics": _metrics(trace, tally, info, env.laps, bits),
+        "trace": trace,
+        "p_hat": np.asarray(preds),
+        "reasons": reasons,
+    }
 
 
 def _after_step(t, r, done, info, robot_action, laps, rows, tally) -> bool:

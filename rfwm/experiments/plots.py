@@ -6,6 +6,7 @@ Example::
 
     plot_run(env.scene, out["trace"], run / "trajectory.png", run / "power.png", "E1 pid, seed 0")
 """
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -15,8 +16,10 @@ import numpy as np
 
 def _pyplot():
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     return plt
 
 
@@ -32,8 +35,14 @@ def plot_run(scene, trace: dict, path_map: Path, path_power: Path, title: str) -
     draw_scene(ax, scene)
     rho = trace["rho"].astype(bool)
     ax.scatter(trace["x"][rho], trace["y"][rho], s=2, c="tab:blue", zorder=6, label="transmitted")
-    ax.scatter(trace["x"][~rho], trace["y"][~rho], s=5, c="tab:orange", zorder=7,   # on top: where it imagined
-               label=f"skipped, imagined ({int((~rho).sum())} of {rho.size} steps)")
+    ax.scatter(
+        trace["x"][~rho],
+        trace["y"][~rho],
+        s=5,
+        c="tab:orange",
+        zorder=7,  # on top: where it imagined
+        label=f"skipped, imagined ({int((~rho).sum())} of {rho.size} steps)",
+    )
     ax.set_aspect("equal")
     ax.legend(loc="upper right", fontsize=8)
     ax.set_title(title)
@@ -59,8 +68,15 @@ def plot_run(scene, trace: dict, path_map: Path, path_power: Path, title: str) -
     plt.close(fig)
 
 
-def plot_resilience(trace: dict, threshold: float, events: list[dict], onset: int | None, path: Path,
-                     title: str, lens_threshold: float = float("inf")) -> None:
+def plot_resilience(
+    trace: dict,
+    threshold: float,
+    events: list[dict],
+    onset: int | None,
+    path: Path,
+    title: str,
+    lens_threshold: float = float("inf"),
+) -> None:
     """Delta_t, the detector's statistic against delta, the lens check, detections /
     adaptations and reward."""
     plt = _pyplot()
@@ -84,16 +100,25 @@ def plot_resilience(trace: dict, threshold: float, events: list[dict], onset: in
         lens.set_ylabel("lens check")
         lens.legend(fontsize=8, loc="upper right")
     axes[2].plot(t, np.cumsum(trace["reward"]), c="k", lw=1)
-    axes[2].fill_between(t, 0, 1, where=trace["adapting"] > 0, color="tab:orange", alpha=0.3,
-                         transform=axes[2].get_xaxis_transform(), label="braking while adapting")
+    axes[2].fill_between(
+        t,
+        0,
+        1,
+        where=trace["adapting"] > 0,
+        color="tab:orange",
+        alpha=0.3,
+        transform=axes[2].get_xaxis_transform(),
+        label="braking while adapting",
+    )
     axes[2].set_ylabel("cumulative reward")
     axes[2].set_xlabel("time (s)")
     for ax in axes:
         if onset is not None:
             ax.axvline(onset * CONTROL_STEP_S, c="k", ls=":", lw=0.8)
         for e in events:
-            ax.axvline(e["step"] * CONTROL_STEP_S, c="tab:green" if e["action"] != "none" else "tab:gray",
-                       lw=0.8, alpha=0.8)
+            ax.axvline(
+                e["step"] * CONTROL_STEP_S, c="tab:green" if e["action"] != "none" else "tab:gray", lw=0.8, alpha=0.8
+            )
     axes[1].legend(fontsize=8, loc="upper left")
     axes[2].legend(fontsize=8, loc="upper left")
     fig.suptitle(f"{title} (dotted: onset; green: adaptation; gray: detection only)", fontsize=10)
@@ -108,9 +133,11 @@ def plot_report(rows: list[dict], path: Path) -> None:
     from rfwm.infra.io import save_figure
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
-    labels = [f"{r['scenario']}{'' if not r['carrier'] else ' ' + str(r['carrier'])}\n{r['controller']}"
-              f"{'' if not r['repr'] else ' ' + r['repr']}{'' if not r['losses'] else ' k=' + str(r['losses'])}"
-              for r in rows]
+    labels = [
+        f"{r['scenario']}{'' if not r['carrier'] else ' ' + str(r['carrier'])}\n{r['controller']}"
+        f"{'' if not r['repr'] else ' ' + r['repr']}{'' if not r['losses'] else ' k=' + str(r['losses'])}"
+        for r in rows
+    ]
     x = np.arange(len(rows))
     e = [0 if r["uplink_energy_J"] is None else 1e3 * r["uplink_energy_J"] for r in rows]
     es = [0 if r["uplink_energy_J_std"] is None else 1e3 * r["uplink_energy_J_std"] for r in rows]

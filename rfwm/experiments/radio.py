@@ -6,6 +6,7 @@ Example::
     channel(ChannelSpec(scenario="E1", laps=0.5), Path("csi.npz"), plot=Path("channel.png"))
     build_atlas_for(AtlasSpec(scenario="E4", carrier=2.6e9))["key"]
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -30,7 +31,7 @@ DEFAULT_SCENARIO = "E1"
 SCENARIO_HELP = "Scenario: E1 nominal, E2 extra scatterers, E3 AP handover, E4 carrier 1.9/2.6 GHz."
 CACHE_DIR_HELP = "Atlas cache directory; none: $RFWM_CACHE_DIR or ~/.cache/rfwm."
 
-AtlasProgress = Callable[[int, int], None]   # (nodes ray-traced so far, nodes in the atlas)
+AtlasProgress = Callable[[int, int], None]  # (nodes ray-traced so far, nodes in the atlas)
 
 
 def scenario_param():
@@ -61,6 +62,7 @@ def cache_dir_param():
 @dataclass(frozen=True)
 class SceneSpec(Spec):
     """The scene description of ``scenario`` (shared by Sionna RT and PyBullet)."""
+
     scenario: str = scenario_param()
     seed: int = seed_param()
 
@@ -69,6 +71,7 @@ class SceneSpec(Spec):
 class AtlasSpec(Spec):
     """A scenario's ray-traced atlas: grid ``spacing``, solver ``max_depth`` and
     ``diffraction``, cached under ``cache_dir`` (None: $RFWM_CACHE_DIR or ~/.cache/rfwm)."""
+
     scenario: str = scenario_param()
     carrier: float | None = carrier_param()
     rebuild: bool = param(False, "Ray-trace again even if a cached atlas exists.")
@@ -88,6 +91,7 @@ class AtlasSpec(Spec):
 class ChannelSpec(Spec):
     """The uplink CSI at every control step of the reference drive (``laps`` laps of the
     centre line at ``speed`` m/s) from the scenario's atlas."""
+
     scenario: str = scenario_param()
     laps: float = param(float(argument_default(reference_drive, "laps")), "Laps of the reference trajectory.")
     speed: float = param(0.4, "Steady speed in m/s.")
@@ -107,6 +111,7 @@ class ChannelSpec(Spec):
 @dataclass(frozen=True)
 class AtlasInfoSpec(Spec):
     """The cached atlases under ``cache_dir`` (None: $RFWM_CACHE_DIR or ~/.cache/rfwm)."""
+
     cache_dir: Path | None = cache_dir_param()
     seed: int = seed_param()
 
@@ -114,8 +119,9 @@ class AtlasInfoSpec(Spec):
 # ------------------------------------------------------------------ scene
 
 
-def write_scene(spec: SceneSpec, *, output: Path | None = None, export_xml: Path | None = None,
-                plot: Path | None = None) -> dict:
+def write_scene(
+    spec: SceneSpec, *, output: Path | None = None, export_xml: Path | None = None, plot: Path | None = None
+) -> dict:
     """Save the scene description (``output``, JSON), export it as a Mitsuba XML scene with
     meshes/ for Sionna RT (into directory ``export_xml``) and draw its top view (``plot``,
     PNG). Returns ``written`` (the files, in that order) and the scene's ``name``, ``hash``,
@@ -130,13 +136,22 @@ def write_scene(spec: SceneSpec, *, output: Path | None = None, export_xml: Path
         written.append(output)
     if export_xml is not None:
         from rfwm.sim_bridge.radio.mitsuba_export import export_mitsuba
+
         written.append(export_mitsuba(desc, export_xml))
     if plot is not None:
         from rfwm.sim_bridge.scene.plots import plot_scene
+
         plot_scene(desc, plot, title=f"{sc.name}: {sc.description}")
         written.append(plot)
-    return {"written": written, "name": desc.name, "hash": desc.hash(), "lap_m": desc.road.length,
-            "objects": len(desc.boxes), "ap_sites": len(desc.ap_sites), "markers": len(desc.marker_s)}
+    return {
+        "written": written,
+        "name": desc.name,
+        "hash": desc.hash(),
+        "lap_m": desc.road.length,
+        "objects": len(desc.boxes),
+        "ap_sites": len(desc.ap_sites),
+        "markers": len(desc.marker_s),
+    }
 
 
 # ------------------------------------------------------------------ atlas
@@ -166,8 +181,15 @@ def build_atlas_for(spec: AtlasSpec, *, atlas_progress: AtlasProgress | None = N
     grid, solver = atlas_configs(spec)
     atlas, built = get_atlas(sc.scene, sc.radio, solver, grid, progress=atlas_progress, rebuild=spec.rebuild)
     m = atlas.meta
-    return {"key": m["key"], "scenario": sc.name, "carrier_hz": sc.radio.carrier_hz, "n_nodes": atlas.n_nodes,
-            "built": built, "build_seconds": m["build_seconds"], "path": atlas_path(m["key"])}
+    return {
+        "key": m["key"],
+        "scenario": sc.name,
+        "carrier_hz": sc.radio.carrier_hz,
+        "n_nodes": atlas.n_nodes,
+        "built": built,
+        "build_seconds": m["build_seconds"],
+        "path": atlas_path(m["key"]),
+    }
 
 
 def atlas_info(spec: AtlasInfoSpec) -> dict:
@@ -182,8 +204,9 @@ def atlas_info(spec: AtlasInfoSpec) -> dict:
 # ------------------------------------------------------------------ channel
 
 
-def channel(spec: ChannelSpec, output: Path, *, plot: Path | None = None,
-            atlas_progress: AtlasProgress | None = None) -> dict:
+def channel(
+    spec: ChannelSpec, output: Path, *, plot: Path | None = None, atlas_progress: AtlasProgress | None = None
+) -> dict:
     """Drive the reference trajectory and write the uplink CSI at every control step to
     ``output`` (.npz: csi (T, 3, 8, 16), poses, times, target_power, serving_ap,
     site_gain_db), its sidecar, and ``plot`` (.png of site gains and p_t along the lap).
@@ -197,18 +220,37 @@ def channel(spec: ChannelSpec, output: Path, *, plot: Path | None = None,
     times, poses = reference_drive(sc.scene.road, spec.speed, spec.laps, start_s=sc.scene.start_s)
     trace, results = _trace(sc, grid, solver, times, poses, atlas_progress)
     save_npz(output, **trace.arrays())
-    write_sidecar(output, "channel", {"scenario": sc.to_dict(), "laps": spec.laps, "speed": spec.speed,
-                                      "dt": CONTROL_STEP_S, "grid": dataclasses.asdict(grid),
-                                      "solver": dataclasses.asdict(solver), "seed": spec.seed}, results)
+    write_sidecar(
+        output,
+        "channel",
+        {
+            "scenario": sc.to_dict(),
+            "laps": spec.laps,
+            "speed": spec.speed,
+            "dt": CONTROL_STEP_S,
+            "grid": dataclasses.asdict(grid),
+            "solver": dataclasses.asdict(solver),
+            "seed": spec.seed,
+        },
+        results,
+    )
     if plot is not None:
         from rfwm.sim_bridge.scene.plots import plot_channel_trace
-        plot_channel_trace(trace, [ap.name for ap in sc.scene.ap_sites], plot,
-                           title=f"{sc.name} at {sc.radio.carrier_hz/1e9:g} GHz")
+
+        plot_channel_trace(
+            trace, [ap.name for ap in sc.scene.ap_sites], plot, title=f"{sc.name} at {sc.radio.carrier_hz / 1e9:g} GHz"
+        )
     return results
 
 
-def _trace(sc, grid: GridConfig, solver: SolverConfig, times: np.ndarray, poses: np.ndarray,
-           atlas_progress: AtlasProgress | None):
+def _trace(
+    sc,
+    grid: GridConfig,
+    solver: SolverConfig,
+    times: np.ndarray,
+    poses: np.ndarray,
+    atlas_progress: AtlasProgress | None,
+):
     """The channel trace along (times, poses) and its summary."""
     from rfwm.sim_bridge.radio.atlas import get_atlas
     from rfwm.sim_bridge.radio.channel import channel_trace
@@ -218,8 +260,13 @@ def _trace(sc, grid: GridConfig, solver: SolverConfig, times: np.ndarray, poses:
     trace = channel_trace(atlas, sc, times, poses)
     query_s = time.perf_counter() - t0
     p = trace.target_power
-    results = {"steps": int(len(times)), "csi_shape": list(trace.csi.shape), "atlas_key": atlas.meta["key"],
-               "atlas_built": built, "query_us_per_step": query_s / len(times) * 1e6,
-               "target_power_w": {"min": float(p.min()), "median": float(np.median(p)), "max": float(p.max())},
-               "handovers": int(np.count_nonzero(np.diff(trace.serving)))}
+    results = {
+        "steps": int(len(times)),
+        "csi_shape": list(trace.csi.shape),
+        "atlas_key": atlas.meta["key"],
+        "atlas_built": built,
+        "query_us_per_step": query_s / len(times) * 1e6,
+        "target_power_w": {"min": float(p.min()), "median": float(np.median(p)), "max": float(p.max())},
+        "handovers": int(np.count_nonzero(np.diff(trace.serving))),
+    }
     return trace, results

@@ -12,6 +12,7 @@ Example::
     r = build_report(ReportSpec(runs=Path("runs/e1")), Path("runs/e1/report"))
     print(r["markdown"])
 """
+
 from __future__ import annotations
 
 import json
@@ -25,17 +26,30 @@ import numpy as np
 from rfwm.experiments.spec import Spec, param
 from rfwm.infra.errors import InputError
 
-METRIC_KEYS = ("completion_time_s", "total_reward", "uplink_rounds", "uplink_energy_J", "uplink_latency_ms",
-               "downlink_latency_ms", "lap_completion")
+METRIC_KEYS = (
+    "completion_time_s",
+    "total_reward",
+    "uplink_rounds",
+    "uplink_energy_J",
+    "uplink_latency_ms",
+    "downlink_latency_ms",
+    "lap_completion",
+)
 GROUP_KEYS = ("scenario", "carrier", "controller", "repr", "losses", "scheduler")
-SCENARIO_TITLES = (("E2", "E2 additional scatterers"), ("E3", "E3 AP handover"), ("E4", "E4 carrier shift"),
-                   ("E5", "E5 representations in the loop"), ("E7", "E7 illumination change"),
-                   ("E8", "E8 mud on the camera"))
+SCENARIO_TITLES = (
+    ("E2", "E2 additional scatterers"),
+    ("E3", "E3 AP handover"),
+    ("E4", "E4 carrier shift"),
+    ("E5", "E5 representations in the loop"),
+    ("E7", "E7 illumination change"),
+    ("E8", "E8 mud on the camera"),
+)
 
 
 @dataclass(frozen=True)
 class ReportSpec(Spec):
     """Which run directories a report summarizes."""
+
     runs: Path | None = param(None, "Directory searched recursively for closed-loop runs (metrics.json + config.json).")
 
     def validate(self) -> "ReportSpec":
@@ -49,13 +63,14 @@ def _group_key(m: dict, cfg: dict) -> tuple:
     """(scenario, carrier, controller, repr, losses, scheduler label) of one run; the label
     names a non-default scheduler, or the adaptation setting under E7/E8."""
     from rfwm.link.scheduling import SchedulerConfig
+
     default = SchedulerConfig()
     sched = None
     sc = cfg.get("scheduler") or {}
     if sc and (sc.get("max_skips"), sc.get("min_skips")) != (default.max_skips, default.min_skips):
         sched = f"skips {sc.get('min_skips')}-{sc.get('max_skips')}"
     res = cfg.get("resilience") or {}
-    if "adapt" in m:                    # E7/E8: adaptation on/off (and the VAE's r, E) are separate rows
+    if "adapt" in m:  # E7/E8: adaptation on/off (and the VAE's r, E) are separate rows
         sched = "adapt" if m["adapt"] else "no adapt"
         if m["adapt"] and m["scenario"] == "E8":
             sched += f" r={res.get('ratio')} E={res.get('epochs')}"
@@ -74,8 +89,9 @@ def collect_runs(runs: Path) -> tuple[list[Path], dict[tuple, list[dict]]]:
             m = json.loads(f.read_text())
             cfg = json.loads((f.parent / "config.json").read_text())
         except (OSError, ValueError) as exc:
-            raise InputError(f"{f}: unreadable run ({type(exc).__name__}); "
-                             "every run needs metrics.json and config.json") from None
+            raise InputError(
+                f"{f}: unreadable run ({type(exc).__name__}); every run needs metrics.json and config.json"
+            ) from None
         if "controller" not in m:
             continue
         groups.setdefault(_group_key(m, cfg), []).append(m)
@@ -123,17 +139,21 @@ def _e1_table(rows: list[dict]) -> list[str]:
     e1 = [r for r in rows if r["scenario"] == "E1" and not r["losses"]]
     if not e1:
         return []
-    md = ["## E1 overall performance\n\n| controller | runs | completion time (s) | reward | uplink rounds | "
-          "uplink energy (mJ) | uplink latency (ms) | downlink latency (ms) | lap completion |\n"
-          "|---|---|---|---|---|---|---|---|---|"]
+    md = [
+        "## E1 overall performance\n\n| controller | runs | completion time (s) | reward | uplink rounds | "
+        "uplink energy (mJ) | uplink latency (ms) | downlink latency (ms) | lap completion |\n"
+        "|---|---|---|---|---|---|---|---|---|"
+    ]
     for r in e1:
-        md.append(f"| {_name(r)} | {r['runs']} | {_fmt(r['completion_time_s'], r['completion_time_s_std'], 2)} "
-                  f"(n={r['completion_time_s_n']}) | {_fmt(r['total_reward'], r['total_reward_std'], 1)} | "
-                  f"{_fmt(r['uplink_rounds'], r['uplink_rounds_std'], 0)} | "
-                  f"{_fmt(_scale(r['uplink_energy_J']), _scale(r['uplink_energy_J_std']), 3)} | "
-                  f"{_fmt(r['uplink_latency_ms'], r['uplink_latency_ms_std'], 4)} | "
-                  f"{_fmt(r['downlink_latency_ms'], r['downlink_latency_ms_std'], 5)} | "
-                  f"{_fmt(r['lap_completion'], r['lap_completion_std'], 2)} |")
+        md.append(
+            f"| {_name(r)} | {r['runs']} | {_fmt(r['completion_time_s'], r['completion_time_s_std'], 2)} "
+            f"(n={r['completion_time_s_n']}) | {_fmt(r['total_reward'], r['total_reward_std'], 1)} | "
+            f"{_fmt(r['uplink_rounds'], r['uplink_rounds_std'], 0)} | "
+            f"{_fmt(_scale(r['uplink_energy_J']), _scale(r['uplink_energy_J_std']), 3)} | "
+            f"{_fmt(r['uplink_latency_ms'], r['uplink_latency_ms_std'], 4)} | "
+            f"{_fmt(r['downlink_latency_ms'], r['downlink_latency_ms_std'], 5)} | "
+            f"{_fmt(r['lap_completion'], r['lap_completion_std'], 2)} |"
+        )
     return md + [""]
 
 
@@ -143,15 +163,19 @@ def _scenario_tables(rows: list[dict]) -> list[str]:
         sel = [r for r in rows if r["scenario"] == sc]
         if not sel:
             continue
-        md.append(f"## {title}\n\n| controller | carrier | runs | lap completion (%) | completion time (s) | "
-                  "uplink energy (mJ) | reward |\n|---|---|---|---|---|---|---|")
+        md.append(
+            f"## {title}\n\n| controller | carrier | runs | lap completion (%) | completion time (s) | "
+            "uplink energy (mJ) | reward |\n|---|---|---|---|---|---|---|"
+        )
         for r in sel:
             lc = None if r["lap_completion"] is None else 100 * r["lap_completion"]
             lcs = None if r["lap_completion_std"] is None else 100 * r["lap_completion_std"]
-            md.append(f"| {_name(r)} | {r['carrier'] or 'default'} | {r['runs']} | {_fmt(lc, lcs, 1)} | "
-                      f"{_fmt(r['completion_time_s'], r['completion_time_s_std'], 2)} | "
-                      f"{_fmt(_scale(r['uplink_energy_J']), _scale(r['uplink_energy_J_std']), 3)} | "
-                      f"{_fmt(r['total_reward'], r['total_reward_std'], 1)} |")
+            md.append(
+                f"| {_name(r)} | {r['carrier'] or 'default'} | {r['runs']} | {_fmt(lc, lcs, 1)} | "
+                f"{_fmt(r['completion_time_s'], r['completion_time_s_std'], 2)} | "
+                f"{_fmt(_scale(r['uplink_energy_J']), _scale(r['uplink_energy_J_std']), 3)} | "
+                f"{_fmt(r['total_reward'], r['total_reward_std'], 1)} |"
+            )
         md.append("")
     return md
 
@@ -160,36 +184,57 @@ def _loss_table(rows: list[dict]) -> list[str]:
     e6 = [r for r in rows if r["losses"]]
     if not e6:
         return []
-    md = ["## E6 consecutive uplink losses\n\n| controller | k | runs | reward | lap completion |\n|---|---|---|---|---|"]
+    md = [
+        "## E6 consecutive uplink losses\n\n| controller | k | runs | reward | lap completion |\n|---|---|---|---|---|"
+    ]
     for r in sorted(e6, key=lambda r: (_name(r), r["losses"])):
-        md.append(f"| {_name(r)} | {r['losses']} | {r['runs']} | {_fmt(r['total_reward'], r['total_reward_std'], 1)} | "
-                  f"{_fmt(r['lap_completion'], r['lap_completion_std'], 2)} |")
+        md.append(
+            f"| {_name(r)} | {r['losses']} | {r['runs']} | {_fmt(r['total_reward'], r['total_reward_std'], 1)} | "
+            f"{_fmt(r['lap_completion'], r['lap_completion_std'], 2)} |"
+        )
     return md + [""]
 
 
 def report_markdown(rows: list[dict], n_files: int, runs: Path) -> str:
     """The tables of ``report.md``."""
-    md = [f"# Closed-loop report\n\nFrom {n_files} run(s) under `{runs}`; mean ± std over seeds "
-          "(completion time over the runs that completed the lap, n given).\n"]
+    md = [
+        f"# Closed-loop report\n\nFrom {n_files} run(s) under `{runs}`; mean ± std over seeds "
+        "(completion time over the runs that completed the lap, n given).\n"
+    ]
     md += _e1_table(rows) + _scenario_tables(rows) + _loss_table(rows)
     return "\n".join(md)
 
 
 def _write_tables(rows: list[dict], runs: Path, output: Path) -> None:
     from rfwm.infra.io import atomic_path, save_json
+
     save_json(output / "summary.json", {"runs": str(runs), "rows": rows})
     cols = list(GROUP_KEYS) + ["runs"] + [c for k in METRIC_KEYS for c in (k, k + "_std")]
     with atomic_path(output / "summary.csv") as tmp:
-        tmp.write_text(",".join(cols) + "\n" + "\n".join(
-            ",".join("" if r[c] is None else str(r[c]) for c in cols) for r in rows) + "\n")
+        tmp.write_text(
+            ",".join(cols)
+            + "\n"
+            + "\n".join(",".join("" if r[c] is None else str(r[c]) for c in cols) for r in rows)
+            + "\n"
+        )
 
 
 def _write_sidecar(spec: ReportSpec, output: Path, results: dict) -> None:
     from rfwm import __version__
     from rfwm.infra.io import save_json
-    save_json(output / "report.json", {"command": "report", "rfwm_version": __version__,
-                                       "python": platform.python_version(), "numpy": np.__version__,
-                                       "created_unix": time.time(), "params": spec.to_dict(), "results": results})
+
+    save_json(
+        output / "report.json",
+        {
+            "command": "report",
+            "rfwm_version": __version__,
+            "python": platform.python_version(),
+            "numpy": np.__version__,
+            "created_unix": time.time(),
+            "params": spec.to_dict(),
+            "results": results,
+        },
+    )
 
 
 def build_report(spec: ReportSpec, output: Path) -> dict:
@@ -197,6 +242,7 @@ def build_report(spec: ReportSpec, output: Path) -> dict:
     runs read, "rows": summary rows, "markdown": report.md's text}``."""
     from rfwm.experiments.plots import plot_report
     from rfwm.infra.io import atomic_path
+
     spec = spec.validate()
     output = Path(output)
     files, groups = collect_runs(spec.runs)

@@ -7,6 +7,7 @@ Example::
     spectrogram_file(SpectrogramSpec(window_length=128, segment_length=64), Path("csi.npz"), Path("spec.npy"))
     persistence_image_file(PersistenceImageSpec(homology=(0, 1)), Path("csi.npz"), Path("pi.npy"))
 """
+
 from __future__ import annotations
 
 import time
@@ -25,15 +26,17 @@ from rfwm.representations import persistence_images, sliding_spectrograms, windo
 from rfwm.synthetic import example_csi
 
 SERIES = ("gain-db", "gain-db-ap", "amplitude", "raw")
-REDUCE = {"none": None, "ap": 1, "all": 0}     # --reduce -> sliding_spectrograms' keep_leading
-_BAR_MIN_WINDOWS = 200                          # fewer windows: no progress bar is worth showing
+REDUCE = {"none": None, "ap": 1, "all": 0}  # --reduce -> sliding_spectrograms' keep_leading
+_BAR_MIN_WINDOWS = 200  # fewer windows: no progress bar is worth showing
 
 
 @dataclass(frozen=True)
 class ExampleCSISpec(Spec):
     """A synthetic multipath CSI series of ``steps`` control steps at ``speed`` m/s."""
-    steps: int = param(argument_default(example_csi, "n_steps"),
-                       f"Control steps ({CONTROL_STEP_S * 1e3:g} ms each).", minimum=1)
+
+    steps: int = param(
+        argument_default(example_csi, "n_steps"), f"Control steps ({CONTROL_STEP_S * 1e3:g} ms each).", minimum=1
+    )
     speed: float = param(argument_default(example_csi, "speed"), "Receiver speed in m/s.")
     seed: int = seed_param()
 
@@ -48,21 +51,27 @@ class ExampleCSISpec(Spec):
 class SpectrogramSpec(Spec):
     """Spectrogram (STFT power, segments of ``segment_length`` every ``hop`` samples, taper
     ``window``) of every window of ``window_length`` samples, ``stride`` apart."""
+
     window_length: int = param(128, "Samples per window G_t (tau).", minimum=1)
     segment_length: int = param(64, "STFT segment length L.")
     hop: int | None = param(argument_default(sliding_spectrograms, "hop"), "Samples between segments; none: L//2.")
-    stride: int = param(argument_default(sliding_spectrograms, "stride"), "Samples between consecutive windows.",
-                        minimum=1)
+    stride: int = param(
+        argument_default(sliding_spectrograms, "stride"), "Samples between consecutive windows.", minimum=1
+    )
     window: str = param(argument_default(sliding_spectrograms, "window"), "scipy window name.")
-    reduce: str = param("all", "Average power over channels: none (keep all), ap (per AP site = first channel axis), "
-                        "all.", choices=tuple(REDUCE))
+    reduce: str = param(
+        "all",
+        "Average power over channels: none (keep all), ap (per AP site = first channel axis), all.",
+        choices=tuple(REDUCE),
+    )
     seed: int = seed_param()
 
     def validate(self) -> "SpectrogramSpec":
         super().validate()
         if self.segment_length > self.window_length:
-            raise InputError(f"--segment-length {self.segment_length} must not exceed "
-                             f"--window-length {self.window_length}")
+            raise InputError(
+                f"--segment-length {self.segment_length} must not exceed --window-length {self.window_length}"
+            )
         return self
 
 
@@ -70,17 +79,23 @@ class SpectrogramSpec(Spec):
 class PersistenceImageSpec(Spec):
     """Persistence images of the delay embedding (``dim``, ``delay``) of every window of
     ``window_length`` samples, ``stride`` apart, on one ``pixels`` x ``pixels`` grid."""
+
     window_length: int = param(128, "Samples per window (tau).", minimum=1)
     dim: int = param(10, "Delay-embedding dimension m.", minimum=1)
     delay: int = param(argument_default(windowed_diagrams, "delay"), "Delay-embedding lag in samples.", minimum=1)
-    stride: int = param(argument_default(windowed_diagrams, "stride"), "Samples between consecutive windows.",
-                        minimum=1)
+    stride: int = param(
+        argument_default(windowed_diagrams, "stride"), "Samples between consecutive windows.", minimum=1
+    )
     pixels: int = param(20, "Image side in pixels (pixels x pixels).", minimum=1)
     sigma: float | None = param(None, "Gaussian variance (persim's sigma); none: pixel_size^2.")
-    homology: tuple[int, ...] = param(argument_default(persistence_images, "homology"),
-                                      "Homology dimensions, e.g. 0,1 (one image each).")
-    series: str = param("gain-db", "Series embedded: total gain in dB, per-AP gain in dB, mean amplitude, "
-                        "or the raw real array.", choices=SERIES)
+    homology: tuple[int, ...] = param(
+        argument_default(persistence_images, "homology"), "Homology dimensions, e.g. 0,1 (one image each)."
+    )
+    series: str = param(
+        "gain-db",
+        "Series embedded: total gain in dB, per-AP gain in dB, mean amplitude, or the raw real array.",
+        choices=SERIES,
+    )
     seed: int = seed_param()
 
     def validate(self) -> "PersistenceImageSpec":
@@ -88,8 +103,10 @@ class PersistenceImageSpec(Spec):
         if not self.homology or any(h not in (0, 1) for h in self.homology):
             raise InputError(f"--homology dimensions must be 0 or 1, got {','.join(map(str, self.homology))!r}")
         if self.window_length - (self.dim - 1) * self.delay < 2:
-            raise InputError(f"--window-length {self.window_length} is too short for --dim {self.dim} "
-                             f"--delay {self.delay} (needs >= {(self.dim - 1) * self.delay + 2})")
+            raise InputError(
+                f"--window-length {self.window_length} is too short for --dim {self.dim} "
+                f"--delay {self.delay} (needs >= {(self.dim - 1) * self.delay + 2})"
+            )
         if self.sigma is not None and not self.sigma > 0:
             raise InputError(f"--sigma must be > 0, got {self.sigma}")
         return self
@@ -111,8 +128,9 @@ def n_windows(n_time: int, window_length: int, stride: int, path: Path) -> int:
     if window_length < 1 or stride < 1:
         raise InputError(f"--window-length and --stride must be >= 1, got {window_length}, {stride}")
     if n_time < window_length:
-        raise InputError(f"{path}: {n_time} samples on axis 0, fewer than one window of "
-                         f"--window-length {window_length}")
+        raise InputError(
+            f"{path}: {n_time} samples on axis 0, fewer than one window of --window-length {window_length}"
+        )
     return (n_time - window_length) // stride + 1
 
 
@@ -126,8 +144,10 @@ def csi_series(x: np.ndarray, kind: str, path: Path) -> np.ndarray:
             raise InputError(f"{path}: --series raw needs a real (T,) or (T, C) array, got {x.dtype} {x.shape}")
         return x.astype(np.float64)
     if x.ndim < 2:
-        raise InputError(f"{path}: --series {kind} needs CSI of shape (T, ...), got shape {x.shape}; "
-                         "use --series raw for a scalar series")
+        raise InputError(
+            f"{path}: --series {kind} needs CSI of shape (T, ...), got shape {x.shape}; "
+            "use --series raw for a scalar series"
+        )
     power = np.abs(x.astype(np.complex128)) ** 2
     if kind == "gain-db-ap":
         per = power.reshape(power.shape[0], power.shape[1], -1).mean(axis=2)
@@ -151,17 +171,24 @@ def example_csi_file(spec: ExampleCSISpec, output: Path) -> dict:
     csi, pos = example_csi(n_steps=spec.steps, speed=spec.speed, seed=spec.seed)
     save_npz(output, csi=csi, positions=pos, dt=CONTROL_STEP_S)
     results = dict(shape=list(csi.shape))
-    write_sidecar(output, "example-csi", dict(steps=spec.steps, speed=spec.speed, seed=spec.seed, dt=CONTROL_STEP_S),
-                  results)
+    write_sidecar(
+        output, "example-csi", dict(steps=spec.steps, speed=spec.speed, seed=spec.seed, dt=CONTROL_STEP_S), results
+    )
     return results
 
 
 # ------------------------------------------------------------------ spectrogram
 
 
-def spectrogram_file(spec: SpectrogramSpec, input: Path, output: Path, *, plot: Path | None = None,
-                     progress: Callable[[int], None] | None = None,
-                     on_windows: Callable[[int], None] | None = None) -> dict:
+def spectrogram_file(
+    spec: SpectrogramSpec,
+    input: Path,
+    output: Path,
+    *,
+    plot: Path | None = None,
+    progress: Callable[[int], None] | None = None,
+    on_windows: Callable[[int], None] | None = None,
+) -> dict:
     """The spectrogram of every sliding window of the CSI in ``input`` (a (T, ...) real or
     complex array) to ``output`` (.npy, (n_windows, [channels,] n_freq, n_segments)), its
     sidecar (parameters, timing) and ``plot`` (.png of the first and last window).
@@ -178,17 +205,36 @@ def spectrogram_file(spec: SpectrogramSpec, input: Path, output: Path, *, plot: 
         on_windows(n_win)
     out, warmup, elapsed = _sliding_spectrograms(spec, x, n_win, progress)
     save_npy(output, out)
-    params = dict(input=str(input), window_length=spec.window_length, segment_length=spec.segment_length,
-                  hop=spec.hop if spec.hop is not None else max(spec.segment_length // 2, 1), stride=spec.stride,
-                  window=spec.window, reduce=spec.reduce, seed=spec.seed, onesided=bool(np.isrealobj(x)))
-    results = dict(shape=list(out.shape), n_windows=n_win, seconds=elapsed + warmup, first_call_seconds=warmup,
-                   ms_per_window=1e3 * elapsed / n_win)
+    params = dict(
+        input=str(input),
+        window_length=spec.window_length,
+        segment_length=spec.segment_length,
+        hop=spec.hop if spec.hop is not None else max(spec.segment_length // 2, 1),
+        stride=spec.stride,
+        window=spec.window,
+        reduce=spec.reduce,
+        seed=spec.seed,
+        onesided=bool(np.isrealobj(x)),
+    )
+    results = dict(
+        shape=list(out.shape),
+        n_windows=n_win,
+        seconds=elapsed + warmup,
+        first_call_seconds=warmup,
+        ms_per_window=1e3 * elapsed / n_win,
+    )
     write_sidecar(output, "spectrogram", params, results)
     if plot is not None:
         two_sided = np.iscomplexobj(x)
-        shown = np.fft.fftshift(out, axes=-2) if two_sided else out     # two-sided: centre 0 Hz
-        plot_first_last(shown, plot, "spectrogram", "segment",
-                        "frequency bin (0 Hz centred)" if two_sided else "frequency bin", log=True)
+        shown = np.fft.fftshift(out, axes=-2) if two_sided else out  # two-sided: centre 0 Hz
+        plot_first_last(
+            shown,
+            plot,
+            "spectrogram",
+            "segment",
+            "frequency bin (0 Hz centred)" if two_sided else "frequency bin",
+            log=True,
+        )
     return results
 
 
@@ -200,11 +246,13 @@ def _sliding_spectrograms(spec: SpectrogramSpec, x: np.ndarray, n_win: int, prog
     series = np.ascontiguousarray(np.moveaxis(x, 0, -1))
     t_warm = time.perf_counter()
     # validates L/hop and loads the compiled kernels (FFT, window gather) on a few windows
-    sliding_spectrograms(series[..., :tau + (min(n_win, 64) - 1) * stride], tau, L, spec.hop, stride, spec.window,
-                         keep_leading=keep)
+    sliding_spectrograms(
+        series[..., : tau + (min(n_win, 64) - 1) * stride], tau, L, spec.hop, stride, spec.window, keep_leading=keep
+    )
     t0 = time.perf_counter()
-    out = sliding_spectrograms(series, tau, L, spec.hop, stride, spec.window, keep_leading=keep,
-                               progress=_increments(progress))
+    out = sliding_spectrograms(
+        series, tau, L, spec.hop, stride, spec.window, keep_leading=keep, progress=_increments(progress)
+    )
     return out, t0 - t_warm, time.perf_counter() - t0
 
 
@@ -244,14 +292,31 @@ def persistence_image_file(spec: PersistenceImageSpec, input: Path, output: Path
     n_win = n_windows(series.shape[0], spec.window_length, spec.stride, input)
     out, grid, timing = _persistence_images(spec, series)
     save_npy(output, out)
-    params = dict(input=str(input), window_length=spec.window_length, dim=spec.dim, delay=spec.delay,
-                  stride=spec.stride, pixels=spec.pixels, sigma=grid["sigma"], homology=list(spec.homology),
-                  series=spec.series, seed=spec.seed, birth_range=list(grid["birth_range"]),
-                  pers_range=list(grid["pers_range"]), pixel_size=grid["pixel_size"], infinite="drop")
+    params = dict(
+        input=str(input),
+        window_length=spec.window_length,
+        dim=spec.dim,
+        delay=spec.delay,
+        stride=spec.stride,
+        pixels=spec.pixels,
+        sigma=grid["sigma"],
+        homology=list(spec.homology),
+        series=spec.series,
+        seed=spec.seed,
+        birth_range=list(grid["birth_range"]),
+        pers_range=list(grid["pers_range"]),
+        pixel_size=grid["pixel_size"],
+        infinite="drop",
+    )
     elapsed, warmup = timing["seconds"], timing["first_call_seconds"]
-    results = dict(shape=list(out.shape), n_windows=n_win, seconds=elapsed + warmup,
-                   diagram_seconds=timing["diagram_seconds"], first_call_seconds=warmup,
-                   ms_per_window=1e3 * elapsed / n_win)
+    results = dict(
+        shape=list(out.shape),
+        n_windows=n_win,
+        seconds=elapsed + warmup,
+        diagram_seconds=timing["diagram_seconds"],
+        first_call_seconds=warmup,
+        ms_per_window=1e3 * elapsed / n_win,
+    )
     write_sidecar(output, "persistence-image", params, results)
     if plot is not None:
         plot_first_last(out, plot, "persistence image", "persistence", "birth", log=False, pi=True)
@@ -263,14 +328,14 @@ def _persistence_images(spec: PersistenceImageSpec, series: np.ndarray) -> tuple
     from rfwm.representations.sliding_persistence import fit_image_ranges, images_from_diagrams
 
     tau, hom, maxdim = spec.window_length, spec.homology, max(spec.homology)
-    t_warm = time.perf_counter()        # the first window alone: loads the compiled kernels
+    t_warm = time.perf_counter()  # the first window alone: loads the compiled kernels
     first = windowed_diagrams(series[:tau], tau, spec.dim, spec.delay, 1, maxdim=maxdim)
     images_from_diagrams(first, hom, *fit_image_ranges(first, hom, spec.pixels))
     t0 = time.perf_counter()
     wd = windowed_diagrams(series, tau, spec.dim, spec.delay, spec.stride, maxdim=maxdim)
     t_dgm = time.perf_counter() - t0
     birth_range, pers_range, pixel = fit_image_ranges(wd, hom, spec.pixels)
-    var = pixel ** 2 if spec.sigma is None else spec.sigma
+    var = pixel**2 if spec.sigma is None else spec.sigma
     if not (var > 0):
         raise InputError(f"--sigma must be > 0, got {var}")
     out = images_from_diagrams(wd, hom, birth_range, pers_range, pixel, sigma=var)
@@ -281,8 +346,9 @@ def _persistence_images(spec: PersistenceImageSpec, series: np.ndarray) -> tuple
 # ------------------------------------------------------------------ plot
 
 
-def plot_first_last(out: np.ndarray, path: Path, title: str, xlabel: str, ylabel: str, log: bool,
-                    pi: bool = False) -> None:
+def plot_first_last(
+    out: np.ndarray, path: Path, title: str, xlabel: str, ylabel: str, log: bool, pi: bool = False
+) -> None:
     """PNG of the first and last image of ``out`` (n, ..., a, b), any channel/homology axes
     averaged; ``log`` in dB; ``pi``: persistence images (persistence on the vertical axis)."""
     import matplotlib

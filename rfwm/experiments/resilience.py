@@ -8,6 +8,7 @@ Example::
     cal = calibrate_detector(CalibrateDetectorSpec(seeds=(10, 11)), Path("detector.json"))
     cal["detector"]["threshold"]          # delta = margin x the largest nominal CUSUM statistic
 """
+
 from __future__ import annotations
 
 import time
@@ -24,15 +25,17 @@ from rfwm.infra.errors import InputError
 from rfwm.resilience.config import DetectorConfig
 
 Progress = Callable[[int], None] | None
-PERCENTILES = (50, 90, 99, 99.9, 100)     # of the nominal Delta_t, recorded beside the calibration
-LENS_THRESHOLD_RANGE = (0.05, 0.9)        # the lens check's threshold is clipped to this range
+PERCENTILES = (50, 90, 99, 99.9, 100)  # of the nominal Delta_t, recorded beside the calibration
+LENS_THRESHOLD_RANGE = (0.05, 0.9)  # the lens check's threshold is clipped to this range
 
 
 # ------------------------------------------------------------------------------------- train-vae
 
+
 @dataclass(frozen=True)
 class TrainVAESpec(Spec):
     """``rfwm train-vae``: the E8 repair VAE on nominal road masks (D_past stored with it)."""
+
     data: tuple[Path, ...] = param((), "Nominal episode directories from `rfwm collect` (repeatable).")
     frames: int = param(4000, "Observations kept as D_past (stored in the checkpoint) and trained on.", minimum=1)
     epochs: int = param(15, "Training epochs.", minimum=1)
@@ -50,6 +53,7 @@ def nominal_masks(data: tuple[Path, ...], frames: int, rng: np.random.Generator)
     """Road masks (N, 64, 64) bool of up to ``frames`` observations drawn from collected episodes."""
     from rfwm.cjepa.replay import load_episode_file
     from rfwm.observation import observation_mask
+
     files = [f for d in data for f in sorted(Path(d).glob("episode_*.npz"))]
     if not files:
         raise InputError(f"{', '.join(map(str, data))}: no episode_*.npz files (run rfwm collect)")
@@ -76,13 +80,21 @@ def train_vae(spec: TrainVAESpec, output: Path, *, progress: Progress = None) ->
     torch.manual_seed(spec.seed)
     model = MaskVAE(VAEConfig())
     t0 = time.perf_counter()
-    history = fit_vae(model, masks, masks, spec.epochs, spec.seed,
-                      on_epoch=None if progress is None else (lambda h: progress(1)))
+    history = fit_vae(
+        model, masks, masks, spec.epochs, spec.seed, on_epoch=None if progress is None else (lambda h: progress(1))
+    )
     wall = time.perf_counter() - t0
     err = reconstruction_error(model, masks, masks)
-    meta = {"data": [str(d) for d in spec.data], "frames": int(len(masks)), "epochs": spec.epochs, "seed": spec.seed,
-            "train_s": wall, "seconds_per_sample_epoch": wall / (len(masks) * spec.epochs),
-            "pixel_error": err, "final": history[-1]}
+    meta = {
+        "data": [str(d) for d in spec.data],
+        "frames": int(len(masks)),
+        "epochs": spec.epochs,
+        "seed": spec.seed,
+        "train_s": wall,
+        "seconds_per_sample_epoch": wall / (len(masks) * spec.epochs),
+        "pixel_error": err,
+        "final": history[-1],
+    }
     output.parent.mkdir(parents=True, exist_ok=True)
     save_checkpoint(output, vae_state(model, pack_masks(masks), meta))
     write_sidecar(output, "train-vae", spec.to_dict() | {"config": model.cfg.to_dict()}, meta)
@@ -95,10 +107,12 @@ def train_vae(spec: TrainVAESpec, output: Path, *, progress: Progress = None) ->
 def plot_vae_curves(history: list[dict], path: Path) -> None:
     """Loss, reconstruction and KL (nats per mask, log scale) over the epochs, as PNG."""
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     from rfwm.infra.io import save_figure
+
     fig, ax = plt.subplots(figsize=(6, 3.5))
     ep = [h["epoch"] for h in history]
     for k in ("loss", "reconstruction", "kl"):
@@ -114,21 +128,25 @@ def plot_vae_curves(history: list[dict], path: Path) -> None:
 
 # ---------------------------------------------------------------------------- calibrate-detector
 
+
 @dataclass(frozen=True)
 class CalibrateDetectorSpec(Spec):
     """``rfwm calibrate-detector``: mu_0, kappa and delta of the detector and the lens check's
     threshold from nominal E1 closed loops that log Delta_t without adapting."""
+
     seeds: tuple[int, ...] = param((10, 11, 12, 13), "Nominal E1 runs (not the evaluation seeds).")
     controller: str = param("proposed", "Controller of the nominal runs.", choices=("proposed", "always"))
     window: int = param(DetectorConfig.window, "K, steps of the inconsistency window.", minimum=1)
     slack: float = param(0.75, "CUSUM slack kappa in nominal standard deviations of Delta_t.", minimum=0)
     margin: float = param(1.25, "delta = margin x the largest CUSUM statistic seen in the nominal runs.", minimum=1)
-    lens_margin: float = param(3.0, "Lens check threshold = margin x the largest hidden core share of the "
-                                    "nominal runs.", minimum=1)
+    lens_margin: float = param(
+        3.0, "Lens check threshold = margin x the largest hidden core share of the nominal runs.", minimum=1
+    )
     runs_dir: Path | None = param(None, "Where the nominal runs go; none: OUTPUT's folder / detector_runs.")
     max_steps: int = param(ClosedLoopSpec.field_default("max_steps"), "Step limit of each nominal run.", minimum=1)
-    vae: Path | None = param(None, "Repair VAE whose D_past gives the lens check's core pixels; none: the "
-                                   "shipped vae_e1.")
+    vae: Path | None = param(
+        None, "Repair VAE whose D_past gives the lens check's core pixels; none: the shipped vae_e1."
+    )
     spacing: float | None = param(None, ClosedLoopSpec.field_help("spacing"))
     seed: int = seed_param()
 
@@ -150,10 +168,19 @@ def _trace_columns(path: Path, *keys: str) -> list[np.ndarray]:
 def _nominal_runs(spec: CalibrateDetectorSpec, runs_dir: Path, progress: Progress, atlas_progress):
     """Run the nominal laps; returns their Delta_t and hidden-core-share traces and run rows."""
     from rfwm.experiments.closed_loop import run_closed_loop
+
     deltas, lens, runs = [], [], []
     for s in spec.seeds:
-        loop = ClosedLoopSpec(scenario="E1", controller=spec.controller, seed=s, max_steps=spec.max_steps,
-                              detector_logging=True, detector_window=spec.window, vae=spec.vae, spacing=spec.spacing)
+        loop = ClosedLoopSpec(
+            scenario="E1",
+            controller=spec.controller,
+            seed=s,
+            max_steps=spec.max_steps,
+            detector_logging=True,
+            detector_window=spec.window,
+            vae=spec.vae,
+            spacing=spec.spacing,
+        )
         run_dir = runs_dir / f"{spec.controller}_s{s}"
         m = run_closed_loop(loop, run_dir, progress=progress, atlas_progress=atlas_progress)
         delta, occlusion = _trace_columns(run_dir / "trace.csv", "delta", "occlusion")
@@ -167,6 +194,7 @@ def _calibration(spec: CalibrateDetectorSpec, deltas, lens_traces, runs, core: s
     """The calibration record from the nominal traces (see :func:`calibrate_detector`) and
     the summary figures beside it (largest nominal CUSUM statistic, median Delta_t)."""
     from rfwm.resilience.inconsistency import cusum
+
     warmup = DetectorConfig.warmup
     lens = np.concatenate([o[warmup:] for o in lens_traces])
     lens = lens[np.isfinite(lens)]
@@ -181,20 +209,35 @@ def _calibration(spec: CalibrateDetectorSpec, deltas, lens_traces, runs, core: s
     lens_max = float(lens.max()) if lens.size else 0.0
     lo, hi = LENS_THRESHOLD_RANGE
     lens_threshold = float(min(max(spec.lens_margin * lens_max, lo), hi))
-    cfg = DetectorConfig(window=spec.window, threshold=threshold, mu0=mu0, kappa=kappa, warmup=warmup,
-                         lens_core=core, lens_threshold=lens_threshold)
+    cfg = DetectorConfig(
+        window=spec.window,
+        threshold=threshold,
+        mu0=mu0,
+        kappa=kappa,
+        warmup=warmup,
+        lens_core=core,
+        lens_threshold=lens_threshold,
+    )
     lens_p99 = float(np.percentile(lens, 99)) if lens.size else 0.0
-    record = {"detector": cfg.to_dict(), "margin": spec.margin, "slack": spec.slack, "controller": spec.controller,
-              "seeds": list(spec.seeds), "runs": runs,
-              "nominal_delta": {f"p{q:g}": float(np.percentile(judged, q)) for q in PERCENTILES}
-              | {"mean": mu0, "std": float(judged.std())},
-              "samples": int(judged.size), "calibration_seed": spec.seed,
-              "lens_check": {"nominal_max": lens_max, "nominal_p99": lens_p99, "margin": spec.lens_margin}}
+    record = {
+        "detector": cfg.to_dict(),
+        "margin": spec.margin,
+        "slack": spec.slack,
+        "controller": spec.controller,
+        "seeds": list(spec.seeds),
+        "runs": runs,
+        "nominal_delta": {f"p{q:g}": float(np.percentile(judged, q)) for q in PERCENTILES}
+        | {"mean": mu0, "std": float(judged.std())},
+        "samples": int(judged.size),
+        "calibration_seed": spec.seed,
+        "lens_check": {"nominal_max": lens_max, "nominal_p99": lens_p99, "margin": spec.lens_margin},
+    }
     return record, {"max_cusum": max(peaks), "median_delta": float(np.median(judged))}
 
 
-def calibrate_detector(spec: CalibrateDetectorSpec, output: Path, *, progress: Progress = None,
-                       atlas_progress=None) -> dict:
+def calibrate_detector(
+    spec: CalibrateDetectorSpec, output: Path, *, progress: Progress = None, atlas_progress=None
+) -> dict:
     """Calibrate the latent-inconsistency detector on nominal E1 laps.
 
     Runs the closed loop on E1 for each seed with the detector logging Delta_t (no

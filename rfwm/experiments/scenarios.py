@@ -21,6 +21,7 @@ Example::
     entry = SCENARIOS["E6"]          # world "E1", forced_losses 5
     sc = get_scenario(entry.world)   # Scenario: scene, radio, serving policy
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -43,6 +44,7 @@ class ScenarioEntry:
     ``perturbation`` the camera change from the run's onset on (a
     :class:`rfwm.sim_bridge.robot.perturbations.VisualPerturbation` kind); ``forced_losses``
     the consecutive uplink attempts lost when the run does not say."""
+
     name: str
     description: str
     world: str
@@ -57,21 +59,33 @@ class ScenarioEntry:
     def visual_perturbation(self, onset: int):
         """The camera perturbation of a run whose perturbation starts at step ``onset``."""
         from rfwm.sim_bridge.robot.perturbations import VisualPerturbation
+
         return VisualPerturbation(self.perturbation, onset if self.perturbation != "none" else 0)
 
 
-SCENARIOS: dict[str, ScenarioEntry] = {e.name: e for e in (
-    ScenarioEntry("E1", "nominal: default scene at 2.14 GHz, fixed serving AP", "E1"),
-    ScenarioEntry("E2", "additional scatterers near the road (radio and visual scene)", "E2", extra_scatterers=True),
-    ScenarioEntry("E3", "access-point handover: strongest site with 3 dB hysteresis", "E3",
-                  serving_policy="strongest"),
-    ScenarioEntry("E4", "carrier shift to 1.9 GHz or 2.6 GHz", "E4", carrier_hz=E4_CARRIERS_HZ[0],
-                  allowed_carriers_hz=E4_CARRIERS_HZ),
-    ScenarioEntry("E5", "representations in the loop (E1's world)", "E1"),
-    ScenarioEntry("E6", "forced consecutive uplink losses (E1's world)", "E1", forced_losses=5),
-    ScenarioEntry("E7", "illumination change from the onset step (E1's world)", "E1", perturbation="illumination"),
-    ScenarioEntry("E8", "mud on the camera from the onset step (E1's world)", "E1", perturbation="mud"),
-)}
+SCENARIOS: dict[str, ScenarioEntry] = {
+    e.name: e
+    for e in (
+        ScenarioEntry("E1", "nominal: default scene at 2.14 GHz, fixed serving AP", "E1"),
+        ScenarioEntry(
+            "E2", "additional scatterers near the road (radio and visual scene)", "E2", extra_scatterers=True
+        ),
+        ScenarioEntry(
+            "E3", "access-point handover: strongest site with 3 dB hysteresis", "E3", serving_policy="strongest"
+        ),
+        ScenarioEntry(
+            "E4",
+            "carrier shift to 1.9 GHz or 2.6 GHz",
+            "E4",
+            carrier_hz=E4_CARRIERS_HZ[0],
+            allowed_carriers_hz=E4_CARRIERS_HZ,
+        ),
+        ScenarioEntry("E5", "representations in the loop (E1's world)", "E1"),
+        ScenarioEntry("E6", "forced consecutive uplink losses (E1's world)", "E1", forced_losses=5),
+        ScenarioEntry("E7", "illumination change from the onset step (E1's world)", "E1", perturbation="illumination"),
+        ScenarioEntry("E8", "mud on the camera from the onset step (E1's world)", "E1", perturbation="mud"),
+    )
+}
 
 #: the scenarios that define a world of their own (scene, radio, serving policy)
 SCENARIO_NAMES = tuple(name for name, e in SCENARIOS.items() if e.world == name)
@@ -82,6 +96,7 @@ LOOP_SCENARIOS = tuple(SCENARIOS)
 @dataclass(frozen=True)
 class Scenario:
     """A world: the scene, the radio configuration and the serving-AP policy."""
+
     name: str
     description: str
     scene: SceneDescription
@@ -91,9 +106,15 @@ class Scenario:
     allowed_carriers_hz: tuple[float, ...] = ()
 
     def to_dict(self) -> dict:
-        return {"name": self.name, "description": self.description, "scene_name": self.scene.name,
-                "scene_hash": self.scene.hash(), "radio": dataclasses.asdict(self.radio),
-                "serving_policy": self.serving_policy, "fixed_site": self.fixed_site}
+        return {
+            "name": self.name,
+            "description": self.description,
+            "scene_name": self.scene.name,
+            "scene_hash": self.scene.hash(),
+            "radio": dataclasses.asdict(self.radio),
+            "serving_policy": self.serving_policy,
+            "fixed_site": self.fixed_site,
+        }
 
 
 def loop_scenario(name: str) -> ScenarioEntry:
@@ -115,13 +136,22 @@ def get_scenario(name: str, carrier_hz: float | None = None) -> Scenario:
     if e.extra_scatterers:
         scene = scene.with_extra_scatterers(e2_extra_scatterers())
     radio = RadioConfig() if e.carrier_hz is None else RadioConfig().with_carrier(e.carrier_hz)
-    sc = Scenario(key, e.description, scene, radio, serving_policy=e.serving_policy, fixed_site=e.fixed_site,
-                  allowed_carriers_hz=e.allowed_carriers_hz)
+    sc = Scenario(
+        key,
+        e.description,
+        scene,
+        radio,
+        serving_policy=e.serving_policy,
+        fixed_site=e.fixed_site,
+        allowed_carriers_hz=e.allowed_carriers_hz,
+    )
     if carrier_hz is not None:
         if not (1e8 <= carrier_hz <= 1e11):
             raise InputError(f"carrier must be between 0.1 and 100 GHz, got {carrier_hz:g} Hz")
         if sc.allowed_carriers_hz and not any(abs(carrier_hz - c) < 1e3 for c in sc.allowed_carriers_hz):
-            raise InputError(f"scenario {key} tests carriers {', '.join(f'{c/1e9:g} GHz' for c in sc.allowed_carriers_hz)}, "
-                             f"got {carrier_hz/1e9:g} GHz")
+            raise InputError(
+                f"scenario {key} tests carriers {', '.join(f'{c / 1e9:g} GHz' for c in sc.allowed_carriers_hz)}, "
+                f"got {carrier_hz / 1e9:g} GHz"
+            )
         sc = dataclasses.replace(sc, radio=sc.radio.with_carrier(carrier_hz))
     return sc

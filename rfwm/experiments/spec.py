@@ -15,6 +15,7 @@ Example::
     spec = DriveSpec.from_dict({"laps": 2}).validate()
     spec.to_dict()            # {"laps": 2}
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -29,8 +30,15 @@ from rfwm.infra.errors import InputError
 S = TypeVar("S", bound="Spec")
 
 
-def param(default: Any = None, help: str = "", *, minimum: float | None = None, maximum: float | None = None,
-          choices: tuple | None = None, flag: str | None = None) -> Any:
+def param(
+    default: Any = None,
+    help: str = "",
+    *,
+    minimum: float | None = None,
+    maximum: float | None = None,
+    choices: tuple | None = None,
+    flag: str | None = None,
+) -> Any:
     """A spec field: ``default``, the ``help`` text for the CLI and the bounds
     :meth:`Spec.validate` checks (``minimum``/``maximum`` inclusive, ``choices``).
     ``flag`` overrides the option name the CLI derives from the field name."""
@@ -72,8 +80,9 @@ class Spec:
         where = f"{source}: " if source else ""
         unknown = sorted(set(values) - set(cls.field_names()))
         if unknown:
-            raise InputError(f"{where}unknown {cls.__name__} field(s) {', '.join(unknown)}; "
-                             f"known: {', '.join(cls.field_names())}")
+            raise InputError(
+                f"{where}unknown {cls.__name__} field(s) {', '.join(unknown)}; known: {', '.join(cls.field_names())}"
+            )
         hints = typing.get_type_hints(cls)
         return cls(**{k: _coerce(v, hints[k], f"{where}{k}") for k, v in values.items()})
 
@@ -128,8 +137,11 @@ def _coerce(value, hint, name: str):
         if origin is tuple:
             items = value.split(",") if isinstance(value, str) else list(value)
             kind = args[0] if args else object
-            return tuple(_coerce(v.strip() if isinstance(v, str) else v, kind, name) for v in items
-                         if not (isinstance(v, str) and not v.strip()))
+            return tuple(
+                _coerce(v.strip() if isinstance(v, str) else v, kind, name)
+                for v in items
+                if not (isinstance(v, str) and not v.strip())
+            )
         if hint is bool:
             if not isinstance(value, bool):
                 raise TypeError

@@ -11,6 +11,7 @@ Example::
     result = train_wjepa(spec, Path("wjepa_spectrogram.pt"))
     result["val_L_P"]["wjepa"][-1]                     # validation L_P at k = H, W
 """
+
 from __future__ import annotations
 
 import json
@@ -27,7 +28,7 @@ from rfwm.experiments.spec import Spec, param
 from rfwm.infra.errors import InputError
 from rfwm.wjepa.features import REPRESENTATIONS, ReprConfig
 
-REPR_NAMES = REPRESENTATIONS                   # ("csi", "spectrogram", "pi")
+REPR_NAMES = REPRESENTATIONS  # ("csi", "spectrogram", "pi")
 
 
 @dataclass(frozen=True)
@@ -35,12 +36,17 @@ class TrainWJEPASpec(Spec):
     """``rfwm train-wjepa``: one W-JEPA on collected episodes and their C-JEPA latents.
     Representation defaults are :class:`ReprConfig`'s; the training defaults are the home
     of :class:`rfwm.wjepa.trainer.TrainConfig`'s."""
-    repr: str = param(ReprConfig.kind, "Wireless observation q_t: raw CSI, spectrogram image or persistence image.",
-                      choices=REPR_NAMES)
+
+    repr: str = param(
+        ReprConfig.kind,
+        "Wireless observation q_t: raw CSI, spectrogram image or persistence image.",
+        choices=REPR_NAMES,
+    )
     data: Path | None = param(None, "Episode directory from rfwm collect.")
     latents: Path | None = param(None, "C-JEPA latents of those episodes from rfwm latents.")
-    window_length: int = param(ReprConfig.window_length, "Window tau of CSI history (35 ms steps) for "
-                               "spectrogram / PI.", minimum=1)
+    window_length: int = param(
+        ReprConfig.window_length, "Window tau of CSI history (35 ms steps) for spectrogram / PI.", minimum=1
+    )
     segment_length: int = param(ReprConfig.segment_length, "Spectrogram segment length L.", minimum=1)
     hop: int | None = param(None, "Spectrogram hop; none: L/2.", minimum=1)
     dim: int = param(ReprConfig.dim, "PI delay-embedding dimension m.", minimum=1)
@@ -53,8 +59,11 @@ class TrainWJEPASpec(Spec):
     weight_decay: float = param(3e-3, "AdamW weight decay.", minimum=0)
     ema: float = param(0.99, "EMA decay of the target encoder.", minimum=0)
     horizon: int = param(LatentsSpec.horizon, "Prediction horizon H (steps).", minimum=1)
-    condition: bool = param(True, "Condition the predictor on the C-JEPA latents (h, z); --no-condition is the "
-                            "ablation.", flag="--condition/--no-condition")
+    condition: bool = param(
+        True,
+        "Condition the predictor on the C-JEPA latents (h, z); --no-condition is the ablation.",
+        flag="--condition/--no-condition",
+    )
     val_episodes: int = param(2, "Last N episodes held out for model selection and the AR order.")
     threads: int = param(1, "Torch threads.", minimum=1)
     resume: bool = param(False, "Continue from OUTPUT's .ckpt.pt (same settings).")
@@ -64,27 +73,40 @@ class TrainWJEPASpec(Spec):
     def validate(self) -> "TrainWJEPASpec":
         super().validate()
         if not (self.lr > 0 and self.lr_decay > 0 and self.ema < 1):
-            raise InputError(f"need --lr > 0, 0 < --lr-decay <= 1, --weight-decay >= 0, 0 <= --ema < 1; "
-                             f"got {self.lr}, {self.lr_decay}, {self.weight_decay}, {self.ema}")
+            raise InputError(
+                f"need --lr > 0, 0 < --lr-decay <= 1, --weight-decay >= 0, 0 <= --ema < 1; "
+                f"got {self.lr}, {self.lr_decay}, {self.weight_decay}, {self.ema}"
+            )
         return self
 
     def repr_config(self) -> ReprConfig:
         """The validated representation config (hop None: L/2)."""
-        return repr_config(self.repr, self.window_length, self.segment_length, self.hop, self.dim, self.delay,
-                           self.pixels)
+        return repr_config(
+            self.repr, self.window_length, self.segment_length, self.hop, self.dim, self.delay, self.pixels
+        )
 
     def train_config(self):
         """The :class:`rfwm.wjepa.trainer.TrainConfig` of this run."""
         from rfwm.wjepa.trainer import TrainConfig
-        return TrainConfig(epochs=self.epochs, batch=self.batch, lr=self.lr, lr_decay=self.lr_decay,
-                           weight_decay=self.weight_decay, ema=self.ema, threads=self.threads)
+
+        return TrainConfig(
+            epochs=self.epochs,
+            batch=self.batch,
+            lr=self.lr,
+            lr_decay=self.lr_decay,
+            weight_decay=self.weight_decay,
+            ema=self.ema,
+            threads=self.threads,
+        )
 
 
 @dataclass(frozen=True)
 class EvalWJEPASpec(Spec):
     """``rfwm eval-wjepa``: power-prediction error L_P per horizon on held-out laps."""
-    model: tuple[Path, ...] = param((), "W-JEPA checkpoint(s) (repeatable); none: the shipped wjepa_<repr> "
-                                    "models, conditioned and unconditioned.")
+
+    model: tuple[Path, ...] = param(
+        (), "W-JEPA checkpoint(s) (repeatable); none: the shipped wjepa_<repr> models, conditioned and unconditioned."
+    )
     data: Path | None = param(None, "Held-out episode directory; none: collect fresh laps with --seed.")
     latents: Path | None = param(None, "C-JEPA latents of --data (from rfwm latents).")
     scenario: str = param(DEFAULT_SCENARIO, "Scenario of freshly collected held-out laps.")
@@ -93,8 +115,10 @@ class EvalWJEPASpec(Spec):
     max_steps: int = param(EPISODE_MAX_STEPS, "Step limit per held-out lap (35 ms each).", minimum=1)
     spacing: float | None = param(None, SPACING_HELP)
     cjepa: Path | None = param(None, "C-JEPA for the held-out latents; none: the shipped cjepa_e1.")
-    sweeps: Path | None = param(None, "Directory of rfwm sweep-wjepa results to fold into metrics.json and "
-                                "sweeps.png (L_P and T_G vs L, m, tau).")
+    sweeps: Path | None = param(
+        None,
+        "Directory of rfwm sweep-wjepa results to fold into metrics.json and sweeps.png (L_P and T_G vs L, m, tau).",
+    )
     seed: int = seed_param()
 
     def validate(self) -> "EvalWJEPASpec":
@@ -104,25 +128,41 @@ class EvalWJEPASpec(Spec):
         return self
 
 
-def repr_config(kind: str, window_length: int, segment_length: int, hop: int | None, dim: int, delay: int,
-                pixels: int) -> ReprConfig:
+def repr_config(
+    kind: str, window_length: int, segment_length: int, hop: int | None, dim: int, delay: int, pixels: int
+) -> ReprConfig:
     """A validated :class:`ReprConfig`; ``hop`` None is half the segment length."""
-    return ReprConfig(kind=kind, window_length=window_length, segment_length=segment_length,
-                      hop=hop if hop is not None else max(segment_length // 2, 1), dim=dim, delay=delay, pixels=pixels,
-                      pixel_size=1.0 / pixels).validate()
+    return ReprConfig(
+        kind=kind,
+        window_length=window_length,
+        segment_length=segment_length,
+        hop=hop if hop is not None else max(segment_length // 2, 1),
+        dim=dim,
+        delay=delay,
+        pixels=pixels,
+        pixel_size=1.0 / pixels,
+    ).validate()
 
 
 def shipped_wjepa(kind: str, conditioned: bool = True) -> Path:
     """The shipped ``wjepa_<kind>`` (or ``wjepa_<kind>_unconditioned``) model."""
     from rfwm.infra.model_registry import shipped_model
+
     return shipped_model(f"wjepa_{kind}{'' if conditioned else '_unconditioned'}")
 
 
 # ---------------------------------------------------------------- training
 
-def train_wjepa(spec: TrainWJEPASpec, output: Path, *, progress: Progress | None = None,
-                on_batch: Callable[[int, int], None] | None = None, on_epoch: Callable[[dict], None] | None = None,
-                on_status: Callable[[str], None] | None = None) -> dict:
+
+def train_wjepa(
+    spec: TrainWJEPASpec,
+    output: Path,
+    *,
+    progress: Progress | None = None,
+    on_batch: Callable[[int, int], None] | None = None,
+    on_epoch: Callable[[dict], None] | None = None,
+    on_status: Callable[[str], None] | None = None,
+) -> dict:
     """Train one W-JEPA into ``output`` (.pt: best-validation weights, torch weights_only).
 
     Also writes ``output``.ckpt.pt (every epoch; ``spec.resume`` continues from it),
@@ -142,7 +182,7 @@ def train_wjepa(spec: TrainWJEPASpec, output: Path, *, progress: Progress | None
         raise InputError("--data and --latents are required: the episodes and their C-JEPA latents")
     repr_cfg, tcfg = spec.repr_config(), spec.train_config()
     output.parent.mkdir(parents=True, exist_ok=True)
-    last = 0                          # batches of the current epoch already reported
+    last = 0  # batches of the current epoch already reported
 
     def batch_tick(done: int, total: int) -> None:
         nonlocal last
@@ -158,29 +198,58 @@ def train_wjepa(spec: TrainWJEPASpec, output: Path, *, progress: Progress | None
         if on_epoch is not None:
             on_epoch(row)
 
-    meta = train(spec.data, spec.latents, output, repr_cfg, tcfg, conditioned=spec.condition, horizon=spec.horizon,
-                 val_episodes=spec.val_episodes, seed=spec.seed, resume=spec.resume, use_cache=not spec.no_cache,
-                 on_epoch=epoch_end, on_batch=batch_tick, progress=on_status)
+    meta = train(
+        spec.data,
+        spec.latents,
+        output,
+        repr_cfg,
+        tcfg,
+        conditioned=spec.condition,
+        horizon=spec.horizon,
+        val_episodes=spec.val_episodes,
+        seed=spec.seed,
+        resume=spec.resume,
+        use_cache=not spec.no_cache,
+        on_epoch=epoch_end,
+        on_batch=batch_tick,
+        progress=on_status,
+    )
     stem = output.with_suffix("")
-    params = {"repr": load_wjepa(output).repr_cfg.to_dict(), "train": tcfg.to_dict(), "conditioned": spec.condition,
-              "horizon": spec.horizon, "data": str(spec.data), "latents": str(spec.latents),
-              "val_episodes": spec.val_episodes, "seed": spec.seed, "spec": spec.to_dict()}
-    results = {k: meta[k] for k in ("val_L_P", "linear_ar", "best_epoch", "train_seconds", "seconds_per_epoch",
-                                    "cjepa", "cjepa_sha256") if k in meta}
+    params = {
+        "repr": load_wjepa(output).repr_cfg.to_dict(),
+        "train": tcfg.to_dict(),
+        "conditioned": spec.condition,
+        "horizon": spec.horizon,
+        "data": str(spec.data),
+        "latents": str(spec.latents),
+        "val_episodes": spec.val_episodes,
+        "seed": spec.seed,
+        "spec": spec.to_dict(),
+    }
+    results = {
+        k: meta[k]
+        for k in ("val_L_P", "linear_ar", "best_epoch", "train_seconds", "seconds_per_epoch", "cjepa", "cjepa_sha256")
+        if k in meta
+    }
     write_sidecar(output, "train-wjepa", params, results)
     write_history_csv(meta["history"], Path(f"{stem}_metrics.csv"))
-    plot_training(meta["history"], Path(f"{stem}_curves.png"),
-                  f"W-JEPA ({spec.repr}{'' if spec.condition else ', unconditioned'})")
+    plot_training(
+        meta["history"],
+        Path(f"{stem}_curves.png"),
+        f"W-JEPA ({spec.repr}{'' if spec.condition else ', unconditioned'})",
+    )
     return results | {"params": params}
 
 
 def plot_training(history: list[dict], path: Path, title: str) -> None:
     """Train / validation L_P and the latent and variance losses per epoch, as a PNG."""
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     from rfwm.infra.io import save_figure
+
     ep = [h["epoch"] for h in history]
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
     axes[0].plot(ep, [h["L_P"] for h in history], label="train L_P (k=0..H)")
@@ -203,9 +272,21 @@ def plot_training(history: list[dict], path: Path, title: str) -> None:
 
 # ---------------------------------------------------------------- held-out laps
 
-def collect_heldout(output: Path, scenario: str, controller: str, episodes: int, max_steps: int,
-                    spacing: float | None, seed: int, cjepa_path: Path, horizon: int, *,
-                    progress: Progress | None = None, atlas_progress: AtlasProgress | None = None) -> tuple[Path, Path]:
+
+def collect_heldout(
+    output: Path,
+    scenario: str,
+    controller: str,
+    episodes: int,
+    max_steps: int,
+    spacing: float | None,
+    seed: int,
+    cjepa_path: Path,
+    horizon: int,
+    *,
+    progress: Progress | None = None,
+    atlas_progress: AtlasProgress | None = None,
+) -> tuple[Path, Path]:
     """Fresh laps (reset seeds SEED..SEED+N-1) and their C-JEPA latents under
     ``output``/heldout/{episodes,latents}; returns those two directories. Files already
     there are reused (the directory is keyed by its settings in heldout.json).
@@ -218,8 +299,16 @@ def collect_heldout(output: Path, scenario: str, controller: str, episodes: int,
 
     root = output / "heldout"
     data, lat = root / "episodes", root / "latents"
-    settings = {"scenario": scenario, "controller": controller, "episodes": episodes, "max_steps": max_steps,
-                "spacing": spacing, "seed": seed, "cjepa_sha256": file_sha256(cjepa_path), "horizon": horizon}
+    settings = {
+        "scenario": scenario,
+        "controller": controller,
+        "episodes": episodes,
+        "max_steps": max_steps,
+        "spacing": spacing,
+        "seed": seed,
+        "cjepa_sha256": file_sha256(cjepa_path),
+        "horizon": horizon,
+    }
     cfg_path = root / "heldout.json"
     if cfg_path.exists() and json.loads(cfg_path.read_text()) != settings:
         raise InputError(f"{root}: holds held-out laps collected with other settings ({cfg_path}); use a new -o")
@@ -248,8 +337,15 @@ def collect_heldout(output: Path, scenario: str, controller: str, episodes: int,
 
 # ---------------------------------------------------------------- evaluation
 
-def evaluate_wjepa(spec: EvalWJEPASpec, output: Path, *, progress: Progress | None = None,
-                   lap_progress: Progress | None = None, atlas_progress: AtlasProgress | None = None) -> dict:
+
+def evaluate_wjepa(
+    spec: EvalWJEPASpec,
+    output: Path,
+    *,
+    progress: Progress | None = None,
+    lap_progress: Progress | None = None,
+    atlas_progress: AtlasProgress | None = None,
+) -> dict:
     """L_P per horizon of each model (``spec.model``, default the shipped ones) and of the
     baselines (last value, linear AR fitted on the models' training laps) on held-out laps:
     ``spec.data``/``spec.latents``, or fresh laps (reset seeds SEED.., refused where they
@@ -277,10 +373,21 @@ def evaluate_wjepa(spec: EvalWJEPASpec, output: Path, *, progress: Progress | No
         metrics["sweeps"] = sweeps
         plot_sweeps(sweeps, output / "sweeps.png")
     _write_eval(output, metrics, errors, traces, powers[0], H)
-    write_sidecar(output / "eval-wjepa", "eval-wjepa", {
-        "models": [str(p) for p in paths], "scenario": spec.scenario, "controller": spec.controller,
-        "episodes": spec.episodes, "max_steps": spec.max_steps, "spacing": spec.spacing, "seed": spec.seed,
-        "spec": spec.to_dict()}, {"summary": metrics["summary"]})
+    write_sidecar(
+        output / "eval-wjepa",
+        "eval-wjepa",
+        {
+            "models": [str(p) for p in paths],
+            "scenario": spec.scenario,
+            "controller": spec.controller,
+            "episodes": spec.episodes,
+            "max_steps": spec.max_steps,
+            "spacing": spec.spacing,
+            "seed": spec.seed,
+            "spec": spec.to_dict(),
+        },
+        {"summary": metrics["summary"]},
+    )
     return metrics
 
 
@@ -327,27 +434,56 @@ def _fresh_heldout(spec: EvalWJEPASpec, output: Path, loaded: dict, horizon: int
         train_seeds.update(m.meta.get("train_reset_seeds", []))
     clash = sorted(train_seeds & set(range(spec.seed, spec.seed + spec.episodes)))
     if clash:
-        raise InputError(f"--seed {spec.seed}: held-out reset seeds {clash} were used for training; "
-                         "pick another --seed")
+        raise InputError(
+            f"--seed {spec.seed}: held-out reset seeds {clash} were used for training; pick another --seed"
+        )
     cjepa = Path(spec.cjepa) if spec.cjepa is not None else shipped_model("cjepa_e1")
-    return collect_heldout(output, spec.scenario, spec.controller, spec.episodes, spec.max_steps, spec.spacing,
-                           spec.seed, cjepa, horizon, progress=lap_progress, atlas_progress=atlas_progress)
+    return collect_heldout(
+        output,
+        spec.scenario,
+        spec.controller,
+        spec.episodes,
+        spec.max_steps,
+        spec.spacing,
+        spec.seed,
+        cjepa,
+        horizon,
+        progress=lap_progress,
+        atlas_progress=atlas_progress,
+    )
 
 
-def _score(loaded: dict, paths: list[Path], data_dir: Path, latents_dir: Path, H: int, seed: int,
-           progress: Progress | None):
+def _score(
+    loaded: dict, paths: list[Path], data_dir: Path, latents_dir: Path, H: int, seed: int, progress: Progress | None
+):
     """Per-step absolute errors (N, H) of every model and baseline on the held-out laps.
     Returns (metrics, errors, power traces of the conditioned models on lap 0, powers)."""
     from rfwm.infra.constants import CONTROL_STEP_S
     from rfwm.wjepa.dataset import episode_files, load_episode_csi
-    from rfwm.wjepa.evaluate import (baseline_errors, generation_time_ms, model_episodes, power_traces,
-                                     step_time_ms, summarize, wjepa_errors)
+    from rfwm.wjepa.evaluate import (
+        baseline_errors,
+        generation_time_ms,
+        model_episodes,
+        power_traces,
+        step_time_ms,
+        summarize,
+        wjepa_errors,
+    )
 
     pairs = episode_files(data_dir, latents_dir)
     powers = [load_episode_csi(ep)[1].astype(np.float64) for ep, _ in pairs]
-    metrics: dict = {"horizon": H, "step_s": CONTROL_STEP_S, "units": "W", "seed": seed, "heldout": {
-        "data": str(data_dir), "latents": str(latents_dir), "episodes": len(pairs),
-        "steps": int(sum(p.shape[0] for p in powers))}}
+    metrics: dict = {
+        "horizon": H,
+        "step_s": CONTROL_STEP_S,
+        "units": "W",
+        "seed": seed,
+        "heldout": {
+            "data": str(data_dir),
+            "latents": str(latents_dir),
+            "episodes": len(pairs),
+            "steps": int(sum(p.shape[0] for p in powers)),
+        },
+    }
     errors: dict[str, np.ndarray] = {}
     traces: dict[str, np.ndarray] = {}
     csi0, _ = load_episode_csi(pairs[0][0])
@@ -357,8 +493,11 @@ def _score(loaded: dict, paths: list[Path], data_dir: Path, latents_dir: Path, H
         eps = model_episodes(m, pairs)
         errors[name] = wjepa_errors(m, eps)
         metrics[name] = summarize(errors[name]) | {
-            "model": str(path), "repr": m.repr_cfg.to_dict(),
-            "T_G_ms": generation_time_ms(m, csi0), "step_ms": step_time_ms(m, csi0, h0, z0)}
+            "model": str(path),
+            "repr": m.repr_cfg.to_dict(),
+            "T_G_ms": generation_time_ms(m, csi0),
+            "step_ms": step_time_ms(m, csi0, h0, z0),
+        }
         if m.model.cfg.conditioned:
             traces[name] = power_traces(m, eps[0])
         if progress is not None:
@@ -378,11 +517,18 @@ def _summary(metrics: dict, loaded: dict) -> dict:
     if not cond:
         return {}
     best = min(cond, key=lambda n: metrics[n]["L_P"][-1])
-    summary = {"best": best, "best_L_P_H": metrics[best]["L_P"][-1], "last_value_L_P_H": lv,
-               "reduction_vs_last_value_H": 1.0 - metrics[best]["L_P"][-1] / lv,
-               "goal_30pct_met": bool(metrics[best]["L_P"][-1] <= 0.7 * lv)}
-    summary["conditioning_gain_H"] = {n: metrics[f"{n}_unconditioned"]["L_P"][-1] - metrics[n]["L_P"][-1]
-                                      for n in cond if f"{n}_unconditioned" in metrics}
+    summary = {
+        "best": best,
+        "best_L_P_H": metrics[best]["L_P"][-1],
+        "last_value_L_P_H": lv,
+        "reduction_vs_last_value_H": 1.0 - metrics[best]["L_P"][-1] / lv,
+        "goal_30pct_met": bool(metrics[best]["L_P"][-1] <= 0.7 * lv),
+    }
+    summary["conditioning_gain_H"] = {
+        n: metrics[f"{n}_unconditioned"]["L_P"][-1] - metrics[n]["L_P"][-1]
+        for n in cond
+        if f"{n}_unconditioned" in metrics
+    }
     return summary
 
 
@@ -397,8 +543,13 @@ def _write_eval(output: Path, metrics: dict, errors: dict, traces: dict, power0:
     save_json(output / "metrics.json", metrics)
     names = list(errors)
     with atomic_path(output / "metrics.csv") as tmp:
-        tmp.write_text("name," + ",".join(f"L_P_k{k}" for k in range(1, H + 1)) + "\n" + "\n".join(
-            n + "," + ",".join(f"{v:.6g}" for v in metrics[n]["L_P"]) for n in names) + "\n")
+        tmp.write_text(
+            "name,"
+            + ",".join(f"L_P_k{k}" for k in range(1, H + 1))
+            + "\n"
+            + "\n".join(n + "," + ",".join(f"{v:.6g}" for v in metrics[n]["L_P"]) for n in names)
+            + "\n"
+        )
     plot_horizons(metrics, names, H, output / "prediction_error.png")
     plot_error_boxes(errors, output / "error_boxes.png")
     plot_trace(power0, traces, H, output / "power_trace.png")
@@ -413,8 +564,9 @@ def load_sweeps(root: Path) -> dict:
     for f in files:
         try:
             d = json.loads(f.read_text())
-            out[f"{d['repr']}_{d['param']}"] = [{k: r[k] for k in ("value", "L_P_H", "L_P_H_std", "T_G_ms")}
-                                                for r in d["rows"]]
+            out[f"{d['repr']}_{d['param']}"] = [
+                {k: r[k] for k in ("value", "L_P_H", "L_P_H_std", "T_G_ms")} for r in d["rows"]
+            ]
         except (OSError, ValueError, KeyError, TypeError) as exc:
             raise InputError(f"{f}: not a sweep-wjepa result ({type(exc).__name__})") from None
     return out
@@ -422,16 +574,20 @@ def load_sweeps(root: Path) -> dict:
 
 # ---------------------------------------------------------------- figures
 
+
 def _pyplot():
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     return plt
 
 
 def plot_horizons(metrics: dict, names: list[str], horizon: int, path: Path) -> None:
     """L_P vs prediction horizon k for each name (baselines dashed, unconditioned dotted)."""
     from rfwm.infra.io import save_figure
+
     plt = _pyplot()
     ks = np.arange(1, horizon + 1)
     fig, ax = plt.subplots(figsize=(6.4, 4))
@@ -451,6 +607,7 @@ def plot_horizons(metrics: dict, names: list[str], horizon: int, path: Path) -> 
 def plot_error_boxes(errors: dict[str, np.ndarray], path: Path) -> None:
     """Box plot of the absolute errors at k = H per name."""
     from rfwm.infra.io import save_figure
+
     plt = _pyplot()
     names = list(errors)
     fig, ax = plt.subplots(figsize=(7, 4))
@@ -467,6 +624,7 @@ def plot_trace(power: np.ndarray, preds: dict[str, np.ndarray], horizon: int, pa
     """The target power of one lap and each model's H-step-ahead prediction vs time."""
     from rfwm.infra.constants import CONTROL_STEP_S
     from rfwm.infra.io import save_figure
+
     plt = _pyplot()
     t = np.arange(power.shape[0]) * CONTROL_STEP_S
     fig, ax = plt.subplots(figsize=(10, 3.6))
@@ -485,6 +643,7 @@ def plot_trace(power: np.ndarray, preds: dict[str, np.ndarray], horizon: int, pa
 def plot_sweeps(sweeps: dict, path: Path) -> None:
     """L_P at H and T_G vs each swept parameter, one panel per sweep."""
     from rfwm.infra.io import save_figure
+
     plt = _pyplot()
     fig, axes = plt.subplots(1, len(sweeps), figsize=(4.2 * len(sweeps), 3.6), squeeze=False)
     for ax, (name, rows) in zip(axes[0], sweeps.items()):

@@ -9,9 +9,9 @@ hands its CPU to any other runnable thread while it waits.
 Why not a ``threading`` primitive: waking a thread that sleeps on one costs ~50 us on
 this project's VM (a halted vCPU), more than the work it would hand over.
 """
+
 from __future__ import annotations
 
-import numpy as np
 from numba import njit, types
 from numba.extending import intrinsic
 
@@ -59,8 +59,9 @@ def exchange(typingctx, flags, index, value):
 
     def codegen(context, builder, sig, args):
         value = context.cast(builder, args[2], sig.args[2], types.int64)
-        return builder.atomic_rmw("xchg", _element_ptr(context, builder, sig.args[0], args[0], args[1]), value,
-                                  "acq_rel")
+        return builder.atomic_rmw(
+            "xchg", _element_ptr(context, builder, sig.args[0], args[0], args[1]), value, "acq_rel"
+        )
 
     return types.int64(flags, index, value), codegen
 

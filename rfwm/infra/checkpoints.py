@@ -1,4 +1,5 @@
 """Torch checkpoints: written atomically, read with ``weights_only=True`` and a format check."""
+
 from __future__ import annotations
 
 import io

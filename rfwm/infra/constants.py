@@ -5,4 +5,4 @@ one downlink action every 35 ms (the paper's control interval). The physics step
 channel sampling, the link deadline and every time axis derive from it.
 """
 
-CONTROL_STEP_S = 0.035   # s
+CONTROL_STEP_S = 0.035  # s

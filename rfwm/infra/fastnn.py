@@ -6,13 +6,14 @@ PyTorch; linear layers take the *transposed* weight (in, out), so the inner loop
 over the outputs and vectorise without reordering any sum; only the summation order
 differs from PyTorch (rounding ~1e-6 relative, tested against the models).
 """
+
 from __future__ import annotations
 
 import numpy as np
 import torch
 from numba import njit
 
-LN_EPS = 1e-5     # torch.nn.functional.layer_norm's default
+LN_EPS = 1e-5  # torch.nn.functional.layer_norm's default
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -105,7 +106,7 @@ def conv2d_elu(x, w, b, k, stride, pad, out):
     c_in, hgt, wid = x.shape
     n_out, ho, wo = out.shape
     xp = np.zeros((c_in, hgt + 2 * pad, wid + 2 * pad), dtype=np.float32)
-    xp[:, pad:pad + hgt, pad:pad + wid] = x
+    xp[:, pad : pad + hgt, pad : pad + wid] = x
     col = np.empty((c_in * k * k, ho * wo), dtype=np.float32)
     for c in range(c_in):
         for ky in range(k):
@@ -114,7 +115,7 @@ def conv2d_elu(x, w, b, k, stride, pad, out):
                 for y in range(ho):
                     # views indexed by the loop counter: no negative-index checks in the copy
                     src = xp[c, y * stride + ky, kx::stride]
-                    dst = row[y * wo:(y + 1) * wo]
+                    dst = row[y * wo : (y + 1) * wo]
                     for xo in range(wo):
                         dst[xo] = src[xo]
     acc = np.dot(w, col)

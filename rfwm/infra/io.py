@@ -5,6 +5,7 @@ Arrays are loaded with ``allow_pickle=False`` only; every problem is reported as
 Writers go through a temporary file in the destination directory and ``os.replace``,
 so a crash never leaves a partial output behind.
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -76,7 +77,9 @@ def load_array(path: str | os.PathLike, key: str | None = None, default_keys: tu
             raise InputError(f"{p}: holds a pickled/object array, which is never loaded") from None
         raise InputError(f"{p}: corrupt array file ({msg})") from None
     except (OSError, EOFError, zipfile.BadZipFile, KeyError) as exc:
-        raise InputError(f"{p}: corrupt array file ({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})") from None
+        raise InputError(
+            f"{p}: corrupt array file ({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})"
+        ) from None
     return _check_array(np.asarray(arr), where)
 
 

@@ -8,6 +8,7 @@ Example::
 
     __getattr__, __dir__, __all__ = lazy_exports(__name__, {"RoadLoopEnv": "env"})
 """
+
 from __future__ import annotations
 
 import importlib

@@ -9,6 +9,7 @@ Example::
     from rfwm.infra.model_registry import shipped_model
     path = shipped_model("cjepa_e1")            # .../rfwm/models/cjepa_e1.pt
 """
+
 from __future__ import annotations
 
 import os
@@ -43,8 +44,10 @@ def models_dir() -> Path:
     if override:
         path = Path(override)
         if not path.is_dir():
-            raise InputError(f"{MODELS_ENV}={override}: expected a directory of models, got "
-                             f"{'a file' if path.exists() else 'no such path'}")
+            raise InputError(
+                f"{MODELS_ENV}={override}: expected a directory of models, got "
+                f"{'a file' if path.exists() else 'no such path'}"
+            )
         return path
     return Path(str(resources.files("rfwm.models")))
 
@@ -58,6 +61,8 @@ def shipped_model(name: str) -> Path:
         raise InputError(f"unknown shipped model {name!r}; known: {', '.join(sorted(SHIPPED))}") from None
     path = models_dir() / file
     if not path.is_file():
-        raise InputError(f"{path}: shipped model {name!r} not found in {path.parent} "
-                         f"(set {MODELS_ENV} to a directory that holds {file})")
+        raise InputError(
+            f"{path}: shipped model {name!r} not found in {path.parent} "
+            f"(set {MODELS_ENV} to a directory that holds {file})"
+        )
     return path

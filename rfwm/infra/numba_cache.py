@@ -9,6 +9,7 @@ stale code. So unless the user chose ``NUMBA_CACHE_DIR`` themselves, it is set t
 source of ``rfwm`` and ``sim_bridge``: any source change starts a fresh, consistent cache.
 The few newest directories are kept (an older checkout switched back to stays warm).
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -18,8 +19,8 @@ import sys
 import time
 from pathlib import Path
 
-KEEP = 4                      # newest cache directories kept
-MIN_AGE_S = 24 * 3600         # never prune a directory used within the last day (another process)
+KEEP = 4  # newest cache directories kept
+MIN_AGE_S = 24 * 3600  # never prune a directory used within the last day (another process)
 _PACKAGES = ("rfwm", "sim_bridge")
 
 
@@ -35,12 +36,13 @@ def source_digest(root: Path) -> str:
 
 def _prune(base: Path, current: Path) -> None:
     try:
-        dirs = sorted((d for d in base.iterdir() if d.is_dir() and d != current),
-                      key=lambda d: d.stat().st_mtime, reverse=True)
+        dirs = sorted(
+            (d for d in base.iterdir() if d.is_dir() and d != current), key=lambda d: d.stat().st_mtime, reverse=True
+        )
     except OSError:
         return
     now = time.time()
-    for d in dirs[KEEP - 1:]:
+    for d in dirs[KEEP - 1 :]:
         try:
             if now - d.stat().st_mtime > MIN_AGE_S:
                 shutil.rmtree(d, ignore_errors=True)
@@ -60,12 +62,12 @@ def configure() -> str | None:
         fresh = not current.exists()
         current.mkdir(parents=True, exist_ok=True)
         os.utime(current)
-    except (OSError, RuntimeError):   # no or unwritable home: keep numba's default (next to the sources)
+    except (OSError, RuntimeError):  # no or unwritable home: keep numba's default (next to the sources)
         return None
     if fresh:
         _prune(base, current)
-    os.environ["NUMBA_CACHE_DIR"] = str(current)          # child processes share it
+    os.environ["NUMBA_CACHE_DIR"] = str(current)  # child processes share it
     config = sys.modules.get("numba.core.config")
-    if config is not None:                                 # numba imported first: set it live
+    if config is not None:  # numba imported first: set it live
         config.CACHE_DIR = str(current)
     return str(current)

@@ -26,14 +26,15 @@ baselines, repeats the last action.
 The controller learns g_t every step from an uplink sounding reference signal (a few
 symbols, equal for every controller, not counted in the energy).
 """
+
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from rfwm.link.power import PowerConfig, required_power, uplink_rate
 from rfwm.infra.constants import CONTROL_STEP_S
+from rfwm.link.power import PowerConfig, required_power, uplink_rate
 
 IMAGE_BITS = 64 * 64 * 3 * 8
 LATENT_BITS = 256 * 16
@@ -45,7 +46,7 @@ PAYLOAD_BITS = {"latent": LATENT_BITS, "image": IMAGE_BITS, "vit_tokens": VIT_TO
 class LinkConfig:
     downlink_bits: int = 64
     downlink_power_w: float = 0.2
-    deadline_s: float = CONTROL_STEP_S          # a transmission slower than one control step is lost
+    deadline_s: float = CONTROL_STEP_S  # a transmission slower than one control step is lost
     handover_interruption_s: float = 0.1
 
     def to_dict(self) -> dict:
@@ -61,9 +62,14 @@ class Transmission:
     delivered: bool
 
 
-def uplink(csi_serving: np.ndarray, payload_bits: int, power: PowerConfig = PowerConfig(),
-           link: LinkConfig = LinkConfig(), power_w: float | None = None,
-           gains: np.ndarray | None = None) -> Transmission:
+def uplink(
+    csi_serving: np.ndarray,
+    payload_bits: int,
+    power: PowerConfig = PowerConfig(),
+    link: LinkConfig = LinkConfig(),
+    power_w: float | None = None,
+    gains: np.ndarray | None = None,
+) -> Transmission:
     """One uplink transmission of ``payload_bits`` on the serving site's CSI (M, K), at
     ``power_w`` = ``required_power(csi_serving, power)`` [W] (pass it when already known;
     likewise ``gains``, the CSI's :func:`rfwm.link.power.mrc_gains` (K,))."""
@@ -74,8 +80,12 @@ def uplink(csi_serving: np.ndarray, payload_bits: int, power: PowerConfig = Powe
     return Transmission(p, rate, latency, p * min(latency, link.deadline_s), delivered)
 
 
-def downlink_latency_s(csi_serving: np.ndarray, power: PowerConfig = PowerConfig(),
-                       link: LinkConfig = LinkConfig(), gains: np.ndarray | None = None) -> float:
+def downlink_latency_s(
+    csi_serving: np.ndarray,
+    power: PowerConfig = PowerConfig(),
+    link: LinkConfig = LinkConfig(),
+    gains: np.ndarray | None = None,
+) -> float:
     """Latency [s] of the downlink action message (``gains`` as in :func:`uplink`)."""
     rate = float(uplink_rate(csi_serving, link.downlink_power_w, power, gains))
     return link.downlink_bits / rate if rate > 0 else float("inf")

@@ -15,6 +15,7 @@ clipped to ``[p_min, p_max]``. The rate is strictly increasing in p, so the root
 bisection on log p. The default target delivers one 64x64 RGB camera frame
 (98 304 bit) within a 0.5 ms uplink slot (196.6 Mbit/s).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -30,6 +31,7 @@ BOLTZMANN = 1.380649e-23
 @dataclass(frozen=True)
 class PowerConfig:
     """Constants of the target-power formula (see module docstring). Powers in W."""
+
     bandwidth_hz: float = 20e6
     target_rate_bps: float = 64 * 64 * 3 * 8 / 0.5e-3
     noise_figure_db: float = 9.0
@@ -71,8 +73,9 @@ def _mrc_gains_kernel(csi, out):
             out[n, k] = acc
 
 
-def required_power(csi: np.ndarray, config: PowerConfig = PowerConfig(), clip: bool = True,
-                   iterations: int = 100) -> np.ndarray:
+def required_power(
+    csi: np.ndarray, config: PowerConfig = PowerConfig(), clip: bool = True, iterations: int = 100
+) -> np.ndarray:
     """Power [W] the robot needs towards one AP: CSI ``(..., M, K)`` -> ``(...)`` float64.
 
     A channel with no energy at all needs infinite power (``p_max`` after clipping).
@@ -85,8 +88,9 @@ def required_power(csi: np.ndarray, config: PowerConfig = PowerConfig(), clip: b
     return required_power_from_gains(mrc_gains(c), config, clip, iterations)
 
 
-def required_power_from_gains(gains: np.ndarray, config: PowerConfig = PowerConfig(), clip: bool = True,
-                              iterations: int = 100) -> np.ndarray:
+def required_power_from_gains(
+    gains: np.ndarray, config: PowerConfig = PowerConfig(), clip: bool = True, iterations: int = 100
+) -> np.ndarray:
     """:func:`required_power` from MRC gains ``(..., K)`` (:func:`mrc_gains`) already computed
     (the closed loop's per-step path: one gains pass serves the serving choice, p_t and
     the link's rates)."""
@@ -94,12 +98,12 @@ def required_power_from_gains(gains: np.ndarray, config: PowerConfig = PowerConf
     if g.ndim < 1 or g.shape[-1] < 1 or not np.all(np.isfinite(g)):
         raise InputError(f"MRC gains: expected finite (..., subcarriers), got shape {g.shape}")
     n_sub = g.shape[-1]
-    beta = g / (config.noise_power_w * 10 ** (config.link_margin_db / 10))                 # SNR per watt
-    need = config.target_rate_bps * n_sub / config.bandwidth_hz                         # sum_k log2(1+p b_k)
+    beta = g / (config.noise_power_w * 10 ** (config.link_margin_db / 10))  # SNR per watt
+    need = config.target_rate_bps * n_sub / config.bandwidth_hz  # sum_k log2(1+p b_k)
     lead = beta.shape[:-1]
     flat = np.ascontiguousarray(beta.reshape(-1, n_sub))
     p = _solve_power(flat, float(need), int(iterations)).reshape(lead)
-    if clip:                        # == np.clip (p is never NaN), without its wrapper's cost
+    if clip:  # == np.clip (p is never NaN), without its wrapper's cost
         p = np.minimum(np.maximum(p, config.p_min_w), config.p_max_w)
     return p
 
@@ -125,7 +129,7 @@ def _solve_power(beta, need, iterations):
         hi = need * ln2 - np.log(bmax) + 1.0
         for _ in range(iterations):
             mid = 0.5 * (lo + hi)
-            if mid == lo or mid == hi:      # lo, hi adjacent floats: no later step changes hi
+            if mid == lo or mid == hi:  # lo, hi adjacent floats: no later step changes hi
                 break
             pm = np.exp(mid)
             rate = 0.0
@@ -139,8 +143,9 @@ def _solve_power(beta, need, iterations):
     return out
 
 
-def uplink_rate(csi: np.ndarray, power_w: np.ndarray | float, config: PowerConfig = PowerConfig(),
-                gains: np.ndarray | None = None) -> np.ndarray:
+def uplink_rate(
+    csi: np.ndarray, power_w: np.ndarray | float, config: PowerConfig = PowerConfig(), gains: np.ndarray | None = None
+) -> np.ndarray:
     """Achievable rate [bit/s] at power ``power_w``: CSI ``(..., M, K)`` -> ``(...)``.
     ``gains``: its :func:`mrc_gains` ``(..., K)``, when already computed (``csi`` is then
     not read)."""
@@ -148,7 +153,7 @@ def uplink_rate(csi: np.ndarray, power_w: np.ndarray | float, config: PowerConfi
     beta = g / (config.noise_power_w * 10 ** (config.link_margin_db / 10))
     p = np.asarray(power_w, dtype=np.float64)
     n_sub = beta.shape[-1]
-    if beta.ndim == 1 and p.ndim == 0:                      # one link: the per-step case
+    if beta.ndim == 1 and p.ndim == 0:  # one link: the per-step case
         return np.float64(config.bandwidth_hz / n_sub * _log2_rate_sum(beta, float(p)))
     return config.bandwidth_hz / n_sub * np.sum(np.log2(1.0 + p[..., None] * beta), axis=-1)
 
@@ -170,7 +175,7 @@ def site_gains_db(csi: np.ndarray) -> np.ndarray:
 def site_gains_db_from_gains(gains: np.ndarray) -> np.ndarray:
     """:func:`site_gains_db` from the MRC gains ``(..., S, K)`` already computed."""
     g = gains.mean(axis=-1)
-    if np.all(g > 0):                 # the usual case, without errstate's cost
+    if np.all(g > 0):  # the usual case, without errstate's cost
         return 10 * np.log10(g)
     with np.errstate(divide="ignore"):
         return 10 * np.log10(g)
@@ -205,8 +210,9 @@ class ServingSelector:
         return self.current
 
 
-def select_serving(gains_db: np.ndarray, policy: str = "fixed", fixed_site: int = 0,
-                   hysteresis_db: float = 3.0) -> np.ndarray:
+def select_serving(
+    gains_db: np.ndarray, policy: str = "fixed", fixed_site: int = 0, hysteresis_db: float = 3.0
+) -> np.ndarray:
     """Serving AP index per step from site gains ``(T, S)`` [dB] -> ``(T,)`` int (see
     :class:`ServingSelector`)."""
     g = np.asarray(gains_db, dtype=np.float64)

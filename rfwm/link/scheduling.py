@@ -17,6 +17,7 @@ The rule (all counts in 35 ms control steps; ``s`` = steps skipped since the las
 
 The always-transmit schedule (rho_t = 1) is ``AlwaysTransmit``.
 """
+
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
@@ -55,7 +56,7 @@ class PredictiveScheduler:
         self.reset()
 
     def reset(self) -> None:
-        self.skips = self.cfg.max_skips     # the first step always transmits
+        self.skips = self.cfg.max_skips  # the first step always transmits
 
     def decide(self, p_now: float, p_hat: np.ndarray, uncertainty: float = 0.0) -> tuple[bool, str]:
         """-> (rho_t, reason); ``p_hat`` (H,) predicted powers for t+1..t+H [W]."""

@@ -53,6 +53,7 @@ What LLVM vectorises here (measured on the compiled kernels):
   on the whole spectrogram at L = 32-200 against the bounded loop, bit-identical results;
   ``tests/test_kernel_vectorised.py`` checks the machine code.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -179,7 +180,8 @@ def _dft8(x0r, x0i, x1r, x1i, x2r, x2i, x3r, x3i, x4r, x4i, x5r, x5i, x6r, x6i, 
 def _dft8_store(dr, di, o, lm, x0r, x0i, x1r, x1i, x2r, x2i, x3r, x3i, x4r, x4i, x5r, x5i, x6r, x6i, x7r, x7i):
     """:func:`_dft8` into ``d[o + r*lm]``, r = 0..7."""
     (y0r, y0i, y1r, y1i, y2r, y2i, y3r, y3i, y4r, y4i, y5r, y5i, y6r, y6i, y7r, y7i) = _dft8(
-        x0r, x0i, x1r, x1i, x2r, x2i, x3r, x3i, x4r, x4i, x5r, x5i, x6r, x6i, x7r, x7i)
+        x0r, x0i, x1r, x1i, x2r, x2i, x3r, x3i, x4r, x4i, x5r, x5i, x6r, x6i, x7r, x7i
+    )
     dr[o] = y0r
     di[o] = y0i
     dr[o + lm] = y1r
@@ -203,7 +205,8 @@ def _dft8_power(pw, bin_scales, o, lm, x0r, x0i, x1r, x1i, x2r, x2i, x3r, x3i, x
     """``|_dft8|^2 * scale`` into ``pw[o + r*lm]`` (pw's dtype), r = 0..7: the power the
     separate pass of :func:`_store_power` would compute from the stored transform."""
     (y0r, y0i, y1r, y1i, y2r, y2i, y3r, y3i, y4r, y4i, y5r, y5i, y6r, y6i, y7r, y7i) = _dft8(
-        x0r, x0i, x1r, x1i, x2r, x2i, x3r, x3i, x4r, x4i, x5r, x5i, x6r, x6i, x7r, x7i)
+        x0r, x0i, x1r, x1i, x2r, x2i, x3r, x3i, x4r, x4i, x5r, x5i, x6r, x6i, x7r, x7i
+    )
     pw[o] = (y0r * y0r + y0i * y0i) * bin_scales[o]
     pw[o + lm] = (y1r * y1r + y1i * y1i) * bin_scales[o + lm]
     pw[o + 2 * lm] = (y2r * y2r + y2i * y2i) * bin_scales[o + 2 * lm]
@@ -267,11 +270,51 @@ def _radix8_body(sr, si, dr, di, pw, bin_scales, power, l, m, tw_re, tw_im, to):
             x7r = yr * w7r - yi * w7i
             x7i = yr * w7i + yi * w7r
             if power:
-                _dft8_power(pw, bin_scales, ob + j, lm, sr[ib + j], si[ib + j], x1r, x1i, x2r, x2i, x3r, x3i,
-                            x4r, x4i, x5r, x5i, x6r, x6i, x7r, x7i)
+                _dft8_power(
+                    pw,
+                    bin_scales,
+                    ob + j,
+                    lm,
+                    sr[ib + j],
+                    si[ib + j],
+                    x1r,
+                    x1i,
+                    x2r,
+                    x2i,
+                    x3r,
+                    x3i,
+                    x4r,
+                    x4i,
+                    x5r,
+                    x5i,
+                    x6r,
+                    x6i,
+                    x7r,
+                    x7i,
+                )
             else:
-                _dft8_store(dr, di, ob + j, lm, sr[ib + j], si[ib + j], x1r, x1i, x2r, x2i, x3r, x3i, x4r, x4i,
-                            x5r, x5i, x6r, x6i, x7r, x7i)
+                _dft8_store(
+                    dr,
+                    di,
+                    ob + j,
+                    lm,
+                    sr[ib + j],
+                    si[ib + j],
+                    x1r,
+                    x1i,
+                    x2r,
+                    x2i,
+                    x3r,
+                    x3i,
+                    x4r,
+                    x4i,
+                    x5r,
+                    x5i,
+                    x6r,
+                    x6i,
+                    x7r,
+                    x7i,
+                )
 
 
 @njit(cache=True, nogil=True, _nrt=False, fastmath=_CONTRACT)
@@ -307,8 +350,8 @@ def _first8(blk, t0, win, half_lanes, dr, di, m):
         hl = min(_HALF, half_lanes[h]) if m == 1 else half_lanes[h]
         if hl <= 0:
             break
-        sr = blk[2 * h][t0 * _HALF:]
-        si = blk[2 * h + 1][t0 * _HALF:]
+        sr = blk[2 * h][t0 * _HALF :]
+        si = blk[2 * h + 1][t0 * _HALF :]
         for s in range(m):
             w0 = win[s]
             w1 = win[m + s]
@@ -321,15 +364,28 @@ def _first8(blk, t0, win, half_lanes, dr, di, m):
             o = s * LANES + h * _HALF
             for l8 in range(hl):
                 i = s * _HALF + l8
-                _dft8_store(dr, di, o + l8, ml,
-                            sr[i] * w0, si[i] * w0,
-                            sr[m8 + i] * w1, si[m8 + i] * w1,
-                            sr[2 * m8 + i] * w2, si[2 * m8 + i] * w2,
-                            sr[3 * m8 + i] * w3, si[3 * m8 + i] * w3,
-                            sr[4 * m8 + i] * w4, si[4 * m8 + i] * w4,
-                            sr[5 * m8 + i] * w5, si[5 * m8 + i] * w5,
-                            sr[6 * m8 + i] * w6, si[6 * m8 + i] * w6,
-                            sr[7 * m8 + i] * w7, si[7 * m8 + i] * w7)
+                _dft8_store(
+                    dr,
+                    di,
+                    o + l8,
+                    ml,
+                    sr[i] * w0,
+                    si[i] * w0,
+                    sr[m8 + i] * w1,
+                    si[m8 + i] * w1,
+                    sr[2 * m8 + i] * w2,
+                    si[2 * m8 + i] * w2,
+                    sr[3 * m8 + i] * w3,
+                    si[3 * m8 + i] * w3,
+                    sr[4 * m8 + i] * w4,
+                    si[4 * m8 + i] * w4,
+                    sr[5 * m8 + i] * w5,
+                    si[5 * m8 + i] * w5,
+                    sr[6 * m8 + i] * w6,
+                    si[6 * m8 + i] * w6,
+                    sr[7 * m8 + i] * w7,
+                    si[7 * m8 + i] * w7,
+                )
 
 
 @njit(cache=True, nogil=True, _nrt=False, fastmath=_CONTRACT)
@@ -554,8 +610,29 @@ def _run_stages(ar, ai, br, bi, ur, ui, n, first, radix, sub_len, tw_off, tw_re,
 
 
 @njit(cache=True, nogil=True, _nrt=False, fastmath=_CONTRACT)
-def windowed_fft_lanes(blk, t0, win, half_lanes, ar, ai, br, bi, ur, ui, n,
-                       radix, sub_len, tw_off, tw_re, tw_im, dft_off, dft_re, dft_im, pw, bin_scales):
+def windowed_fft_lanes(
+    blk,
+    t0,
+    win,
+    half_lanes,
+    ar,
+    ai,
+    br,
+    bi,
+    ur,
+    ui,
+    n,
+    radix,
+    sub_len,
+    tw_off,
+    tw_re,
+    tw_im,
+    dft_off,
+    dft_re,
+    dft_im,
+    pw,
+    bin_scales,
+):
     """Forward DFT of the windowed (``win``, (n,) float64) length-n segments starting at row
     ``t0`` of the transposed block ``blk`` (:func:`_transpose_block`), for the lanes
     ``half_lanes`` counts (:func:`_half_lanes`); ``ar ...
@@ -649,8 +726,8 @@ def _window_segment(blk, t0, win, half_lanes, ar, ai):
         hl = half_lanes[h]
         if hl <= 0:
             break
-        sr = blk[2 * h][t0 * _HALF:]
-        si = blk[2 * h + 1][t0 * _HALF:]
+        sr = blk[2 * h][t0 * _HALF :]
+        si = blk[2 * h + 1][t0 * _HALF :]
         for t in range(n):
             wt = win[t]
             o = t * LANES + h * _HALF
@@ -683,7 +760,7 @@ def _scatter_power(pw, out, c0, nl, n_freq, stride_k, base):
         return
     per_ch = n_freq * stride_k
     for ln in range(nl):
-        row = out[(c0 + ln) * per_ch + base:]
+        row = out[(c0 + ln) * per_ch + base :]
         for k in range(n_freq):
             row[k * stride_k] = pw[k * LANES + ln]
 
@@ -706,20 +783,32 @@ def _store_power(done, ar, ai, br, bi, bin_scales, out, c0, nl, n_freq, stride_k
 def _transpose_halves(t_len, dtype):
     """A transposed block for :func:`_transpose_block`: four separate zeroed arrays of
     t_len * 8 (rows of one 2-D array defeat the vectoriser's alias checks: 5x slower)."""
-    return (np.zeros(t_len * _HALF, dtype=dtype), np.zeros(t_len * _HALF, dtype=dtype),
-            np.zeros(t_len * _HALF, dtype=dtype), np.zeros(t_len * _HALF, dtype=dtype))
+    return (
+        np.zeros(t_len * _HALF, dtype=dtype),
+        np.zeros(t_len * _HALF, dtype=dtype),
+        np.zeros(t_len * _HALF, dtype=dtype),
+        np.zeros(t_len * _HALF, dtype=dtype),
+    )
 
 
 @njit(cache=True, nogil=True)
 def _scratch(n):
     """The transform buffers (ar, ai, br, bi, ur, ui), zeroed: the first stage skips lanes
     past a partial block's channels, and later stages must find finite values there."""
-    return np.zeros(n * LANES), np.zeros(n * LANES), np.zeros(n * LANES), np.zeros(n * LANES), np.zeros(n * LANES), np.zeros(n * LANES)
+    return (
+        np.zeros(n * LANES),
+        np.zeros(n * LANES),
+        np.zeros(n * LANES),
+        np.zeros(n * LANES),
+        np.zeros(n * LANES),
+        np.zeros(n * LANES),
+    )
 
 
 @njit(cache=True, nogil=True)
-def spectrogram_kernel(x, win, hop, n_freq, onesided, scale, out,
-                       radix, sub_len, tw_off, tw_re, tw_im, dft_off, dft_re, dft_im):
+def spectrogram_kernel(
+    x, win, hop, n_freq, onesided, scale, out, radix, sub_len, tw_off, tw_re, tw_im, dft_off, dft_re, dft_im
+):
     """PSD spectrogram of every row of ``x``.
 
     x : (C, T) real or complex; win : (L,) float64; out : (C, n_freq, n_seg) float32/64,
@@ -747,8 +836,29 @@ def spectrogram_kernel(x, win, hop, n_freq, onesided, scale, out,
             ns = min(group, n_seg - s0)
             _transpose_block(x, c0, half_lanes, s0 * hop, (ns - 1) * hop + n, blk)
             for j in range(ns):
-                done = windowed_fft_lanes(blk, j * hop, win, half_lanes, ar, ai, br, bi, ur, ui, n, radix, sub_len,
-                                          tw_off, tw_re, tw_im, dft_off, dft_re, dft_im, pw, bin_scales)
+                done = windowed_fft_lanes(
+                    blk,
+                    j * hop,
+                    win,
+                    half_lanes,
+                    ar,
+                    ai,
+                    br,
+                    bi,
+                    ur,
+                    ui,
+                    n,
+                    radix,
+                    sub_len,
+                    tw_off,
+                    tw_re,
+                    tw_im,
+                    dft_off,
+                    dft_re,
+                    dft_im,
+                    pw,
+                    bin_scales,
+                )
                 _store_power(done, ar, ai, br, bi, bin_scales, flat, c0, nl, n_freq, n_seg, s0 + j, pw)
 
 
@@ -758,13 +868,25 @@ def streaming_buffers(n, n_freq, onesided, scale, win, seg_ring):
     scales, window, transposed block, ar, ai, br, bi, ur, ui, powers in ``seg_ring``'s
     dtype, lanes per half)."""
     ar, ai, br, bi, ur, ui = _scratch(n)
-    return (_bin_scales(n, n_freq, onesided, scale), win, _transpose_halves(n, np.float64),
-            ar, ai, br, bi, ur, ui, np.empty(n * LANES, dtype=seg_ring.dtype), np.empty(2, dtype=np.int64))
+    return (
+        _bin_scales(n, n_freq, onesided, scale),
+        win,
+        _transpose_halves(n, np.float64),
+        ar,
+        ai,
+        br,
+        bi,
+        ur,
+        ui,
+        np.empty(n * LANES, dtype=seg_ring.dtype),
+        np.empty(2, dtype=np.int64),
+    )
 
 
 @njit(cache=True, nogil=True)
-def streaming_push_kernel(sample, raw, pos, n_freq, seg_ring, seg_slot, bufs,
-                          radix, sub_len, tw_off, tw_re, tw_im, dft_off, dft_re, dft_im):
+def streaming_push_kernel(
+    sample, raw, pos, n_freq, seg_ring, seg_slot, bufs, radix, sub_len, tw_off, tw_re, tw_im, dft_off, dft_re, dft_im
+):
     """Append ``sample`` (C,) to the doubled raw ring ``raw`` (C, 2L) at ``pos`` and, when a
     full segment is available (``seg_slot >= 0``), write the PSD of the newest segment into
     ``seg_ring[seg_slot]`` (C, n_freq), with the batch kernel's arithmetic (bit-equal).
@@ -785,8 +907,29 @@ def streaming_push_kernel(sample, raw, pos, n_freq, seg_ring, seg_slot, bufs,
         _half_lanes(nl, half_lanes)
         # the L samples ending at pos are raw[c, pos+1 : pos+1+L]
         _transpose_block(raw, c0, half_lanes, pos + 1, n, blk)
-        done = windowed_fft_lanes(blk, 0, win, half_lanes, ar, ai, br, bi, ur, ui, n, radix, sub_len,
-                                  tw_off, tw_re, tw_im, dft_off, dft_re, dft_im, pw, bin_scales)
+        done = windowed_fft_lanes(
+            blk,
+            0,
+            win,
+            half_lanes,
+            ar,
+            ai,
+            br,
+            bi,
+            ur,
+            ui,
+            n,
+            radix,
+            sub_len,
+            tw_off,
+            tw_re,
+            tw_im,
+            dft_off,
+            dft_re,
+            dft_im,
+            pw,
+            bin_scales,
+        )
         _store_power(done, ar, ai, br, bi, bin_scales, ring, c0, nl, n_freq, 1, base, pw)
 
 

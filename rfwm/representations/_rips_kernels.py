@@ -37,13 +37,14 @@ Measured on typical CSI windows (N ~ 120 points): ~99 % of the columns are appar
 the hot helpers return counts rather than arrays (returning an array from a numba
 function costs reference counting per call, which makes the reduction 10x slower).
 """
+
 from __future__ import annotations
 
 import numpy as np
 from numba import njit
 
-INF_RANK = np.int64(2**62)      # rank of a pair that is not an edge of the complex (and of (v, v))
-BITMAP_MAX_BITS = 1 << 26       # working columns as a bitmap over the triangle keys up to 8 MiB, else a heap
+INF_RANK = np.int64(2**62)  # rank of a pair that is not an edge of the complex (and of (v, v))
+BITMAP_MAX_BITS = 1 << 26  # working columns as a bitmap over the triangle keys up to 8 MiB, else a heap
 _DEBRUIJN = np.uint64(0x03F79D71B4CB0A89)
 _DEBRUIJN_INDEX = np.zeros(64, dtype=np.int64)
 for _i in range(64):
@@ -61,16 +62,16 @@ def _distances_from_columns(cols, offset, n, dim, stride):
         # slices starting at i + 1 with indices from 0: numba then knows no index is
         # negative, drops its wrap-around checks, and LLVM vectorises the loops
         m = n - i - 1
-        a = acc[i + 1:]
+        a = acc[i + 1 :]
         a[:] = 0.0
         for k in range(dim):
             base = offset + k * stride
             xi = cols[base + i]
-            seg = cols[base + i + 1:base + n]
+            seg = cols[base + i + 1 : base + n]
             for j in range(m):
                 t = xi - seg[j]
                 a[j] += t * t
-        row = out[i, i + 1:]
+        row = out[i, i + 1 :]
         for j in range(m):
             row[j] = np.float32(np.sqrt(a[j]))
     for i in range(n):
@@ -83,7 +84,7 @@ def _distances_from_columns(cols, offset, n, dim, stride):
 def pairwise_distances_f32(points):
     """(N, d) float64 points -> (N, N) float32 Euclidean distances (float64 sums, then rounded)."""
     n, d = points.shape
-    cols = np.ascontiguousarray(points.T).ravel()            # coordinate k of point i at k*n + i
+    cols = np.ascontiguousarray(points.T).ravel()  # coordinate k of point i at k*n + i
     return _distances_from_columns(cols, 0, n, d, n)
 
 
@@ -357,7 +358,7 @@ def _heap_pivot(heap, size):
             size = _heap_pop(heap, size)
             count += 1
         if count & 1:
-            size = _heap_push(heap, size, top)      # room: at least one entry was popped
+            size = _heap_push(heap, size, top)  # room: at least one entry was popped
             return top, size
     return -1, size
 
@@ -459,10 +460,10 @@ def rips_diagrams(dist, threshold, maxdim, max_bitmap_bits=BITMAP_MAX_BITS):
     mask = np.int64(size - 1)
     shift = 64 - hash_bits
     tkeys = np.full(size, -1, dtype=np.int64)
-    kb = 1                                           # keys: (rank << kb) | vertex, 2**kb >= n
+    kb = 1  # keys: (rank << kb) | vertex, 2**kb >= n
     while (np.int64(1) << kb) < n:
         kb += 1
-    self_v = np.full(n_edges, -1, dtype=np.int64)    # pivots owned by their own edge's column
+    self_v = np.full(n_edges, -1, dtype=np.int64)  # pivots owned by their own edge's column
     towner = np.empty(size, dtype=np.int64)
     v_start = np.full(n_edges, -1, dtype=np.int64)  # -1: apparent column, V = {itself}
     v_len = np.zeros(n_edges, dtype=np.int64)
@@ -473,7 +474,7 @@ def rips_diagrams(dist, threshold, maxdim, max_bitmap_bits=BITMAP_MAX_BITS):
     bits = np.zeros(((n_edges << kb) + 63) // 64 if use_bits else 1, dtype=np.uint64)
     summary = np.zeros((bits.shape[0] + 63) // 64, dtype=np.uint64)
     touched = np.empty(256, dtype=np.int64)
-    cob = np.empty(n, dtype=np.int64)                # one coboundary's keys
+    cob = np.empty(n, dtype=np.int64)  # one coboundary's keys
     work_v = np.empty(64, dtype=np.int64)
     h1 = np.empty((16, 2), dtype=np.float64)
     n1 = 0
@@ -501,11 +502,11 @@ def rips_diagrams(dist, threshold, maxdim, max_bitmap_bits=BITMAP_MAX_BITS):
         # owns it the column is already reduced too (ripser's emergent pair) and only
         # owned pivots need a reduction.
         v = _lowest_common(earlier[a], earlier[b], n_words)
-        if v >= 0:                                   # apparent: zero persistence, no pair
+        if v >= 0:  # apparent: zero persistence, no pair
             self_v[r] = v
             continue
         piv = _smallest_cofacet(rank, a, b, r, n, kb)
-        if piv >= 0 and _owner(piv, kb, self_v, tkeys, towner, mask, shift) < 0:     # emergent
+        if piv >= 0 and _owner(piv, kb, self_v, tkeys, towner, mask, shift) < 0:  # emergent
             _claim(piv, r, kb, self_v, tkeys, towner, mask, shift)
             if sd[piv >> kb] > sd[r]:
                 h1, n1 = _add_pair(h1, n1, sd[r], sd[piv >> kb])
@@ -524,7 +525,7 @@ def rips_diagrams(dist, threshold, maxdim, max_bitmap_bits=BITMAP_MAX_BITS):
         n_v = 0
         work_v, n_v = _append(work_v, n_v, r)
         while True:
-            if piv < 0:                              # reduced to zero: an essential class
+            if piv < 0:  # reduced to zero: an essential class
                 h1, n1 = _add_pair(h1, n1, sd[r], np.inf)
                 break
             owner = _owner(piv, kb, self_v, tkeys, towner, mask, shift)
@@ -552,7 +553,7 @@ def rips_diagrams(dist, threshold, maxdim, max_bitmap_bits=BITMAP_MAX_BITS):
                 piv = _next_set_bit(bits, summary, piv + 1)
             else:
                 piv, size_h = _heap_pivot(heap, size_h)
-        for k in range(n_t):                         # clear the bitmap for the next column
+        for k in range(n_t):  # clear the bitmap for the next column
             bits[touched[k] >> 6] = np.uint64(0)
             summary[touched[k] >> 12] = np.uint64(0)
     return h0, h1[:n1].copy()

@@ -21,6 +21,7 @@ interleaves a window with vector stores. (Gathering the window from a (R, n_freq
 instead would transpose all its segments on every push: 33 us against 10 + 12 us for 384
 channels, 3 segments.)
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -32,9 +33,9 @@ def _refresh_pads(xr, xi, n, pad):
     n_ch = xr.shape[1]
     for j in range(pad):
         for c in range(n_ch):
-            xr[j, c] = xr[n + j, c]               # row j holds X[j - pad] = X[L - pad + j]
+            xr[j, c] = xr[n + j, c]  # row j holds X[j - pad] = X[L - pad + j]
             xi[j, c] = xi[n + j, c]
-            xr[pad + n + j, c] = xr[pad + j, c]   # row pad + L + j holds X[L + j] = X[j]
+            xr[pad + n + j, c] = xr[pad + j, c]  # row pad + L + j holds X[L + j] = X[j]
             xi[pad + n + j, c] = xi[pad + j, c]
 
 
@@ -45,7 +46,7 @@ def _segment_power(xr, xi, pad, tap_off, tap_a, bin_scale, out):
     n_taps = tap_off.shape[0]
     for k in range(out.shape[0]):
         sk = bin_scale[k]
-        if n_taps == 3:                  # Hann, Hamming: one fused pass
+        if n_taps == 3:  # Hann, Hamming: one fused pass
             r0, r1, r2 = k + pad - tap_off[0], k + pad - tap_off[1], k + pad - tap_off[2]
             a0, a1, a2 = tap_a[0], tap_a[1], tap_a[2]
             for c in range(n_ch):
@@ -73,8 +74,24 @@ def _transpose_powers(pw, slot):
 
 
 @njit(cache=True, nogil=True)
-def sliding_push_kernel(sample, raw, pos, xr, xi, pad, rot_re, rot_im, slide, tap_off, tap_a, bin_scale,
-                        seg_ring, seg_slot, d_scratch, pw_scratch):
+def sliding_push_kernel(
+    sample,
+    raw,
+    pos,
+    xr,
+    xi,
+    pad,
+    rot_re,
+    rot_im,
+    slide,
+    tap_off,
+    tap_a,
+    bin_scale,
+    seg_ring,
+    seg_slot,
+    d_scratch,
+    pw_scratch,
+):
     """Append ``sample`` (C,) to the doubled raw ring ``raw`` (C, 2L) at ``pos``; with
     ``slide`` advance the DFT state by it and write the newest segment's windowed PSD to
     ``seg_ring[seg_slot]`` (C, n_freq). ``d_scratch`` is (2, C) float64, ``pw_scratch``
@@ -87,10 +104,10 @@ def sliding_push_kernel(sample, raw, pos, xr, xi, pad, rot_re, rot_im, slide, ta
         if not (np.isfinite(v.real) and np.isfinite(v.imag)):
             return -1
     for c in range(n_ch):
-        old = raw[c, pos]                     # x[t - L] (the ring is doubled: pos + L holds it too)
+        old = raw[c, pos]  # x[t - L] (the ring is doubled: pos + L holds it too)
         raw[c, pos] = sample[c]
         raw[c, pos + n] = sample[c]
-        d_scratch[0, c] = np.float64(sample[c].real) - np.float64(old.real)    # in float64, also for complex64
+        d_scratch[0, c] = np.float64(sample[c].real) - np.float64(old.real)  # in float64, also for complex64
         d_scratch[1, c] = np.float64(sample[c].imag) - np.float64(old.imag)
     if not slide:
         return 0
@@ -138,7 +155,7 @@ def cosine_sum_taps(win: np.ndarray, max_taps: int = 7) -> tuple[np.ndarray, np.
     significant = mag > 1e-12 * mag.max()
     keep = np.nonzero(significant)[0]
     if keep.size > max_taps or np.abs(spec[keep].imag).max() > 1e-13 * mag.max():
-        return None                           # not a short cosine sum (only real taps are supported)
+        return None  # not a short cosine sum (only real taps are supported)
     approx = np.fft.ifft(np.where(significant, spec, 0) * n)
     if not np.allclose(approx.real, win, rtol=0, atol=1e-13 * np.abs(win).max()):
         return None

@@ -10,6 +10,7 @@ FFT. Stage ``st`` with radix ``p`` combines length-``l`` sub-transforms into len
 where ``X_l[k, s]`` is stored at flat index ``k*(n/l) + s`` and ``w_N = exp(-2j*pi/N)``.
 After the last stage the buffer holds the DFT in natural order.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -85,4 +86,6 @@ def fft_plan(n: int) -> FFTPlan:
         l *= p
     cat = lambda xs: np.ascontiguousarray(np.concatenate(xs) if xs else np.zeros(0), dtype=np.float64)  # noqa: E731
     as_i = lambda xs: np.asarray(xs, dtype=np.int64)  # noqa: E731
-    return FFTPlan(n, as_i(radix), as_i(sub_len), as_i(tw_off), cat(tw_re), cat(tw_im), as_i(dft_off), cat(dft_re), cat(dft_im))
+    return FFTPlan(
+        n, as_i(radix), as_i(sub_len), as_i(tw_off), cat(tw_re), cat(tw_im), as_i(dft_off), cat(dft_re), cat(dft_im)
+    )

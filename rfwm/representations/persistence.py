@@ -3,6 +3,7 @@
 ``persistence_diagrams(points)`` equals ``ripser.ripser(points, maxdim=1)["dgms"]`` as
 multisets; see :mod:`rfwm.representations._rips_kernels` for the algorithm.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -35,8 +36,10 @@ def delay_embedding(x, dim: int, delay: int = 1) -> np.ndarray:
     delay = _as_int("delay", delay, 1)
     n = x.shape[0] - (dim - 1) * delay
     if n < 1:
-        raise InputError(f"series of length {x.shape[0]} is too short for dim={dim}, delay={delay} "
-                         f"(needs at least {(dim - 1) * delay + 1} samples)")
+        raise InputError(
+            f"series of length {x.shape[0]} is too short for dim={dim}, delay={delay} "
+            f"(needs at least {(dim - 1) * delay + 1} samples)"
+        )
     idx = np.arange(n)[:, None] + delay * np.arange(dim)[None, :]
     pts = x[idx]  # (n, dim) or (n, dim, C)
     return np.ascontiguousarray(pts.reshape(n, -1), dtype=np.float64)

@@ -12,6 +12,7 @@ out, ``infinite="clip"`` places them at persistence ``pers_range[1]`` (the top e
 requested range). H0 diagrams (all births 0) need a ``birth_range`` that contains 0, e.g.
 ``(-pixel_size/2, pixel_size/2)`` for a one-column image.
 """
+
 from __future__ import annotations
 
 import math
@@ -44,19 +45,25 @@ class ImageGrid:
             p0, p1 = (float(v) for v in pers_range)
             ps = float(pixel_size)
         except (TypeError, ValueError):
-            raise InputError(f"birth_range/pers_range must be (low, high) pairs and pixel_size a number, "
-                             f"got {birth_range!r}, {pers_range!r}, {pixel_size!r}") from None
+            raise InputError(
+                f"birth_range/pers_range must be (low, high) pairs and pixel_size a number, "
+                f"got {birth_range!r}, {pers_range!r}, {pixel_size!r}"
+            ) from None
         if not all(np.isfinite([b0, b1, p0, p1, ps])) or ps <= 0:
-            raise InputError(f"ranges and pixel_size must be finite and pixel_size > 0, got {birth_range}, {pers_range}, {pixel_size}")
+            raise InputError(
+                f"ranges and pixel_size must be finite and pixel_size > 0, got {birth_range}, {pers_range}, {pixel_size}"
+            )
         nb, np_ = int((b1 - b0) / ps), int((p1 - p0) / ps)
         if nb < 1 or np_ < 1:
-            raise InputError(f"image would have {nb}x{np_} pixels: ranges {birth_range}, {pers_range} "
-                             f"must each span at least pixel_size={ps}")
+            raise InputError(
+                f"image would have {nb}x{np_} pixels: ranges {birth_range}, {pers_range} "
+                f"must each span at least pixel_size={ps}"
+            )
         self.birth_range, self.pers_range, self.pixel_size = (b0, b1), (p0, p1), ps
         self.resolution = (nb, np_)
         self.bpnts = np.linspace(b0, b1 + ps, nb + 1, endpoint=False, dtype=np.float64)
         self.ppnts = np.linspace(p0, p1 + ps, np_ + 1, endpoint=False, dtype=np.float64)
-        self.bpnts.flags.writeable = False      # shared by the cache below
+        self.bpnts.flags.writeable = False  # shared by the cache below
         self.ppnts.flags.writeable = False
 
 
@@ -70,22 +77,24 @@ def image_grid(birth_range, pers_range, pixel_size) -> ImageGrid:
     try:
         key = tuple(float(v) for v in birth_range) + tuple(float(v) for v in pers_range) + (float(pixel_size),)
     except (TypeError, ValueError):
-        return ImageGrid(birth_range, pers_range, pixel_size)     # raises the one-line error
+        return ImageGrid(birth_range, pers_range, pixel_size)  # raises the one-line error
     if len(key) != 5:
         return ImageGrid(birth_range, pers_range, pixel_size)
     return _cached_grid(*key)
 
 
 def kernel_stddevs(sigma) -> tuple[float, float]:
-    if type(sigma) is float and 0 < sigma < np.inf:      # the common case, without numpy
-        sd = math.sqrt(sigma)                          # correctly rounded, as np.sqrt
+    if type(sigma) is float and 0 < sigma < np.inf:  # the common case, without numpy
+        sd = math.sqrt(sigma)  # correctly rounded, as np.sqrt
         return sd, sd
     s = np.asarray(sigma, dtype=np.float64)
     if s.ndim == 0:
         sb = sp = float(s)
     elif s.shape == (2, 2):
         if s[0, 1] != 0.0 or s[1, 0] != 0.0:
-            raise InputError("correlated kernels (off-diagonal sigma) are not supported; give a variance or a diagonal covariance")
+            raise InputError(
+                "correlated kernels (off-diagonal sigma) are not supported; give a variance or a diagonal covariance"
+            )
         sb, sp = float(s[0, 0]), float(s[1, 1])
     else:
         raise InputError(f"sigma must be a variance or a 2x2 diagonal covariance, got shape {s.shape}")
@@ -98,7 +107,7 @@ def point_weights(pers: np.ndarray, weight: str, weight_params: dict | None) -> 
     """persim's weight functions on persistence values (same arithmetic)."""
     n = persistence_exponent(weight, weight_params)
     if n is not None:
-        return pers ** n
+        return pers**n
     params = dict(weight_params or {})
     if weight == "linear_ramp":
         low, high = float(params.pop("low", 0.0)), float(params.pop("high", 1.0))
@@ -234,8 +243,17 @@ def windowed_images_kernel(pairs, meta, hpos, n_channels, n_h, plan, bpnts, ppnt
     for i in range(pairs.shape[0]):
         h = hpos[meta[i, 2]]
         if h >= 0:
-            add_pair_to_image(out[(meta[i, 0] * n_channels + meta[i, 1]) * n_h + h], pairs[i, 0], pairs[i, 1], plan,
-                              bpnts, ppnts, cdf_b, cdf_p, cdf_b_birth)
+            add_pair_to_image(
+                out[(meta[i, 0] * n_channels + meta[i, 1]) * n_h + h],
+                pairs[i, 0],
+                pairs[i, 1],
+                plan,
+                bpnts,
+                ppnts,
+                cdf_b,
+                cdf_p,
+                cdf_b_birth,
+            )
     return 0
 
 
@@ -247,16 +265,31 @@ def kernel_plan(sigma, n_exp: float, infinite: str, pers_top: float) -> np.ndarr
     return np.array([sb, sp, n_exp, 1.0 if infinite == "clip" else 0.0, pers_top])
 
 
-def rasterize(points_bp: np.ndarray, image_index: np.ndarray, n_images: int, grid: ImageGrid,
-              sigma=1.0, weight: str = "persistence", weight_params: dict | None = None) -> np.ndarray:
+def rasterize(
+    points_bp: np.ndarray,
+    image_index: np.ndarray,
+    n_images: int,
+    grid: ImageGrid,
+    sigma=1.0,
+    weight: str = "persistence",
+    weight_params: dict | None = None,
+) -> np.ndarray:
     """Images (n_images, nb, np) of birth/persistence points, point ``i`` into ``image_index[i]``."""
     sb, sp = kernel_stddevs(sigma)
     out = np.zeros((n_images,) + grid.resolution, dtype=np.float64)
     if points_bp.shape[0] == 0:
         return out
     w = np.ascontiguousarray(point_weights(points_bp[:, 1], weight, weight_params), dtype=np.float64)
-    accumulate_images(np.ascontiguousarray(points_bp, dtype=np.float64), w,
-                      np.ascontiguousarray(image_index, dtype=np.int64), grid.bpnts, grid.ppnts, sb, sp, out)
+    accumulate_images(
+        np.ascontiguousarray(points_bp, dtype=np.float64),
+        w,
+        np.ascontiguousarray(image_index, dtype=np.int64),
+        grid.bpnts,
+        grid.ppnts,
+        sb,
+        sp,
+        out,
+    )
     return out
 
 
@@ -272,15 +305,23 @@ def _image_setup(birth_range, pers_range, pixel_size, sigma, weight, weight_para
             raise InputError(f"infinite must be 'drop' or 'clip', got {infinite!r}")
         return grid, None
     plan = kernel_plan(sigma, n_exp, infinite, grid.pers_range[1])
-    plan.flags.writeable = False                # shared by the cache
+    plan.flags.writeable = False  # shared by the cache
     return grid, plan
 
 
-def persistence_image(diagram, birth_range, pers_range, pixel_size, sigma=1.0, weight: str = "persistence",
-                      weight_params: dict | None = None, infinite: str = "drop") -> np.ndarray:
+def persistence_image(
+    diagram,
+    birth_range,
+    pers_range,
+    pixel_size,
+    sigma=1.0,
+    weight: str = "persistence",
+    weight_params: dict | None = None,
+    infinite: str = "drop",
+) -> np.ndarray:
     """Persistence image of one (n, 2) birth/death diagram; shape (n_birth_px, n_pers_px)."""
     grid, plan = _image_setup(birth_range, pers_range, pixel_size, sigma, weight, weight_params, infinite)
-    if plan is None:                                    # other weights: the general path
+    if plan is None:  # other weights: the general path
         bp = birth_persistence(diagram, grid.pers_range[1], infinite)
         return rasterize(bp, np.zeros(bp.shape[0], dtype=np.int64), 1, grid, sigma, weight, weight_params)[0]
     d = np.asarray(diagram, dtype=np.float64)

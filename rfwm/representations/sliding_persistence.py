@@ -5,6 +5,7 @@ is delay-embedded into ``window_length - (dim-1)*delay`` points of R^dim and its
 diagrams are computed exactly as :func:`rfwm.persistence_diagrams` would on
 ``delay_embedding(window, dim, delay)``.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -13,8 +14,16 @@ from numba import njit
 from rfwm.infra.errors import InputError
 from rfwm.representations import _rips_kernels as RK
 from rfwm.representations.persistence import _as_int, _threshold_arg
-from rfwm.representations.persistence_image import (add_pair_to_image, birth_persistence, cdf_scratch, image_grid, kernel_plan,
-                                persistence_exponent, rasterize, windowed_images_kernel)
+from rfwm.representations.persistence_image import (
+    add_pair_to_image,
+    birth_persistence,
+    cdf_scratch,
+    image_grid,
+    kernel_plan,
+    persistence_exponent,
+    rasterize,
+    windowed_images_kernel,
+)
 
 
 @njit(cache=True, nogil=True)
@@ -99,8 +108,10 @@ def _series_2d(series, window_length, dim, delay, stride):
     delay = _as_int("delay", delay, 1)
     stride = _as_int("stride", stride, 1)
     if window_length - (dim - 1) * delay < 1:
-        raise InputError(f"window_length={window_length} is too short for dim={dim}, delay={delay} "
-                         f"(needs at least {(dim - 1) * delay + 1})")
+        raise InputError(
+            f"window_length={window_length} is too short for dim={dim}, delay={delay} "
+            f"(needs at least {(dim - 1) * delay + 1})"
+        )
     if x.shape[0] < window_length:
         raise InputError(f"series has {x.shape[0]} samples, fewer than one window of {window_length}")
     cs = np.ascontiguousarray((x[:, None] if x.ndim == 1 else x).T, dtype=np.float64)
@@ -121,26 +132,38 @@ class WindowedDiagrams:
         return d[np.lexsort((d[:, 1], d[:, 0]))] if d.shape[0] > 1 else d
 
 
-def windowed_diagrams(series, window_length: int, dim: int, delay: int = 1, stride: int = 1,
-                      maxdim: int = 1, threshold=None) -> WindowedDiagrams:
+def windowed_diagrams(
+    series, window_length: int, dim: int, delay: int = 1, stride: int = 1, maxdim: int = 1, threshold=None
+) -> WindowedDiagrams:
     """H0/H1 diagrams of the delay embedding of every sliding window (and channel)."""
     cs, window_length, dim, delay, stride, scalar = _series_2d(series, window_length, dim, delay, stride)
     if maxdim not in (0, 1):
         raise InputError(f"maxdim must be 0 or 1, got {maxdim!r}")
-    pairs, meta = _windowed_diagram_kernel(cs, window_length, dim, delay, stride, _threshold_arg(threshold), int(maxdim))
+    pairs, meta = _windowed_diagram_kernel(
+        cs, window_length, dim, delay, stride, _threshold_arg(threshold), int(maxdim)
+    )
     n_win = (cs.shape[1] - window_length) // stride + 1
     return WindowedDiagrams(pairs, meta, n_win, cs.shape[0], scalar)
 
 
-def images_from_diagrams(wd: WindowedDiagrams, homology, birth_range, pers_range, pixel_size, sigma=1.0,
-                         weight="persistence", weight_params=None, infinite="drop") -> np.ndarray:
+def images_from_diagrams(
+    wd: WindowedDiagrams,
+    homology,
+    birth_range,
+    pers_range,
+    pixel_size,
+    sigma=1.0,
+    weight="persistence",
+    weight_params=None,
+    infinite="drop",
+) -> np.ndarray:
     """Rasterise a :class:`WindowedDiagrams`: (n_windows, [C,] len(homology), nb, np)."""
     homology, hpos = _homology_positions(homology)
     grid = image_grid(birth_range, pers_range, pixel_size)
     n_h = len(homology)
     shape = (wd.n_windows,) + (() if wd.scalar_series else (wd.n_channels,)) + (n_h,) + grid.resolution
     n_exp = persistence_exponent(weight, weight_params)
-    if n_exp is not None:           # the 'persistence' weight: one numba call does everything
+    if n_exp is not None:  # the 'persistence' weight: one numba call does everything
         plan = kernel_plan(sigma, n_exp, infinite, grid.pers_range[1])
         out = np.zeros((wd.n_windows * wd.n_channels * n_h,) + grid.resolution)
         if windowed_images_kernel(wd.pairs, wd.meta, hpos, wd.n_channels, n_h, plan, grid.bpnts, grid.ppnts, out) < 0:
@@ -156,9 +179,23 @@ def images_from_diagrams(wd: WindowedDiagrams, homology, birth_range, pers_range
     return imgs.reshape(shape)
 
 
-def persistence_images(series, window_length: int, dim: int, delay: int = 1, *, birth_range, pers_range,
-                       pixel_size, sigma=1.0, weight="persistence", weight_params=None, homology=(1,),
-                       stride: int = 1, infinite="drop", threshold=None) -> np.ndarray:
+def persistence_images(
+    series,
+    window_length: int,
+    dim: int,
+    delay: int = 1,
+    *,
+    birth_range,
+    pers_range,
+    pixel_size,
+    sigma=1.0,
+    weight="persistence",
+    weight_params=None,
+    homology=(1,),
+    stride: int = 1,
+    infinite="drop",
+    threshold=None,
+) -> np.ndarray:
     """Persistence images of every sliding window of ``series`` (T,) or (T, C).
 
     Returns (n_windows, len(homology), nb, np) for a (T,) series and
@@ -167,18 +204,20 @@ def persistence_images(series, window_length: int, dim: int, delay: int = 1, *, 
     """
     homology, hpos = _homology_positions(homology)
     n_exp = persistence_exponent(weight, weight_params)
-    if n_exp is None:               # other weights: diagrams first, then the general rasteriser
+    if n_exp is None:  # other weights: diagrams first, then the general rasteriser
         wd = windowed_diagrams(series, window_length, dim, delay, stride, maxdim=max(homology), threshold=threshold)
-        return images_from_diagrams(wd, homology, birth_range, pers_range, pixel_size, sigma, weight, weight_params,
-                                    infinite)
+        return images_from_diagrams(
+            wd, homology, birth_range, pers_range, pixel_size, sigma, weight, weight_params, infinite
+        )
     cs, window_length, dim, delay, stride, scalar = _series_2d(series, window_length, dim, delay, stride)
     grid = image_grid(birth_range, pers_range, pixel_size)
     plan = kernel_plan(sigma, n_exp, infinite, grid.pers_range[1])
     n_win = (cs.shape[1] - window_length) // stride + 1
     n_ch, n_h = cs.shape[0], len(homology)
     out = np.zeros((n_win * n_ch * n_h,) + grid.resolution)
-    _windowed_images_fused(cs, window_length, dim, delay, stride, _threshold_arg(threshold), hpos, n_h, plan,
-                           grid.bpnts, grid.ppnts, out)
+    _windowed_images_fused(
+        cs, window_length, dim, delay, stride, _threshold_arg(threshold), hpos, n_h, plan, grid.bpnts, grid.ppnts, out
+    )
     return out.reshape((n_win,) + (() if scalar else (n_ch,)) + (n_h,) + grid.resolution)
 
 
@@ -216,18 +255,35 @@ class StreamingPersistenceImages:
     The grid, kernel plan and buffers are prepared once: a push is one numba call.
     """
 
-    def __init__(self, n_channels: int, window_length: int, dim: int, delay: int = 1, *, birth_range, pers_range,
-                 pixel_size, sigma=1.0, weight_params=None, homology=(0, 1), infinite="drop", threshold=None):
+    def __init__(
+        self,
+        n_channels: int,
+        window_length: int,
+        dim: int,
+        delay: int = 1,
+        *,
+        birth_range,
+        pers_range,
+        pixel_size,
+        sigma=1.0,
+        weight_params=None,
+        homology=(0, 1),
+        infinite="drop",
+        threshold=None,
+    ):
         self.n_channels = _as_int("n_channels", n_channels, 1)
         self.window_length = _as_int("window_length", window_length, 1)
         self.dim, self.delay = _as_int("dim", dim, 1), _as_int("delay", delay, 1)
         if self.window_length - (self.dim - 1) * self.delay < 1:
-            raise InputError(f"window_length={self.window_length} is too short for dim={self.dim}, delay={self.delay} "
-                             f"(needs at least {(self.dim - 1) * self.delay + 1})")
+            raise InputError(
+                f"window_length={self.window_length} is too short for dim={self.dim}, delay={self.delay} "
+                f"(needs at least {(self.dim - 1) * self.delay + 1})"
+            )
         self.homology, self._hpos = _homology_positions(homology)
         self._grid = image_grid(birth_range, pers_range, pixel_size)
-        self._plan = kernel_plan(sigma, persistence_exponent("persistence", weight_params), infinite,
-                                 self._grid.pers_range[1])
+        self._plan = kernel_plan(
+            sigma, persistence_exponent("persistence", weight_params), infinite, self._grid.pers_range[1]
+        )
         self._threshold = _threshold_arg(threshold)
         self._series = np.zeros((self.n_channels, self.window_length))
         self._out = np.zeros((self.n_channels * len(self.homology),) + self._grid.resolution)
@@ -253,6 +309,18 @@ class StreamingPersistenceImages:
             self._series[:, -1] = x
         self.n_pushed += 1
         self._out[:] = 0.0
-        _windowed_images_fused(self._series, self.window_length, self.dim, self.delay, 1, self._threshold,
-                               self._hpos, len(self.homology), self._plan, self._grid.bpnts, self._grid.ppnts, self._out)
+        _windowed_images_fused(
+            self._series,
+            self.window_length,
+            self.dim,
+            self.delay,
+            1,
+            self._threshold,
+            self._hpos,
+            len(self.homology),
+            self._plan,
+            self._grid.bpnts,
+            self._grid.ppnts,
+            self._out,
+        )
         return self._out.reshape(self.output_shape).copy()

@@ -13,6 +13,7 @@ window_length], L, hop, window)`` per window: every segment's power is the same
 arithmetic wherever it sits in a call, and the optional channel mean adds the channels in
 the same order as averaging each window's image.
 """
+
 from __future__ import annotations
 
 import math
@@ -25,8 +26,8 @@ from rfwm.infra.errors import InputError
 from rfwm.representations.persistence import _as_int
 from rfwm.representations.spectrogram import _check_params, spectrogram
 
-_CHUNK_BYTES = 16 << 20   # segment powers held at once (before the channel mean)
-_ROW_BLOCK = 256          # segment rows kept in cache while every window of a chunk is written
+_CHUNK_BYTES = 16 << 20  # segment powers held at once (before the channel mean)
+_ROW_BLOCK = 256  # segment rows kept in cache while every window of a chunk is written
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -75,9 +76,16 @@ def _channel_mean(s: np.ndarray, n_lead: int, keep_leading: int | None) -> np.nd
     return s.reshape(kept + (-1,) + s.shape[-2:]).mean(axis=keep_leading)
 
 
-def sliding_spectrograms(x, window_length: int, segment_length: int, hop: int | None = None, stride: int = 1,
-                         window="hann", keep_leading: int | None = None,
-                         progress: Callable[[int], None] | None = None) -> np.ndarray:
+def sliding_spectrograms(
+    x,
+    window_length: int,
+    segment_length: int,
+    hop: int | None = None,
+    stride: int = 1,
+    window="hann",
+    keep_leading: int | None = None,
+    progress: Callable[[int], None] | None = None,
+) -> np.ndarray:
     """Spectrogram of every sliding window of ``x`` along its last axis.
 
     Parameters
@@ -102,12 +110,17 @@ def sliding_spectrograms(x, window_length: int, segment_length: int, hop: int | 
         raise InputError("sliding_spectrograms input must have at least one (time) axis, got a scalar")
     tau = _as_int("window_length", window_length, 1)
     stride = _as_int("stride", stride, 1)
-    if keep_leading is not None and (isinstance(keep_leading, bool) or not isinstance(keep_leading, (int, np.integer))
-                                     or not 0 <= keep_leading < x.ndim):
+    if keep_leading is not None and (
+        isinstance(keep_leading, bool)
+        or not isinstance(keep_leading, (int, np.integer))
+        or not 0 <= keep_leading < x.ndim
+    ):
         raise InputError(f"keep_leading must be None or in 0..{x.ndim - 1}, got {keep_leading!r}")
     n_time = x.shape[-1]
     if n_time < tau:
-        raise InputError(f"too few samples: window_length={tau} needs at least {tau} samples on the last axis, got {n_time}")
+        raise InputError(
+            f"too few samples: window_length={tau} needs at least {tau} samples on the last axis, got {n_time}"
+        )
     if isinstance(segment_length, (int, np.integer)) and not isinstance(segment_length, bool) and segment_length > tau:
         raise InputError(f"segment_length {segment_length} must not exceed window_length {tau}")
     seg, h = _check_params(tau, segment_length, hop)
@@ -121,20 +134,21 @@ def sliding_spectrograms(x, window_length: int, segment_length: int, hop: int | 
     out[0] = first
     if progress is not None:
         progress(1)
-    if n_shared >= n_win * n_seg:           # windows share too few segments: one call each
+    if n_shared >= n_win * n_seg:  # windows share too few segments: one call each
         for w in range(1, n_win):
-            out[w] = _channel_mean(spectrogram(x[..., w * stride:w * stride + tau], seg, h, window), n_lead,
-                                   keep_leading)
+            out[w] = _channel_mean(
+                spectrogram(x[..., w * stride : w * stride + tau], seg, h, window), n_lead, keep_leading
+            )
             if progress is not None and (w % 64 == 0 or w == n_win - 1):
                 progress(w + 1)
         return out
     n_channels = int(np.prod(x.shape[:-1], dtype=np.int64))
     per_segment = n_channels * first.shape[-2] * first.dtype.itemsize
     chunk = max(1, (_CHUNK_BYTES // per_segment - (n_seg - 1) * h // g) * g // stride)
-    rows = out.reshape(n_win, -1, n_seg)            # (windows, kept channels x n_freq, n_seg), a view
+    rows = out.reshape(n_win, -1, n_seg)  # (windows, kept channels x n_freq, n_seg), a view
     for w0 in range(1, n_win, chunk):
         w1 = min(n_win, w0 + chunk)
-        span = x[..., w0 * stride:(w1 - 1) * stride + tau]
+        span = x[..., w0 * stride : (w1 - 1) * stride + tau]
         segs = _channel_mean(spectrogram(span, seg, g, window), n_lead, keep_leading)
         gather_windows_kernel(segs.reshape(-1, segs.shape[-1]), stride // g, h // g, rows[w0:w1])
         if progress is not None:

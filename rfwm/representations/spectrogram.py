@@ -7,6 +7,7 @@ scipy's other defaults (``fs=1``, ``scaling="density"``, ``mode="psd"``): power
 FFT order (two-sided) for complex input. Internally every transform runs in float64; the
 result is float32 for float32/complex64 input and float64 otherwise.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -55,7 +56,7 @@ def _window_setup(window, n: int):
 
 def _check_params(n_time: int, segment_length, hop) -> tuple[int, int]:
     if type(segment_length) is int and type(hop) is int and 1 <= hop <= segment_length <= n_time:
-        return segment_length, hop      # the common, valid call (bool is not ``int`` here)
+        return segment_length, hop  # the common, valid call (bool is not ``int`` here)
     if isinstance(segment_length, bool) or not isinstance(segment_length, (int, np.integer)):
         raise InputError(f"segment_length must be an integer, got {segment_length!r}")
     seg = int(segment_length)
@@ -68,7 +69,9 @@ def _check_params(n_time: int, segment_length, hop) -> tuple[int, int]:
     if h < 1 or h > seg:
         raise InputError(f"hop must be in 1..segment_length={seg}, got {h}")
     if n_time < seg:
-        raise InputError(f"too few samples: segment_length={seg} needs at least {seg} samples on the last axis, got {n_time}")
+        raise InputError(
+            f"too few samples: segment_length={seg} needs at least {seg} samples on the last axis, got {n_time}"
+        )
     return seg, h
 
 
@@ -158,9 +161,18 @@ class StreamingSpectrogram:
 
     METHODS = ("auto", "sliding", "fft")
 
-    def __init__(self, channel_shape, window_length: int, segment_length: int, hop: int | None = None,
-                 window="hann", complex_input: bool = True, dtype=None, method: str = "auto",
-                 anchor_every: int = 64):
+    def __init__(
+        self,
+        channel_shape,
+        window_length: int,
+        segment_length: int,
+        hop: int | None = None,
+        window="hann",
+        complex_input: bool = True,
+        dtype=None,
+        method: str = "auto",
+        anchor_every: int = 64,
+    ):
         shape = channel_shape if isinstance(channel_shape, (tuple, list)) else (channel_shape,)
         self.channel_shape = tuple(int(v) for v in shape)
         if isinstance(window_length, bool) or not isinstance(window_length, (int, np.integer)) or window_length < 1:
@@ -185,7 +197,9 @@ class StreamingSpectrogram:
             raise InputError(f"method must be one of {', '.join(self.METHODS)}, got {method!r}")
         taps = S.cosine_sum_taps(self.win)
         if method == "sliding" and taps is None:
-            raise InputError(f"method='sliding' needs a cosine-sum window (hann, hamming, blackman, ...), got {window!r}")
+            raise InputError(
+                f"method='sliding' needs a cosine-sum window (hann, hamming, blackman, ...), got {window!r}"
+            )
         self.method = "fft" if (method == "fft" or taps is None) else "sliding"
         if isinstance(anchor_every, bool) or not isinstance(anchor_every, (int, np.integer)) or anchor_every < 1:
             raise InputError(f"anchor_every must be a positive integer, got {anchor_every!r}")
@@ -194,8 +208,9 @@ class StreamingSpectrogram:
         self._seg_ring = np.zeros((n_ring, self.n_channels, self.n_freq), dtype=self.out_dtype)
         if self.method == "fft":
             self._plan = _plan_args(self.segment_length)
-            self._bufs = K.streaming_buffers(self.segment_length, self.n_freq, self.onesided, self.scale, self.win,
-                                             self._seg_ring)
+            self._bufs = K.streaming_buffers(
+                self.segment_length, self.n_freq, self.onesided, self.scale, self.win, self._seg_ring
+            )
         if self.method == "sliding":
             L = self.segment_length
             self._tap_off, self._tap_a = taps
@@ -210,7 +225,7 @@ class StreamingSpectrogram:
             # scale per bin, one-sided bins doubled (x * s * 2 == x * (2 s) exactly)
             self._bin_scale = np.full(self.n_freq, self.scale)
             if self.onesided:
-                self._bin_scale[1:self.n_freq - 1 if L % 2 == 0 else self.n_freq] *= 2.0
+                self._bin_scale[1 : self.n_freq - 1 if L % 2 == 0 else self.n_freq] *= 2.0
 
     @property
     def ready(self) -> bool:
@@ -248,14 +263,42 @@ class StreamingSpectrogram:
             K.streaming_push_kernel(flat, self._raw, pos, self.n_freq, self._seg_ring, slot, self._bufs, *self._plan)
         else:
             anchor = slot >= 0 and (t - L + 1) % self.anchor_every == 0
-            if S.sliding_push_kernel(flat, self._raw, pos, self._xr, self._xi, self._pad, self._rot_re, self._rot_im,
-                                     slot >= 0 and not anchor, self._tap_off, self._tap_a, self._bin_scale,
-                                     self._seg_ring, slot, self._d, self._pw) < 0:
+            if (
+                S.sliding_push_kernel(
+                    flat,
+                    self._raw,
+                    pos,
+                    self._xr,
+                    self._xi,
+                    self._pad,
+                    self._rot_re,
+                    self._rot_im,
+                    slot >= 0 and not anchor,
+                    self._tap_off,
+                    self._tap_a,
+                    self._bin_scale,
+                    self._seg_ring,
+                    slot,
+                    self._d,
+                    self._pw,
+                )
+                < 0
+            ):
                 raise InputError("sample contains NaN/Inf")
-            if anchor:          # exact DFT of the newest L samples, raw[:, pos+1 : pos+1+L], in float64
-                spec = np.fft.fft(self._raw[:, pos + 1:pos + 1 + L].astype(np.complex128), axis=1)
-                S.anchored_power_kernel(spec, self._xr, self._xi, self._pad, self._tap_off, self._tap_a,
-                                        self._bin_scale, self._seg_ring, slot, self._pw)
+            if anchor:  # exact DFT of the newest L samples, raw[:, pos+1 : pos+1+L], in float64
+                spec = np.fft.fft(self._raw[:, pos + 1 : pos + 1 + L].astype(np.complex128), axis=1)
+                S.anchored_power_kernel(
+                    spec,
+                    self._xr,
+                    self._xi,
+                    self._pad,
+                    self._tap_off,
+                    self._tap_a,
+                    self._bin_scale,
+                    self._seg_ring,
+                    slot,
+                    self._pw,
+                )
         self.n_pushed += 1
         if not self.ready:
             return None

@@ -11,6 +11,7 @@ Example::
     from rfwm.resilience.config import DetectorConfig
     DetectorConfig(window=5).weights()      # (5,) uniform alpha = 0.2
 """
+
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
@@ -39,6 +40,7 @@ class DetectorConfig:
     ``history`` of states kept for locating the change point. ``lens_core`` (a packed core
     map, :mod:`.lens`) and ``lens_threshold`` configure the robot-side lens check (off
     without a core map)."""
+
     window: int = 5
     threshold: float = 5.0
     alpha: tuple[float, ...] | None = None
@@ -54,8 +56,10 @@ class DetectorConfig:
 
     def weights(self) -> np.ndarray:
         if self.latent not in LATENTS or self.statistic not in STATISTICS:
-            raise ValueError(f"latent must be one of {LATENTS} and statistic one of {STATISTICS}, "
-                             f"got {self.latent!r}, {self.statistic!r}")
+            raise ValueError(
+                f"latent must be one of {LATENTS} and statistic one of {STATISTICS}, "
+                f"got {self.latent!r}, {self.statistic!r}"
+            )
         a = default_alpha(self.window) if self.alpha is None else np.asarray(self.alpha, np.float64)
         if self.window < 1 or a.shape != (self.window,) or (a < 0).any() or a.sum() <= 0:
             raise ValueError(f"alpha must be {self.window} non-negative weights, got {self.alpha}")
@@ -70,9 +74,10 @@ class ResilienceConfig:
     """``adapt`` off = detect and log only. ``mode``: auto (HSV first, VAE if HSV does not
     restore consistency), hsv, vae. ``ratio`` r and ``epochs`` E of the VAE adaptation;
     ``max_adaptations`` per run."""
+
     adapt: bool = True
     mode: str = "auto"
-    ratio: float = 0.5          # r = 0.5, E = 5: the E8 cell that completed 3/3 seeds (benchmarks/resilience)
+    ratio: float = 0.5  # r = 0.5, E = 5: the E8 cell that completed 3/3 seeds (benchmarks/resilience)
     epochs: int = 5
     max_adaptations: int = 3
     seconds_per_sample_epoch: float | None = None
@@ -85,8 +90,9 @@ class ResilienceConfig:
         if not 0 < self.ratio <= 1:
             raise InputError(f"--ratio must be in (0, 1], got {self.ratio}")
         if self.epochs < 1 or self.max_adaptations < 0 or (self.seconds_per_sample_epoch or 0) < 0:
-            raise InputError(f"--epochs must be >= 1 and max_adaptations >= 0, got {self.epochs}, "
-                             f"{self.max_adaptations}")
+            raise InputError(
+                f"--epochs must be >= 1 and max_adaptations >= 0, got {self.epochs}, {self.max_adaptations}"
+            )
         return self
 
     def to_dict(self) -> dict:

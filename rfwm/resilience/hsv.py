@@ -6,6 +6,7 @@ theta = (hue shift [deg], saturation scale, value scale): ``h' = h + shift (mod 
 product of a few saturation and value scales (hue shifts are supported, but our T_theta
 ignores hue, so the default set has none).
 """
+
 from __future__ import annotations
 
 import itertools
@@ -40,7 +41,9 @@ class HSVTransform:
 IDENTITY = HSVTransform()
 
 
-def default_theta_set(sat_scales=(1.0, 0.7, 0.5, 0.35), val_scales=(0.7, 1.0, 1.4, 2.0, 2.8)) -> tuple[HSVTransform, ...]:
+def default_theta_set(
+    sat_scales=(1.0, 0.7, 0.5, 0.35), val_scales=(0.7, 1.0, 1.4, 2.0, 2.8)
+) -> tuple[HSVTransform, ...]:
     """Theta: identity first (ties resolve to 'change nothing'), then the product grid."""
     grid = [HSVTransform(0.0, s, v) for s, v in itertools.product(sat_scales, val_scales)]
     return (IDENTITY,) + tuple(t for t in grid if not t.is_identity)

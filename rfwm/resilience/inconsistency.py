@@ -15,6 +15,7 @@ when S_t >= delta; mu_0 (the nominal mean), kappa (slack) and delta are calibrat
 nominal runs (``rfwm calibrate-detector``). ``statistic="delta"`` fires on Delta_t >= delta
 directly instead.
 """
+
 from __future__ import annotations
 
 from collections import deque
@@ -34,7 +35,9 @@ def latent_inconsistency(z_hat: np.ndarray, z: np.ndarray, alpha: np.ndarray) ->
 
 
 @torch.no_grad()
-def imagined_latents(model, h: torch.Tensor, z: torch.Tensor, actions: torch.Tensor, latent: str = "mode") -> torch.Tensor:
+def imagined_latents(
+    model, h: torch.Tensor, z: torch.Tensor, actions: torch.Tensor, latent: str = "mode"
+) -> torch.Tensor:
     """z_hat_{t+k|t}, k = 1..K, from (h_t, z_t) (B, D), (B, S) and one-hot actions
     a_t..a_{t+K-1} (K, B, A) -> (K, B, S): the RSSM's deterministic prior rollout, as its
     one-hot modes or prior probabilities."""
@@ -43,8 +46,9 @@ def imagined_latents(model, h: torch.Tensor, z: torch.Tensor, actions: torch.Ten
 
 
 @torch.no_grad()
-def filtered_latents(model, h: torch.Tensor, z: torch.Tensor, actions: torch.Tensor, embeds: torch.Tensor,
-                     latent: str = "mode"):
+def filtered_latents(
+    model, h: torch.Tensor, z: torch.Tensor, actions: torch.Tensor, embeds: torch.Tensor, latent: str = "mode"
+):
     """Posterior filtering of K observations from (h, z) (B, D), (B, S): ``actions`` (K, B, A)
     are a_{t..t+K-1}, ``embeds`` (K, B, E) the encoder outputs of o_{t+1..t+K}. Returns z
     (K, B, S) (one-hot modes or posterior probabilities) and the final state (h, z one-hot)."""
@@ -101,7 +105,7 @@ class InconsistencyDetector:
         """The last ``steps`` (default K) transitions: (anchor h, anchor z, actions
         (steps, 1, A), observed z [(1, S) or None] * steps); fewer if not stored."""
         n = min(self.cfg.window if steps is None else steps, len(self.states) - 1)
-        s = list(self.states)[-(n + 1):]
+        s = list(self.states)[-(n + 1) :]
         return s[0][0], s[0][1], torch.stack([e[3] for e in s[:-1]]), [e[2] for e in s[1:]]
 
     def delta(self) -> float:

@@ -12,6 +12,7 @@ the last K masks (measured: at most 0.04-0.08 over nominal laps, 0.6 with E8's m
 robot flags the controller when it reaches the calibrated threshold; the controller then
 runs the same mechanism as for a Delta_t detection.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -47,7 +48,7 @@ def unpack_core(text: str) -> np.ndarray:
     try:
         shape, data = text.split(":")
         h, w = (int(v) for v in shape.split("x"))
-        bits = np.unpackbits(np.frombuffer(bytes.fromhex(data), dtype=np.uint8))[:h * w]
+        bits = np.unpackbits(np.frombuffer(bytes.fromhex(data), dtype=np.uint8))[: h * w]
         if bits.size != h * w:
             raise ValueError("too few bits")
     except ValueError as exc:

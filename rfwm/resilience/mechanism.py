@@ -25,6 +25,7 @@ hidden (>= 90 % of the core pixels: a global change) -> step 2, part of it -> st
 ``mode`` "hsv" / "vae" forces step 2 / 3. After either, C-JEPA continues from the state the
 uploaded frames lead to through the new pipeline, and the detector restarts.
 """
+
 from __future__ import annotations
 
 import math
@@ -43,8 +44,8 @@ from rfwm.resilience.inconsistency import InconsistencyDetector, filtered_latent
 from rfwm.resilience.lens import persistent_occlusion, unpack_core
 from rfwm.resilience.vae import adaptation_set, estimate_occlusion, fit_vae
 
-RESTART_STEPS = 20      # after a pause the robot needs ~0.7 s to get going: not 'stationary' then
-GLOBAL_CHANGE = 0.9     # lens check: this share of the core hidden = the whole road gone (measured: E7 1.0, E8 0.61)
+RESTART_STEPS = 20  # after a pause the robot needs ~0.7 s to get going: not 'stationary' then
+GLOBAL_CHANGE = 0.9  # lens check: this share of the core hidden = the whole road gone (measured: E7 1.0, E8 0.61)
 
 
 class AdaptiveResilience:
@@ -56,15 +57,24 @@ class AdaptiveResilience:
     brakes); ``extra_uplink_bits`` the one-off frame upload of a detection.
     """
 
-    def __init__(self, agent, theta: TransformParams, detector: DetectorConfig, cfg: ResilienceConfig,
-                 vae=None, past_masks: np.ndarray | None = None, theta_set: tuple[HSVTransform, ...] | None = None,
-                 vae_seconds_per_sample_epoch: float = 0.0):
+    def __init__(
+        self,
+        agent,
+        theta: TransformParams,
+        detector: DetectorConfig,
+        cfg: ResilienceConfig,
+        vae=None,
+        past_masks: np.ndarray | None = None,
+        theta_set: tuple[HSVTransform, ...] | None = None,
+        vae_seconds_per_sample_epoch: float = 0.0,
+    ):
         self.agent, self.theta, self.cfg = agent, theta, cfg.validate()
         self.detector_cfg = detector
         self.detector = InconsistencyDetector(agent.model, detector)
         self.vae, self.past_masks = vae, past_masks
-        self.cost_per_sample_epoch = (cfg.seconds_per_sample_epoch if cfg.seconds_per_sample_epoch is not None
-                                      else vae_seconds_per_sample_epoch)
+        self.cost_per_sample_epoch = (
+            cfg.seconds_per_sample_epoch if cfg.seconds_per_sample_epoch is not None else vae_seconds_per_sample_epoch
+        )
         if cfg.adapt and cfg.mode == "vae" and vae is None:
             raise InputError("resilience mode 'vae' needs a VAE (rfwm train-vae)")
         self.theta_set = theta_set or default_theta_set()
@@ -89,7 +99,7 @@ class AdaptiveResilience:
         self.detected = False
         self.extra_uplink_bits = 0
         self.rng = np.random.default_rng(self.cfg.seed)
-        if self._vae_initial is not None:          # every run starts from the nominal VAE
+        if self._vae_initial is not None:  # every run starts from the nominal VAE
             self.vae.load_state_dict(self._vae_initial)
             self.vae.eval()
 
@@ -97,7 +107,7 @@ class AdaptiveResilience:
     def masks(self, cameras: np.ndarray, hsv: HSVTransform | None = None, repair: bool | None = None) -> np.ndarray:
         """Road masks of camera frames (..., H, W, 3) through the pipeline."""
         m = road_mask(apply_hsv(cameras, self.hsv if hsv is None else hsv), self.theta)
-        if (self.vae_active if repair is None else repair):
+        if self.vae_active if repair is None else repair:
             m = self.vae.repair(m)
         return m
 
@@ -132,12 +142,20 @@ class AdaptiveResilience:
         if self.cooldown > 0:
             self.cooldown -= 1
             return
-        lens = self.detector.steps > self.detector_cfg.warmup and self.last_occlusion >= self.detector_cfg.lens_threshold
+        lens = (
+            self.detector.steps > self.detector_cfg.warmup and self.last_occlusion >= self.detector_cfg.lens_threshold
+        )
         if not (self.detector.fired or lens):
             return
         self.detected = True
-        event = {"step": step, "delta": self.last_delta, "statistic": self.detector.statistic, "action": "none",
-                 "trigger": "delta" if self.detector.fired else "lens", "occlusion": self.last_occlusion}
+        event = {
+            "step": step,
+            "delta": self.last_delta,
+            "statistic": self.detector.statistic,
+            "action": "none",
+            "trigger": "delta" if self.detector.fired else "lens",
+            "occlusion": self.last_occlusion,
+        }
         self.events.append(event)
         if not self.cfg.adapt or sum(e["action"] != "none" for e in self.events) >= self.cfg.max_adaptations:
             self.detector.reset(warmup=False)
@@ -145,8 +163,9 @@ class AdaptiveResilience:
             return
         # frames since the estimated change point (at least K; the anchor state there is
         # still nominal): uploaded once, scored and used to re-sync C-JEPA
-        n = min(max(self.detector.since_change, self.detector_cfg.window), len(self.frames),
-                len(self.detector.states) - 1)
+        n = min(
+            max(self.detector.since_change, self.detector_cfg.window), len(self.frames), len(self.detector.states) - 1
+        )
         self.extra_uplink_bits = PAYLOAD_BITS["image"] * n
         t0 = time.perf_counter()
         frames = np.stack(list(self.frames)[-n:])
@@ -154,14 +173,18 @@ class AdaptiveResilience:
         event["change_point_step"] = step - n
         scores, states = self.score_pipelines(h0, z0, actions, frames, [(t, False) for t in self.theta_set])
         best = int(np.argmin(scores))
-        event.update(theta=self.theta_set[best].to_dict(), theta_score=float(scores[best]),
-                     identity_score=float(scores[0]), selection_s=time.perf_counter() - t0)
+        event.update(
+            theta=self.theta_set[best].to_dict(),
+            theta_score=float(scores[best]),
+            identity_score=float(scores[0]),
+            selection_s=time.perf_counter() - t0,
+        )
         # consistency restored: theta*'s inconsistency is within the nominal range
         restored = scores[best] <= self.restored_level
         event["restored"] = bool(restored)
         use_hsv = self.cfg.mode == "hsv" or (self.cfg.mode == "auto" and self._auto_picks_hsv(restored, event))
         if restored and self.theta_set[best] == self.hsv:
-            event["action"] = "none"              # the current pipeline is consistent: a false alarm
+            event["action"] = "none"  # the current pipeline is consistent: a false alarm
         elif use_hsv:
             self.hsv = self.theta_set[best]
             event["action"] = "hsv"
@@ -178,7 +201,7 @@ class AdaptiveResilience:
         restores consistency, else the VAE."""
         if self.vae is None:
             return True
-        hidden = self.last_occlusion                   # this step's lens check (after_step)
+        hidden = self.last_occlusion  # this step's lens check (after_step)
         if np.isfinite(hidden) and hidden >= self.detector_cfg.lens_threshold:
             event["change"] = "global" if hidden >= GLOBAL_CHANGE else "local"
             return hidden >= GLOBAL_CHANGE
@@ -207,17 +230,18 @@ class AdaptiveResilience:
         obs = np.stack([render_mask(self.masks(frames, hsv, repair), self.theta.car) for hsv, repair in pipelines])
         with torch.no_grad():
             x = model.encoder(torch.from_numpy(normalize(obs.reshape((M * n,) + obs.shape[2:]))))
-            x = x.reshape(M, n, -1).transpose(0, 1)                                       # (n, M, E)
+            x = x.reshape(M, n, -1).transpose(0, 1)  # (n, M, E)
             acts = actions.expand(n, M, actions.shape[-1])
             h, z = h0.expand(M, -1), z0.expand(M, -1)
             if n > K:
-                _, h, z = filtered_latents(model, h, z, acts[:n - K], x[:n - K], latent)
-            z_hat = imagined_latents(model, h, z, acts[n - K:], latent)                   # (K, M, S)
-            seen, h, z = filtered_latents(model, h, z, acts[n - K:], x[n - K:], latent)
-        alpha = torch.as_tensor(self.detector.alpha[:K] * (self.detector.alpha.sum() / self.detector.alpha[:K].sum()),
-                                dtype=seen.dtype)[:, None]
+                _, h, z = filtered_latents(model, h, z, acts[: n - K], x[: n - K], latent)
+            z_hat = imagined_latents(model, h, z, acts[n - K :], latent)  # (K, M, S)
+            seen, h, z = filtered_latents(model, h, z, acts[n - K :], x[n - K :], latent)
+        alpha = torch.as_tensor(
+            self.detector.alpha[:K] * (self.detector.alpha.sum() / self.detector.alpha[:K].sum()), dtype=seen.dtype
+        )[:, None]
         scores = (alpha * torch.linalg.vector_norm(seen - z_hat, dim=-1)).sum(0).numpy()
-        return scores.astype(np.float64), [(h[i:i + 1], z[i:i + 1]) for i in range(M)]
+        return scores.astype(np.float64), [(h[i : i + 1], z[i : i + 1]) for i in range(M)]
 
     def _resync(self, h, z) -> None:
         """C-JEPA continues from the state the new pipeline's frames lead to."""
@@ -226,7 +250,7 @@ class AdaptiveResilience:
     def _adapt_vae(self, frames, h0, z0, actions, event) -> None:
         # the obstruction from the last K frames only: the change-point estimate can lie a
         # few steps before the onset, and one clean frame would hide every obstructed pixel
-        cur = self.masks(frames[-self.detector_cfg.window:], repair=False)
+        cur = self.masks(frames[-self.detector_cfg.window :], repair=False)
         occ = estimate_occlusion(cur, self.road_frequency)
         inputs, targets = adaptation_set(self.past_masks, occ, self.cfg.ratio, self.rng)
         t0 = time.perf_counter()
@@ -237,17 +261,29 @@ class AdaptiveResilience:
         self.hold = int(math.ceil(modelled / self.cfg.step_s - 1e-9))
         scores, states = self.score_pipelines(h0, z0, actions, frames, [(self.hsv, True)])
         self._resync(*states[0])
-        event.update(action="vae", occluded_fraction=float(occ.mean()), samples=len(inputs),
-                     epochs=self.cfg.epochs, adaptation_wall_s=wall, adaptation_modelled_s=modelled,
-                     hold_steps=self.hold, repaired_score=float(scores[0]))
+        event.update(
+            action="vae",
+            occluded_fraction=float(occ.mean()),
+            samples=len(inputs),
+            epochs=self.cfg.epochs,
+            adaptation_wall_s=wall,
+            adaptation_modelled_s=modelled,
+            hold_steps=self.hold,
+            repaired_score=float(scores[0]),
+        )
 
     def summary(self) -> dict:
         """Per-run numbers for metrics.json."""
         first = next((e for e in self.events if e["action"] != "none"), None)
-        return {"detections": len(self.events), "adaptations": sum(e["action"] != "none" for e in self.events),
-                "first_detection_step": self.events[0]["step"] if self.events else None,
-                "first_adaptation": first, "hsv": self.hsv.to_dict(), "vae_active": self.vae_active,
-                "adaptation_wall_s": float(sum(e.get("adaptation_wall_s", 0.0) + e.get("selection_s", 0.0)
-                                               for e in self.events)),
-                "interruption_steps": int(sum(e.get("hold_steps", 0) for e in self.events))}
-
+        return {
+            "detections": len(self.events),
+            "adaptations": sum(e["action"] != "none" for e in self.events),
+            "first_detection_step": self.events[0]["step"] if self.events else None,
+            "first_adaptation": first,
+            "hsv": self.hsv.to_dict(),
+            "vae_active": self.vae_active,
+            "adaptation_wall_s": float(
+                sum(e.get("adaptation_wall_s", 0.0) + e.get("selection_s", 0.0) for e in self.events)
+            ),
+            "interruption_steps": int(sum(e.get("hold_steps", 0) for e in self.events)),
+        }

@@ -8,6 +8,7 @@ vae_optimization) on a fraction r of D_past for E epochs, each stored mask degra
 occlusion estimated from the current frames as input and the clean mask as target, with
 the standard VAE objective (Bernoulli reconstruction + KL to N(0, I)).
 """
+
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
@@ -41,13 +42,26 @@ class MaskVAE(nn.Module):
         self.cfg = cfg
         d = cfg.depth
         self.enc = nn.Sequential(
-            nn.Conv2d(1, d, 4, 2, 1), nn.ELU(), nn.Conv2d(d, 2 * d, 4, 2, 1), nn.ELU(),
-            nn.Conv2d(2 * d, 4 * d, 4, 2, 1), nn.ELU(), nn.Conv2d(4 * d, 8 * d, 4, 2, 1), nn.ELU())   # -> 4x4
+            nn.Conv2d(1, d, 4, 2, 1),
+            nn.ELU(),
+            nn.Conv2d(d, 2 * d, 4, 2, 1),
+            nn.ELU(),
+            nn.Conv2d(2 * d, 4 * d, 4, 2, 1),
+            nn.ELU(),
+            nn.Conv2d(4 * d, 8 * d, 4, 2, 1),
+            nn.ELU(),
+        )  # -> 4x4
         self.to_stats = nn.Linear(8 * d * 16, 2 * cfg.latent)
         self.from_latent = nn.Linear(cfg.latent, 8 * d * 16)
         self.dec = nn.Sequential(
-            nn.ConvTranspose2d(8 * d, 4 * d, 4, 2, 1), nn.ELU(), nn.ConvTranspose2d(4 * d, 2 * d, 4, 2, 1), nn.ELU(),
-            nn.ConvTranspose2d(2 * d, d, 4, 2, 1), nn.ELU(), nn.ConvTranspose2d(d, 1, 4, 2, 1))
+            nn.ConvTranspose2d(8 * d, 4 * d, 4, 2, 1),
+            nn.ELU(),
+            nn.ConvTranspose2d(4 * d, 2 * d, 4, 2, 1),
+            nn.ELU(),
+            nn.ConvTranspose2d(2 * d, d, 4, 2, 1),
+            nn.ELU(),
+            nn.ConvTranspose2d(d, 1, 4, 2, 1),
+        )
 
     def encode(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         mu, logvar = self.to_stats(self.enc(x - 0.5).flatten(1)).chunk(2, -1)
@@ -91,8 +105,16 @@ def unpack_masks(packed: np.ndarray, size: int = 64) -> np.ndarray:
     return np.unpackbits(p, axis=1, count=size * size).reshape(p.shape[0], size, size).astype(bool)
 
 
-def fit_vae(model: MaskVAE, inputs: np.ndarray, targets: np.ndarray, epochs: int, seed: int,
-            batch: int = 64, lr: float = 1e-3, on_epoch=None) -> list[dict]:
+def fit_vae(
+    model: MaskVAE,
+    inputs: np.ndarray,
+    targets: np.ndarray,
+    epochs: int,
+    seed: int,
+    batch: int = 64,
+    lr: float = 1e-3,
+    on_epoch=None,
+) -> list[dict]:
     """Train on boolean mask pairs (N, 64, 64) for ``epochs`` passes; returns per-epoch means."""
     if inputs.shape != targets.shape or inputs.ndim != 3 or len(inputs) == 0:
         raise InputError(f"expected matching non-empty (N, 64, 64) masks, got {inputs.shape} and {targets.shape}")
@@ -107,7 +129,7 @@ def fit_vae(model: MaskVAE, inputs: np.ndarray, targets: np.ndarray, epochs: int
         perm = torch.randperm(len(x), generator=g)
         sums, n = {}, 0
         for i in range(0, len(x), batch):
-            idx = perm[i:i + batch]
+            idx = perm[i : i + batch]
             loss, parts = vae_loss(model, x[idx], y[idx])
             opt.zero_grad()
             loss.backward()
@@ -128,8 +150,9 @@ def reconstruction_error(model: MaskVAE, inputs: np.ndarray, targets: np.ndarray
     return float(np.mean(model.repair(inputs) != np.asarray(targets, bool)))
 
 
-def estimate_occlusion(recent_masks: np.ndarray, road_frequency: np.ndarray, min_frequency: float = 0.5,
-                       dilate: int = 1) -> np.ndarray:
+def estimate_occlusion(
+    recent_masks: np.ndarray, road_frequency: np.ndarray, min_frequency: float = 0.5, dilate: int = 1
+) -> np.ndarray:
     """Pixels a lens obstruction hides, from the road masks (N, 64, 64) of the frames since
     the detection window began: non-road in every one of them although the road covers them
     in at least ``min_frequency`` of the nominal frames (``road_frequency`` (64, 64)), grown
@@ -141,12 +164,14 @@ def estimate_occlusion(recent_masks: np.ndarray, road_frequency: np.ndarray, min
     occ = (~m).all(axis=0) & (road_frequency >= min_frequency)
     if dilate > 0:
         from scipy.ndimage import binary_dilation
+
         occ = binary_dilation(occ, iterations=dilate)
     return occ
 
 
-def adaptation_set(past_masks: np.ndarray, occlusion: np.ndarray, ratio: float,
-                   rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+def adaptation_set(
+    past_masks: np.ndarray, occlusion: np.ndarray, ratio: float, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
     """Eq. replay_dataset: D, a random subset of round(r |D_past|) (at least one) stored masks;
     returns (degraded inputs, clean targets): the occluded pixels read as non-road, as the
     mud does through T_theta."""
@@ -160,13 +185,19 @@ def adaptation_set(past_masks: np.ndarray, occlusion: np.ndarray, ratio: float,
 
 def vae_state(model: MaskVAE, past_packed: np.ndarray, meta: dict) -> dict:
     """What a VAE checkpoint holds (loadable with ``weights_only=True``)."""
-    return {"format": "rfwm-vae/1", "config": model.cfg.to_dict(), "state_dict": model.state_dict(),
-            "past_masks": torch.from_numpy(np.asarray(past_packed, np.uint8)), "meta": meta}
+    return {
+        "format": "rfwm-vae/1",
+        "config": model.cfg.to_dict(),
+        "state_dict": model.state_dict(),
+        "past_masks": torch.from_numpy(np.asarray(past_packed, np.uint8)),
+        "meta": meta,
+    }
 
 
 def load_vae(path) -> tuple[MaskVAE, np.ndarray, dict]:
     """(model, D_past masks (N, 64, 64) bool, meta) from a ``rfwm train-vae`` checkpoint."""
     from rfwm.infra.checkpoints import load_checkpoint
+
     ck = load_checkpoint(path, "rfwm-vae/1")
     model = MaskVAE(VAEConfig(**ck["config"]))
     model.load_state_dict(ck["state_dict"])

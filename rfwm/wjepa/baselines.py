@@ -5,6 +5,7 @@
   per horizon k (direct multi-step) on the training episodes; history before the episode
   start repeats p_0. The order P is chosen on the validation episodes (never the test laps).
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -17,7 +18,7 @@ AR_ORDERS = (1, 2, 4, 8, 16)
 def _history(p: np.ndarray, order: int) -> np.ndarray:
     """(T,) -> (T, order + 1): [p_t, p_{t-1}, ..., 1] with edge padding."""
     pad = np.concatenate([np.full(order - 1, p[0]), p])
-    cols = [pad[order - 1 - j: order - 1 - j + p.shape[0]] for j in range(order)]
+    cols = [pad[order - 1 - j : order - 1 - j + p.shape[0]] for j in range(order)]
     return np.stack(cols + [np.ones_like(p)], 1)
 
 

@@ -1,5 +1,6 @@
 """W-JEPA training data: per-episode representations (cached), target powers and the
 imagined C-JEPA latents, and minibatches of (t, t+1, .., t+H) windows."""
+
 from __future__ import annotations
 
 import hashlib
@@ -10,7 +11,6 @@ import numpy as np
 
 from rfwm.infra.errors import InputError
 from rfwm.infra.io import cache_root, save_npz
-
 from rfwm.wjepa.features import ReprConfig, check_csi, episode_features, feature_keys
 
 
@@ -18,6 +18,7 @@ from rfwm.wjepa.features import ReprConfig, check_csi, episode_features, feature
 class EpisodeData:
     """One episode: q_t as ``x`` (T+1, ...) [and ``side`` (T+1, S)], ``power`` p_t (T+1,) W,
     imagined latents ``h`` (T+1, H, D) float16 and ``z`` (T+1, H, groups) uint8."""
+
     name: str
     x: np.ndarray
     side: np.ndarray | None
@@ -47,7 +48,7 @@ def cached_features(csi: np.ndarray, cfg: ReprConfig, use_cache: bool = True) ->
                 feats = {k: z[k] for k in z.files}
             if set(feats) == set(feature_keys(cfg)) and all(v.shape[0] == csi.shape[0] for v in feats.values()):
                 return feats
-        except Exception:   # corrupt or truncated cache entry: rebuild it
+        except Exception:  # corrupt or truncated cache entry: rebuild it
             pass
     feats = episode_features(csi, cfg)
     if use_cache:
@@ -98,13 +99,18 @@ def load_episode(episode: Path, latents: Path, cfg: ReprConfig, horizon: int, us
     lat = _load_npz(latents, ("h_imag", "z_imag"))
     h, z = lat["h_imag"], lat["z_imag"]
     if h.ndim != 3 or h.shape[0] != csi.shape[0] or z.shape[:2] != h.shape[:2]:
-        raise InputError(f"{latents}: h_imag/z_imag must be (T+1, H, ...) with T+1 = {csi.shape[0]} "
-                         f"(episode {episode.name}), got {h.shape} and {z.shape}")
+        raise InputError(
+            f"{latents}: h_imag/z_imag must be (T+1, H, ...) with T+1 = {csi.shape[0]} "
+            f"(episode {episode.name}), got {h.shape} and {z.shape}"
+        )
     if h.shape[1] < horizon:
-        raise InputError(f"{latents}: imagination horizon {h.shape[1]} < H = {horizon}; rerun rfwm latents --horizon {horizon}")
+        raise InputError(
+            f"{latents}: imagination horizon {h.shape[1]} < H = {horizon}; rerun rfwm latents --horizon {horizon}"
+        )
     feats = cached_features(csi, cfg, use_cache)
-    return EpisodeData(episode.name, feats["x"], feats.get("side"), power.astype(np.float32),
-                       h[:, :horizon], z[:, :horizon])
+    return EpisodeData(
+        episode.name, feats["x"], feats.get("side"), power.astype(np.float32), h[:, :horizon], z[:, :horizon]
+    )
 
 
 class WindowSampler:
@@ -112,8 +118,17 @@ class WindowSampler:
 
     def __init__(self, episodes: list[EpisodeData], horizon: int):
         self.episodes, self.horizon = episodes, horizon
-        self.index = np.concatenate([np.stack([np.full(e.n_starts, i), np.arange(e.n_starts)], 1)
-                                     for i, e in enumerate(episodes) if e.n_starts > 0]) if episodes else np.empty((0, 2), int)
+        self.index = (
+            np.concatenate(
+                [
+                    np.stack([np.full(e.n_starts, i), np.arange(e.n_starts)], 1)
+                    for i, e in enumerate(episodes)
+                    if e.n_starts > 0
+                ]
+            )
+            if episodes
+            else np.empty((0, 2), int)
+        )
         if self.index.shape[0] == 0:
             raise InputError(f"no episode is longer than the horizon H = {horizon}")
 
@@ -127,16 +142,21 @@ class WindowSampler:
         xs, sides, ps, hs, zs = [], [], [], [], []
         for ep_i, t in self.index[rows]:
             e = self.episodes[ep_i]
-            xs.append(e.x[t:t + H + 1])
+            xs.append(e.x[t : t + H + 1])
             if e.side is not None:
-                sides.append(e.side[t:t + H + 1])
-            ps.append(e.power[t:t + H + 1])
+                sides.append(e.side[t : t + H + 1])
+            ps.append(e.power[t : t + H + 1])
             hs.append(e.h[t])
             zs.append(e.z[t])
-        return {"x": np.stack(xs), "side": np.stack(sides) if sides else None, "power": np.stack(ps),
-                "h": np.stack(hs).astype(np.float32), "z": np.stack(zs)}
+        return {
+            "x": np.stack(xs),
+            "side": np.stack(sides) if sides else None,
+            "power": np.stack(ps),
+            "h": np.stack(hs).astype(np.float32),
+            "z": np.stack(zs),
+        }
 
     def epoch(self, rng: np.random.Generator, batch_size: int):
         order = rng.permutation(len(self))
         for i in range(0, len(order) - batch_size + 1, batch_size):
-            yield self.batch(order[i:i + batch_size])
+            yield self.batch(order[i : i + batch_size])

@@ -1,4 +1,5 @@
 """Held-out evaluation of trained W-JEPA models and the baselines, and per-step timing."""
+
 from __future__ import annotations
 
 import time
@@ -27,8 +28,10 @@ def wjepa_errors(loaded: LoadedWJEPA, episodes: list[EpisodeData]) -> np.ndarray
 
 
 def baseline_errors(powers: list[np.ndarray], horizon: int, ar_coef: np.ndarray) -> dict[str, np.ndarray]:
-    return {"last_value": np.concatenate([horizon_errors(p, predict_last_value(p, horizon)) for p in powers]),
-            "linear_ar": np.concatenate([horizon_errors(p, predict_linear_ar(p, ar_coef)) for p in powers])}
+    return {
+        "last_value": np.concatenate([horizon_errors(p, predict_last_value(p, horizon)) for p in powers]),
+        "linear_ar": np.concatenate([horizon_errors(p, predict_linear_ar(p, ar_coef)) for p in powers]),
+    }
 
 
 def generation_time_ms(loaded: LoadedWJEPA, csi: np.ndarray, steps: int = 200) -> float:
@@ -36,15 +39,16 @@ def generation_time_ms(loaded: LoadedWJEPA, csi: np.ndarray, steps: int = 200) -
     rep = OnlineRepresentation(loaded.repr_cfg, csi.shape[1:])
     rep.push(csi[0])
     times = []
-    for g in csi[1:steps + 1]:
+    for g in csi[1 : steps + 1]:
         t0 = time.perf_counter()
         rep.push(g)
         times.append(time.perf_counter() - t0)
     return 1e3 * float(np.median(times))
 
 
-def step_time_ms(loaded: LoadedWJEPA, csi: np.ndarray, h_imag: np.ndarray, z_imag: np.ndarray,
-                 steps: int = 200) -> float:
+def step_time_ms(
+    loaded: LoadedWJEPA, csi: np.ndarray, h_imag: np.ndarray, z_imag: np.ndarray, steps: int = 200
+) -> float:
     """Median per-step cost of representation update + encoder + H-step prediction, ms."""
     rep = OnlineRepresentation(loaded.repr_cfg, csi.shape[1:])
     rep.push(csi[0])

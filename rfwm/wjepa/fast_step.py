@@ -15,10 +15,10 @@ Only the summation order differs from PyTorch (rounding ~1e-6 relative, tested a
 the model). The eager PyTorch forward at batch 1 is tens of operator dispatches
 (0.8–1.4 ms here); this is one call, 4–4.5x faster (``benchmarks/bench_wjepa.py``).
 """
+
 from __future__ import annotations
 
 import numpy as np
-import torch
 from numba import njit
 
 from rfwm.infra.errors import InputError
@@ -27,16 +27,51 @@ from rfwm.infra.fastnn import elu as _elu
 from rfwm.infra.fastnn import f32 as _f32
 from rfwm.infra.fastnn import layer_norm as _layer_norm
 from rfwm.infra.fastnn import linear as _linear
-
 from rfwm.wjepa.networks import WJEPA
 
+
 @njit(cache=True, nogil=True)
-def _predict(x, side, h, z, image, norm_mean, norm_std, side_mean, side_std,
-             c1w, c1b, c2w, c2b, xs, a1, a2, mlp_wt, mlp_b,
-             head1_wt, head1_b, head2_wt, head2_b,
-             cond_h_wt, cond_z_rows, cond_b, conditioned,
-             p1_wt, p1_b, p2_wt, p2_b, p3_wt, p3_b,
-             pw1_wt, pw1_b, pw2_w, pw2_b, p_lo, p_hi, out):
+def _predict(
+    x,
+    side,
+    h,
+    z,
+    image,
+    norm_mean,
+    norm_std,
+    side_mean,
+    side_std,
+    c1w,
+    c1b,
+    c2w,
+    c2b,
+    xs,
+    a1,
+    a2,
+    mlp_wt,
+    mlp_b,
+    head1_wt,
+    head1_b,
+    head2_wt,
+    head2_b,
+    cond_h_wt,
+    cond_z_rows,
+    cond_b,
+    conditioned,
+    p1_wt,
+    p1_b,
+    p2_wt,
+    p2_b,
+    p3_wt,
+    p3_b,
+    pw1_wt,
+    pw1_b,
+    pw2_w,
+    pw2_b,
+    p_lo,
+    p_hi,
+    out,
+):
     """x: the image (C, H, W), or for the MLP encoder the vector as (1, 1, F); side (S,);
     h (K, D); z (K, G) class indices (any integer dtype) -> out (K,) W: p_hat_{t+k|t},
     k = 1..K. The image buffers (xs, a1, a2) are reused across calls. Returns False (out
@@ -56,7 +91,7 @@ def _predict(x, side, h, z, image, norm_mean, norm_std, side_mean, side_std,
                     xs[c, i, j] = (x[c, i, j] - norm_mean[c]) / norm_std[c]
         conv2d_elu(xs, c1w, c1b, 3, 1, 1, a1)
         conv2d_elu(a1, c2w, c2b, 3, 2, 1, a2)
-        feat = a2.ravel()                  # (channel, y, x), as torch flattens it
+        feat = a2.ravel()  # (channel, y, x), as torch flattens it
     else:
         xv = x.ravel()
         xn = np.empty(xv.shape[0], dtype=np.float32)
@@ -99,7 +134,7 @@ def _predict(x, side, h, z, image, norm_mean, norm_std, side_mean, side_std,
         s = pw2_b[0]
         for i in range(ph.shape[0]):
             s += ph[i] * pw2_w[i]
-        out[k] = p_lo + (p_hi - p_lo) * sigmoid(s)       # float32 arithmetic, stored exactly in float64
+        out[k] = p_lo + (p_hi - p_lo) * sigmoid(s)  # float32 arithmetic, stored exactly in float64
     return True
 
 
@@ -124,40 +159,71 @@ class FastPredictor:
             conv1, conv2 = enc.body[0], enc.body[2]
             c, hgt, wid = self.input_shape
             o1, o2 = conv1.out_channels, conv2.out_channels
-            self._conv = (_f32(conv1.weight).reshape(o1, -1), _f32(conv1.bias),
-                          _f32(conv2.weight).reshape(o2, -1), _f32(conv2.bias),
-                          np.zeros((c, hgt, wid), np.float32), np.zeros((o1, hgt, wid), np.float32),
-                          np.zeros((o2, (hgt + 1) // 2, (wid + 1) // 2), np.float32))
+            self._conv = (
+                _f32(conv1.weight).reshape(o1, -1),
+                _f32(conv1.bias),
+                _f32(conv2.weight).reshape(o2, -1),
+                _f32(conv2.bias),
+                np.zeros((c, hgt, wid), np.float32),
+                np.zeros((o1, hgt, wid), np.float32),
+                np.zeros((o2, (hgt + 1) // 2, (wid + 1) // 2), np.float32),
+            )
             self._mlp = (empty2, empty1)
         else:
             e3 = np.zeros((1, 1, 1), np.float32)
             self._conv = (empty2, empty1, empty2, empty1, e3, e3, e3)
             self._mlp = (_f32(enc.body[0].weight).T.copy(), _f32(enc.body[0].bias))
-        self._norm = (_f32(enc.norm.mean).ravel(), _f32(enc.norm.std).ravel(),
-                      _f32(enc.side_norm.mean).ravel()[:cfg.side_dim], _f32(enc.side_norm.std).ravel()[:cfg.side_dim])
-        self._head = (transposed(enc.head[0]), _f32(enc.head[0].bias),
-                      _f32(enc.head[2].weight).T.copy(), _f32(enc.head[2].bias))
+        self._norm = (
+            _f32(enc.norm.mean).ravel(),
+            _f32(enc.norm.std).ravel(),
+            _f32(enc.side_norm.mean).ravel()[: cfg.side_dim],
+            _f32(enc.side_norm.std).ravel()[: cfg.side_dim],
+        )
+        self._head = (
+            transposed(enc.head[0]),
+            _f32(enc.head[0].bias),
+            _f32(enc.head[2].weight).T.copy(),
+            _f32(enc.head[2].bias),
+        )
         wc = _f32(pred.cond[0].weight)
-        self._cond = (wc[:, :cfg.deter].T.copy(), wc[:, cfg.deter:].T.copy(), _f32(pred.cond[0].bias),
-                      bool(cfg.conditioned))
+        self._cond = (
+            wc[:, : cfg.deter].T.copy(),
+            wc[:, cfg.deter :].T.copy(),
+            _f32(pred.cond[0].bias),
+            bool(cfg.conditioned),
+        )
         net = pred.net
-        self._pred = (_f32(net[0].weight).T.copy(), _f32(net[0].bias), _f32(net[2].weight).T.copy(), _f32(net[2].bias),
-                      _f32(net[4].weight).T.copy(), _f32(net[4].bias))
-        self._power = (_f32(head.net[0].weight).T.copy(), _f32(head.net[0].bias), _f32(head.net[2].weight).ravel(),
-                       _f32(head.net[2].bias), np.float32(cfg.p_min_w), np.float32(cfg.p_max_w))
+        self._pred = (
+            _f32(net[0].weight).T.copy(),
+            _f32(net[0].bias),
+            _f32(net[2].weight).T.copy(),
+            _f32(net[2].bias),
+            _f32(net[4].weight).T.copy(),
+            _f32(net[4].bias),
+        )
+        self._power = (
+            _f32(head.net[0].weight).T.copy(),
+            _f32(head.net[0].bias),
+            _f32(head.net[2].weight).ravel(),
+            _f32(head.net[2].bias),
+            np.float32(cfg.p_min_w),
+            np.float32(cfg.p_max_w),
+        )
         self._no_side = np.zeros(0, np.float32)
         self._n_in = int(np.prod(self.input_shape))
         self._x_shape = self.input_shape if self.image else (1, 1, self._n_in)
 
     def __call__(self, x, side, h, z) -> np.ndarray:
         cfg = self.cfg
-        x = np.ascontiguousarray(x, dtype=np.float32)       # no copy when it already is
+        x = np.ascontiguousarray(x, dtype=np.float32)  # no copy when it already is
         if x.size != self._n_in:
             raise InputError(f"q_t must have {self._n_in} values {self.input_shape}, got shape {x.shape}")
         x = x.reshape(self._x_shape)
         if cfg.side_dim:
             if side is None or np.size(side) != cfg.side_dim:
-                raise InputError(f"side vector must have {cfg.side_dim} values, got {None if side is None else np.shape(side)}")
+                raise InputError(
+                    f"side vector must have {cfg.side_dim} values, got {None if side is None else np.shape(side)}"
+                )
             side = np.ascontiguousarray(side, dtype=np.float32).reshape(-1)
         else:
             side = self._no_side
@@ -166,9 +232,24 @@ class FastPredictor:
         if z.dtype.kind not in "iu":
             z = z.astype(np.int64)
         if h.ndim != 2 or h.shape[1] != cfg.deter or z.shape != (h.shape[0], cfg.groups):
-            raise InputError(f"imagined latents must be h (K, {cfg.deter}) and z (K, {cfg.groups}), got {h.shape} and {z.shape}")
+            raise InputError(
+                f"imagined latents must be h (K, {cfg.deter}) and z (K, {cfg.groups}), got {h.shape} and {z.shape}"
+            )
         out = np.empty(h.shape[0])
-        if not _predict(x, side, h, np.ascontiguousarray(z), self.image, *self._norm, *self._conv, *self._mlp,
-                        *self._head, *self._cond, *self._pred, *self._power, out):
+        if not _predict(
+            x,
+            side,
+            h,
+            np.ascontiguousarray(z),
+            self.image,
+            *self._norm,
+            *self._conv,
+            *self._mlp,
+            *self._head,
+            *self._cond,
+            *self._pred,
+            *self._power,
+            out,
+        ):
             raise InputError(f"z class indices must be in 0..{cfg.classes - 1}")
         return out

@@ -20,6 +20,7 @@ Windows before the episode's first tau samples are completed by repeating the fi
 sample (edge padding), exactly as :class:`OnlineRepresentation` does at a reset, so batch
 (training) and per-step (closed-loop) representations are identical.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -33,21 +34,22 @@ from rfwm.representations import StreamingPersistenceImages, StreamingSpectrogra
 from rfwm.representations.sliding_persistence import fit_image_ranges, images_from_diagrams, windowed_diagrams
 
 REPRESENTATIONS = ("csi", "spectrogram", "pi")
-FEATURE_VERSION = 2         # bump when the arrays episode_features returns change (cache keys)
-GAIN_FLOOR = 1e-13          # power floor before dB conversions (-130 dB; exact zeros occur in
-                            # the Doppler bins of constant, edge-padded windows)
+FEATURE_VERSION = 2  # bump when the arrays episode_features returns change (cache keys)
+GAIN_FLOOR = 1e-13  # power floor before dB conversions (-130 dB; exact zeros occur in
+# the Doppler bins of constant, edge-padded windows)
 
 
 @dataclass(frozen=True)
 class ReprConfig:
     """Which representation and its generation parameters (samples are 35 ms steps)."""
+
     kind: str = "csi"
-    window_length: int = 64       # tau (2.24 s of history)
-    segment_length: int = 16      # L (spectrogram)
-    hop: int = 8                  # spectrogram hop
-    dim: int = 5                  # m (persistence)
-    delay: int = 1                # embedding lag (persistence)
-    pixels: int = 12              # P x P persistence images
+    window_length: int = 64  # tau (2.24 s of history)
+    segment_length: int = 16  # L (spectrogram)
+    hop: int = 8  # spectrogram hop
+    dim: int = 5  # m (persistence)
+    delay: int = 1  # embedding lag (persistence)
+    pixels: int = 12  # P x P persistence images
     # persistence-image grid, fitted on the training windows (filled in by fit_pi_grid)
     birth_range: tuple = field(default=(0.0, 1.0))
     pers_range: tuple = field(default=(0.0, 1.0))
@@ -62,12 +64,16 @@ class ReprConfig:
                 raise InputError(f"{name} must be a positive integer, got {v!r}")
         if self.kind == "spectrogram":
             if self.segment_length > self.window_length:
-                raise InputError(f"segment length L={self.segment_length} exceeds the window length tau={self.window_length}")
+                raise InputError(
+                    f"segment length L={self.segment_length} exceeds the window length tau={self.window_length}"
+                )
             if self.hop > self.segment_length:
                 raise InputError(f"hop {self.hop} exceeds the segment length L={self.segment_length}")
         if self.kind == "pi" and self.window_length - (self.dim - 1) * self.delay < 2:
-            raise InputError(f"window length tau={self.window_length} is too short for m={self.dim}, lag {self.delay} "
-                             f"(needs >= {(self.dim - 1) * self.delay + 2})")
+            raise InputError(
+                f"window length tau={self.window_length} is too short for m={self.dim}, lag {self.delay} "
+                f"(needs >= {(self.dim - 1) * self.delay + 2})"
+            )
         return self
 
     def to_dict(self) -> dict:
@@ -87,8 +93,15 @@ class ReprConfig:
         if self.kind == "spectrogram":
             d.update(window_length=self.window_length, segment_length=self.segment_length, hop=self.hop)
         elif self.kind == "pi":
-            d.update(window_length=self.window_length, dim=self.dim, delay=self.delay, pixels=self.pixels,
-                     birth_range=list(self.birth_range), pers_range=list(self.pers_range), pixel_size=self.pixel_size)
+            d.update(
+                window_length=self.window_length,
+                dim=self.dim,
+                delay=self.delay,
+                pixels=self.pixels,
+                birth_range=list(self.birth_range),
+                pers_range=list(self.pers_range),
+                pixel_size=self.pixel_size,
+            )
         return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
 
     def n_segments(self) -> int:
@@ -99,7 +112,9 @@ def check_csi(csi, where: str = "csi") -> np.ndarray:
     """A finite complex (T, S, M, K) CSI series with T >= 1."""
     x = np.asarray(csi)
     if x.ndim != 4 or not np.iscomplexobj(x):
-        raise InputError(f"{where}: expected complex CSI of shape (T, sites, antennas, subcarriers), got {x.dtype} {x.shape}")
+        raise InputError(
+            f"{where}: expected complex CSI of shape (T, sites, antennas, subcarriers), got {x.dtype} {x.shape}"
+        )
     if x.shape[0] < 1:
         raise InputError(f"{where}: CSI series is empty")
     if not np.all(np.isfinite(x)):
@@ -135,19 +150,20 @@ def spectrogram_features(csi: np.ndarray, cfg: ReprConfig) -> np.ndarray:
     """q^s_t for every step: (T, S, M, K) -> (T, S, L, n_segments) float32 dB."""
     T, S = csi.shape[:2]
     tau, L, hop = cfg.window_length, cfg.segment_length, cfg.hop
-    x = _edge_pad(csi.astype(np.complex64), tau - 1)                       # (T+tau-1, S, M, K)
-    series = np.moveaxis(x.reshape(x.shape[0], S, -1), 0, -1)              # (S, MK, T+tau-1)
+    x = _edge_pad(csi.astype(np.complex64), tau - 1)  # (T+tau-1, S, M, K)
+    series = np.moveaxis(x.reshape(x.shape[0], S, -1), 0, -1)  # (S, MK, T+tau-1)
     # every segment start once (hop 1); window t uses starts t + j*hop (padded index)
-    seg = np.stack([spectrogram(np.ascontiguousarray(series[s]), L, hop=1).mean(axis=0)
-                    for s in range(S)])                                    # (S, L, T+tau-L)
+    seg = np.stack(
+        [spectrogram(np.ascontiguousarray(series[s]), L, hop=1).mean(axis=0) for s in range(S)]
+    )  # (S, L, T+tau-L)
     starts = np.arange(T)[:, None] + hop * np.arange(cfg.n_segments())[None, :]
-    out = np.moveaxis(seg[:, :, starts], 2, 0)                             # (T, S, L, n_seg)
+    out = np.moveaxis(seg[:, :, starts], 2, 0)  # (T, S, L, n_seg)
     return np.ascontiguousarray(_spectrogram_db(out))
 
 
 def pi_diagrams(csi: np.ndarray, cfg: ReprConfig):
     """H0/H1 diagrams of every window of every site's gain series (windowed_diagrams)."""
-    gains = _edge_pad(site_gain_db(csi), cfg.window_length - 1)            # (T+tau-1, S)
+    gains = _edge_pad(site_gain_db(csi), cfg.window_length - 1)  # (T+tau-1, S)
     return windowed_diagrams(gains, cfg.window_length, cfg.dim, cfg.delay, 1, maxdim=1)
 
 
@@ -161,15 +177,20 @@ def fit_pi_grid(csi_list: list[np.ndarray], cfg: ReprConfig) -> ReprConfig:
     mid = 0.5 * (lo + hi)
     pixel = width / cfg.pixels
     span = pixel * (cfg.pixels + 1e-6)
-    return ReprConfig(**{**cfg.to_dict(), "birth_range": (mid - span / 2, mid + span / 2),
-                         "pers_range": (0.0, span), "pixel_size": pixel})
+    return ReprConfig(
+        **{
+            **cfg.to_dict(),
+            "birth_range": (mid - span / 2, mid + span / 2),
+            "pers_range": (0.0, span),
+            "pixel_size": pixel,
+        }
+    )
 
 
 def pi_features(csi: np.ndarray, cfg: ReprConfig) -> tuple[np.ndarray, np.ndarray]:
     """q^p_t for every step: images (T, S, 2, P, P) float32 and side gains (T, S) float32 dB."""
     wd = pi_diagrams(csi, cfg)
-    imgs = images_from_diagrams(wd, (0, 1), cfg.birth_range, cfg.pers_range, cfg.pixel_size,
-                                sigma=cfg.pixel_size ** 2)
+    imgs = images_from_diagrams(wd, (0, 1), cfg.birth_range, cfg.pers_range, cfg.pixel_size, sigma=cfg.pixel_size**2)
     return imgs.astype(np.float32), site_gain_db(csi).astype(np.float32)
 
 
@@ -214,14 +235,26 @@ class OnlineRepresentation:
         self.csi_shape = tuple(int(v) for v in csi_shape)
         self._stream = self._pi = None
         if cfg.kind == "pi":
-            self._pi = StreamingPersistenceImages(self.csi_shape[0], cfg.window_length, cfg.dim, cfg.delay,
-                                                  homology=(0, 1), birth_range=cfg.birth_range,
-                                                  pers_range=cfg.pers_range, pixel_size=cfg.pixel_size,
-                                                  sigma=cfg.pixel_size ** 2)
+            self._pi = StreamingPersistenceImages(
+                self.csi_shape[0],
+                cfg.window_length,
+                cfg.dim,
+                cfg.delay,
+                homology=(0, 1),
+                birth_range=cfg.birth_range,
+                pers_range=cfg.pers_range,
+                pixel_size=cfg.pixel_size,
+                sigma=cfg.pixel_size**2,
+            )
         if cfg.kind == "spectrogram":
-            self._stream = StreamingSpectrogram((self.csi_shape[0], self.csi_shape[1] * self.csi_shape[2]),
-                                                cfg.window_length, cfg.segment_length, cfg.hop,
-                                                complex_input=True, dtype=np.complex64)
+            self._stream = StreamingSpectrogram(
+                (self.csi_shape[0], self.csi_shape[1] * self.csi_shape[2]),
+                cfg.window_length,
+                cfg.segment_length,
+                cfg.hop,
+                complex_input=True,
+                dtype=np.complex64,
+            )
         self.reset()
 
     def reset(self) -> None:
@@ -247,6 +280,6 @@ class OnlineRepresentation:
             for _ in range(reps):
                 spec = self._stream.push(flat)
             return {"x": _spectrogram_db(spec.mean(axis=1)), "side": site_gain_db(g[None])[0].astype(np.float32)}
-        gain = site_gain_db(g[None])[0]                                     # (S,)
-        img = self._pi.push(gain)                                           # (S, 2, P, P)
+        gain = site_gain_db(g[None])[0]  # (S,)
+        img = self._pi.push(gain)  # (S, 2, P, P)
         return {"x": img.astype(np.float32), "side": gain.astype(np.float32)}

@@ -8,6 +8,7 @@
 what the remote controller knows at time t; z is given as its categorical indices
 (B, groups) and one-hot encoded here.
 """
+
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
@@ -19,17 +20,17 @@ import torch.nn.functional as F
 
 @dataclass(frozen=True)
 class WJEPAConfig:
-    input_shape: tuple = (771,)      # one q_t (features.feature_shapes)
-    side_dim: int = 0                # side vector length (persistence images: site gains)
+    input_shape: tuple = (771,)  # one q_t (features.feature_shapes)
+    side_dim: int = 0  # side vector length (persistence images: site gains)
     kind: str = "csi"
-    latent: int = 64                 # c_t
+    latent: int = 64  # c_t
     hidden: int = 256
-    deter: int = 200                 # C-JEPA h
-    groups: int = 32                 # C-JEPA z: groups x classes
+    deter: int = 200  # C-JEPA h
+    groups: int = 32  # C-JEPA z: groups x classes
     classes: int = 32
-    cond: int = 128                  # projection of (h, z)
-    conditioned: bool = True         # False: the ablation without (h, z)
-    horizon: int = 5                 # H
+    cond: int = 128  # projection of (h, z)
+    conditioned: bool = True  # False: the ablation without (h, z)
+    horizon: int = 5  # H
     p_min_w: float = 0.005
     p_max_w: float = 1.0
 
@@ -75,17 +76,21 @@ class WirelessEncoder(nn.Module):
             c, hgt, wid = shape
             self.norm = Standardize((1, c, 1, 1))
             self.body = nn.Sequential(
-                nn.Conv2d(c, 32, 3, padding=1), nn.ELU(),
-                nn.Conv2d(32, 64, 3, stride=2, padding=1), nn.ELU(),
-                nn.Flatten())
+                nn.Conv2d(c, 32, 3, padding=1),
+                nn.ELU(),
+                nn.Conv2d(32, 64, 3, stride=2, padding=1),
+                nn.ELU(),
+                nn.Flatten(),
+            )
             flat = 64 * ((hgt + 1) // 2) * ((wid + 1) // 2)
         else:
             self.norm = Standardize((1, shape[0]))
             self.body = nn.Sequential(nn.Linear(shape[0], cfg.hidden), nn.ELU())
             flat = cfg.hidden
         self.side_norm = Standardize((1, max(cfg.side_dim, 1)))
-        self.head = nn.Sequential(nn.Linear(flat + cfg.side_dim, cfg.hidden), nn.ELU(),
-                                  nn.Linear(cfg.hidden, cfg.latent))
+        self.head = nn.Sequential(
+            nn.Linear(flat + cfg.side_dim, cfg.hidden), nn.ELU(), nn.Linear(cfg.hidden, cfg.latent)
+        )
 
     def fit_normalization(self, x: torch.Tensor, side: torch.Tensor | None) -> None:
         self.norm.fit(x.reshape((x.shape[0],) + tuple(self.cfg.input_shape)), (0, 2, 3) if self.image else (0,))
@@ -109,8 +114,13 @@ class LatentPredictor(nn.Module):
         self.cfg = cfg
         self.cond = nn.Sequential(nn.Linear(cfg.deter + cfg.groups * cfg.classes, cfg.cond), nn.ELU())
         inp = cfg.latent + (cfg.cond if cfg.conditioned else 0)
-        self.net = nn.Sequential(nn.Linear(inp, cfg.hidden), nn.ELU(), nn.Linear(cfg.hidden, cfg.hidden), nn.ELU(),
-                                 nn.Linear(cfg.hidden, cfg.latent))
+        self.net = nn.Sequential(
+            nn.Linear(inp, cfg.hidden),
+            nn.ELU(),
+            nn.Linear(cfg.hidden, cfg.hidden),
+            nn.ELU(),
+            nn.Linear(cfg.hidden, cfg.latent),
+        )
 
     def condition(self, h: torch.Tensor, z_idx: torch.Tensor) -> torch.Tensor:
         """h (..., deter) float, z_idx (..., groups) int -> (..., cond)."""
@@ -170,8 +180,9 @@ class WJEPA(nn.Module):
             out.append(c)
         return torch.stack(out, 1)
 
-    def predict_power(self, x: torch.Tensor, side: torch.Tensor | None, h: torch.Tensor,
-                      z_idx: torch.Tensor) -> torch.Tensor:
+    def predict_power(
+        self, x: torch.Tensor, side: torch.Tensor | None, h: torch.Tensor, z_idx: torch.Tensor
+    ) -> torch.Tensor:
         """q_t and imagined latents -> p_hat (B, K+1) W for k = 0..K (k = 0: decoded c_t)."""
         c0 = self.encoder(x, side)
         c = torch.cat([c0[:, None], self.rollout(c0, h, z_idx)], 1)

@@ -11,6 +11,7 @@ Collapse guard: the encoder output is LayerNorm-ed (fixed per-sample scale), tar
 from the slow EMA copy, and V is a VICReg-style hinge on the batch standard deviation of
 every latent dimension; L_P also anchors the latent to the channel.
 """
+
 from __future__ import annotations
 
 import copy
@@ -21,7 +22,6 @@ import torch
 
 from rfwm.cjepa.losses import variance_hinge
 from rfwm.experiments.wjepa import TrainWJEPASpec as _Spec
-
 from rfwm.wjepa.dataset import EpisodeData, WindowSampler
 from rfwm.wjepa.networks import WJEPA
 
@@ -31,13 +31,14 @@ CHECKPOINT_FORMAT = "rfwm-wjepa/1"
 @dataclass(frozen=True)
 class TrainConfig:
     """Training settings; those ``rfwm train-wjepa`` exposes default to its spec's."""
+
     epochs: int = _Spec.epochs
     batch: int = _Spec.batch
-    lr: float = _Spec.lr                      # the paper's 5e-3 oscillated on this data (README)
-    lr_decay: float = _Spec.lr_decay          # per epoch
+    lr: float = _Spec.lr  # the paper's 5e-3 oscillated on this data (README)
+    lr_decay: float = _Spec.lr_decay  # per epoch
     weight_decay: float = _Spec.weight_decay
     ema: float = _Spec.ema
-    power_scale: float = 0.01       # W; L_P is divided by it
+    power_scale: float = 0.01  # W; L_P is divided by it
     latent_weight: float = 1.0
     variance_weight: float = 1.0
     variance_target: float = 0.5
@@ -67,8 +68,13 @@ def batch_loss(model: WJEPA, b: dict, cfg: TrainConfig) -> tuple[torch.Tensor, d
     var = variance_hinge(c0, cfg.variance_target)
     loss = power_err.mean() / cfg.power_scale + cfg.latent_weight * latent + cfg.variance_weight * var
     with torch.no_grad():
-        metrics = {"loss": float(loss), "L_W": float(latent), "L_P": float(power_err.mean()),
-                   "L_P_H": float(power_err[:, -1].mean()), "var": float(var)}
+        metrics = {
+            "loss": float(loss),
+            "L_W": float(latent),
+            "L_P": float(power_err.mean()),
+            "L_P_H": float(power_err[:, -1].mean()),
+            "var": float(var),
+        }
     return loss, metrics
 
 
@@ -80,8 +86,7 @@ def predict_episode(model: WJEPA, e: EpisodeData, chunk: int = 2048) -> np.ndarr
     for i in range(0, e.x.shape[0], chunk):
         sl = slice(i, i + chunk)
         side = None if e.side is None else _tensor(e.side[sl])
-        p = model.predict_power(_tensor(e.x[sl]), side, torch.from_numpy(e.h[sl].astype(np.float32)),
-                                _tensor(e.z[sl]))
+        p = model.predict_power(_tensor(e.x[sl]), side, torch.from_numpy(e.h[sl].astype(np.float32)), _tensor(e.z[sl]))
         out.append(p[:, 1:].numpy())
     return np.concatenate(out).astype(np.float64)
 
@@ -89,6 +94,7 @@ def predict_episode(model: WJEPA, e: EpisodeData, chunk: int = 2048) -> np.ndarr
 def episode_errors(model: WJEPA, episodes: list[EpisodeData]) -> np.ndarray:
     """|p_hat_{t+k|t} - p_{t+k}| over all starts of all episodes: (N, H)."""
     from rfwm.wjepa.baselines import horizon_errors
+
     return np.concatenate([horizon_errors(e.power.astype(np.float64), predict_episode(model, e)) for e in episodes])
 
 
@@ -144,9 +150,15 @@ class Trainer:
         return row
 
     def state(self) -> dict:
-        return {"model": self.model.state_dict(), "optimizer": self.opt.state_dict(), "scheduler": self.sched.state_dict(),
-                "epoch": self.epoch, "history": self.history, "best_state": self.best_state,
-                "best_score": self.best_score}
+        return {
+            "model": self.model.state_dict(),
+            "optimizer": self.opt.state_dict(),
+            "scheduler": self.sched.state_dict(),
+            "epoch": self.epoch,
+            "history": self.history,
+            "best_state": self.best_state,
+            "best_score": self.best_score,
+        }
 
     def load_state(self, st: dict) -> None:
         self.model.load_state_dict(st["model"])

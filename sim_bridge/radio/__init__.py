@@ -8,15 +8,31 @@ Example::
     from rfwm.sim_bridge.scene import default_scene
     atlas = get_atlas(default_scene(), RadioConfig(), grid=GridConfig(spacing=0.15))
 """
+
 from rfwm.infra.lazy import lazy_exports
 
-__getattr__, __dir__, __all__ = lazy_exports(__name__, {
-    "RadioConfig": "config", "SolverConfig": "config", "SPEED_OF_LIGHT": "config",
-    "export_mitsuba": "mitsuba_export", "scene_xml": "mitsuba_export",
-    "PathTable": "ray_tracing", "RayTracer": "ray_tracing", "csi_from_paths": "ray_tracing",
-    "ATLAS_FORMAT": "atlas", "GridConfig": "atlas", "ChannelAtlas": "atlas", "build_atlas": "atlas",
-    "get_atlas": "atlas", "list_cached": "atlas", "cache_dir": "atlas",
-    "ChannelTrace": "channel", "channel_trace": "channel",
-    "reference_drive": "channel",
-    "import_sionna_rt": "drjit_setup", "MissingLLVMError": "drjit_setup",
-})
+__getattr__, __dir__, __all__ = lazy_exports(
+    __name__,
+    {
+        "RadioConfig": "config",
+        "SolverConfig": "config",
+        "SPEED_OF_LIGHT": "config",
+        "export_mitsuba": "mitsuba_export",
+        "scene_xml": "mitsuba_export",
+        "PathTable": "ray_tracing",
+        "RayTracer": "ray_tracing",
+        "csi_from_paths": "ray_tracing",
+        "ATLAS_FORMAT": "atlas",
+        "GridConfig": "atlas",
+        "ChannelAtlas": "atlas",
+        "build_atlas": "atlas",
+        "get_atlas": "atlas",
+        "list_cached": "atlas",
+        "cache_dir": "atlas",
+        "ChannelTrace": "channel",
+        "channel_trace": "channel",
+        "reference_drive": "channel",
+        "import_sionna_rt": "drjit_setup",
+        "MissingLLVMError": "drjit_setup",
+    },
+)

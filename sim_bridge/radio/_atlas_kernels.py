@@ -1,4 +1,5 @@
 """Numba kernels of the channel atlas query (image-source displacement correction)."""
+
 from __future__ import annotations
 
 import numba as nb

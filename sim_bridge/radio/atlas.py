@@ -9,6 +9,7 @@ spacing, so neighbouring nodes' CSI phases are unrelated.
 Atlases are cached on disk under ``cache_dir()`` keyed by a SHA-256 over scene, radio
 config, solver settings, grid settings, the Sionna RT version and the atlas format.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -25,12 +26,11 @@ from numba import njit
 
 from rfwm.infra.errors import InputError
 from rfwm.infra.io import cache_root, save_json, save_npz
-
 from rfwm.sim_bridge.radio._atlas_kernels import corrected_csi_batch
 from rfwm.sim_bridge.radio.config import RadioConfig, SolverConfig
 from rfwm.sim_bridge.scene.description import SceneDescription
 
-ATLAS_FORMAT = "rfwm-atlas/2"   # 2: every path found (no solver buffer overflow), bit-reproducible
+ATLAS_FORMAT = "rfwm-atlas/2"  # 2: every path found (no solver buffer overflow), bit-reproducible
 
 
 @dataclass(frozen=True)
@@ -38,6 +38,7 @@ class GridConfig:
     """Square grid of ``spacing`` [m] covering every point within ``band_half_width`` [m] of
     the road centre line (beyond the 0.5 m off-road limit, so a terminating robot still
     gets CSI)."""
+
     spacing: float = 0.15
     band_half_width: float = 0.65
 
@@ -55,13 +56,19 @@ def cache_dir() -> Path:
 
 def sionna_version() -> str:
     from importlib.metadata import version
+
     return version("sionna-rt")
 
 
 def atlas_key(scene: SceneDescription, radio: RadioConfig, solver: SolverConfig, grid: GridConfig) -> str:
-    payload = {"format": ATLAS_FORMAT, "scene": scene.hash(), "radio": dataclasses.asdict(radio),
-               "solver": dataclasses.asdict(solver), "grid": dataclasses.asdict(grid),
-               "sionna_rt": sionna_version()}
+    payload = {
+        "format": ATLAS_FORMAT,
+        "scene": scene.hash(),
+        "radio": dataclasses.asdict(radio),
+        "solver": dataclasses.asdict(solver),
+        "grid": dataclasses.asdict(grid),
+        "sionna_rt": sionna_version(),
+    }
     return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
 
 
@@ -81,7 +88,7 @@ def grid_nodes(scene: SceneDescription, grid: GridConfig) -> tuple[np.ndarray, n
 
 def _compact(a: np.ndarray, tau: np.ndarray, doa: np.ndarray, valid: np.ndarray):
     """Move valid paths to the front of the path axis; returns arrays trimmed to the max count."""
-    order = np.argsort(~valid, axis=-1, kind="stable")                        # (G, S, P)
+    order = np.argsort(~valid, axis=-1, kind="stable")  # (G, S, P)
     n_valid = valid.sum(axis=-1).astype(np.int32)
     p = max(int(n_valid.max()), 1)
     order = order[..., :p]
@@ -125,6 +132,7 @@ class ChannelAtlas:
         """Dense ``(nx, ny)`` map from every grid cell to its nearest node (cells outside the
         band map to the nearest band node, so every position gets a node)."""
         from scipy.spatial import cKDTree
+
         ij = np.stack(np.meshgrid(np.arange(self.shape[0]), np.arange(self.shape[1]), indexing="ij"), axis=-1)
         _, idx = cKDTree(self.node_ij).query(ij.reshape(-1, 2))
         return idx.reshape(self.shape).astype(np.int32)
@@ -145,14 +153,24 @@ class ChannelAtlas:
         queries = np.column_stack([q, np.full(len(q), self.antenna_height)])
         nodes = self.nearest_node(q)
         out = np.empty((len(q),) + self.csi_shape, dtype=np.complex64)
-        corrected_csi_batch(nodes, self.node_pos, self.a, self.tau, self.doa, self.n_valid, queries,
-                            self.f0, self.df, out)
+        corrected_csi_batch(
+            nodes, self.node_pos, self.a, self.tau, self.doa, self.n_valid, queries, self.f0, self.df, out
+        )
         return out[0] if single else out
 
     def save(self, path: str | Path) -> None:
-        save_npz(Path(path), meta=np.frombuffer(json.dumps(self.meta).encode(), dtype=np.uint8),
-                 origin=self.origin, shape=np.asarray(self.shape), node_ij=self.node_ij, node_pos=self.node_pos,
-                 a=self.a, tau=self.tau, doa=self.doa, n_valid=self.n_valid)
+        save_npz(
+            Path(path),
+            meta=np.frombuffer(json.dumps(self.meta).encode(), dtype=np.uint8),
+            origin=self.origin,
+            shape=np.asarray(self.shape),
+            node_ij=self.node_ij,
+            node_pos=self.node_pos,
+            a=self.a,
+            tau=self.tau,
+            doa=self.doa,
+            n_valid=self.n_valid,
+        )
 
     @classmethod
     def load(cls, path: str | Path) -> "ChannelAtlas":
@@ -168,8 +186,14 @@ class ChannelAtlas:
         return cls(meta=meta, **arrays)
 
 
-def build_atlas(scene: SceneDescription, radio: RadioConfig, solver: SolverConfig, grid: GridConfig,
-                progress: Callable[[int, int], None] | None = None, chunk: int = 50) -> ChannelAtlas:
+def build_atlas(
+    scene: SceneDescription,
+    radio: RadioConfig,
+    solver: SolverConfig,
+    grid: GridConfig,
+    progress: Callable[[int, int], None] | None = None,
+    chunk: int = 50,
+) -> ChannelAtlas:
     """Ray-trace every grid node (batched) and return the atlas. ``progress(done, total)``."""
     from rfwm.sim_bridge.radio.ray_tracing import RayTracer
 
@@ -190,22 +214,38 @@ def build_atlas(scene: SceneDescription, radio: RadioConfig, solver: SolverConfi
     table = tracer.solve(pos, chunk=chunk, progress=tick)
     elapsed = time.perf_counter() - t0
     a, tau, doa, n_valid = _compact(table.a, table.tau, table.doa, table.valid)
-    meta = {"format": ATLAS_FORMAT, "key": atlas_key(scene, radio, solver, grid), "scene_name": scene.name,
-            "scene_hash": scene.hash(), "radio": dataclasses.asdict(radio), "solver": dataclasses.asdict(solver),
-            "grid": dataclasses.asdict(grid), "sionna_rt": sionna_version(), "antenna_height": scene.robot_antenna_height,
-            "ap_names": [ap.name for ap in scene.ap_sites], "n_nodes": int(len(pos)),
-            "build_seconds": elapsed, "created_unix": time.time()}
-    return ChannelAtlas(meta=meta, origin=origin, shape=shape, node_ij=node_ij, node_pos=pos,
-                        a=a, tau=tau, doa=doa, n_valid=n_valid)
+    meta = {
+        "format": ATLAS_FORMAT,
+        "key": atlas_key(scene, radio, solver, grid),
+        "scene_name": scene.name,
+        "scene_hash": scene.hash(),
+        "radio": dataclasses.asdict(radio),
+        "solver": dataclasses.asdict(solver),
+        "grid": dataclasses.asdict(grid),
+        "sionna_rt": sionna_version(),
+        "antenna_height": scene.robot_antenna_height,
+        "ap_names": [ap.name for ap in scene.ap_sites],
+        "n_nodes": int(len(pos)),
+        "build_seconds": elapsed,
+        "created_unix": time.time(),
+    }
+    return ChannelAtlas(
+        meta=meta, origin=origin, shape=shape, node_ij=node_ij, node_pos=pos, a=a, tau=tau, doa=doa, n_valid=n_valid
+    )
 
 
 def atlas_path(key: str) -> Path:
     return cache_dir() / f"{key}.npz"
 
 
-def get_atlas(scene: SceneDescription, radio: RadioConfig, solver: SolverConfig | None = None,
-              grid: GridConfig | None = None, progress: Callable[[int, int], None] | None = None,
-              rebuild: bool = False) -> tuple[ChannelAtlas, bool]:
+def get_atlas(
+    scene: SceneDescription,
+    radio: RadioConfig,
+    solver: SolverConfig | None = None,
+    grid: GridConfig | None = None,
+    progress: Callable[[int, int], None] | None = None,
+    rebuild: bool = False,
+) -> tuple[ChannelAtlas, bool]:
     """Load the cached atlas for these inputs or build and cache it. Returns (atlas, was_built)."""
     solver = solver or SolverConfig()
     grid = grid or GridConfig()

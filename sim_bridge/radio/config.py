@@ -1,4 +1,5 @@
 """Radio and ray-tracing settings (Table "Software & Wireless Configurations" of the paper)."""
+
 from __future__ import annotations
 
 import dataclasses
@@ -15,6 +16,7 @@ class RadioConfig:
     ``ap_cols`` vertically polarised elements spaced ``ap_spacing_m`` apart (half a
     wavelength at the *design* carrier, so the hardware stays the same when E4 shifts the
     carrier). The robot has one isotropic vertically polarised antenna."""
+
     carrier_hz: float = 2.14e9
     bandwidth_hz: float = 20e6
     n_subcarriers: int = 16
@@ -44,6 +46,7 @@ class RadioConfig:
 class SolverConfig:
     """Sionna RT PathSolver settings. Specular reflection and refraction are always traced
     with LoS; ``diffraction`` adds first-order edge diffraction."""
+
     max_depth: int = 3
     samples_per_src: int = 200_000
     max_num_paths_per_src: int = 1_000_000

@@ -4,6 +4,7 @@ Dr.Jit's CPU backend JIT-compiles through LLVM >= 17. Debian ships it as ``libll
 (``/usr/lib/<arch>/libLLVM-19.so``); the set-up script installs that package. On a
 machine with an NVIDIA GPU, Sionna's CUDA variant is used instead.
 """
+
 from __future__ import annotations
 
 import glob
@@ -15,8 +16,13 @@ from rfwm.infra.errors import InputError
 
 MIN_LLVM_MAJOR = 17
 LLVM_PACKAGE = "libllvm19"
-_SEARCH_GLOBS = ("/usr/lib/*-linux-gnu/libLLVM-*.so*", "/usr/lib/*-linux-gnu/libLLVM.so.*",
-                 "/usr/lib/llvm-*/lib/libLLVM*.so*", "/usr/local/lib/libLLVM*.so*", "/usr/lib64/libLLVM*.so*")
+_SEARCH_GLOBS = (
+    "/usr/lib/*-linux-gnu/libLLVM-*.so*",
+    "/usr/lib/*-linux-gnu/libLLVM.so.*",
+    "/usr/lib/llvm-*/lib/libLLVM*.so*",
+    "/usr/local/lib/libLLVM*.so*",
+    "/usr/lib64/libLLVM*.so*",
+)
 
 
 class MissingLLVMError(InputError):
@@ -30,8 +36,11 @@ def _major(path: str) -> int:
 
 def find_libllvm() -> str | None:
     """Path of the newest LLVM shared library with major version >= 17, or None."""
-    found = sorted({p for g in _SEARCH_GLOBS for p in glob.glob(g) if os.path.isfile(p)},
-                   key=lambda p: (_major(p), -len(p)), reverse=True)
+    found = sorted(
+        {p for g in _SEARCH_GLOBS for p in glob.glob(g) if os.path.isfile(p)},
+        key=lambda p: (_major(p), -len(p)),
+        reverse=True,
+    )
     for p in found:
         if _major(p) >= MIN_LLVM_MAJOR:
             return p
@@ -59,7 +68,8 @@ def ensure_drjit_llvm() -> str | None:
         return None
     raise MissingLLVMError(
         f"Sionna RT on the CPU needs an LLVM >= {MIN_LLVM_MAJOR} shared library and none was found; "
-        f"install the Debian package {LLVM_PACKAGE} (sudo apt-get install {LLVM_PACKAGE}) or set DRJIT_LIBLLVM_PATH")
+        f"install the Debian package {LLVM_PACKAGE} (sudo apt-get install {LLVM_PACKAGE}) or set DRJIT_LIBLLVM_PATH"
+    )
 
 
 _imported = None
@@ -72,5 +82,6 @@ def import_sionna_rt():
         return _imported
     ensure_drjit_llvm()
     import sionna.rt as rt  # picks cuda_ad_mono_polarized when a GPU works, else the LLVM variant
+
     _imported = rt
     return rt

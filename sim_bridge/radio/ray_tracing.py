@@ -13,6 +13,7 @@ and the unit direction of arrival at the robot. CSI is then
 
 the same convention as ``sionna.rt.Paths.cfr(normalize_delays=False)``.
 """
+
 from __future__ import annotations
 
 import tempfile
@@ -22,9 +23,9 @@ from typing import Callable
 
 import numpy as np
 
+from rfwm.sim_bridge.radio.config import RadioConfig, SolverConfig
 from rfwm.sim_bridge.radio.drjit_setup import import_sionna_rt
 from rfwm.sim_bridge.radio.mitsuba_export import export_mitsuba
-from rfwm.sim_bridge.radio.config import RadioConfig, SolverConfig
 from rfwm.sim_bridge.scene.description import SceneDescription
 
 
@@ -36,6 +37,7 @@ class PathTable:
     ``tau`` ``(N, S, P)`` float64 [s]; ``doa`` ``(N, S, P, 3)`` float32 unit vectors pointing
     from the robot towards where each path arrives from; ``valid`` ``(N, S, P)`` bool.
     """
+
     positions: np.ndarray
     a: np.ndarray
     tau: np.ndarray
@@ -45,8 +47,8 @@ class PathTable:
 
 def csi_from_paths(table: PathTable, radio: RadioConfig) -> np.ndarray:
     """CSI ``(N, S, M, K)`` complex64 from a path table (float64 phases)."""
-    f = radio.carrier_hz + radio.subcarrier_offsets_hz()                       # (K,)
-    phase = np.exp(-2j * np.pi * table.tau[..., None] * f)                     # (N, S, P, K)
+    f = radio.carrier_hz + radio.subcarrier_offsets_hz()  # (K,)
+    phase = np.exp(-2j * np.pi * table.tau[..., None] * f)  # (N, S, P, K)
     phase = np.where(table.valid[..., None], phase, 0.0)
     return np.einsum("nsmp,nspk->nsmk", table.a.astype(np.complex128), phase).astype(np.complex64)
 
@@ -67,10 +69,12 @@ class RayTracer:
     up to ~2e-5 relative between runs; one thread costs ~1.8x the time on this 2-vCPU host).
     """
 
-    def __init__(self, scene: SceneDescription, radio: RadioConfig, solver: SolverConfig,
-                 work_dir: str | Path | None = None):
+    def __init__(
+        self, scene: SceneDescription, radio: RadioConfig, solver: SolverConfig, work_dir: str | Path | None = None
+    ):
         rt = import_sionna_rt()
         import mitsuba as mi
+
         self._rt, self._mi = rt, mi
         self.scene_desc, self.radio, self.solver_cfg = scene, radio, solver
         self._tmp = None
@@ -82,13 +86,17 @@ class RayTracer:
         self.scene.frequency = radio.carrier_hz
         self.scene.bandwidth = radio.bandwidth_hz
         spacing = radio.ap_spacing_m / radio.wavelength_m  # in wavelengths at this carrier
-        self.scene.tx_array = rt.PlanarArray(num_rows=radio.ap_rows, num_cols=radio.ap_cols,
-                                             vertical_spacing=spacing, horizontal_spacing=spacing,
-                                             pattern=radio.ap_pattern, polarization="V")
+        self.scene.tx_array = rt.PlanarArray(
+            num_rows=radio.ap_rows,
+            num_cols=radio.ap_cols,
+            vertical_spacing=spacing,
+            horizontal_spacing=spacing,
+            pattern=radio.ap_pattern,
+            polarization="V",
+        )
         self.scene.rx_array = rt.PlanarArray(num_rows=1, num_cols=1, pattern="iso", polarization="V")
         for ap in scene.ap_sites:
-            self.scene.add(rt.Transmitter(ap.name, position=mi.Point3f(*ap.position),
-                                          look_at=mi.Point3f(*ap.look_at)))
+            self.scene.add(rt.Transmitter(ap.name, position=mi.Point3f(*ap.position), look_at=mi.Point3f(*ap.look_at)))
         self._solver = rt.PathSolver()
         self._n_rx = 0
 
@@ -106,8 +114,9 @@ class RayTracer:
                 self.scene.add(rt.Receiver(f"robot{i}", position=p))
         self._n_rx = n
 
-    def solve(self, positions: np.ndarray, chunk: int = MAX_RECEIVERS_PER_SOLVE,
-              progress: Callable[[int], None] | None = None) -> PathTable:
+    def solve(
+        self, positions: np.ndarray, chunk: int = MAX_RECEIVERS_PER_SOLVE, progress: Callable[[int], None] | None = None
+    ) -> PathTable:
         """Trace robot antenna positions ``(N, 3)`` [m]; returns a :class:`PathTable`.
 
         Work is done ``chunk`` positions at a time (at most :data:`MAX_RECEIVERS_PER_SOLVE`);
@@ -116,12 +125,13 @@ class RayTracer:
         positions = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
         chunk = max(1, min(int(chunk), MAX_RECEIVERS_PER_SOLVE))
         import drjit as dr
+
         threads = dr.thread_count()
         dr.set_thread_count(1)
         try:
             parts = []
             for start in range(0, len(positions), chunk):
-                parts.append(self._solve_chunk(positions[start:start + chunk]))
+                parts.append(self._solve_chunk(positions[start : start + chunk]))
                 if progress is not None:
                     progress(len(parts[-1].positions))
         finally:
@@ -131,13 +141,23 @@ class RayTracer:
     def _solve_chunk(self, positions: np.ndarray) -> PathTable:
         self._set_receivers(positions)
         cfg = self.solver_cfg
-        paths = self._solver(self.scene, max_depth=cfg.max_depth, max_num_paths_per_src=cfg.max_num_paths_per_src,
-                             samples_per_src=cfg.samples_per_src, synthetic_array=True, los=True,
-                             specular_reflection=True, diffuse_reflection=False, refraction=cfg.refraction,
-                             diffraction=cfg.diffraction, edge_diffraction=cfg.diffraction, seed=cfg.seed)
+        paths = self._solver(
+            self.scene,
+            max_depth=cfg.max_depth,
+            max_num_paths_per_src=cfg.max_num_paths_per_src,
+            samples_per_src=cfg.samples_per_src,
+            synthetic_array=True,
+            los=True,
+            specular_reflection=True,
+            diffuse_reflection=False,
+            refraction=cfg.refraction,
+            diffraction=cfg.diffraction,
+            edge_diffraction=cfg.diffraction,
+            seed=cfg.seed,
+        )
         a_re, a_im = paths.a
-        a = (np.array(a_re) + 1j * np.array(a_im))[:, 0]                    # (N, S, M, P)
-        tau = np.array(paths.tau).astype(np.float64)                          # (N, S, P)
+        a = (np.array(a_re) + 1j * np.array(a_im))[:, 0]  # (N, S, M, P)
+        tau = np.array(paths.tau).astype(np.float64)  # (N, S, P)
         valid = np.array(paths.valid).astype(bool)
         if valid.ndim == 5:
             valid = valid[:, 0, :, 0, :]
@@ -156,9 +176,10 @@ def _concat_tables(parts: list[PathTable]) -> PathTable:
         w[axis] = (0, p - x.shape[axis])
         return np.pad(x, w)
 
-    return PathTable(positions=np.concatenate([t.positions for t in parts]),
-                     a=np.concatenate([pad(t.a, 3) for t in parts]),
-                     tau=np.concatenate([pad(t.tau, 2) for t in parts]),
-                     doa=np.concatenate([pad(t.doa, 2) for t in parts]),
-                     valid=np.concatenate([pad(t.valid, 2) for t in parts]))
-
+    return PathTable(
+        positions=np.concatenate([t.positions for t in parts]),
+        a=np.concatenate([pad(t.a, 3) for t in parts]),
+        tau=np.concatenate([pad(t.tau, 2) for t in parts]),
+        doa=np.concatenate([pad(t.doa, 2) for t in parts]),
+        valid=np.concatenate([pad(t.valid, 2) for t in parts]),
+    )

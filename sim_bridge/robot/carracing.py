@@ -14,6 +14,7 @@ the gymnasium env with the robot's discrete actions (0 coast, 1 steer right, 2 s
 :class:`CarRacingTeacher` is its lane-following teacher (the PID teacher's counterpart:
 it steers on the mask's road centre offsets and accelerates up to a speed).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -23,9 +24,9 @@ import numpy as np
 from rfwm.baselines.pid import road_offsets
 from rfwm.observation import render_mask
 
-CROP_ROWS = slice(45, 77)        # 96x96 state frame: the car spans rows 67-76, cols 46-49
+CROP_ROWS = slice(45, 77)  # 96x96 state frame: the car spans rows 67-76, cols 46-49
 CROP_COLS = slice(32, 64)
-CAR_ROWS = slice(66, 77)         # the car's bounding box (wheels included) in the state frame
+CAR_ROWS = slice(66, 77)  # the car's bounding box (wheels included) in the state frame
 CAR_COLS = slice(44, 52)
 # robot action index -> CarRacing's discrete code. Measured in the view: CarRacing's code 1
 # moves the road to the left of the frame, as the robot's "steer right" does, so they coincide.
@@ -40,9 +41,13 @@ def carracing_mask(frame: np.ndarray) -> np.ndarray:
     hi, lo = crop.max(axis=-1), crop.min(axis=-1)
     road = (hi - lo <= 25) & (hi >= 70)
     # the car (red body, black wheels) hides what is under it: take the row just ahead of it
-    ahead = road[CAR_ROWS.start - CROP_ROWS.start - 2, CAR_COLS.start - CROP_COLS.start:CAR_COLS.stop - CROP_COLS.start]
-    road[CAR_ROWS.start - CROP_ROWS.start:CAR_ROWS.stop - CROP_ROWS.start,
-         CAR_COLS.start - CROP_COLS.start:CAR_COLS.stop - CROP_COLS.start] = ahead.mean() >= 0.5
+    ahead = road[
+        CAR_ROWS.start - CROP_ROWS.start - 2, CAR_COLS.start - CROP_COLS.start : CAR_COLS.stop - CROP_COLS.start
+    ]
+    road[
+        CAR_ROWS.start - CROP_ROWS.start : CAR_ROWS.stop - CROP_ROWS.start,
+        CAR_COLS.start - CROP_COLS.start : CAR_COLS.stop - CROP_COLS.start,
+    ] = ahead.mean() >= 0.5
     return np.repeat(np.repeat(road, 2, axis=0), 2, axis=1)
 
 
@@ -54,10 +59,10 @@ def carracing_transform(frame: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class CarRacingConfig:
-    action_repeat: int = 2           # CarRacing runs at 50 Hz; 2 frames = 40 ms per step
-    max_steps: int = 1500            # steps (after the repeat)
-    off_road_steps: int = 15         # terminate after this many steps with < 5 % road in view
-    skip_zoom_steps: int = 25        # CarRacing zooms in during its first second: coast through it
+    action_repeat: int = 2  # CarRacing runs at 50 Hz; 2 frames = 40 ms per step
+    max_steps: int = 1500  # steps (after the repeat)
+    off_road_steps: int = 15  # terminate after this many steps with < 5 % road in view
+    skip_zoom_steps: int = 25  # CarRacing zooms in during its first second: coast through it
 
 
 class CarRacingDomain:
@@ -70,10 +75,10 @@ class CarRacingDomain:
 
     def __init__(self, cfg: CarRacingConfig = CarRacingConfig()):
         import gymnasium as gym
+
         self.cfg = cfg
         # CarRacing's own time limit is disabled; ours counts repeated steps
-        self.env = gym.make("CarRacing-v3", continuous=False, domain_randomize=False,
-                            max_episode_steps=None).unwrapped
+        self.env = gym.make("CarRacing-v3", continuous=False, domain_randomize=False, max_episode_steps=None).unwrapped
         self.max_steps = cfg.max_steps
         self._steps = 0
         self._off_road = 0
@@ -124,6 +129,7 @@ class CarRacingDomain:
 class CarRacingTeacher:
     """Lane following on the observation's road mask: steer when the weighted road-centre
     offset leaves the dead band, otherwise accelerate below ``v_target`` and coast above."""
+
     far_weight: float = 0.6
     deadband: float = 0.12
     v_target: float = 28.0
@@ -136,14 +142,19 @@ class CarRacingTeacher:
         far = near if np.isnan(far) else far
         error = (1 - self.far_weight) * near + self.far_weight * far
         if error > self.deadband:
-            return 1       # road centre to the right: steer right
+            return 1  # road centre to the right: steer right
         if error < -self.deadband:
             return 2
         return 3 if speed < self.v_target else 0
 
 
-def run_carracing_episode(env: CarRacingDomain, policy, seed: int, max_steps: int | None = None,
-                          teacher: CarRacingTeacher = CarRacingTeacher()) -> dict[str, np.ndarray]:
+def run_carracing_episode(
+    env: CarRacingDomain,
+    policy,
+    seed: int,
+    max_steps: int | None = None,
+    teacher: CarRacingTeacher = CarRacingTeacher(),
+) -> dict[str, np.ndarray]:
     """One CarRacing episode with ``policy`` (``reset()``, ``act(obs, info)``), recorded in the
     format of :func:`rfwm.sim_bridge.robot.rollout.run_episode` that C-JEPA's replay reads: ``obs``
     (T+1, 64, 64, 3), ``action`` (T,), ``reward``, ``terminated``, ``truncated``,
@@ -166,11 +177,18 @@ def run_carracing_episode(env: CarRacingDomain, policy, seed: int, max_steps: in
         if terminated or truncated:
             reason = info.get("termination", "max_steps")
             break
-    return {"obs": np.stack(frames), "action": np.asarray(actions, np.int64),
-            "reward": np.asarray(rewards, np.float32), "terminated": np.asarray(terms, bool),
-            "truncated": np.asarray(truncs, bool), "expert_action": np.asarray(experts, np.int64),
-            "total_reward": np.asarray(float(np.sum(rewards))), "lap_completion": np.asarray(info["lap_completion"]),
-            "steps": np.asarray(len(actions)), "termination": np.asarray(reason)}
+    return {
+        "obs": np.stack(frames),
+        "action": np.asarray(actions, np.int64),
+        "reward": np.asarray(rewards, np.float32),
+        "terminated": np.asarray(terms, bool),
+        "truncated": np.asarray(truncs, bool),
+        "expert_action": np.asarray(experts, np.int64),
+        "total_reward": np.asarray(float(np.sum(rewards))),
+        "lap_completion": np.asarray(info["lap_completion"]),
+        "steps": np.asarray(len(actions)),
+        "termination": np.asarray(reason),
+    }
 
 
 class TeacherPolicy:

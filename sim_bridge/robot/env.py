@@ -18,37 +18,48 @@ of the current state when it is needed (the same image: nothing moves in between
 ``perturbation`` (:class:`rfwm.sim_bridge.robot.perturbations.VisualPerturbation`) changes the camera
 from a chosen step on: E7's lighting (re-rendered) or E8's mud on the lens.
 """
+
 from __future__ import annotations
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from rfwm.observation import TransformParams, transform
-from rfwm.link.power import (PowerConfig, ServingSelector, mrc_gains, required_power_from_gains,
-                               site_gains_db_from_gains)
-
-from rfwm.sim_bridge.radio.atlas import GridConfig, get_atlas
-from rfwm.infra.constants import CONTROL_STEP_S
-from rfwm.sim_bridge.radio.config import SolverConfig
-from rfwm.sim_bridge.robot.reward import ProgressTracker, RewardConfig
-from rfwm.sim_bridge.robot.jetbot import CommandFilter, RobotConfig
 from rfwm.experiments.scenarios import get_scenario
+from rfwm.infra.constants import CONTROL_STEP_S
+from rfwm.link.power import PowerConfig, ServingSelector, mrc_gains, required_power_from_gains, site_gains_db_from_gains
+from rfwm.observation import TransformParams, transform
+from rfwm.sim_bridge.radio.atlas import GridConfig, get_atlas
+from rfwm.sim_bridge.radio.config import SolverConfig
+from rfwm.sim_bridge.robot.jetbot import CommandFilter, RobotConfig
 from rfwm.sim_bridge.robot.perturbations import VisualPerturbation
+from rfwm.sim_bridge.robot.reward import ProgressTracker, RewardConfig
 from rfwm.sim_bridge.robot.world import CameraConfig, RobotWorld
-
 
 
 class RoadLoopEnv(gym.Env):
     metadata = {"render_modes": ["rgb_array"], "render_fps": int(round(1 / CONTROL_STEP_S))}
 
-    def __init__(self, scenario: str = "E1", carrier_hz: float | None = None, action_mode: str = "discrete",
-                 observation: str = "transformed", laps: int = 1, max_steps: int = 4000,
-                 reward: RewardConfig = RewardConfig(), theta: TransformParams = TransformParams(),
-                 camera: CameraConfig = CameraConfig(), robot: RobotConfig = RobotConfig(),
-                 grid: GridConfig | None = None, solver: SolverConfig | None = None,
-                 power: PowerConfig = PowerConfig(), start_noise: bool = True, render_mode: str | None = None,
-                 atlas_progress=None, perturbation: VisualPerturbation = VisualPerturbation()):
+    def __init__(
+        self,
+        scenario: str = "E1",
+        carrier_hz: float | None = None,
+        action_mode: str = "discrete",
+        observation: str = "transformed",
+        laps: int = 1,
+        max_steps: int = 4000,
+        reward: RewardConfig = RewardConfig(),
+        theta: TransformParams = TransformParams(),
+        camera: CameraConfig = CameraConfig(),
+        robot: RobotConfig = RobotConfig(),
+        grid: GridConfig | None = None,
+        solver: SolverConfig | None = None,
+        power: PowerConfig = PowerConfig(),
+        start_noise: bool = True,
+        render_mode: str | None = None,
+        atlas_progress=None,
+        perturbation: VisualPerturbation = VisualPerturbation(),
+    ):
         if action_mode not in ("discrete", "continuous"):
             raise ValueError(f"action_mode must be 'discrete' or 'continuous', got {action_mode!r}")
         if observation not in ("transformed", "raw"):
@@ -61,7 +72,7 @@ class RoadLoopEnv(gym.Env):
         self.laps, self.max_steps, self.theta, self.power_cfg = int(laps), int(max_steps), theta, power
         self.start_noise = start_noise
         self.perturbation = perturbation
-        self.holding = False    # set by a controller that pauses the robot on purpose (see ProgressTracker)
+        self.holding = False  # set by a controller that pauses the robot on purpose (see ProgressTracker)
         # True: step/reset return obs None and no info["camera"]; camera_observation()
         # renders the frame on demand (the closed loop renders only the frames it sends)
         self.defer_camera = False
@@ -72,15 +83,16 @@ class RoadLoopEnv(gym.Env):
         self.road = self.scene.road
         self.tracker = ProgressTracker(self.road, np.asarray(self.scene.marker_s), self.laps, reward)
         self.atlas, _ = get_atlas(self.scene, self.scenario.radio, solver, grid, progress=atlas_progress)
-        self.serving = ServingSelector(len(self.scene.ap_sites), self.scenario.serving_policy,
-                                       self.scenario.fixed_site)
+        self.serving = ServingSelector(len(self.scene.ap_sites), self.scenario.serving_policy, self.scenario.fixed_site)
         shape = (camera.height_px, camera.width, 3)
         self.observation_space = spaces.Box(0, 255, shape, dtype=np.uint8)
         if action_mode == "discrete":
             self.action_space = spaces.Discrete(5)
         else:
-            self.action_space = spaces.Box(np.array([0.0, -robot.omega_max], dtype=np.float32),
-                                           np.array([robot.v_max, robot.omega_max], dtype=np.float32))
+            self.action_space = spaces.Box(
+                np.array([0.0, -robot.omega_max], dtype=np.float32),
+                np.array([robot.v_max, robot.omega_max], dtype=np.float32),
+            )
         self._steps = 0
         self._last_camera = None
         self._pose = None
@@ -103,16 +115,22 @@ class RoadLoopEnv(gym.Env):
         self._frame = None
         pose = self.world.pose() if pose is None else pose
         velocity = self.world.velocity() if velocity is None else velocity
-        self._pose = tuple(float(v) for v in pose)        # the camera's pose until the next step
+        self._pose = tuple(float(v) for v in pose)  # the camera's pose until the next step
         obs, camera = (None, None) if self.defer_camera else self.camera_observation()
         csi = self.atlas.csi(pose[:2])
-        gains = mrc_gains(csi)                                  # (S, K), shared by everything below
+        gains = mrc_gains(csi)  # (S, K), shared by everything below
         serving = self.serving.update(site_gains_db_from_gains(gains))
-        info = {"pose": pose, "velocity": velocity, "csi": csi, "mrc_gains": gains,
-                "target_power": float(required_power_from_gains(gains[serving], self.power_cfg)),
-                "serving_ap": int(serving),
-                "lap_completion": self.tracker.lap_completion,
-                "markers_crossed": int(self.tracker.crossed), "time_s": self._steps * CONTROL_STEP_S}
+        info = {
+            "pose": pose,
+            "velocity": velocity,
+            "csi": csi,
+            "mrc_gains": gains,
+            "target_power": float(required_power_from_gains(gains[serving], self.power_cfg)),
+            "serving_ap": int(serving),
+            "lap_completion": self.tracker.lap_completion,
+            "markers_crossed": int(self.tracker.crossed),
+            "time_s": self._steps * CONTROL_STEP_S,
+        }
         if camera is not None:
             info["camera"] = camera
         return obs, info

@@ -3,6 +3,7 @@
 Colours are chosen so the camera image resembles Gym CarRacing (road ~ (105,105,105),
 grass ~ (102,204,102) with a faint checker so motion over grass is visible).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -21,6 +22,7 @@ GRASS_DARK_RGB = (88, 172, 84)
 class TextureLayout:
     """Which world rectangle the texture covers: ``origin`` (x_min, y_min) [m], ``size``
     (width, height) [m], ``pixels_per_m``."""
+
     origin: tuple[float, float]
     size: tuple[float, float]
     pixels_per_m: float
@@ -33,12 +35,16 @@ class TextureLayout:
 def layout_for(road: Road, margin: float = 1.5, pixels_per_m: float = 100.0) -> TextureLayout:
     lo = road.points.min(axis=0) - margin
     hi = road.points.max(axis=0) + margin
-    return TextureLayout(origin=(float(lo[0]), float(lo[1])), size=(float(hi[0] - lo[0]), float(hi[1] - lo[1])),
-                         pixels_per_m=pixels_per_m)
+    return TextureLayout(
+        origin=(float(lo[0]), float(lo[1])),
+        size=(float(hi[0] - lo[0]), float(hi[1] - lo[1])),
+        pixels_per_m=pixels_per_m,
+    )
 
 
-def render_ground(road: Road, layout: TextureLayout, dash_m: float = 0.12, marking_half_width: float = 0.012,
-                  checker_m: float = 0.25) -> np.ndarray:
+def render_ground(
+    road: Road, layout: TextureLayout, dash_m: float = 0.12, marking_half_width: float = 0.012, checker_m: float = 0.25
+) -> np.ndarray:
     """RGB texture ``(H, W, 3)`` uint8; row 0 is the *top* (max y) edge, as image files are."""
     h, w = layout.shape
     px = layout.origin[0] + (np.arange(w) + 0.5) / layout.pixels_per_m
@@ -50,9 +56,12 @@ def render_ground(road: Road, layout: TextureLayout, dash_m: float = 0.12, marki
     img[checker] = GRASS_DARK_RGB
     # distance to a densely resampled centre line (4 mm) via a k-d tree: fast and exact to < 0.1 mm
     from scipy.spatial import cKDTree
+
     s_dense = np.arange(0.0, road.length, 0.004)
     dense, _ = road.point_at(s_dense)
-    dist, idx = cKDTree(dense).query(np.column_stack([xx.ravel(), yy.ravel()]), distance_upper_bound=road.half_width + 0.05)
+    dist, idx = cKDTree(dense).query(
+        np.column_stack([xx.ravel(), yy.ravel()]), distance_upper_bound=road.half_width + 0.05
+    )
     lat = np.where(np.isfinite(dist), dist, np.inf).reshape(xx.shape)
     s = s_dense[np.minimum(idx, len(s_dense) - 1)].reshape(xx.shape)
     on_road = np.abs(lat) <= road.half_width

@@ -5,11 +5,10 @@ Discrete actions follow Gym CarRacing: 0 coast, 1 steer right, 2 steer left,
 acceleration, braking, coasting drag and steering rate are all bounded, so the mapping
 M(a_t) -> (v_t, omega_t) is physically feasible for the wheel motors.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
-
-import numpy as np
 
 COAST, STEER_RIGHT, STEER_LEFT, ACCELERATE, BRAKE = range(5)
 ACTION_NAMES = ("coast", "steer right", "steer left", "accelerate", "brake")
@@ -18,6 +17,7 @@ ACTION_NAMES = ("coast", "steer right", "steer left", "accelerate", "brake")
 @dataclass(frozen=True)
 class RobotConfig:
     """Geometry [m], mass [kg] and the command limits [m/s, m/s^2, rad/s, rad/s^2]."""
+
     wheel_separation: float = 0.16
     wheel_diameter: float = 0.066
     chassis_size: tuple[float, float, float] = (0.14, 0.10, 0.05)
@@ -94,8 +94,10 @@ def robot_urdf(config: RobotConfig) -> str:
     wheel_y = c.wheel_separation / 2
 
     def inertia_box(m, x, y, z):
-        return (f'<inertia ixx="{m * (y * y + z * z) / 12:.6g}" iyy="{m * (x * x + z * z) / 12:.6g}" '
-                f'izz="{m * (x * x + y * y) / 12:.6g}" ixy="0" ixz="0" iyz="0"/>')
+        return (
+            f'<inertia ixx="{m * (y * y + z * z) / 12:.6g}" iyy="{m * (x * x + z * z) / 12:.6g}" '
+            f'izz="{m * (x * x + y * y) / 12:.6g}" ixy="0" ixz="0" iyz="0"/>'
+        )
 
     def wheel(name, y):
         return f"""

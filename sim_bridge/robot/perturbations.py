@@ -8,6 +8,7 @@
   (fixed in image coordinates), drawn over the rendered image from a chosen step on.
 * :class:`VisualPerturbation` says which of the two starts when; ``RoadLoopEnv`` applies it.
 """
+
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
@@ -22,14 +23,19 @@ class Lighting:
     """TinyRenderer light: coefficients in [0, 1] and ``color`` RGB in [0, 1] (it scales the
     diffuse term); ``None`` keeps the renderer's default, so ``Lighting()`` renders exactly
     as the nominal world (the light the models were trained under)."""
+
     ambient: float | None = None
     diffuse: float | None = None
     specular: float | None = None
     color: tuple[float, float, float] | None = None
 
     def render_kwargs(self) -> dict:
-        kw = {"lightAmbientCoeff": self.ambient, "lightDiffuseCoeff": self.diffuse,
-              "lightSpecularCoeff": self.specular, "lightColor": None if self.color is None else list(self.color)}
+        kw = {
+            "lightAmbientCoeff": self.ambient,
+            "lightDiffuseCoeff": self.diffuse,
+            "lightSpecularCoeff": self.specular,
+            "lightColor": None if self.color is None else list(self.color),
+        }
         return {k: v for k, v in kw.items() if v is not None}
 
 
@@ -49,6 +55,7 @@ class MudPatches:
     (0 = top = far ahead of the robot). The default covers ~60% of the view: C-JEPA drives
     through smaller splashes (measured: 15-47% coverage did not stop it), so E8 uses one that
     does."""
+
     count: int = 8
     radius: float = 0.22
     spread: float = 1.0
@@ -64,7 +71,7 @@ class MudPatches:
         for _ in range(self.count):
             cy = rng.uniform(*self.rows) * height
             cx = width / 2 + rng.uniform(-self.spread, self.spread) * width / 2
-            ry, rx = (self.radius * height * rng.uniform(0.7, 1.3, size=2))
+            ry, rx = self.radius * height * rng.uniform(0.7, 1.3, size=2)
             ang = rng.uniform(0, np.pi)
             dy, dx = yy - cy, xx - cx
             u = (dx * np.cos(ang) + dy * np.sin(ang)) / rx
@@ -90,6 +97,7 @@ PERTURBATIONS = ("none", "illumination", "mud")
 class VisualPerturbation:
     """From step ``start`` on: ``kind`` = "illumination" renders with ``light``; "mud" draws
     ``mud`` over the camera image; "none" changes nothing."""
+
     kind: str = "none"
     start: int = 0
     light: Lighting = DUSK_LIGHT

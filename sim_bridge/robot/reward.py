@@ -7,6 +7,7 @@ unwrapped arc length along the centre line, so driving backwards or re-crossing 
 nothing). Failure: off the road, overturned, stationary too long, or cumulative reward
 below a threshold. Completing the requested laps terminates without penalty.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -21,6 +22,7 @@ class RewardConfig:
     """Defaults of the original system: -0.1 per step, 1000 per lap, 0.5 m off-road,
     15 stationary steps, cumulative reward threshold -300; the failure penalty is
     CarRacing's 100. ``grace_steps`` lets the robot start from rest."""
+
     step_penalty: float = -0.1
     lap_reward: float = 1000.0
     fail_penalty: float = 100.0
@@ -63,7 +65,9 @@ class ProgressTracker:
     def lap_completion(self) -> float:
         return min(self.crossed / (self.n_markers * self.laps), 1.0)
 
-    def update(self, xy: np.ndarray, speed: float, tilt: float, holding: bool = False) -> tuple[float, bool, str, float]:
+    def update(
+        self, xy: np.ndarray, speed: float, tilt: float, holding: bool = False
+    ) -> tuple[float, bool, str, float]:
         """Advance one step: returns (reward, terminated, reason, lateral offset [m]).
         ``holding``: the robot was told to stand still (a controller-side pause, e.g. while
         the resilience mechanism adapts), so standing still is not a failure then."""

@@ -8,6 +8,7 @@ An episode record holds, per step t = 0..T (observations) and t = 0..T-1 (transi
 ``target_power`` (T+1,) [W], ``serving_ap`` (T+1,), ``time_s`` (T+1,), and for discrete actions ``expert_action`` (T,),
 the PID teacher's action in each state.
 """
+
 from __future__ import annotations
 
 from typing import Callable
@@ -16,8 +17,8 @@ import numpy as np
 
 from rfwm.baselines.exploration import RandomController
 from rfwm.baselines.pid import TEACHER_GAINS, PIDLaneFollower, discretize
-from rfwm.infra.errors import InputError
 from rfwm.infra.constants import CONTROL_STEP_S
+from rfwm.infra.errors import InputError
 
 CONTROLLERS = ("pid", "pid-discrete", "pid-eps", "random")
 # pid: the continuous PID baseline (0.33 m/s). pid-discrete / pid-eps: the full-speed PID
@@ -55,8 +56,14 @@ class Policy:
         return a
 
 
-def run_episode(env, policy, seed: int, max_steps: int | None = None,
-                on_step: Callable[[int], None] | None = None, teacher: bool = True) -> dict[str, np.ndarray]:
+def run_episode(
+    env,
+    policy,
+    seed: int,
+    max_steps: int | None = None,
+    on_step: Callable[[int], None] | None = None,
+    teacher: bool = True,
+) -> dict[str, np.ndarray]:
     """One episode from ``env.reset(seed=seed)`` with ``policy`` (``reset()``, ``act(obs, info)``);
     returns the record (see module docstring) plus scalars ``total_reward``,
     ``lap_completion``, ``steps`` and ``termination``. With ``teacher`` (discrete envs) each
@@ -74,8 +81,9 @@ def run_episode(env, policy, seed: int, max_steps: int | None = None,
     limit = max_steps or env.max_steps
     for t in range(limit):
         if teach is not None:
-            experts.append(discretize(teach.act(info["camera"]), (env.filter.v, env.filter.omega),
-                                      v_full=env.robot_cfg.v_max))
+            experts.append(
+                discretize(teach.act(info["camera"]), (env.filter.v, env.filter.omega), v_full=env.robot_cfg.v_max)
+            )
         a = policy.act(obs, info)
         obs, r, terminated, truncated, info = env.step(a)
         truncated = truncated or (t + 1 == limit and not terminated)
@@ -109,6 +117,10 @@ def run_episode(env, policy, seed: int, max_steps: int | None = None,
 
 
 def episode_summary(rec: dict) -> dict:
-    return {"steps": int(rec["steps"]), "total_reward": float(rec["total_reward"]),
-            "lap_completion": float(rec["lap_completion"]), "termination": str(rec["termination"]),
-            "completion_time_s": float(rec["steps"]) * CONTROL_STEP_S if float(rec["lap_completion"]) >= 1.0 else None}
+    return {
+        "steps": int(rec["steps"]),
+        "total_reward": float(rec["total_reward"]),
+        "lap_completion": float(rec["lap_completion"]),
+        "termination": str(rec["termination"]),
+        "completion_time_s": float(rec["steps"]) * CONTROL_STEP_S if float(rec["lap_completion"]) >= 1.0 else None,
+    }

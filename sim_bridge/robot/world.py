@@ -6,6 +6,7 @@ part of the description), and the JetBot-like robot. The camera rides on the rob
 renders RGB with PyBullet's CPU (TinyRenderer) renderer. Each world owns its own
 PyBullet client (``DIRECT``), so several can coexist.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -15,17 +16,17 @@ from pathlib import Path
 
 import numpy as np
 
+from rfwm.infra.constants import CONTROL_STEP_S
 from rfwm.infra.io import atomic_path, cache_root
-
 from rfwm.sim_bridge.robot.ground_texture import layout_for, render_ground
 from rfwm.sim_bridge.robot.jetbot import RobotConfig, _clip, robot_urdf, wheel_speeds
 from rfwm.sim_bridge.scene.description import SceneDescription
-from rfwm.infra.constants import CONTROL_STEP_S
 
 
 @dataclass(frozen=True)
 class CameraConfig:
     """Top-down camera fixed to the robot: offsets [m], vertical field of view [deg], pixels."""
+
     ahead: float = 0.6
     height: float = 0.3
     fov_deg: float = 100.0
@@ -36,7 +37,9 @@ class CameraConfig:
 GROUND_RGBA = [0.39, 0.74, 0.37, 1]
 
 
-def ground_frame(ground_size: tuple[float, float], layout, overlap: float = 0.01) -> list[tuple[float, float, float, float]]:
+def ground_frame(
+    ground_size: tuple[float, float], layout, overlap: float = 0.01
+) -> list[tuple[float, float, float, float]]:
     """The ground outside the texture's rectangle as four rectangles ``(centre x, centre y,
     half width, half height)`` [m] (bottom, top, left, right strips). They reach ``overlap``
     under the texture and under each other, so no pixel falls through a seam."""
@@ -44,7 +47,12 @@ def ground_frame(ground_size: tuple[float, float], layout, overlap: float = 0.01
     X0, Y0, X1, Y1 = -gx / 2, -gy / 2, gx / 2, gy / 2
     x0, y0 = max(layout.origin[0], X0) + overlap, max(layout.origin[1], Y0) + overlap
     x1, y1 = min(layout.origin[0] + layout.size[0], X1) - overlap, min(layout.origin[1] + layout.size[1], Y1) - overlap
-    rects = [(X0, Y0, X1, y0), (X0, y1, X1, Y1), (X0, y0 - overlap, x0, y1 + overlap), (x1, y0 - overlap, X1, y1 + overlap)]
+    rects = [
+        (X0, Y0, X1, y0),
+        (X0, y1, X1, Y1),
+        (X0, y0 - overlap, x0, y1 + overlap),
+        (x1, y0 - overlap, X1, y1 + overlap),
+    ]
     return [((a + b) / 2, (lo + hi) / 2, (b - a) / 2, (hi - lo) / 2) for a, lo, b, hi in rects if b > a and hi > lo]
 
 
@@ -55,6 +63,7 @@ def world_cache_dir(scene: SceneDescription) -> Path:
 def _ground_assets(scene: SceneDescription) -> tuple[Path, Path, object]:
     """Texture PNG and the textured quad OBJ for the road area (cached per scene hash)."""
     from PIL import Image
+
     road = scene.road
     layout = layout_for(road)
     d = world_cache_dir(scene)
@@ -68,8 +77,10 @@ def _ground_assets(scene: SceneDescription) -> tuple[Path, Path, object]:
     if not obj.exists():
         x0, y0 = layout.origin
         x1, y1 = x0 + layout.size[0], y0 + layout.size[1]
-        text = (f"v {x0} {y0} 0\nv {x1} {y0} 0\nv {x1} {y1} 0\nv {x0} {y1} 0\n"
-                "vt 0 0\nvt 1 0\nvt 1 1\nvt 0 1\nvn 0 0 1\nf 1/1/1 2/2/1 3/3/1\nf 1/1/1 3/3/1 4/4/1\n")
+        text = (
+            f"v {x0} {y0} 0\nv {x1} {y0} 0\nv {x1} {y1} 0\nv {x0} {y1} 0\n"
+            "vt 0 0\nvt 1 0\nvt 1 1\nvt 0 1\nvn 0 0 1\nf 1/1/1 2/2/1 3/3/1\nf 1/1/1 3/3/1 4/4/1\n"
+        )
         with atomic_path(obj) as tmp:
             tmp.write_text(text)
     return png, obj, layout
@@ -82,10 +93,17 @@ class RobotWorld:
     motors tracking the body command; ``pose()`` gives (x, y, yaw); ``render()`` the camera.
     """
 
-    def __init__(self, scene: SceneDescription, robot: RobotConfig = RobotConfig(),
-                 camera: CameraConfig = CameraConfig(), dt: float = CONTROL_STEP_S, substeps: int = 7):
+    def __init__(
+        self,
+        scene: SceneDescription,
+        robot: RobotConfig = RobotConfig(),
+        camera: CameraConfig = CameraConfig(),
+        dt: float = CONTROL_STEP_S,
+        substeps: int = 7,
+    ):
         import pybullet as pb
         from pybullet_utils import bullet_client
+
         self.pb = pb
         self.scene, self.robot_cfg, self.camera_cfg, self.dt = scene, robot, camera, dt
         self.client = bullet_client.BulletClient(connection_mode=pb.DIRECT)
@@ -109,7 +127,9 @@ class RobotWorld:
         ground_col = c.createCollisionShape(pb.GEOM_BOX, halfExtents=[gx / 2, gy / 2, 0.05])
         # fully transparent: TinyRenderer skips it, and without any visual shape PyBullet
         # would draw the collision box instead (white)
-        ground_vis = c.createVisualShape(pb.GEOM_BOX, halfExtents=[gx / 2, gy / 2, 0.05], rgbaColor=GROUND_RGBA[:3] + [0])
+        ground_vis = c.createVisualShape(
+            pb.GEOM_BOX, halfExtents=[gx / 2, gy / 2, 0.05], rgbaColor=GROUND_RGBA[:3] + [0]
+        )
         self.ground = c.createMultiBody(0, ground_col, ground_vis, basePosition=[0, 0, -0.05])
         c.changeDynamics(self.ground, -1, lateralFriction=1.0)
         png, obj, layout = _ground_assets(scene)
@@ -119,8 +139,9 @@ class RobotWorld:
         # boxes renders exactly as the full box did there (same primitive, same colour).
         self.ground_frame = []
         for cx, cy, hx, hy in ground_frame(scene.ground_size, layout):
-            body = c.createMultiBody(0, -1, c.createVisualShape(pb.GEOM_BOX, halfExtents=[hx, hy, 0.05]),
-                                     basePosition=[cx, cy, -0.05])
+            body = c.createMultiBody(
+                0, -1, c.createVisualShape(pb.GEOM_BOX, halfExtents=[hx, hy, 0.05]), basePosition=[cx, cy, -0.05]
+            )
             c.changeVisualShape(body, -1, rgbaColor=GROUND_RGBA)
             self.ground_frame.append(body)
         quad_vis = c.createVisualShape(pb.GEOM_MESH, fileName=str(obj), meshScale=[1, 1, 1])
@@ -133,7 +154,9 @@ class RobotWorld:
             vis = c.createVisualShape(pb.GEOM_BOX, halfExtents=half, rgbaColor=list(b.color) + [1])
             orn = c.getQuaternionFromEuler([0, 0, b.yaw])
             self.boxes.append(c.createMultiBody(0, col, vis, basePosition=list(b.center), baseOrientation=orn))
-        urdf = world_cache_dir(scene) / f"robot_{hashlib.sha256(robot_urdf(self.robot_cfg).encode()).hexdigest()[:8]}.urdf"
+        urdf = (
+            world_cache_dir(scene) / f"robot_{hashlib.sha256(robot_urdf(self.robot_cfg).encode()).hexdigest()[:8]}.urdf"
+        )
         if not urdf.exists():
             with atomic_path(urdf) as tmp:
                 tmp.write_text(robot_urdf(self.robot_cfg))
@@ -142,8 +165,9 @@ class RobotWorld:
         self.wheels = [names["left_wheel_joint"], names["right_wheel_joint"]]
         for j in self.wheels:
             c.changeDynamics(self.robot, j, lateralFriction=1.2, rollingFriction=0.0, spinningFriction=0.0)
-        c.changeDynamics(self.robot, names["caster_joint"], lateralFriction=0.0, rollingFriction=0.0,
-                         spinningFriction=0.0)
+        c.changeDynamics(
+            self.robot, names["caster_joint"], lateralFriction=0.0, rollingFriction=0.0, spinningFriction=0.0
+        )
 
     def reset(self, x: float, y: float, yaw: float) -> None:
         """Rebuild the simulation and place the robot at rest at (x, y, yaw)."""
@@ -158,9 +182,13 @@ class RobotWorld:
     def step(self, v: float, omega: float) -> None:
         """Apply the body command (v [m/s], omega [rad/s]) through the wheel motors for one step."""
         left, right = wheel_speeds(v, omega, self.robot_cfg)
-        self.client.setJointMotorControlArray(self.robot, self.wheels, self.pb.VELOCITY_CONTROL,
-                                              targetVelocities=[left, right],
-                                              forces=[self.robot_cfg.wheel_force] * 2)
+        self.client.setJointMotorControlArray(
+            self.robot,
+            self.wheels,
+            self.pb.VELOCITY_CONTROL,
+            targetVelocities=[left, right],
+            forces=[self.robot_cfg.wheel_force] * 2,
+        )
         self.client.stepSimulation()
 
     def pose(self) -> np.ndarray:
@@ -203,9 +231,15 @@ class RobotWorld:
         eye = [x + cam.ahead * fwd[0], y + cam.ahead * fwd[1], cam.height]
         target = [eye[0], eye[1], 0.0]
         view = c.computeViewMatrix(eye, target, [fwd[0], fwd[1], 0.0])
-        _, _, rgba, _, _ = c.getCameraImage(cam.width, cam.height_px, view, self._proj,
-                                            renderer=self.pb.ER_TINY_RENDERER,
-                                            flags=self.pb.ER_NO_SEGMENTATION_MASK, **(light or {}))
+        _, _, rgba, _, _ = c.getCameraImage(
+            cam.width,
+            cam.height_px,
+            view,
+            self._proj,
+            renderer=self.pb.ER_TINY_RENDERER,
+            flags=self.pb.ER_NO_SEGMENTATION_MASK,
+            **(light or {}),
+        )
         return np.asarray(rgba, dtype=np.uint8).reshape(cam.height_px, cam.width, 4)[..., :3].copy()
 
     @contextmanager

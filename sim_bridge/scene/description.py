@@ -6,31 +6,42 @@ reference trajectory) and its crossing markers. It round-trips through JSON
 (``format: rfwm-scene/1``) and hashes to a stable SHA-256 of its canonical JSON, which keys
 every cache built from it. World frame: x east, y north, z up; metres, radians.
 """
+
 from __future__ import annotations
 
 import dataclasses
 import hashlib
 import json
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from rfwm.infra.errors import InputError
-
 from rfwm.sim_bridge.scene.road import Road, rounded_rectangle
 
 SCENE_FORMAT = "rfwm-scene/1"
 
 # ITU-R P.2040 materials Sionna RT implements that the scene may use.
-RADIO_MATERIALS = ("concrete", "brick", "wood", "metal", "glass", "plasterboard", "marble",
-                   "medium_dry_ground", "very_dry_ground", "wet_ground")
+RADIO_MATERIALS = (
+    "concrete",
+    "brick",
+    "wood",
+    "metal",
+    "glass",
+    "plasterboard",
+    "marble",
+    "medium_dry_ground",
+    "very_dry_ground",
+    "wet_ground",
+)
 
 
 @dataclass(frozen=True)
 class Box:
     """An axis-aligned (then yawed) box: ``center`` (x, y, z) and ``size`` (sx, sy, sz) in
     metres, ``yaw`` about z in radians. ``extra`` marks the scatterers only scenario E2 adds."""
+
     name: str
     center: tuple[float, float, float]
     size: tuple[float, float, float]
@@ -50,6 +61,7 @@ class Box:
 @dataclass(frozen=True)
 class APSite:
     """An access point: array centre ``position`` (x, y, z) [m]; the array faces ``look_at``."""
+
     name: str
     position: tuple[float, float, float]
     look_at: tuple[float, float, float]
@@ -59,6 +71,7 @@ class APSite:
 class SceneDescription:
     """Everything both simulators need. ``road_points`` ``(N, 2)`` is the counter-clockwise
     centre line; ``marker_s`` are the arc lengths [m] of the virtual crossing markers."""
+
     name: str
     boxes: tuple[Box, ...]
     ap_sites: tuple[APSite, ...]
@@ -74,8 +87,10 @@ class SceneDescription:
     def __post_init__(self):
         for b in self.boxes:
             if b.material not in RADIO_MATERIALS:
-                raise InputError(f"scene {self.name!r}: box {b.name!r} has material {b.material!r}; "
-                                 f"expected one of {', '.join(RADIO_MATERIALS)}")
+                raise InputError(
+                    f"scene {self.name!r}: box {b.name!r} has material {b.material!r}; "
+                    f"expected one of {', '.join(RADIO_MATERIALS)}"
+                )
             if min(b.size) <= 0:
                 raise InputError(f"scene {self.name!r}: box {b.name!r} has non-positive size {b.size}")
         if self.ground_material not in RADIO_MATERIALS:
@@ -91,8 +106,11 @@ class SceneDescription:
         return Road(np.asarray(self.road_points), self.road_half_width)
 
     def with_extra_scatterers(self, extra: tuple[Box, ...]) -> "SceneDescription":
-        return dataclasses.replace(self, name=self.name + "+scatterers",
-                                   boxes=self.boxes + tuple(dataclasses.replace(b, extra=True) for b in extra))
+        return dataclasses.replace(
+            self,
+            name=self.name + "+scatterers",
+            boxes=self.boxes + tuple(dataclasses.replace(b, extra=True) for b in extra),
+        )
 
     def to_dict(self) -> dict:
         """Plain JSON-able data; floats are kept exactly, so a saved scene loads back equal."""
@@ -118,12 +136,22 @@ class SceneDescription:
         try:
             return cls(
                 name=str(d["name"]),
-                boxes=tuple(Box(name=b["name"], center=_vec(b["center"], 3), size=_vec(b["size"], 3),
-                                material=b["material"], yaw=float(b.get("yaw", 0.0)),
-                                color=_vec(b.get("color", (0.6, 0.6, 0.6)), 3), extra=bool(b.get("extra", False)))
-                            for b in d["boxes"]),
-                ap_sites=tuple(APSite(name=a["name"], position=_vec(a["position"], 3), look_at=_vec(a["look_at"], 3))
-                               for a in d["ap_sites"]),
+                boxes=tuple(
+                    Box(
+                        name=b["name"],
+                        center=_vec(b["center"], 3),
+                        size=_vec(b["size"], 3),
+                        material=b["material"],
+                        yaw=float(b.get("yaw", 0.0)),
+                        color=_vec(b.get("color", (0.6, 0.6, 0.6)), 3),
+                        extra=bool(b.get("extra", False)),
+                    )
+                    for b in d["boxes"]
+                ),
+                ap_sites=tuple(
+                    APSite(name=a["name"], position=_vec(a["position"], 3), look_at=_vec(a["look_at"], 3))
+                    for a in d["ap_sites"]
+                ),
                 road_points=tuple(_vec(p, 2) for p in d["road_points"]),
                 road_half_width=float(d["road_half_width"]),
                 marker_s=tuple(float(s) for s in d["marker_s"]),
@@ -137,6 +165,7 @@ class SceneDescription:
 
     def save(self, path: str | Path) -> None:
         from rfwm.infra.io import save_json
+
         save_json(Path(path), self.to_dict())
 
     @classmethod
@@ -208,9 +237,15 @@ def default_scene() -> SceneDescription:
         APSite("ap_ne", (10.6, 8.6, 6.8), (0.0, 0.0, 0.0)),
         APSite("ap_n", (2.0, 8.6, 6.8), (2.0, 0.0, 0.0)),
     )
-    return SceneDescription(name="yard", boxes=boxes, ap_sites=ap_sites,
-                            road_points=tuple(map(tuple, pts.tolist())), road_half_width=0.25,
-                            marker_s=marker_s, ground_size=(24.0, 20.0))
+    return SceneDescription(
+        name="yard",
+        boxes=boxes,
+        ap_sites=ap_sites,
+        road_points=tuple(map(tuple, pts.tolist())),
+        road_half_width=0.25,
+        marker_s=marker_s,
+        ground_size=(24.0, 20.0),
+    )
 
 
 def e2_extra_scatterers() -> tuple[Box, ...]:

@@ -1,4 +1,5 @@
 """PNG figures of the scene and of channel traces (matplotlib, Agg backend)."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -6,14 +7,15 @@ from pathlib import Path
 import numpy as np
 
 from rfwm.infra.io import save_figure
-
 from rfwm.sim_bridge.scene.description import SceneDescription
 
 
 def _pyplot():
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     return plt
 
 
@@ -28,8 +30,14 @@ def plot_scene(scene: SceneDescription, path: str | Path, title: str | None = No
     plt.close(fig)
 
 
-def plot_trajectory(scene: SceneDescription, poses: np.ndarray, path: str | Path, title: str = "",
-                    color_by: np.ndarray | None = None, color_label: str = "") -> None:
+def plot_trajectory(
+    scene: SceneDescription,
+    poses: np.ndarray,
+    path: str | Path,
+    title: str = "",
+    color_by: np.ndarray | None = None,
+    color_label: str = "",
+) -> None:
     """The driven path ``poses`` (T, >=2) over the scene's top view, optionally coloured."""
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(8, 6.5))
@@ -52,14 +60,21 @@ def plot_trajectory(scene: SceneDescription, poses: np.ndarray, path: str | Path
 
 def draw_scene(ax, scene: SceneDescription) -> None:
     from matplotlib.patches import Polygon
+
     gx, gy = scene.ground_size
-    ax.add_patch(Polygon([[-gx / 2, -gy / 2], [gx / 2, -gy / 2], [gx / 2, gy / 2], [-gx / 2, gy / 2]],
-                         color=(0.42, 0.68, 0.35), alpha=0.35, zorder=0))
+    ax.add_patch(
+        Polygon(
+            [[-gx / 2, -gy / 2], [gx / 2, -gy / 2], [gx / 2, gy / 2], [-gx / 2, gy / 2]],
+            color=(0.42, 0.68, 0.35),
+            alpha=0.35,
+            zorder=0,
+        )
+    )
     road = scene.road
     pts = np.vstack([road.points, road.points[:1]])
     tangent = np.gradient(pts[:-1], axis=0)
     normal = np.column_stack([-tangent[:, 1], tangent[:, 0]]) / np.linalg.norm(tangent, axis=1, keepdims=True)
-    outer = road.points - road.half_width * normal   # counter-clockwise loop: the right side is outside
+    outer = road.points - road.half_width * normal  # counter-clockwise loop: the right side is outside
     inner = road.points + road.half_width * normal
     ax.add_patch(Polygon(outer, color="0.45", zorder=1, label="road"))
     ax.add_patch(Polygon(inner, color=(0.78, 0.87, 0.74), zorder=1))
@@ -72,12 +87,26 @@ def draw_scene(ax, scene: SceneDescription) -> None:
     for b in scene.boxes:
         label = None if b.material in seen else b.material
         seen.add(b.material)
-        ax.add_patch(Polygon(b.corners_xy(), closed=True, facecolor=b.color, edgecolor="r" if b.extra else "k",
-                             lw=1.5 if b.extra else 0.6, label=label, zorder=2))
+        ax.add_patch(
+            Polygon(
+                b.corners_xy(),
+                closed=True,
+                facecolor=b.color,
+                edgecolor="r" if b.extra else "k",
+                lw=1.5 if b.extra else 0.6,
+                label=label,
+                zorder=2,
+            )
+        )
     for i, ap in enumerate(scene.ap_sites):
         ax.scatter([ap.position[0]], [ap.position[1]], marker="^", s=120, color="tab:blue", edgecolor="k", zorder=5)
-        ax.annotate(f"{i}: {ap.name} ({ap.position[2]:.1f} m)", ap.position[:2], textcoords="offset points",
-                    xytext=(6, -12 if ap.position[1] > 0 else 6), fontsize=8)
+        ax.annotate(
+            f"{i}: {ap.name} ({ap.position[2]:.1f} m)",
+            ap.position[:2],
+            textcoords="offset points",
+            xytext=(6, -12 if ap.position[1] > 0 else 6),
+            fontsize=8,
+        )
     ax.set_xlim(-gx / 2, gx / 2)
     ax.set_ylim(-gy / 2, gy / 2)
     ax.set_aspect("equal")

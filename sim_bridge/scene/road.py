@@ -2,14 +2,16 @@
 
 All lengths are metres, angles radians, positions ``(x, y)`` in the world frame (z up).
 """
+
 from __future__ import annotations
 
 import numpy as np
 from numba import njit
 
 
-def rounded_rectangle(length: float, width: float, corner_radius: float, spacing: float = 0.05,
-                      center: tuple[float, float] = (0.0, 0.0)) -> np.ndarray:
+def rounded_rectangle(
+    length: float, width: float, corner_radius: float, spacing: float = 0.05, center: tuple[float, float] = (0.0, 0.0)
+) -> np.ndarray:
     """Counter-clockwise centre line of a rounded rectangle, ``(N, 2)`` float64, not closed
     (the last point does not repeat the first). ``spacing`` is the target point spacing."""
     if not (0 < corner_radius <= min(length, width) / 2):
@@ -43,7 +45,7 @@ class Road:
             raise ValueError(f"road centre line must be (N>=3, 2), got {pts.shape}")
         self.points = pts
         self.half_width = float(half_width)
-        self._seg = np.roll(pts, -1, axis=0) - pts          # (N, 2) segment vectors
+        self._seg = np.roll(pts, -1, axis=0) - pts  # (N, 2) segment vectors
         self._seg_len = np.linalg.norm(self._seg, axis=1)
         self.cum_length = np.concatenate([[0.0], np.cumsum(self._seg_len)])  # (N+1,)
         self.length = float(self.cum_length[-1])
@@ -85,7 +87,7 @@ def _project_kernel(xy, points, seg, seg_len, cum_length, s_out, lateral_out):
             sx = seg[j, 0]
             sy = seg[j, 1]
             l2 = seg_len[j] * seg_len[j]
-            t = 0.0                                  # a zero-length segment is its vertex
+            t = 0.0  # a zero-length segment is its vertex
             if l2 > 0.0:
                 t = ((px - points[j, 0]) * sx + (py - points[j, 1]) * sy) / l2
                 t = min(max(t, 0.0), 1.0)

@@ -8,6 +8,7 @@ that raises or whose worker dies is retried up to ``retries`` times.
 Every cell runs through :func:`run_cell` ``(kind, spec, out_dir)``, which looks the kind's
 run function up in :mod:`rfwm.experiments.sweep.kinds` in the worker process.
 """
+
 from __future__ import annotations
 
 import json
@@ -28,7 +29,7 @@ ENGINES = ("local", "ray")
 @dataclass
 class CellStatus:
     name: str
-    state: str = "pending"          # pending | running | done | skipped | failed
+    state: str = "pending"  # pending | running | done | skipped | failed
     attempts: int = 0
     error: str | None = None
     metrics: dict | None = field(default=None, repr=False)
@@ -47,8 +48,9 @@ def run_cell(kind: str, spec, out_dir: str) -> dict:
         (d / "error.log").write_text(traceback.format_exc())
         raise
     if not (d / "metrics.json").exists():
-        save_json(d / "metrics.json", {"kind": kind, **{m: v for m, v in (metrics or {}).items()
-                                                         if not m.startswith("_")}})
+        save_json(
+            d / "metrics.json", {"kind": kind, **{m: v for m, v in (metrics or {}).items() if not m.startswith("_")}}
+        )
     return json.loads((d / "metrics.json").read_text())
 
 
@@ -80,15 +82,21 @@ def prepare_cell(cell: Cell, root: Path, spec):
     if resumable(cell, root) and k.resume in spec.field_names():
         return spec.replace(**{k.resume: True})
     if d.exists():
-        shutil.rmtree(d)            # a stale or half-finished attempt: start over
+        shutil.rmtree(d)  # a stale or half-finished attempt: start over
     d.mkdir(parents=True)
     save_json(d / "cell.json", {"kind": cell.kind, "hash": cell.hash, "config": cell.config, "spec": spec.to_dict()})
     return spec
 
 
-def run_grid(tasks: list[tuple[Cell, object]], root: Path, engine: str = "local", workers: int = 1,
-             address: str | None = None, retries: int = 1,
-             on_update: Callable[[dict[str, CellStatus]], None] | None = None) -> dict[str, CellStatus]:
+def run_grid(
+    tasks: list[tuple[Cell, object]],
+    root: Path,
+    engine: str = "local",
+    workers: int = 1,
+    address: str | None = None,
+    retries: int = 1,
+    on_update: Callable[[dict[str, CellStatus]], None] | None = None,
+) -> dict[str, CellStatus]:
     """Run every unfinished cell of ``tasks`` (cell, validated spec); returns the status of
     every cell, in the order of ``tasks``."""
     if engine not in ENGINES:
@@ -141,7 +149,7 @@ def _run_local(todo, root, workers, address, retries, status, on_update) -> None
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
-    ctx = multiprocessing.get_context("spawn")     # fresh interpreters: no forked PyBullet/torch state
+    ctx = multiprocessing.get_context("spawn")  # fresh interpreters: no forked PyBullet/torch state
     pending = list(todo)
     while pending:
         with ProcessPoolExecutor(max_workers=min(workers, len(pending)), mp_context=ctx) as pool:
@@ -169,7 +177,7 @@ def _run_ray(todo, root, workers, address, retries, status, on_update) -> None:
     if not ray.is_initialized():
         kw = {"include_dashboard": False, "log_to_driver": False}
         if address is None:
-            kw["num_cpus"] = workers           # a local instance sized to --workers
+            kw["num_cpus"] = workers  # a local instance sized to --workers
         else:
             kw["address"] = address
         ray.init(**kw)

@@ -22,6 +22,7 @@ a ``name`` template (top level or per block) formatted with the cell's values
 once cleaned (``a/b`` and ``a_b``, or names differing only in case) get ``-<hash>`` appended. A cell is identified by the SHA-256 of its kind and values
 (``cell.json``): a finished cell (``metrics.json`` present, same hash) is never run again.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -42,6 +43,7 @@ BLOCK_KEYS = ("folder", "name", "fixed", "axes")
 @dataclass(frozen=True)
 class Cell:
     """One run of a grid: ``values`` are the spec values as written in the grid."""
+
     name: str
     config: dict
     hash: str
@@ -127,8 +129,10 @@ def _cell_name(template: str, config: dict, source: str) -> str:
     try:
         text = template.format(**config)
     except (KeyError, IndexError, ValueError) as exc:
-        raise InputError(f"{source}: name {template!r}: {type(exc).__name__} {exc} (placeholders are the cell's "
-                         f"keys: {', '.join(config)})") from None
+        raise InputError(
+            f"{source}: name {template!r}: {type(exc).__name__} {exc} (placeholders are the cell's "
+            f"keys: {', '.join(config)})"
+        ) from None
     return _folder(text, f"{source}: name {template!r}") or "cell"
 
 
@@ -213,7 +217,7 @@ def read_grid(path: str | Path, text: str | None = None) -> Grid:
     if name is not None and not isinstance(name, str):
         raise InputError(f"{p}: name must be a string template, got {name!r}")
     grid = Grid(kind, fixed, axes, blocks, study, _table(doc, "study_options", str(p)), str(p), name)
-    grid.cells()                      # name templates are checked here, with the structure
+    grid.cells()  # name templates are checked here, with the structure
     return grid
 
 
@@ -236,8 +240,10 @@ def load_grid(path: str | Path, text: str | None = None) -> Grid:
         used |= set(b.fixed) | set(b.axes)
     bad = used - allowed
     if bad:
-        raise InputError(f"{grid.source}: unknown option(s) {', '.join(sorted(bad))} for kind {grid.kind}; "
-                         f"valid: {', '.join(sorted(allowed))}")
+        raise InputError(
+            f"{grid.source}: unknown option(s) {', '.join(sorted(bad))} for kind {grid.kind}; "
+            f"valid: {', '.join(sorted(allowed))}"
+        )
     return grid
 
 
@@ -273,6 +279,5 @@ def grid_text(doc: dict, comment: str = "") -> str:
         if table or k == "fixed":
             lines += ["", f"[{k}]"] + [f"{a} = {_toml_value(v)}" for a, v in table.items()]
     for b in doc.get("blocks") or ():
-        lines += ["", "[[blocks]]"] + [f"{a} = {_toml_value(v)}" for a, v in b.items()
-                                       if v is not None and v != {}]
+        lines += ["", "[[blocks]]"] + [f"{a} = {_toml_value(v)}" for a, v in b.items() if v is not None and v != {}]
     return "\n".join(lines) + "\n"

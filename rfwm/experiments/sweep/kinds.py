@@ -9,6 +9,7 @@ Example::
     SpecCls, run = resolve("closed-loop")
     metrics = run(SpecCls.from_dict({"max_steps": 30}).validate(), Path("runs/c0"))
 """
+
 from __future__ import annotations
 
 import importlib
@@ -28,6 +29,7 @@ class CellKind:
     an interrupted run, and the checkpoint file whose presence lets it continue. ``checks``:
     spec methods that raise InputError for values the field bounds cannot judge, called on
     every cell before the first runs."""
+
     module: str
     spec: str
     run: str
@@ -40,12 +42,27 @@ class CellKind:
 
 
 KINDS: dict[str, CellKind] = {
-    "closed-loop": CellKind("rfwm.experiments.closed_loop", "ClosedLoopSpec", "run_closed_loop",
-                            parallel=(("overlap", False),), atlas=True),
-    "train-wjepa": CellKind("rfwm.experiments.wjepa", "TrainWJEPASpec", "train_wjepa", output="wjepa.pt",
-                            resume="resume", checkpoint="wjepa.ckpt.pt", checks=("repr_config",)),
-    "train-cjepa": CellKind("rfwm.experiments.cjepa", "TrainCJEPASpec", "train_cjepa", output="cjepa.pt",
-                            atlas=True, resume="resume", checkpoint="cjepa.ckpt.pt"),
+    "closed-loop": CellKind(
+        "rfwm.experiments.closed_loop", "ClosedLoopSpec", "run_closed_loop", parallel=(("overlap", False),), atlas=True
+    ),
+    "train-wjepa": CellKind(
+        "rfwm.experiments.wjepa",
+        "TrainWJEPASpec",
+        "train_wjepa",
+        output="wjepa.pt",
+        resume="resume",
+        checkpoint="wjepa.ckpt.pt",
+        checks=("repr_config",),
+    ),
+    "train-cjepa": CellKind(
+        "rfwm.experiments.cjepa",
+        "TrainCJEPASpec",
+        "train_cjepa",
+        output="cjepa.pt",
+        atlas=True,
+        resume="resume",
+        checkpoint="cjepa.ckpt.pt",
+    ),
 }
 
 

@@ -1,4 +1,5 @@
 """What a sweep hands its study and writes beside its cells: finished cells and CSV tables."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -11,6 +12,7 @@ from rfwm.infra.io import atomic_path
 @dataclass(frozen=True)
 class CellResult:
     """A finished cell: its name, validated spec, directory and metrics."""
+
     name: str
     spec: Any
     directory: Path
@@ -26,8 +28,12 @@ def write_rows_csv(path: Path, rows: list[dict], keys: list[str] | None = None) 
     """
     keys = keys or list(rows[0])
     with atomic_path(path) as tmp:
-        tmp.write_text(",".join(keys) + "\n" + "\n".join(
-            ",".join("" if r.get(k) is None else str(r[k]).replace(",", ";") for k in keys) for r in rows) + "\n")
+        tmp.write_text(
+            ",".join(keys)
+            + "\n"
+            + "\n".join(",".join("" if r.get(k) is None else str(r[k]).replace(",", ";") for k in keys) for r in rows)
+            + "\n"
+        )
 
 
 def write_cells_csv(path: Path, cells: list, status: dict, axes: list[str]) -> None:
@@ -36,8 +42,7 @@ def write_cells_csv(path: Path, cells: list, status: dict, axes: list[str]) -> N
     rows, keys = [], []
     for c in cells:
         st = status[c.name]
-        scalars = {k: v for k, v in (st.metrics or {}).items()
-                   if isinstance(v, (int, float, str, bool)) or v is None}
+        scalars = {k: v for k, v in (st.metrics or {}).items() if isinstance(v, (int, float, str, bool)) or v is None}
         keys += [k for k in scalars if k not in keys and k not in axes]
         rows.append(scalars | {a: c.config.get(a) for a in axes} | {"state": st.state})
     write_rows_csv(path, rows, axes + ["state"] + keys)

@@ -11,6 +11,7 @@ Example::
     result = run_sweep(SweepSpec(grid=Path("grid.toml"), workers=2).validate(), Path("runs/study"))
     result["counts"]          # {"done": 4, "skipped": 0, "failed": 0}
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -32,9 +33,13 @@ from rfwm.infra.io import save_json
 @dataclass(frozen=True)
 class SweepSpec(Spec):
     """How to run a grid file."""
+
     grid: Path | None = param(None, "Grid file (TOML).")
-    engine: str = param("local", "local: a process pool on this machine; ray: Ray tasks (a local instance "
-                                 "without --address).", choices=ENGINES)
+    engine: str = param(
+        "local",
+        "local: a process pool on this machine; ray: Ray tasks (a local instance without --address).",
+        choices=ENGINES,
+    )
     address: str | None = param(None, "Ray cluster: auto or HOST:PORT; none: start a local instance.")
     workers: int | None = param(None, "Parallel cells; none: the CPUs this process may use (its affinity set).")
     retries: int = param(1, "Extra attempts for a failed cell.")
@@ -42,6 +47,7 @@ class SweepSpec(Spec):
 
     def resolved_workers(self) -> int:
         from rfwm.infra import cpus
+
         return cpus.usable_cpus() if self.workers is None else self.workers
 
     def validate(self) -> SweepSpec:
@@ -57,6 +63,7 @@ class SweepSpec(Spec):
 @dataclass(frozen=True)
 class Plan:
     """A validated grid: its cells with their specs, and the study's options."""
+
     grid: Grid
     tasks: list
     study_options: Spec | None = None
@@ -119,8 +126,9 @@ def plan_sweep(grid_file: str | Path, parallel: bool = False, text: str | None =
     for c in grid.cells():
         spec = build_spec(spec_cls, c.config, grid.source, f"cell {c.name}", KINDS[grid.kind].checks)
         if parallel:
-            spec = spec.replace(**{k: v for k, v in KINDS[grid.kind].parallel
-                                   if k in spec.field_names() and k not in c.config})
+            spec = spec.replace(
+                **{k: v for k, v in KINDS[grid.kind].parallel if k in spec.field_names() and k not in c.config}
+            )
         tasks.append((c, spec))
     options = None
     if grid.study is not None:
@@ -154,7 +162,9 @@ def prebuild_atlases(specs, on_message: Callable[[str], None] | None = None) -> 
         grid = GridConfig() if key[2] is None else GridConfig(spacing=key[2])
         _, built = get_atlas(sc.scene, sc.radio, None, grid)
         if built and on_message:
-            on_message(f"built the {key[0]} atlas (carrier {sc.radio.carrier_hz / 1e9:g} GHz, spacing {grid.spacing} m)")
+            on_message(
+                f"built the {key[0]} atlas (carrier {sc.radio.carrier_hz / 1e9:g} GHz, spacing {grid.spacing} m)"
+            )
     return len(seen)
 
 
@@ -170,11 +180,13 @@ def _progress_updates(progress, on_update):
         finished = max(finished, now)
         if on_update:
             on_update(status)
+
     return update
 
 
-def run_sweep(spec: SweepSpec, output: Path, *, progress=None, on_update=None, on_message=None,
-              plan: Plan | None = None) -> dict:
+def run_sweep(
+    spec: SweepSpec, output: Path, *, progress=None, on_update=None, on_message=None, plan: Plan | None = None
+) -> dict:
     """Run every unfinished cell of ``spec.grid`` into ``output/<cell>/``; write
     ``output/sweep.json`` (every cell's state, attempts, error, values) and ``output/cells.csv``;
     then, if every cell finished, the grid's study. Returns the counts, the failed cells and
@@ -190,19 +202,47 @@ def run_sweep(spec: SweepSpec, output: Path, *, progress=None, on_update=None, o
     if KINDS[plan.grid.kind].atlas:
         prebuild_atlases([s for _, s in plan.tasks], on_message)
     t0 = time.perf_counter()
-    status = run_grid(plan.tasks, output, spec.engine, workers, spec.address, spec.retries,
-                      _progress_updates(progress, on_update))
-    rows = [{"name": c.name, "kind": c.kind, "state": status[c.name].state, "attempts": status[c.name].attempts,
-             "error": status[c.name].error, "hash": c.hash, "config": c.config} for c in plan.cells]
+    status = run_grid(
+        plan.tasks, output, spec.engine, workers, spec.address, spec.retries, _progress_updates(progress, on_update)
+    )
+    rows = [
+        {
+            "name": c.name,
+            "kind": c.kind,
+            "state": status[c.name].state,
+            "attempts": status[c.name].attempts,
+            "error": status[c.name].error,
+            "hash": c.hash,
+            "config": c.config,
+        }
+        for c in plan.cells
+    ]
     g = plan.grid
-    save_json(output / "sweep.json", {"grid": str(spec.grid), "kind": g.kind, "study": g.study, "axes": g.axes,
-                                      "fixed": g.fixed, "blocks": [dataclasses.asdict(b) for b in g.blocks],
-                                      "engine": spec.engine, "workers": workers,
-                                      "wall_s": time.perf_counter() - t0, "cells": rows})
+    save_json(
+        output / "sweep.json",
+        {
+            "grid": str(spec.grid),
+            "kind": g.kind,
+            "study": g.study,
+            "axes": g.axes,
+            "fixed": g.fixed,
+            "blocks": [dataclasses.asdict(b) for b in g.blocks],
+            "engine": spec.engine,
+            "workers": workers,
+            "wall_s": time.perf_counter() - t0,
+            "cells": rows,
+        },
+    )
     write_cells_csv(output / "cells.csv", plan.cells, status, g.axis_names())
     counts = {k: sum(r["state"] == k for r in rows) for k in ("done", "skipped", "failed")}
-    result = {"kind": g.kind, "cells": len(rows), "counts": counts, "sweep": str(output / "sweep.json"),
-              "failed": [r for r in rows if r["state"] == "failed"], "study": None}
+    result = {
+        "kind": g.kind,
+        "cells": len(rows),
+        "counts": counts,
+        "sweep": str(output / "sweep.json"),
+        "failed": [r for r in rows if r["state"] == "failed"],
+        "study": None,
+    }
     if g.study is not None and not counts["failed"]:
         results = [CellResult(c.name, s, c.directory(output), status[c.name].metrics) for c, s in plan.tasks]
         result["study"] = STUDIES[g.study].post(output, g, results, plan.study_options)

@@ -12,6 +12,7 @@ after every cell finished (``results``: :class:`~rfwm.experiments.sweep.records.
 - ``transfer``: environment steps to the first lap, CarRacing-pretrained vs from scratch
   (``transfer.json/.csv/.png``).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass

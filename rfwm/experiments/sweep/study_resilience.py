@@ -6,6 +6,7 @@ completion, reward, detections, adaptation time measured and modelled, interrupt
 ``e7_reward.png`` (cumulative reward, with and without adaptation) and ``e8_grid.png``
 (lap completion and modelled adaptation time over r x E, reward over time).
 """
+
 from __future__ import annotations
 
 import json
@@ -28,7 +29,7 @@ class ResilienceStudyOptions(Spec):
 
 def check(grid, tasks, options) -> None:
     if grid.kind != "closed-loop":
-        raise InputError(f"{grid.source}: study resilience needs kind = \"closed-loop\", got {grid.kind!r}")
+        raise InputError(f'{grid.source}: study resilience needs kind = "closed-loop", got {grid.kind!r}')
     bad = sorted({s.scenario for _, s in tasks if s.scenario.strip().upper() not in ("E7", "E8")})
     if bad:
         raise InputError(f"{grid.source}: study resilience runs E7 and E8 cells, got scenario {', '.join(bad)}")
@@ -55,20 +56,30 @@ def _row(r) -> dict:
     adapt = bool(s.adapt)
     detect = res.get("first_detection_step")
     ratio, epochs = _adaptation(r) if sc == "E8" and adapt else (None, None)
-    return {"scenario": sc, "adapt": adapt, "ratio": ratio, "epochs": epochs, "seed": s.seed, "run": str(r.directory),
-            "lap_completion": m["lap_completion"], "completion_time_s": m["completion_time_s"],
-            "total_reward": m["total_reward"], "termination": m["termination"],
-            "detections": res.get("detections"), "adaptations": res.get("adaptations"),
-            "first_detection_step": detect,
-            "detection_delay_steps": None if detect is None else detect - s.onset,
-            "adaptation_wall_s": res.get("adaptation_wall_s"),
-            "adaptation_modelled_s": first.get("adaptation_modelled_s"),
-            "interruption_steps": res.get("interruption_steps"),
-            "hsv": first.get("theta") if sc == "E7" else None}
+    return {
+        "scenario": sc,
+        "adapt": adapt,
+        "ratio": ratio,
+        "epochs": epochs,
+        "seed": s.seed,
+        "run": str(r.directory),
+        "lap_completion": m["lap_completion"],
+        "completion_time_s": m["completion_time_s"],
+        "total_reward": m["total_reward"],
+        "termination": m["termination"],
+        "detections": res.get("detections"),
+        "adaptations": res.get("adaptations"),
+        "first_detection_step": detect,
+        "detection_delay_steps": None if detect is None else detect - s.onset,
+        "adaptation_wall_s": res.get("adaptation_wall_s"),
+        "adaptation_modelled_s": first.get("adaptation_modelled_s"),
+        "interruption_steps": res.get("interruption_steps"),
+        "hsv": first.get("theta") if sc == "E7" else None,
+    }
 
 
 def post(output: Path, grid, results, options) -> dict:
-    rows = sorted((_row(r) for r in results), key=lambda r: r["seed"])     # per seed: E7, then E8
+    rows = sorted((_row(r) for r in results), key=lambda r: r["seed"])  # per seed: E7, then E8
     onset = results[0].spec.onset
     controller = results[0].spec.controller
     save_json(output / "resilience.json", {"onset": onset, "controller": controller, "rows": rows})
@@ -96,16 +107,24 @@ def cumulative_reward(run_dir: Path) -> tuple[np.ndarray, np.ndarray]:
 
 def plot_e7(rows: list[dict], onset: int, path: Path) -> None:
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     from rfwm.infra.io import save_figure
+
     fig, ax = plt.subplots(figsize=(8, 4))
     for adapt, colour in ((False, "tab:red"), (True, "tab:blue")):
         for i, r in enumerate(sorted((r for r in rows if r["adapt"] == adapt), key=lambda r: r["seed"])):
             t, cum = cumulative_reward(Path(r["run"]))
-            ax.plot(t, cum, c=colour, lw=1.2, alpha=0.8,
-                    label=("with adaptation" if adapt else "without adaptation") if i == 0 else None)
+            ax.plot(
+                t,
+                cum,
+                c=colour,
+                lw=1.2,
+                alpha=0.8,
+                label=("with adaptation" if adapt else "without adaptation") if i == 0 else None,
+            )
     ax.axvline(onset * CONTROL_STEP_S, c="k", ls="--", lw=0.8, label="illumination change")
     ax.set_xlabel("time (s)")
     ax.set_ylabel("cumulative reward")
@@ -134,14 +153,18 @@ def _e8_tables(rows, ratios, epochs):
 
 def plot_e8(rows: list[dict], ratios, epochs, onset: int, path: Path) -> None:
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     from rfwm.infra.io import save_figure
+
     lap, adapt_s, laps_done = _e8_tables(rows, ratios, epochs)
     fig, axes = plt.subplots(1, 3, figsize=(14, 4))
-    for ax, data, title, cmap in ((axes[0], 100 * lap, "lap completion (%, mean over seeds)", "RdYlGn"),
-                                  (axes[1], adapt_s, "adaptation time per adaptation, modelled (s)", "viridis")):
+    for ax, data, title, cmap in (
+        (axes[0], 100 * lap, "lap completion (%, mean over seeds)", "RdYlGn"),
+        (axes[1], adapt_s, "adaptation time per adaptation, modelled (s)", "viridis"),
+    ):
         im = ax.imshow(data, cmap=cmap, origin="lower", aspect="auto")
         ax.set_xticks(range(len(epochs)), [str(e) for e in epochs])
         ax.set_yticks(range(len(ratios)), [f"{r:g}" for r in ratios])
@@ -158,8 +181,14 @@ def plot_e8(rows: list[dict], ratios, epochs, onset: int, path: Path) -> None:
     for g in rows:
         t, cum = cumulative_reward(Path(g["run"]))
         label = "no adaptation" if not g["adapt"] else f"r={g['ratio']:g}, E={g['epochs']}"
-        ax.plot(t, cum, lw=1, label=label if g["seed"] == first_seed else None,
-                c="k" if not g["adapt"] else None, ls="--" if not g["adapt"] else "-")
+        ax.plot(
+            t,
+            cum,
+            lw=1,
+            label=label if g["seed"] == first_seed else None,
+            c="k" if not g["adapt"] else None,
+            ls="--" if not g["adapt"] else "-",
+        )
     ax.axvline(onset * CONTROL_STEP_S, c="k", ls=":", lw=0.8)
     ax.set_xlabel("time (s)")
     ax.set_ylabel("cumulative reward")

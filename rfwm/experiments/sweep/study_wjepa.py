@@ -10,6 +10,7 @@ H, T_G in ms; pooled over the seeds of a value), ``.csv`` and ``.png``; ``<param
 ``L``, ``m`` or ``tau`` for segment_length, dim and window_length, as ``rfwm eval-wjepa
 --sweeps`` reads them.
 """
+
 from __future__ import annotations
 
 import json
@@ -31,16 +32,21 @@ SYMBOLS = {"segment_length": "L", "dim": "m", "window_length": "tau"}
 class WJEPAStudyOptions(Spec):
     """Options of the W-JEPA study (the grid's ``[study_options]``); the held-out laps'
     defaults are those of ``rfwm eval-wjepa``."""
-    parameter: str | None = param(None, "The swept train-wjepa field; none: the grid's one axis other than seed "
-                                        "and repr.")
+
+    parameter: str | None = param(
+        None, "The swept train-wjepa field; none: the grid's one axis other than seed and repr."
+    )
     heldout_seed: int = param(7, "Reset seed of the first held-out lap.", minimum=0)
     episodes: int = param(EvalWJEPASpec.field_default("episodes"), "Held-out laps.", minimum=1)
     scenario: str = param(EvalWJEPASpec.field_default("scenario"), "Scenario of the held-out laps.")
     controller: str = param(EvalWJEPASpec.field_default("controller"), "Controller driving the held-out laps.")
     max_steps: int = param(EvalWJEPASpec.field_default("max_steps"), "Step limit of a held-out lap.", minimum=1)
     spacing: float | None = param(None, "Channel atlas grid spacing in m; none: the atlas's default grid.")
-    cjepa: Path | None = param(None, "C-JEPA for the held-out latents; none: the one the training latents were "
-                                     "computed with, else the shipped cjepa_e1.")
+    cjepa: Path | None = param(
+        None,
+        "C-JEPA for the held-out latents; none: the one the training latents were "
+        "computed with, else the shipped cjepa_e1.",
+    )
 
 
 def swept_param(grid, options) -> str:
@@ -48,8 +54,10 @@ def swept_param(grid, options) -> str:
         return options.parameter
     axes = [a for a in grid.axis_names() if a not in ("seed", "repr")]
     if len(axes) != 1:
-        raise InputError(f"{grid.source}: study wjepa needs study_options.parametereter when the grid has "
-                         f"{len(axes)} axes besides seed and repr ({', '.join(axes) or 'none'})")
+        raise InputError(
+            f"{grid.source}: study wjepa needs study_options.parametereter when the grid has "
+            f"{len(axes)} axes besides seed and repr ({', '.join(axes) or 'none'})"
+        )
     return axes[0]
 
 
@@ -57,7 +65,7 @@ def check(grid, tasks, options) -> None:
     from rfwm.wjepa.run import reset_seeds
 
     if grid.kind != "train-wjepa":
-        raise InputError(f"{grid.source}: study wjepa needs kind = \"train-wjepa\", got {grid.kind!r}")
+        raise InputError(f'{grid.source}: study wjepa needs kind = "train-wjepa", got {grid.kind!r}')
     p = swept_param(grid, options)
     if p not in tasks[0][1].field_names():
         raise InputError(f"{grid.source}: study_options.parametereter {p!r} is not a train-wjepa field")
@@ -65,8 +73,10 @@ def check(grid, tasks, options) -> None:
     for data in sorted({str(s.data) for _, s in tasks}):
         clash = sorted(set(reset_seeds(Path(data))) & held)
         if clash:
-            raise InputError(f"{grid.source}: study_options.heldout_seed {options.heldout_seed}: reset seeds "
-                             f"{clash} were used for training ({data})")
+            raise InputError(
+                f"{grid.source}: study_options.heldout_seed {options.heldout_seed}: reset seeds "
+                f"{clash} were used for training ({data})"
+            )
 
 
 def _heldout_cjepa(options, latents: Path) -> Path:
@@ -78,6 +88,7 @@ def _heldout_cjepa(options, latents: Path) -> Path:
         if model:
             return Path(model)
     from rfwm.infra.model_registry import shipped_model
+
     return shipped_model("cjepa_e1")
 
 
@@ -96,10 +107,16 @@ def _row(value, models: list[Path], pairs, powers, csi0) -> dict:
         torch.set_num_threads(1)
         tgs.append(generation_time_ms(m, csi0))
     err, lv = np.concatenate(errs), np.concatenate(lvs)
-    return {"value": value, "L_P": err.mean(0).tolist(), "L_P_H": float(err[:, -1].mean()),
-            "L_P_H_std": float(err[:, -1].std()), "last_value_L_P_H": float(lv[:, -1].mean()),
-            "T_G_ms": float(np.mean(tgs)), "model": str(models[0]) if len(models) == 1 else [str(p) for p in models],
-            "repr": m.repr_cfg.to_dict()}
+    return {
+        "value": value,
+        "L_P": err.mean(0).tolist(),
+        "L_P_H": float(err[:, -1].mean()),
+        "L_P_H_std": float(err[:, -1].std()),
+        "last_value_L_P_H": float(lv[:, -1].mean()),
+        "T_G_ms": float(np.mean(tgs)),
+        "model": str(models[0]) if len(models) == 1 else [str(p) for p in models],
+        "repr": m.repr_cfg.to_dict(),
+    }
 
 
 def post(output: Path, grid, results, options) -> dict:
@@ -111,8 +128,17 @@ def post(output: Path, grid, results, options) -> dict:
     first = results[0]
     horizon = load_wjepa(first.directory / "wjepa.pt").horizon
     o = options
-    data, lat = collect_heldout(output, o.scenario, o.controller, o.episodes, o.max_steps, o.spacing, o.heldout_seed,
-                                _heldout_cjepa(o, first.spec.latents), horizon)
+    data, lat = collect_heldout(
+        output,
+        o.scenario,
+        o.controller,
+        o.episodes,
+        o.max_steps,
+        o.spacing,
+        o.heldout_seed,
+        _heldout_cjepa(o, first.spec.latents),
+        horizon,
+    )
     pairs = episode_files(data, lat)
     powers = [load_episode_csi(ep)[1].astype(np.float64) for ep, _ in pairs]
     csi0, _ = load_episode_csi(pairs[0][0])
@@ -125,12 +151,24 @@ def post(output: Path, grid, results, options) -> dict:
                 groups.setdefault(getattr(r.spec, field), []).append(r.directory / "wjepa.pt")
         rows = [_row(v, groups[v], pairs, powers, csi0) for v in sorted(groups)]
         stem = output / f"sweep_{kind}_{symbol}"
-        save_json(stem.with_suffix(".json"), {"repr": kind, "param": symbol, "field": field,
-                                              "epochs": first.spec.epochs, "seeds": sorted({r.spec.seed for r in results}),
-                                              "heldout_seed": options.heldout_seed, "rows": rows})
+        save_json(
+            stem.with_suffix(".json"),
+            {
+                "repr": kind,
+                "param": symbol,
+                "field": field,
+                "epochs": first.spec.epochs,
+                "seeds": sorted({r.spec.seed for r in results}),
+                "heldout_seed": options.heldout_seed,
+                "rows": rows,
+            },
+        )
         with atomic_path(stem.with_suffix(".csv")) as tmp:
-            tmp.write_text(f"{symbol},L_P_H_W,L_P_H_std_W,T_G_ms\n" + "\n".join(
-                f"{r['value']},{r['L_P_H']:.6g},{r['L_P_H_std']:.6g},{r['T_G_ms']:.6g}" for r in rows) + "\n")
+            tmp.write_text(
+                f"{symbol},L_P_H_W,L_P_H_std_W,T_G_ms\n"
+                + "\n".join(f"{r['value']},{r['L_P_H']:.6g},{r['L_P_H_std']:.6g},{r['T_G_ms']:.6g}" for r in rows)
+                + "\n"
+            )
         plot_sweep(rows, symbol, kind, stem.with_suffix(".png"))
         files[kind] = {"json": str(stem.with_suffix(".json")), "rows": rows}
     return {"param": symbol, "field": field, "files": files}
@@ -138,14 +176,22 @@ def post(output: Path, grid, results, options) -> dict:
 
 def plot_sweep(rows: list[dict], symbol: str, kind: str, path: Path) -> None:
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     from rfwm.infra.io import save_figure
+
     v = [r["value"] for r in rows]
     fig, ax = plt.subplots(figsize=(6.4, 4))
-    ax.errorbar(v, [r["L_P_H"] for r in rows], yerr=[r["L_P_H_std"] for r in rows], marker="o", capsize=3,
-                label="L_P at H (mean +- std over steps)")
+    ax.errorbar(
+        v,
+        [r["L_P_H"] for r in rows],
+        yerr=[r["L_P_H_std"] for r in rows],
+        marker="o",
+        capsize=3,
+        label="L_P at H (mean +- std over steps)",
+    )
     ax.axhline(rows[0]["last_value_L_P_H"], ls="--", c="gray", label="last value")
     ax.set_xlabel(symbol)
     ax.set_ylabel("L_P (W)")
