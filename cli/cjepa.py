@@ -7,29 +7,24 @@ from pathlib import Path
 
 import click
 
-from rfwm.cli.common import LazyBar, atlas_bar, spec_from_options, spec_option, user_errors
+from rfwm.cli.common import LazyBar, atlas_bar, option_group, spec_from_options, spec_option, user_errors
 from rfwm.experiments import cjepa as runs
 from rfwm.experiments.cjepa import EvalPolicySpec, LatentsSpec, TrainCJEPASpec
 
 # ---------------------------------------------------------------- commands
 
 
-def eval_options(fn):
-    """The policy-evaluation options: the fields of :class:`EvalPolicySpec` but ``model``,
-    ``-o/--output`` and one-line errors."""
-    for opt in reversed(
-        [
-            spec_option(EvalPolicySpec, "scenario"),
-            spec_option(EvalPolicySpec, "episodes"),
-            spec_option(EvalPolicySpec, "max_steps"),
-            spec_option(EvalPolicySpec, "spacing"),
-            click.option("-o", "--output", type=click.Path(path_type=Path), default=None, help="Metrics .json."),
-            spec_option(EvalPolicySpec, "seed"),
-            user_errors,
-        ]
-    ):
-        fn = opt(fn)
-    return fn
+#: The policy-evaluation options: the fields of :class:`EvalPolicySpec` but ``model``,
+#: ``-o/--output`` and one-line errors.
+eval_options = option_group(
+    spec_option(EvalPolicySpec, "scenario"),
+    spec_option(EvalPolicySpec, "episodes"),
+    spec_option(EvalPolicySpec, "max_steps"),
+    spec_option(EvalPolicySpec, "spacing"),
+    click.option("-o", "--output", type=click.Path(path_type=Path), default=None, help="Metrics .json."),
+    spec_option(EvalPolicySpec, "seed"),
+    user_errors,
+)
 
 
 def _echo_json(row: dict) -> None:
@@ -47,14 +42,7 @@ def _train_options(fn):
             required=True,
             help="Trained model .pt (weights + config).",
         ),
-        click.option(
-            "--data",
-            "data",
-            type=click.Path(path_type=Path),
-            multiple=True,
-            default=TrainCJEPASpec.field_default("data"),
-            help=TrainCJEPASpec.field_help("data"),
-        ),
+        spec_option(TrainCJEPASpec, "data", multiple=True),
     ]
     opts += [
         spec_option(TrainCJEPASpec, name)
@@ -78,9 +66,7 @@ def _train_options(fn):
         spec_option(TrainCJEPASpec, "seed"),
         user_errors,
     ]
-    for o in reversed(opts):
-        fn = o(fn)
-    return fn
+    return option_group(*opts)(fn)
 
 
 @click.command("train-cjepa")

@@ -16,6 +16,7 @@ from rfwm.infra.errors import InputError
 __all__ = [
     "user_errors",
     "spec_option",
+    "option_group",
     "spec_from_options",
     "seed_option",
     "LazyBar",
@@ -50,12 +51,13 @@ def spec_option(spec_cls, name: str, *decls: str, **click_kwargs):
     """A ``click.option`` for field ``name`` of ``spec_cls``: its default and help text come
     from the spec (:func:`rfwm.experiments.spec.param`), so the CLI never restates a default.
     ``decls`` default to ``--<name-with-dashes>``; the parameter keeps the field's name, and
-    the option records ``spec_field = (spec_cls, name)`` for the defaults test.
+    the option records ``spec_field = (spec_cls, name)`` for the defaults test. A tuple field
+    is typed comma-separated, or, with ``multiple=True``, as a repeated option.
 
     Example::
 
         @spec_option(ClosedLoopSpec, "laps")
-        @spec_option(ClosedLoopSpec, "kind", "--repr")
+        @spec_option(TrainDQNSpec, "data", multiple=True, required=True)    # --data A --data B
     """
     import types
     import typing
@@ -79,8 +81,12 @@ def spec_option(spec_cls, name: str, *decls: str, **click_kwargs):
             elif kind in (int, float, str, bool):
                 click_kwargs["type"] = kind
             elif typing.get_origin(kind) is tuple:
-                click_kwargs["type"] = str  # comma-separated; the spec parses it
-    if isinstance(default, tuple):
+                item = typing.get_args(kind)[0]
+                repeated = click_kwargs.get("multiple") and item in (Path, int, float, str)
+                click_kwargs["type"] = (click.Path(path_type=Path) if item is Path else item) if repeated else str
+    if isinstance(default, tuple) and click_kwargs.get("multiple"):
+        click_kwargs.setdefault("show_default", bool(default))
+    elif isinstance(default, tuple):
         default = ",".join(map(str, default))  # comma-separated, as typed; click shows it
         click_kwargs.setdefault("show_default", True)
     else:
@@ -92,6 +98,23 @@ def spec_option(spec_cls, name: str, *decls: str, **click_kwargs):
     def decorate(fn):
         fn = click.option(*decls, name, default=default, **click_kwargs)(fn)
         fn.__click_params__[-1].spec_field = (spec_cls, name)
+        return fn
+
+    return decorate
+
+
+def option_group(*decorators):
+    """One decorator applying ``decorators`` in the order listed (the first is the first
+    option of ``--help``): for option sets that several commands share.
+
+    Example::
+
+        engine_options = option_group(spec_option(SweepSpec, "engine"), spec_option(SweepSpec, "workers"))
+    """
+
+    def decorate(fn):
+        for decorator in reversed(decorators):
+            fn = decorator(fn)
         return fn
 
     return decorate

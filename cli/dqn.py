@@ -13,14 +13,7 @@ from rfwm.experiments.baselines import EvalDQNSpec, TrainDQNSpec
 
 @click.command("train-dqn")
 @spec_option(TrainDQNSpec, "scenario")
-@click.option(
-    "--data",
-    "data",
-    type=click.Path(path_type=Path),
-    multiple=True,
-    required=True,
-    help=TrainDQNSpec.field_help("data"),
-)
+@spec_option(TrainDQNSpec, "data", multiple=True, required=True)
 @click.option("-o", "--output", type=click.Path(path_type=Path), required=True, help="Trained Q-network .pt.")
 @spec_option(TrainDQNSpec, "updates")
 @spec_option(TrainDQNSpec, "collect_every")

@@ -17,14 +17,7 @@ from rfwm.experiments.resilience import CalibrateDetectorSpec, TrainVAESpec
 
 
 @click.command("train-vae")
-@click.option(
-    "--data",
-    "data",
-    type=click.Path(path_type=Path),
-    multiple=True,
-    required=True,
-    help=TrainVAESpec.field_help("data"),
-)
+@spec_option(TrainVAESpec, "data", multiple=True, required=True)
 @click.option("-o", "--output", type=click.Path(path_type=Path), required=True, help="VAE checkpoint .pt.")
 @spec_option(TrainVAESpec, "frames")
 @spec_option(TrainVAESpec, "epochs")

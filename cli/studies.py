@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from rfwm.cli.common import spec_from_options, spec_option, user_errors
+from rfwm.cli.common import option_group, spec_from_options, spec_option, user_errors
 from rfwm.cli.sweep import engine_options, run_study
 from rfwm.experiments.sweep.aliases import ResilienceStudySpec, WJEPAStudySpec
 from rfwm.experiments.sweep.run import SweepSpec
@@ -22,34 +22,28 @@ def _split(kwargs: dict) -> tuple[dict, dict]:
     )
 
 
-def _wjepa_options(fn):
-    s = WJEPAStudySpec
-    for opt in reversed(
-        [
-            spec_option(s, "repr", required=True),
-            spec_option(s, "parameter", required=True),
-            spec_option(s, "values", required=True, show_default=False),
-            spec_option(s, "data", required=True),
-            spec_option(s, "latents", required=True),
-        ]
-        + [
-            spec_option(s, n)
-            for n in (
-                "window_length",
-                "segment_length",
-                "hop",
-                "dim",
-                "delay",
-                "pixels",
-                "epochs",
-                "heldout_seed",
-                "episodes",
-                "seed",
-            )
-        ]
-    ):
-        fn = opt(fn)
-    return fn
+_wjepa_options = option_group(
+    spec_option(WJEPAStudySpec, "repr", required=True),
+    spec_option(WJEPAStudySpec, "parameter", required=True),
+    spec_option(WJEPAStudySpec, "values", required=True, show_default=False),
+    spec_option(WJEPAStudySpec, "data", required=True),
+    spec_option(WJEPAStudySpec, "latents", required=True),
+    *(
+        spec_option(WJEPAStudySpec, n)
+        for n in (
+            "window_length",
+            "segment_length",
+            "hop",
+            "dim",
+            "delay",
+            "pixels",
+            "epochs",
+            "heldout_seed",
+            "episodes",
+            "seed",
+        )
+    ),
+)
 
 
 @click.command("sweep-wjepa")
@@ -84,16 +78,12 @@ def sweep_wjepa_cmd(output, **kwargs):
         click.echo(f"wrote {f['json']}")
 
 
-def _resilience_options(fn):
-    s = ResilienceStudySpec
-    for opt in reversed(
-        [
-            spec_option(s, n)
-            for n in ("seeds", "ratios", "epochs", "controller", "onset", "max_steps", "scenarios", "spacing")
-        ]
-    ):
-        fn = opt(fn)
-    return fn
+_resilience_options = option_group(
+    *(
+        spec_option(ResilienceStudySpec, n)
+        for n in ("seeds", "ratios", "epochs", "controller", "onset", "max_steps", "scenarios", "spacing")
+    )
+)
 
 
 @click.command("sweep-resilience")

@@ -9,22 +9,16 @@ from pathlib import Path
 
 import click
 
-from rfwm.cli.common import spec_from_options, spec_option, user_errors, write_sidecar
+from rfwm.cli.common import option_group, spec_from_options, spec_option, user_errors, write_sidecar
 from rfwm.experiments.sweep.run import SweepSpec
 
-
-def engine_options(fn):
-    """--engine, --address, --workers and --retries (shared by the study commands)."""
-    for opt in reversed(
-        [
-            spec_option(SweepSpec, "engine"),
-            spec_option(SweepSpec, "address"),
-            spec_option(SweepSpec, "workers"),
-            spec_option(SweepSpec, "retries"),
-        ]
-    ):
-        fn = opt(fn)
-    return fn
+#: --engine, --address, --workers and --retries (shared by the study commands).
+engine_options = option_group(
+    spec_option(SweepSpec, "engine"),
+    spec_option(SweepSpec, "address"),
+    spec_option(SweepSpec, "workers"),
+    spec_option(SweepSpec, "retries"),
+)
 
 
 def _bar(total: int, desc: str):

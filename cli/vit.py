@@ -11,14 +11,7 @@ from rfwm.experiments.baselines import TrainViTSpec
 
 
 @click.command("train-vit")
-@click.option(
-    "--data",
-    "data",
-    type=click.Path(path_type=Path),
-    multiple=True,
-    required=True,
-    help=TrainViTSpec.field_help("data"),
-)
+@spec_option(TrainViTSpec, "data", multiple=True, required=True)
 @click.option("-o", "--output", type=click.Path(path_type=Path), required=True, help="Trained model .pt.")
 @spec_option(TrainViTSpec, "updates")
 @spec_option(TrainViTSpec, "batch")

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from rfwm.cli.common import LazyBar, atlas_bar, spec_from_options, spec_option, user_errors
+from rfwm.cli.common import LazyBar, atlas_bar, option_group, spec_from_options, spec_option, user_errors
 from rfwm.experiments import wjepa as runs
 from rfwm.experiments.wjepa import EvalWJEPASpec, TrainWJEPASpec
 
@@ -42,9 +42,7 @@ def _train_options(fn):
         spec_option(TrainWJEPASpec, "seed"),
         user_errors,
     ]
-    for o in reversed(opts):
-        fn = o(fn)
-    return fn
+    return option_group(*opts)(fn)
 
 
 @click.command("train-wjepa")
@@ -93,14 +91,7 @@ def train_wjepa_cmd(output, **options):
 
 
 @click.command("eval-wjepa")
-@click.option(
-    "--model",
-    "model",
-    type=click.Path(path_type=Path),
-    multiple=True,
-    default=EvalWJEPASpec.field_default("model"),
-    help=EvalWJEPASpec.field_help("model"),
-)
+@spec_option(EvalWJEPASpec, "model", multiple=True)
 @spec_option(EvalWJEPASpec, "data")
 @spec_option(EvalWJEPASpec, "latents")
 @spec_option(EvalWJEPASpec, "scenario")

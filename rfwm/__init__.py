@@ -16,21 +16,16 @@ from rfwm.infra.numba_cache import configure as _configure_numba_cache
 _configure_numba_cache()  # before any kernel module is imported (see rfwm.infra.numba_cache)
 
 from rfwm.infra.errors import InputError  # noqa: E402
-from rfwm.infra.lazy import lazy_exports  # noqa: E402
 
 __version__ = "0.1.0"
+__all__ = ["InputError", "__version__"]
 
-_REPRESENTATIONS = (
-    "spectrogram",
-    "sliding_spectrograms",
-    "StreamingSpectrogram",
-    "delay_embedding",
-    "persistence_diagrams",
-    "persistence_image",
-    "persistence_images",
-    "StreamingPersistenceImages",
-    "windowed_diagrams",
-    "fit_image_ranges",
-)
-__getattr__, __dir__, _lazy_names = lazy_exports(__name__, {name: "representations" for name in _REPRESENTATIONS})
-__all__ = ["InputError", "__version__", *_lazy_names]
+
+def __getattr__(name: str):
+    """The representations (``rfwm.representations.__all__``), imported on first use."""
+    if not name.startswith("_"):
+        import rfwm.representations as representations
+
+        if name in representations.__all__:
+            return getattr(representations, name)
+    raise AttributeError(f"module 'rfwm' has no attribute {name!r}")

@@ -41,10 +41,13 @@ def test_cli_defaults_come_from_the_spec(name, cmd):
         if bound is not None:
             spec_cls, field = bound
             want = spec_cls.field_default(field)
-            if isinstance(want, tuple):
+            got = opt.default
+            if opt.multiple:
+                got = tuple(got or ())
+            elif isinstance(want, tuple):
                 want = ",".join(map(str, want))
-            if opt.default != want:
-                problems.append(f"--{opt.name}: CLI default {opt.default!r} != {spec_cls.__name__}.{field} {want!r}")
+            if got != want:
+                problems.append(f"--{opt.name}: CLI default {got!r} != {spec_cls.__name__}.{field} {want!r}")
             if "default:" in (opt.help or ""):
                 problems.append(f"--{opt.name}: help restates a default: {opt.help!r}")
         elif opt.name not in FREE and opt.default not in (None, False, ()) and not opt.required:

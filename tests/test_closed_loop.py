@@ -8,21 +8,12 @@ import pytest
 from click.testing import CliRunner
 
 from rfwm.cli.main import main
+from rfwm.experiments.report import METRIC_KEYS
 from rfwm.infra.errors import InputError
 from rfwm.infra.model_registry import shipped_model
 from rfwm.link.model import IMAGE_BITS, LATENT_BITS, VIT_TOKEN_BITS, LinkConfig, downlink_latency_s, uplink
 from rfwm.link.power import BOLTZMANN, PowerConfig
 from rfwm.link.scheduling import AlwaysTransmit, PredictiveScheduler, SchedulerConfig
-
-METRICS = (
-    "completion_time_s",
-    "total_reward",
-    "uplink_rounds",
-    "uplink_energy_J",
-    "uplink_latency_ms",
-    "downlink_latency_ms",
-    "lap_completion",
-)
 
 
 def flat_channel(gain: float, m: int = 8, k: int = 16) -> np.ndarray:
@@ -133,7 +124,7 @@ def test_short_closed_loop_runs(cache, tmp_path, scenario, controller, extra):
     )
     assert res.exit_code == 0, res.output
     m = json.loads((out / "metrics.json").read_text())
-    for k in METRICS:
+    for k in METRIC_KEYS:
         assert k in m
     assert m["steps"] == 40 and m["completion_time_s"] is None and 0 <= m["lap_completion"] < 1
     assert 1 <= m["uplink_rounds"] <= 40 and m["uplink_energy_J"] > 0

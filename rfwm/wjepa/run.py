@@ -136,28 +136,47 @@ def train(
             on_epoch(row)
     model.load_state_dict(trainer.best_state)
     meta = _evaluate_split(model, tr_eps, val_eps, horizon)
-    latents_info = _latents_info(latents_dir)
     meta.update(
-        {
-            "train": train_cfg.to_dict(),
-            "seed": seed,
-            "conditioned": conditioned,
-            "horizon": horizon,
-            "data": str(data_dir),
-            "latents": str(latents_dir),
-            "episodes": [p[0].name for p in pairs],
-            "train_reset_seeds": reset_seeds(data_dir),
-            "val_episodes": val_episodes,
-            "cjepa": latents_info.get("model"),
-            "cjepa_sha256": latents_info.get("model_sha256"),
-            "history": trainer.history,
-            "train_seconds": seconds,
-            "seconds_per_epoch": seconds / max(trainer.epoch, 1),
-            "best_epoch": int(np.argmin([h.get("val_L_P_mean", h["L_P"]) for h in trainer.history]) + 1),
-        }
+        _run_metadata(
+            train_cfg, trainer, data_dir, latents_dir, pairs, seed, conditioned, horizon, val_episodes, seconds
+        )
     )
     save_checkpoint(output, model_record(model, repr_cfg, trainer.best_state, meta))
     return meta
+
+
+def _run_metadata(
+    train_cfg,
+    trainer,
+    data_dir: Path,
+    latents_dir: Path,
+    pairs,
+    seed: int,
+    conditioned: bool,
+    horizon: int,
+    val_episodes: int,
+    seconds: float,
+) -> dict:
+    """What a trained model records about its run: settings, data, the C-JEPA its latents
+    came from, the training history and timing."""
+    latents_info = _latents_info(latents_dir)
+    return {
+        "train": train_cfg.to_dict(),
+        "seed": seed,
+        "conditioned": conditioned,
+        "horizon": horizon,
+        "data": str(data_dir),
+        "latents": str(latents_dir),
+        "episodes": [p[0].name for p in pairs],
+        "train_reset_seeds": reset_seeds(data_dir),
+        "val_episodes": val_episodes,
+        "cjepa": latents_info.get("model"),
+        "cjepa_sha256": latents_info.get("model_sha256"),
+        "history": trainer.history,
+        "train_seconds": seconds,
+        "seconds_per_epoch": seconds / max(trainer.epoch, 1),
+        "best_epoch": int(np.argmin([h.get("val_L_P_mean", h["L_P"]) for h in trainer.history]) + 1),
+    }
 
 
 def _csi_shape(episode_path: Path) -> tuple[int, int, int]:
