@@ -141,7 +141,6 @@ def eval_cjepa_cmd(output, **options):
 @spec_option(LatentsSpec, "data", required=True)
 @click.option("-o", "--output", type=click.Path(path_type=Path), required=True, help="Output directory.")
 @spec_option(LatentsSpec, "horizon")
-@spec_option(LatentsSpec, "seed")
 @user_errors
 def latents_cmd(output, **options):
     """Per-step C-JEPA latents (h_t, z_t) for every episode of a collected directory.

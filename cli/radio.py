@@ -44,7 +44,6 @@ def _grid_options(spec_cls):
     default=None,
     help="Write the Mitsuba XML scene (and meshes/) for Sionna RT into this directory.",
 )
-@spec_option(SceneSpec, "seed")
 @user_errors
 def scene_cmd(plot, output, export_xml, **options):
     """Show, save or export the scene description shared by Sionna RT and PyBullet.
@@ -79,7 +78,6 @@ def scene_cmd(plot, output, export_xml, **options):
 )
 @click.option("--plot", type=click.Path(path_type=Path), default=None, help="PNG of site gains and p_t along the lap.")
 @_grid_options(ChannelSpec)
-@spec_option(ChannelSpec, "seed")
 @user_errors
 def channel_cmd(output, plot, **options):
     """Drive the reference trajectory and write the Sionna RT uplink CSI at every 35 ms step.
@@ -120,7 +118,6 @@ def atlas_group():
 @scenario_options(AtlasSpec)
 @spec_option(AtlasSpec, "rebuild")
 @_grid_options(AtlasSpec)
-@spec_option(AtlasSpec, "seed")
 @user_errors
 def atlas_build_cmd(**options):
     """Ray-trace a scenario's atlas once and cache it.
@@ -145,7 +142,6 @@ def atlas_build_cmd(**options):
 @atlas_group.command("info")
 @spec_option(AtlasInfoSpec, "cache_dir")
 @click.option("--json", "as_json", is_flag=True, help="Print the metadata as JSON.")
-@spec_option(AtlasInfoSpec, "seed")
 @user_errors
 def atlas_info_cmd(as_json, **options):
     """List cached atlases: key, scene, carrier, grid, nodes, size.

@@ -29,7 +29,6 @@ def _summary(output: Path, r: dict) -> str:
 @spec_option(SpectrogramSpec, "window")
 @spec_option(SpectrogramSpec, "reduce")
 @click.option("--plot", type=click.Path(path_type=Path), default=None, help="PNG of the first and last window.")
-@spec_option(SpectrogramSpec, "seed")
 @user_errors
 def spectrogram_cmd(csi, output, plot, **options):
     """Spectrogram image of every sliding window of a CSI time series.
@@ -82,7 +81,6 @@ def spectrogram_cmd(csi, output, plot, **options):
 @spec_option(PersistenceImageSpec, "homology")
 @spec_option(PersistenceImageSpec, "series")
 @click.option("--plot", type=click.Path(path_type=Path), default=None, help="PNG of the first and last window.")
-@spec_option(PersistenceImageSpec, "seed")
 @user_errors
 def persistence_image_cmd(csi, output, plot, **options):
     """Persistence image of every sliding window of a CSI time series.

@@ -67,7 +67,6 @@ def train_vae_cmd(output, **options):
 @spec_option(CalibrateDetectorSpec, "max_steps")
 @spec_option(CalibrateDetectorSpec, "vae")
 @spec_option(CalibrateDetectorSpec, "spacing")
-@spec_option(CalibrateDetectorSpec, "seed")
 @user_errors
 def calibrate_detector_cmd(output, **options):
     """Calibrate the latent-inconsistency detector on nominal E1 laps.

@@ -13,7 +13,7 @@ for c in proposed always dqn pid; do
   $RFWM closed-loop --scenario E1 --controller "$c" --seed 0 -o "$out/runs/e1/${c}_s0"
 done
 $RFWM report "$out/runs" -o "$out/report"
-$RFWM channel --scenario E1 -o "$out/csi.npz" --plot "$out/channel.png" --seed 0
+$RFWM channel --scenario E1 -o "$out/csi.npz" --plot "$out/channel.png"
 $RFWM spectrogram "$out/csi.npz" -o "$out/spectrogram.npy" --window-length 128 --segment-length 64 --stride 4 --plot "$out/spectrogram.png"
 $RFWM persistence-image "$out/csi.npz" -o "$out/pi.npy" --window-length 128 --dim 10 --homology 0,1 --stride 4 --plot "$out/pi.png"
 echo "demo: report in $out/report/report.md; runs (metrics.json, trace.csv, trajectory.png, power.png) in $out/runs/;"

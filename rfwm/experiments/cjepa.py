@@ -94,7 +94,6 @@ class LatentsSpec(Spec):
     model: Path | None = param(None, "C-JEPA checkpoint; none: the shipped cjepa_e1.")
     data: Path | None = param(None, "Episode directory.")
     horizon: int = param(5, "Imagination steps H stored per step (h_imag, z_imag) for W-JEPA.", minimum=1)
-    seed: int = seed_param()
 
 
 # ---------------------------------------------------------------- shared run plumbing
@@ -235,7 +234,6 @@ def export_latents(spec: LatentsSpec, output: Path, *, progress: Progress | None
         "data": str(spec.data),
         "episodes": len(files),
         "horizon": spec.horizon,
-        "seed": spec.seed,
         "spec": spec.to_dict(),
     }
     save_json(output / "latents.json", info)

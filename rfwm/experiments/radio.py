@@ -18,7 +18,7 @@ from typing import Callable
 
 import numpy as np
 
-from rfwm.experiments.common import argument_default, check_output_path, seed_param, write_sidecar
+from rfwm.experiments.common import argument_default, check_output_path, write_sidecar
 from rfwm.experiments.scenarios import get_scenario
 from rfwm.experiments.spec import Spec, param
 from rfwm.infra.constants import CONTROL_STEP_S
@@ -64,7 +64,6 @@ class SceneSpec(Spec):
     """The scene description of ``scenario`` (shared by Sionna RT and PyBullet)."""
 
     scenario: str = scenario_param()
-    seed: int = seed_param()
 
 
 @dataclass(frozen=True)
@@ -79,7 +78,6 @@ class AtlasSpec(Spec):
     max_depth: int = max_depth_param()
     diffraction: bool = diffraction_param()
     cache_dir: Path | None = cache_dir_param()
-    seed: int = seed_param()
 
     def validate(self) -> "AtlasSpec":
         super().validate()
@@ -100,7 +98,6 @@ class ChannelSpec(Spec):
     max_depth: int = max_depth_param()
     diffraction: bool = diffraction_param()
     cache_dir: Path | None = cache_dir_param()
-    seed: int = seed_param()
 
     def validate(self) -> "ChannelSpec":
         super().validate()
@@ -113,7 +110,6 @@ class AtlasInfoSpec(Spec):
     """The cached atlases under ``cache_dir`` (None: $RFWM_CACHE_DIR or ~/.cache/rfwm)."""
 
     cache_dir: Path | None = cache_dir_param()
-    seed: int = seed_param()
 
 
 # ------------------------------------------------------------------ scene
@@ -230,7 +226,6 @@ def channel(
             "dt": CONTROL_STEP_S,
             "grid": dataclasses.asdict(grid),
             "solver": dataclasses.asdict(solver),
-            "seed": spec.seed,
         },
         results,
     )

@@ -64,7 +64,6 @@ class SpectrogramSpec(Spec):
         "Average power over channels: none (keep all), ap (per AP site = first channel axis), all.",
         choices=tuple(REDUCE),
     )
-    seed: int = seed_param()
 
     def validate(self) -> "SpectrogramSpec":
         super().validate()
@@ -96,7 +95,6 @@ class PersistenceImageSpec(Spec):
         "Series embedded: total gain in dB, per-AP gain in dB, mean amplitude, or the raw real array.",
         choices=SERIES,
     )
-    seed: int = seed_param()
 
     def validate(self) -> "PersistenceImageSpec":
         super().validate()
@@ -213,7 +211,6 @@ def spectrogram_file(
         stride=spec.stride,
         window=spec.window,
         reduce=spec.reduce,
-        seed=spec.seed,
         onesided=bool(np.isrealobj(x)),
     )
     results = dict(
@@ -302,7 +299,6 @@ def persistence_image_file(spec: PersistenceImageSpec, input: Path, output: Path
         sigma=grid["sigma"],
         homology=list(spec.homology),
         series=spec.series,
-        seed=spec.seed,
         birth_range=list(grid["birth_range"]),
         pers_range=list(grid["pers_range"]),
         pixel_size=grid["pixel_size"],

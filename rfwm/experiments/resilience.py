@@ -148,7 +148,6 @@ class CalibrateDetectorSpec(Spec):
         None, "Repair VAE whose D_past gives the lens check's core pixels; none: the shipped vae_e1."
     )
     spacing: float | None = param(None, ClosedLoopSpec.field_help("spacing"))
-    seed: int = seed_param()
 
     def validate(self) -> "CalibrateDetectorSpec":
         super().validate()
@@ -229,7 +228,6 @@ def _calibration(spec: CalibrateDetectorSpec, deltas, lens_traces, runs, core: s
         "nominal_delta": {f"p{q:g}": float(np.percentile(judged, q)) for q in PERCENTILES}
         | {"mean": mu0, "std": float(judged.std())},
         "samples": int(judged.size),
-        "calibration_seed": spec.seed,
         "lens_check": {"nominal_max": lens_max, "nominal_p99": lens_p99, "margin": spec.lens_margin},
     }
     return record, {"max_cusum": max(peaks), "median_delta": float(np.median(judged))}
