@@ -61,6 +61,7 @@ def _run(spec: ClosedLoopSpec, output: Path, progress: bool = True) -> dict:
 
 @click.command("closed-loop")
 @spec_option(S, "scenario")
+@spec_option(S, "scene")
 @spec_option(S, "carrier")
 @spec_option(S, "controller")
 @spec_option(S, "repr")
@@ -83,10 +84,17 @@ def _run(spec: ClosedLoopSpec, output: Path, progress: bool = True) -> dict:
 @spec_option(S, "vit")
 @spec_option(S, "spacing")
 @spec_option(S, "overlap")
-@click.option("-o", "--output", type=click.Path(path_type=Path), required=True, help="Run directory.")
+@click.option(
+    "-o",
+    "--output",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="Run directory; none: runs/<scenario>/<controller>_s<seed> in the working directory.",
+)
 @spec_option(S, "seed")
+@click.option("--force", is_flag=True, help="Overwrite an existing run directory.")
 @user_errors
-def closed_loop_cmd(output, **options):
+def closed_loop_cmd(output, force, **options):
     """Run the synchronized closed loop: robot, ray-traced channel, remote controller, link.
 
     Writes OUTPUT/metrics.json (completion_time_s, total_reward, uplink_rounds,
@@ -98,6 +106,8 @@ def closed_loop_cmd(output, **options):
 
     \b
     Examples:
+      rfwm closed-loop --scenario E4                    # -> runs/E4/proposed_s0/
+      rfwm closed-loop --scene hall.toml --controller pid   # a user scene -> runs/hall-E1/pid_s0/
       rfwm closed-loop --scenario E1 --controller proposed -o runs/e1/proposed_s0
       rfwm closed-loop --scenario E3 --controller dqn --seed 1 -o runs/e3/dqn_s1
       rfwm closed-loop --scenario E4 --carrier 2.6e9 --controller pid -o runs/e4_26/pid_s0
@@ -106,7 +116,13 @@ def closed_loop_cmd(output, **options):
       rfwm closed-loop --scenario E7 --adapt -o runs/e7/adapt_s0
       rfwm closed-loop --scenario E8 --ratio 0.5 --epochs 5 -o runs/e8/r05_e5
     """
-    m = _run(spec_from_options(ClosedLoopSpec, options), output)
+    from rfwm.experiments.outputs import closed_loop_output, refuse_existing
+
+    spec = spec_from_options(ClosedLoopSpec, options)
+    if output is None:
+        output = closed_loop_output(spec.scenario, spec.controller, spec.seed, spec.scene)
+    refuse_existing(output, force)
+    m = _run(spec, output)
     done = (
         f"lap in {m['completion_time_s']:.1f} s"
         if m["completion_time_s"]
@@ -125,9 +141,12 @@ def closed_loop_cmd(output, **options):
 
 @click.command("report")
 @click.argument("runs", type=click.Path(path_type=Path))
-@click.option("-o", "--output", type=click.Path(path_type=Path), required=True, help="Report directory.")
+@click.option(
+    "-o", "--output", type=click.Path(path_type=Path), default=None, help="Report directory; none: RUNS/report."
+)
+@click.option("--force", is_flag=True, help="Overwrite an existing report.")
 @user_errors
-def report_cmd(runs, output):
+def report_cmd(runs, output, force):
     """Paper-style tables (mean ± std over seeds) and figures from closed-loop run directories.
 
     Scans RUNS recursively for metrics.json (+ config.json) and groups runs by scenario,
@@ -137,9 +156,14 @@ def report_cmd(runs, output):
     OUTPUT/summary.json and OUTPUT/energy_time.png.
 
     \b
-    Example:
+    Examples:
+      rfwm report runs/                 # -> runs/report/report.md
       rfwm report runs/ -o report/
     """
+    from rfwm.experiments.outputs import refuse_existing
+
+    output = Path(runs) / "report" if output is None else output
+    refuse_existing(output / "report.md", force)
     r = build_report(spec_from_options(ReportSpec, {"runs": runs}), output)
     click.echo(r["markdown"])
     click.echo(f"wrote {output / 'report.md'}")

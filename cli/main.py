@@ -59,13 +59,18 @@ def main():
 
 @main.command("example-csi")
 @click.option(
-    "-o", "--output", type=click.Path(path_type=Path), required=True, help="Output .npz (csi, positions, dt)."
+    "-o",
+    "--output",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="Output .npz (csi, positions, dt); none: csi.npz.",
 )
 @spec_option(ExampleCSISpec, "steps")
 @spec_option(ExampleCSISpec, "speed")
 @spec_option(ExampleCSISpec, "seed")
+@click.option("--force", is_flag=True, help="Overwrite existing outputs.")
 @user_errors
-def example_csi_cmd(output, **options):
+def example_csi_cmd(output, force, **options):
     """Write a synthetic multipath CSI series (T, 3, 8, 16) for trying the representations.
 
     A closed-form geometric model (line of sight plus point scatterers, 3 AP sites with 4x2
@@ -76,8 +81,12 @@ def example_csi_cmd(output, **options):
     Example:
       rfwm example-csi -o csi.npz --steps 600 --seed 1
     """
+    from rfwm.experiments.common import sidecar_path
+    from rfwm.experiments.outputs import refuse_existing
     from rfwm.experiments.representations import example_csi_file
 
+    output = Path("csi.npz") if output is None else output
+    refuse_existing(output, force, sidecar_path(output))
     r = example_csi_file(spec_from_options(ExampleCSISpec, options), output)
     click.echo(f"wrote {output} csi {tuple(r['shape'])}")
 

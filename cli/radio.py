@@ -13,10 +13,11 @@ __all__ = ["SCENARIO_HELP", "scenario_options", "scene_cmd", "channel_cmd", "atl
 
 
 def scenario_options(spec_cls):
-    """--scenario and --carrier of ``spec_cls``, shared by every command that runs a scenario."""
+    """--scenario, --scene and --carrier of ``spec_cls``, shared by every command that runs a scenario."""
 
     def decorate(fn):
         fn = spec_option(spec_cls, "carrier")(fn)
+        fn = spec_option(spec_cls, "scene")(fn)
         return spec_option(spec_cls, "scenario")(fn)
 
     return decorate
@@ -36,25 +37,61 @@ def _grid_options(spec_cls):
 
 @click.command("scene")
 @spec_option(SceneSpec, "scenario")
+@spec_option(SceneSpec, "scene")
 @click.option("--plot", type=click.Path(path_type=Path), default=None, help="PNG top view: road, objects, APs.")
-@click.option("-o", "--output", type=click.Path(path_type=Path), default=None, help="Write the scene description JSON.")
+@click.option(
+    "-o",
+    "--output",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="Write the scene description JSON (with --template: the scene file, default scene.toml).",
+)
 @click.option(
     "--export-xml",
     type=click.Path(path_type=Path),
     default=None,
     help="Write the Mitsuba XML scene (and meshes/) for Sionna RT into this directory.",
 )
+@click.option(
+    "--template", is_flag=True, default=False, help="Write an editable example scene file (TOML) to -o and stop."
+)
+@click.option(
+    "--example",
+    type=click.Choice(("yard", "hall")),
+    default=None,
+    help="--template: which example; none: yard, the built-in scene.",
+)
+@click.option("--force", is_flag=True, help="Overwrite existing outputs.")
 @user_errors
-def scene_cmd(plot, output, export_xml, **options):
+def scene_cmd(plot, output, export_xml, template, example, force, **options):
     """Show, save or export the scene description shared by Sionna RT and PyBullet.
+
+    --scene FILE reads a user scene file (road, objects, AP sites, radio; see
+    docs/scenes.md); --template writes one to start from.
 
     \b
     Examples:
       rfwm scene --plot scene.png
       rfwm scene --scenario E2 -o scene_e2.json --export-xml scene_e2/
+      rfwm scene --template                          # -> scene.toml (the built-in yard)
+      rfwm scene --template --example hall -o hall.toml
+      rfwm scene --scene hall.toml --plot hall.png
     """
+    from rfwm.experiments.outputs import refuse_existing
     from rfwm.experiments.radio import write_scene
 
+    if template:
+        from rfwm.experiments.radio import write_scene_template
+
+        output = Path("scene.toml") if output is None else output
+        refuse_existing(output, force)
+        r = write_scene_template(output, example or "yard")
+        click.echo(
+            f"wrote {output}: scene {r['name']}, lap {r['lap_m']:.2f} m, {r['objects']} objects, "
+            f"{r['ap_sites']} AP sites; use it with --scene {output}"
+        )
+        return
+    refuse_existing(output, force, plot, export_xml)
     r = write_scene(spec_from_options(SceneSpec, options), output=output, export_xml=export_xml, plot=plot)
     for path in r["written"]:
         click.echo(f"wrote {path}")
@@ -66,6 +103,7 @@ def scene_cmd(plot, output, export_xml, **options):
 
 @click.command("channel")
 @spec_option(ChannelSpec, "scenario")
+@spec_option(ChannelSpec, "scene")
 @spec_option(ChannelSpec, "laps")
 @spec_option(ChannelSpec, "speed")
 @spec_option(ChannelSpec, "carrier")
@@ -73,13 +111,15 @@ def scene_cmd(plot, output, export_xml, **options):
     "-o",
     "--output",
     type=click.Path(path_type=Path),
-    required=True,
-    help="Output .npz: csi (T,3,8,16), poses, times, target_power, serving_ap, site_gain_db.",
+    default=None,
+    help="Output .npz: csi (T,3,8,16), poses, times, target_power, serving_ap, site_gain_db; "
+    "none: csi_<scenario>.npz in the working directory.",
 )
 @click.option("--plot", type=click.Path(path_type=Path), default=None, help="PNG of site gains and p_t along the lap.")
 @_grid_options(ChannelSpec)
+@click.option("--force", is_flag=True, help="Overwrite existing outputs.")
 @user_errors
-def channel_cmd(output, plot, **options):
+def channel_cmd(output, plot, force, **options):
     """Drive the reference trajectory and write the Sionna RT uplink CSI at every 35 ms step.
 
     The channel comes from the scenario's ray-traced atlas (built once and cached, keyed
@@ -88,12 +128,18 @@ def channel_cmd(output, plot, **options):
 
     \b
     Examples:
+      rfwm channel                                   # -> csi_e1.npz (+ csi_e1.json)
+      rfwm channel --scene hall.toml --plot hall_channel.png
       rfwm channel --scenario E1 -o csi.npz --plot channel.png
       rfwm channel --scenario E4 --carrier 2.6e9 --laps 2 --speed 0.3 -o csi_26.npz
     """
+    from rfwm.experiments.common import sidecar_path
+    from rfwm.experiments.outputs import channel_output, refuse_existing
     from rfwm.experiments.radio import channel
 
     spec = spec_from_options(ChannelSpec, options)
+    output = channel_output(spec.scenario, spec.scene) if output is None else output
+    refuse_existing(output, force, sidecar_path(output), plot)
     with atlas_bar(f"ray tracing {spec.scenario} atlas") as progress:
         r = channel(spec, output, plot=plot, atlas_progress=progress)
     p = r["target_power_w"]

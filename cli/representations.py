@@ -10,6 +10,16 @@ from rfwm.cli.common import spec_from_options, spec_option, user_errors
 from rfwm.experiments.representations import PersistenceImageSpec, SpectrogramSpec
 
 
+def _output(csi: Path, output: Path | None, kind: str, force: bool, plot: Path | None) -> Path:
+    """``output``, or ``<csi stem>.<kind>.npy`` beside CSI; refused if it (or its sidecar) exists without --force."""
+    from rfwm.experiments.common import sidecar_path
+    from rfwm.experiments.outputs import refuse_existing, representation_output
+
+    output = representation_output(csi, kind) if output is None else output
+    refuse_existing(output, force, sidecar_path(output), *([plot] if plot is not None else []))
+    return output
+
+
 def _summary(output: Path, r: dict) -> str:
     return (
         f"wrote {output} {tuple(r['shape'])} ({r['ms_per_window']:.3f} ms/window after a first call of "
@@ -20,7 +30,11 @@ def _summary(output: Path, r: dict) -> str:
 @click.command("spectrogram")
 @click.argument("csi", type=click.Path(path_type=Path))
 @click.option(
-    "-o", "--output", type=click.Path(path_type=Path), required=True, help="Output .npy of spectrogram images."
+    "-o",
+    "--output",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="Output .npy of spectrogram images; none: CSI's name with .spectrogram.npy, beside it.",
 )
 @spec_option(SpectrogramSpec, "window_length")
 @spec_option(SpectrogramSpec, "segment_length")
@@ -29,8 +43,9 @@ def _summary(output: Path, r: dict) -> str:
 @spec_option(SpectrogramSpec, "window")
 @spec_option(SpectrogramSpec, "reduce")
 @click.option("--plot", type=click.Path(path_type=Path), default=None, help="PNG of the first and last window.")
+@click.option("--force", is_flag=True, help="Overwrite existing outputs.")
 @user_errors
-def spectrogram_cmd(csi, output, plot, **options):
+def spectrogram_cmd(csi, output, plot, force, **options):
     """Spectrogram image of every sliding window of a CSI time series.
 
     CSI is a (T, ...) real or complex array in .npy/.npz (e.g. (T, 3, 8, 16) = AP site x
@@ -39,6 +54,7 @@ def spectrogram_cmd(csi, output, plot, **options):
 
     \b
     Examples:
+      rfwm spectrogram csi.npz                  # -> csi.spectrogram.npy + csi.spectrogram.json
       rfwm spectrogram csi.npz -o spec.npy --window-length 128 --segment-length 64 --plot spec.png
       rfwm spectrogram csi.npy -o spec_ap.npy --reduce ap --stride 4
     """
@@ -46,6 +62,7 @@ def spectrogram_cmd(csi, output, plot, **options):
 
     from rfwm.experiments.representations import shows_progress, spectrogram_file
 
+    output = _output(csi, output, "spectrogram", force, plot)
     bar = None
 
     def windows(n: int) -> None:
@@ -70,7 +87,11 @@ def spectrogram_cmd(csi, output, plot, **options):
 @click.command("persistence-image")
 @click.argument("csi", type=click.Path(path_type=Path))
 @click.option(
-    "-o", "--output", type=click.Path(path_type=Path), required=True, help="Output .npy of persistence images."
+    "-o",
+    "--output",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="Output .npy of persistence images; none: CSI's name with .persistence-image.npy, beside it.",
 )
 @spec_option(PersistenceImageSpec, "window_length")
 @spec_option(PersistenceImageSpec, "dim")
@@ -81,8 +102,9 @@ def spectrogram_cmd(csi, output, plot, **options):
 @spec_option(PersistenceImageSpec, "homology")
 @spec_option(PersistenceImageSpec, "series")
 @click.option("--plot", type=click.Path(path_type=Path), default=None, help="PNG of the first and last window.")
+@click.option("--force", is_flag=True, help="Overwrite existing outputs.")
 @user_errors
-def persistence_image_cmd(csi, output, plot, **options):
+def persistence_image_cmd(csi, output, plot, force, **options):
     """Persistence image of every sliding window of a CSI time series.
 
     The series (default: total channel gain in dB, 10*log10 of the mean |g|^2 over all
@@ -93,10 +115,12 @@ def persistence_image_cmd(csi, output, plot, **options):
 
     \b
     Examples:
+      rfwm persistence-image csi.npz            # -> csi.persistence-image.npy + .json
       rfwm persistence-image csi.npz -o pi.npy --window-length 128 --dim 10 --plot pi.png
       rfwm persistence-image csi.npz -o pi_ap.npy --series gain-db-ap --homology 0,1 --stride 8
     """
     from rfwm.experiments.representations import persistence_image_file
 
+    output = _output(csi, output, "persistence-image", force, plot)
     r = persistence_image_file(spec_from_options(PersistenceImageSpec, options), csi, output, plot=plot)
     click.echo(_summary(output, r))

@@ -16,9 +16,19 @@ _REPR_FIELDS = ("window_length", "segment_length", "hop", "dim", "delay", "pixel
 def _train_options(fn):
     opts = [
         spec_option(TrainWJEPASpec, "repr"),
-        spec_option(TrainWJEPASpec, "data", required=True),
-        spec_option(TrainWJEPASpec, "latents", required=True),
-        click.option("-o", "--output", type=click.Path(path_type=Path), required=True, help="Output checkpoint (.pt)."),
+        spec_option(TrainWJEPASpec, "data"),
+        spec_option(TrainWJEPASpec, "latents"),
+        spec_option(TrainWJEPASpec, "episodes"),
+        click.option(
+            "-o",
+            "--output",
+            type=click.Path(path_type=Path),
+            default=None,
+            help="Output checkpoint (.pt); none: wjepa_<repr>.pt in the working directory.",
+        ),
+        click.option(
+            "--force", is_flag=True, help="Overwrite an existing checkpoint (not with --resume: it continues)."
+        ),
     ]
     opts += [
         spec_option(TrainWJEPASpec, name)
@@ -47,7 +57,7 @@ def _train_options(fn):
 
 @click.command("train-wjepa")
 @_train_options
-def train_wjepa_cmd(output, **options):
+def train_wjepa_cmd(output, force, **options):
     """Train W-JEPA on collected episodes and their C-JEPA latents.
 
     Representations are computed with the fast kernels and cached (keyed by the CSI and
@@ -58,14 +68,22 @@ def train_wjepa_cmd(output, **options):
 
     \b
     Examples:
+      rfwm train-wjepa                  # the default E1 data set (collected once, cached) -> wjepa_csi.pt
       rfwm collect --scenario E1 --controller pid-eps --episodes 16 --max-steps 3000 -o data/e1 --seed 100
       rfwm latents --data data/e1 -o data/e1_latents
       rfwm train-wjepa --repr csi --data data/e1 --latents data/e1_latents -o wjepa_csi.pt
       rfwm train-wjepa --repr pi --dim 5 --window-length 64 --data data/e1 --latents data/e1_latents -o wjepa_pi.pt
       rfwm train-wjepa --repr spectrogram --no-condition --data data/e1 --latents data/e1_latents -o spec_uncond.pt
     """
+    from rfwm.experiments.common import sidecar_path
+    from rfwm.experiments.outputs import refuse_existing
+
     spec = spec_from_options(TrainWJEPASpec, options)
+    output = Path(f"wjepa_{spec.repr}.pt") if output is None else output
+    if not spec.resume:
+        refuse_existing(output, force, sidecar_path(output))
     bar = LazyBar(desc="epoch", unit="batch", leave=False)
+    laps = LazyBar(auto_close=False, desc="collecting the default data set", unit="step", leave=False)
 
     def on_epoch(row: dict) -> None:
         bar.close()
@@ -77,9 +95,16 @@ def train_wjepa_cmd(output, **options):
 
     try:
         result = runs.train_wjepa(
-            spec, output, on_batch=bar.to, on_epoch=on_epoch, on_status=lambda s: click.echo(s, err=True)
+            spec,
+            output,
+            on_batch=bar.to,
+            on_epoch=on_epoch,
+            on_status=lambda s: (laps.close(), click.echo(s, err=True)),
+            data_progress=laps.update,
+            atlas_progress=atlas_bar().to,
         )
     finally:
+        laps.close()
         bar.close()
     if "val_L_P" in result:
         v = result["val_L_P"]

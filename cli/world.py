@@ -21,7 +21,13 @@ __all__ = ["CONTROLLER_HELP", "collect_cmd", "drive_cmd"]
 @spec_option(CollectSpec, "max_steps")
 @spec_option(CollectSpec, "epsilon")
 @spec_option(CollectSpec, "spacing")
-@click.option("-o", "--output", type=click.Path(path_type=Path), required=True, help="Output directory.")
+@click.option(
+    "-o",
+    "--output",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="Output directory (a rerun resumes it); none: data/<scenario>_<controller>.",
+)
 @spec_option(CollectSpec, "seed")
 @user_errors
 def collect_cmd(output, **options):
@@ -41,8 +47,10 @@ def collect_cmd(output, **options):
 
     from rfwm.cli.common import echo_episode
     from rfwm.experiments.data import collect
+    from rfwm.experiments.outputs import collect_output
 
     spec = spec_from_options(CollectSpec, options)
+    output = collect_output(spec.scenario, spec.controller, spec.scene) if output is None else output
     bar = None
 
     def start(i: int) -> None:

@@ -28,6 +28,7 @@ from pathlib import Path
 from typing import Callable
 
 from rfwm.experiments.controllers import CONTROLLERS, ControllerEntry
+from rfwm.experiments.radio import scene_param
 from rfwm.experiments.scenarios import ScenarioEntry, loop_scenario
 from rfwm.experiments.spec import Spec, param
 from rfwm.infra.errors import InputError
@@ -47,6 +48,7 @@ class ClosedLoopSpec(Spec):
         "E5 representations (--repr), E6 forced consecutive uplink losses (--losses), "
         "E7 illumination change, E8 mud on the camera (from --onset).",
     )
+    scene: Path | None = scene_param()
     carrier: float | None = param(None, "Carrier in Hz (E4: 1.9e9 or 2.6e9); none: the scenario's.")
     controller: str = param(
         "proposed",
@@ -239,6 +241,7 @@ def build_env(spec: ClosedLoopSpec, setup: LoopSetup, atlas_progress: Callable[[
         laps=spec.laps,
         atlas_progress=atlas_progress,
         perturbation=setup.perturbation,
+        scene_file=spec.scene,
     )
 
 
@@ -263,6 +266,7 @@ def run_config(spec: ClosedLoopSpec, setup: LoopSetup) -> dict:
     return {
         "scenario": spec.scenario,
         "env_scenario": setup.scenario.world,
+        "scene": None if spec.scene is None else str(spec.scene),
         "carrier": spec.carrier,
         "controller": spec.controller,
         "repr": spec.repr if predictive else None,

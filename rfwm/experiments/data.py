@@ -20,7 +20,7 @@ from typing import Callable
 import numpy as np
 
 from rfwm.experiments.common import argument_default, check_output_path, seed_param, write_sidecar
-from rfwm.experiments.radio import carrier_param, scenario_param, spacing_param
+from rfwm.experiments.radio import carrier_param, scenario_param, scene_param, spacing_param
 from rfwm.experiments.spec import Spec, param
 from rfwm.infra.constants import CONTROL_STEP_S
 from rfwm.infra.errors import InputError
@@ -47,10 +47,12 @@ def make_env(
     laps: int = 1,
     perturbation=None,
     atlas_progress: AtlasProgress | None = None,
+    scene: Path | None = None,
 ) -> RoadLoopEnv:
     """The :class:`RoadLoopEnv` a ``controller`` drives (continuous actions for ``pid``, the
     discrete CarRacing actions otherwise), on the atlas grid of ``spacing`` m (``None``: the
-    default grid). ``atlas_progress(done, total)`` is called while an atlas is ray-traced."""
+    default grid). ``atlas_progress(done, total)`` is called while an atlas is ray-traced.
+    ``scene``: a user scene file instead of the built-in yard."""
     mode = action_mode_for(controller)
     if max_steps < 1:
         raise InputError(f"--max-steps must be >= 1, got {max_steps}")
@@ -64,6 +66,7 @@ def make_env(
         grid=grid,
         laps=laps,
         atlas_progress=atlas_progress,
+        scene_file=scene,
         **kw,
     )
 
@@ -78,6 +81,7 @@ class CollectSpec(Spec):
     """Episodes i = 0..episodes-1 of ``controller`` in ``scenario``, episode i reset with seed+i."""
 
     scenario: str = scenario_param()
+    scene: Path | None = scene_param()
     carrier: float | None = carrier_param()
     controller: str = param("pid-eps", CONTROLLER_HELP)
     episodes: int = param(4, "Number of episodes.", minimum=1)
@@ -97,6 +101,7 @@ class CollectSpec(Spec):
         """What ``collect.json`` records and a resumed collection must match."""
         return {
             "scenario": self.scenario,
+            "scene": None if self.scene is None else str(self.scene),
             "carrier": self.carrier,
             "controller": self.controller,
             "max_steps": self.max_steps,
@@ -111,6 +116,7 @@ class DriveSpec(Spec):
     """One episode of ``controller`` in ``scenario`` from ``env.reset(seed=seed)``."""
 
     scenario: str = scenario_param()
+    scene: Path | None = scene_param()
     carrier: float | None = carrier_param()
     controller: str = param("pid", CONTROLLER_HELP)
     laps: int = param(argument_default(RoadLoopEnv, "laps"), "Laps before the episode ends.", minimum=1)
@@ -201,7 +207,13 @@ def collect(
     output.mkdir(parents=True, exist_ok=True)
     check_collect_config(output, spec.config(), {"spacing": GridConfig.spacing})
     env = make_env(
-        spec.scenario, spec.carrier, spec.controller, spec.max_steps, spec.spacing, atlas_progress=atlas_progress
+        spec.scenario,
+        spec.carrier,
+        spec.controller,
+        spec.max_steps,
+        spec.spacing,
+        atlas_progress=atlas_progress,
+        scene=spec.scene,
     )
     try:
         write_sidecar(
@@ -294,6 +306,7 @@ def _drive_episode(spec: DriveSpec, atlas_progress: AtlasProgress | None) -> tup
         spec.spacing,
         laps=spec.laps,
         atlas_progress=atlas_progress,
+        scene=spec.scene,
     )
     try:
         policy = Policy(spec.controller, env, np.random.default_rng(spec.seed))

@@ -38,6 +38,11 @@ def scenario_param():
     return param(DEFAULT_SCENARIO, SCENARIO_HELP)
 
 
+def scene_param():
+    """A user scene file (TOML or JSON, :mod:`rfwm.sim_bridge.scene.scene_file`) instead of the built-in yard."""
+    return param(None, "User scene file (.toml/.json; see rfwm scene --template); none: the built-in yard.")
+
+
 def carrier_param():
     return param(None, "Carrier in Hz (E4: 1.9e9 or 2.6e9).")
 
@@ -61,9 +66,11 @@ def cache_dir_param():
 
 @dataclass(frozen=True)
 class SceneSpec(Spec):
-    """The scene description of ``scenario`` (shared by Sionna RT and PyBullet)."""
+    """The scene description of ``scenario`` (shared by Sionna RT and PyBullet), on the
+    user scene file ``scene`` if one is given."""
 
     scenario: str = scenario_param()
+    scene: Path | None = scene_param()
 
 
 @dataclass(frozen=True)
@@ -72,6 +79,7 @@ class AtlasSpec(Spec):
     ``diffraction``, cached under ``cache_dir`` (None: $RFWM_CACHE_DIR or ~/.cache/rfwm)."""
 
     scenario: str = scenario_param()
+    scene: Path | None = scene_param()
     carrier: float | None = carrier_param()
     rebuild: bool = param(False, "Ray-trace again even if a cached atlas exists.")
     spacing: float = spacing_param("Atlas grid spacing in m.")
@@ -91,6 +99,7 @@ class ChannelSpec(Spec):
     centre line at ``speed`` m/s) from the scenario's atlas."""
 
     scenario: str = scenario_param()
+    scene: Path | None = scene_param()
     laps: float = param(float(argument_default(reference_drive, "laps")), "Laps of the reference trajectory.")
     speed: float = param(0.4, "Steady speed in m/s.")
     carrier: float | None = carrier_param()
@@ -124,7 +133,7 @@ def write_scene(
     ``lap_m`` (centre-line length), ``objects``, ``ap_sites`` and ``markers``."""
     check_output_path(output, (".json",))
     check_output_path(plot, (".png",))
-    sc = get_scenario(spec.scenario)
+    sc = get_scenario(spec.scenario, scene_file=spec.scene)
     desc = sc.scene
     written = []
     if output is not None:
@@ -137,7 +146,10 @@ def write_scene(
     if plot is not None:
         from rfwm.sim_bridge.scene.plots import plot_scene
 
-        plot_scene(desc, plot, title=f"{sc.name}: {sc.description}")
+        title = f"{sc.name}: {sc.description}"
+        if spec.scene is not None:
+            title = f"{desc.name} ({spec.scene}), {sc.name} at {sc.radio.carrier_hz / 1e9:g} GHz"
+        plot_scene(desc, plot, title=title)
         written.append(plot)
     return {
         "written": written,
@@ -148,6 +160,17 @@ def write_scene(
         "ap_sites": len(desc.ap_sites),
         "markers": len(desc.marker_s),
     }
+
+
+def write_scene_template(output: Path, example: str = "yard") -> dict:
+    """Write the shipped example scene file ``example`` (``yard``: the built-in scene, or
+    ``hall``) to ``output`` (.toml) for editing. Returns its ``name``, ``lap_m``,
+    ``objects`` and ``ap_sites``."""
+    from rfwm.sim_bridge.scene.scene_file import write_template
+
+    check_output_path(output, (".toml",))
+    desc = write_template(output, example).scene
+    return {"name": desc.name, "lap_m": desc.road.length, "objects": len(desc.boxes), "ap_sites": len(desc.ap_sites)}
 
 
 # ------------------------------------------------------------------ atlas
@@ -173,7 +196,7 @@ def build_atlas_for(spec: AtlasSpec, *, atlas_progress: AtlasProgress | None = N
     from rfwm.sim_bridge.radio.atlas import atlas_path, get_atlas
 
     spec.validate()
-    sc = get_scenario(spec.scenario, spec.carrier)
+    sc = get_scenario(spec.scenario, spec.carrier, spec.scene)
     grid, solver = atlas_configs(spec)
     atlas, built = get_atlas(sc.scene, sc.radio, solver, grid, progress=atlas_progress, rebuild=spec.rebuild)
     m = atlas.meta
@@ -211,7 +234,7 @@ def channel(
     check_output_path(output, (".npz",))
     check_output_path(plot, (".png",))
     spec.validate()
-    sc = get_scenario(spec.scenario, spec.carrier)
+    sc = get_scenario(spec.scenario, spec.carrier, spec.scene)
     grid, solver = atlas_configs(spec)
     times, poses = reference_drive(sc.scene.road, spec.speed, spec.laps, start_s=sc.scene.start_s)
     trace, results = _trace(sc, grid, solver, times, poses, atlas_progress)

@@ -117,6 +117,21 @@ class Scenario:
         }
 
 
+def _scene_and_radio(scene_file, entry: ScenarioEntry) -> tuple[SceneDescription, RadioConfig]:
+    """The built-in yard and the default radio, or those of a user scene file."""
+    if scene_file is None:
+        return default_scene(), RadioConfig()
+    from rfwm.sim_bridge.scene.scene_file import load_scene_file
+
+    if entry.extra_scatterers:
+        raise InputError(
+            f"--scene: scenario {entry.name} adds scatterers placed for the built-in yard; "
+            "add objects to the scene file and run E1 instead"
+        )
+    user = load_scene_file(scene_file)
+    return user.scene, user.radio
+
+
 def loop_scenario(name: str) -> ScenarioEntry:
     """The closed-loop scenario ``name`` (E1-E8, case and spaces ignored)."""
     key = name.strip().upper()
@@ -125,17 +140,19 @@ def loop_scenario(name: str) -> ScenarioEntry:
     return SCENARIOS[key]
 
 
-def get_scenario(name: str, carrier_hz: float | None = None) -> Scenario:
+def get_scenario(name: str, carrier_hz: float | None = None, scene_file=None) -> Scenario:
     """The world of scenario ``name`` (E1-E4); ``carrier_hz`` overrides the carrier (E4
-    accepts 1.9 or 2.6 GHz)."""
+    accepts 1.9 or 2.6 GHz). ``scene_file`` (a user scene file,
+    :mod:`rfwm.sim_bridge.scene.scene_file`) replaces the built-in yard and its radio; the
+    scenario's serving policy and carrier shift still apply."""
     key = name.strip().upper()
     if key not in SCENARIO_NAMES:
         raise InputError(f"unknown scenario {name!r}; valid scenarios: {', '.join(SCENARIO_NAMES)}")
     e = SCENARIOS[key]
-    scene = default_scene()
+    scene, base = _scene_and_radio(scene_file, e)
     if e.extra_scatterers:
         scene = scene.with_extra_scatterers(e2_extra_scatterers())
-    radio = RadioConfig() if e.carrier_hz is None else RadioConfig().with_carrier(e.carrier_hz)
+    radio = base if e.carrier_hz is None else base.with_carrier(e.carrier_hz)
     sc = Scenario(
         key,
         e.description,

@@ -42,8 +42,11 @@ class TrainWJEPASpec(Spec):
         "Wireless observation q_t: raw CSI, spectrogram image or persistence image.",
         choices=REPR_NAMES,
     )
-    data: Path | None = param(None, "Episode directory from rfwm collect.")
+    data: Path | None = param(None, "Episode directory from rfwm collect; none: the default E1 data set.")
     latents: Path | None = param(None, "C-JEPA latents of those episodes from rfwm latents.")
+    episodes: int = param(
+        16, "Laps of the default E1 data set (collected once and cached when no --data is given).", minimum=2
+    )
     window_length: int = param(
         ReprConfig.window_length, "Window tau of CSI history (35 ms steps) for spectrogram / PI.", minimum=1
     )
@@ -72,6 +75,8 @@ class TrainWJEPASpec(Spec):
 
     def validate(self) -> "TrainWJEPASpec":
         super().validate()
+        if (self.data is None) != (self.latents is None):
+            raise InputError("give both --data and --latents, or neither (the default E1 data set is used)")
         if not (self.lr > 0 and self.lr_decay > 0 and self.ema < 1):
             raise InputError(
                 f"need --lr > 0, 0 < --lr-decay <= 1, --weight-decay >= 0, 0 <= --ema < 1; "
@@ -162,6 +167,8 @@ def train_wjepa(
     on_batch: Callable[[int, int], None] | None = None,
     on_epoch: Callable[[dict], None] | None = None,
     on_status: Callable[[str], None] | None = None,
+    data_progress: Callable[[int], None] | None = None,
+    atlas_progress: AtlasProgress | None = None,
 ) -> dict:
     """Train one W-JEPA into ``output`` (.pt: best-validation weights, torch weights_only).
 
@@ -172,15 +179,23 @@ def train_wjepa(
 
     Callbacks (all optional): ``progress(n)`` n more batches; ``on_batch(done, total)`` the
     batches of the current epoch; ``on_epoch(row)`` the epoch's losses (epoch, L_P, L_W, var,
-    seconds, val_L_P_H, ...); ``on_status(text)`` data-preparation messages.
+    seconds, val_L_P_H, ...); ``on_status(text)`` data-preparation messages. Without
+    ``spec.data`` the default E1 data set (:mod:`rfwm.experiments.default_data`) is used,
+    collected first if it is not cached: ``data_progress(1)`` per step collected.
     """
     from rfwm.wjepa.model_io import load_wjepa
     from rfwm.wjepa.run import train
 
     check_output_path(output, (".pt",))
-    if spec.data is None or spec.latents is None:
-        raise InputError("--data and --latents are required: the episodes and their C-JEPA latents")
+    spec.validate()
     repr_cfg, tcfg = spec.repr_config(), spec.train_config()
+    if spec.data is None:
+        from rfwm.experiments.default_data import default_dataset
+
+        data, latents = default_dataset(
+            spec.episodes, spec.horizon, progress=data_progress, atlas_progress=atlas_progress, on_status=on_status
+        )
+        spec = spec.replace(data=data, latents=latents)
     output.parent.mkdir(parents=True, exist_ok=True)
     last = 0  # batches of the current epoch already reported
 

@@ -16,7 +16,8 @@ they return ``obs = None`` and no ``camera``, and ``camera_observation()`` rende
 of the current state when it is needed (the same image: nothing moves in between).
 
 ``perturbation`` (:class:`rfwm.sim_bridge.robot.perturbations.VisualPerturbation`) changes the camera
-from a chosen step on: E7's lighting (re-rendered) or E8's mud on the lens.
+from a chosen step on: E7's lighting (re-rendered) or E8's mud on the lens. ``scene_file``: a user
+scene file (:mod:`rfwm.sim_bridge.scene.scene_file`) in place of the built-in yard.
 """
 
 from __future__ import annotations
@@ -59,6 +60,7 @@ class RoadLoopEnv(gym.Env):
         render_mode: str | None = None,
         atlas_progress=None,
         perturbation: VisualPerturbation = VisualPerturbation(),
+        scene_file=None,
     ):
         if action_mode not in ("discrete", "continuous"):
             raise ValueError(f"action_mode must be 'discrete' or 'continuous', got {action_mode!r}")
@@ -66,7 +68,7 @@ class RoadLoopEnv(gym.Env):
             raise ValueError(f"observation must be 'transformed' or 'raw', got {observation!r}")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
-        self.scenario = get_scenario(scenario, carrier_hz)
+        self.scenario = get_scenario(scenario, carrier_hz, scene_file)
         self.scene = self.scenario.scene
         self.action_mode, self.observation_kind, self.render_mode = action_mode, observation, render_mode
         self.laps, self.max_steps, self.theta, self.power_cfg = int(laps), int(max_steps), theta, power

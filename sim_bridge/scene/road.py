@@ -33,6 +33,52 @@ def rounded_rectangle(
     return np.concatenate(pieces) + np.asarray(center, dtype=float)
 
 
+def corner_cuts(corners: np.ndarray, corner_radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """Signed turn angle ``(N,)`` [rad, counter-clockwise positive] at each corner of the
+    closed polygon ``corners`` ``(N, 2)`` and the distance ``(N,)`` [m] its arc of
+    ``corner_radius`` cuts back along both edges (``r tan(|turn| / 2)``)."""
+    p = np.asarray(corners, dtype=np.float64)
+    u_in = p - np.roll(p, 1, axis=0)
+    u_out = np.roll(p, -1, axis=0) - p
+    u_in /= np.linalg.norm(u_in, axis=1, keepdims=True)
+    u_out /= np.linalg.norm(u_out, axis=1, keepdims=True)
+    cross = u_in[:, 0] * u_out[:, 1] - u_in[:, 1] * u_out[:, 0]
+    turn = np.arctan2(cross, np.sum(u_in * u_out, axis=1))
+    # r tan(t/2) written as r sin t / (1 + cos t): exact for right angles (tan(pi/4) is not 1.0 in floats)
+    return turn, corner_radius * np.sin(np.abs(turn)) / (1.0 + np.cos(turn))
+
+
+def rounded_polygon(corners: np.ndarray, corner_radius: float, spacing: float = 0.05) -> np.ndarray:
+    """Counter-clockwise centre line ``(N, 2)`` of the closed polygon ``corners`` ``(C, 2)``
+    with every corner replaced by a circular arc of ``corner_radius``: the edge from corner 0
+    to corner 1 first, the arc at corner 0 last (not closed). Points every ``spacing`` m at
+    most. The rectangle's corners with a 1.5 m radius give :func:`rounded_rectangle`'s lap.
+
+    Example::
+
+        rounded_polygon([(-4.5, -2.5), (4.5, -2.5), (4.5, 2.5), (-4.5, 2.5)], 1.5)   # the yard's lap
+    """
+    p = np.asarray(corners, dtype=np.float64)
+    turn, cut = corner_cuts(p, corner_radius)
+    n = len(p)
+    pieces = []
+    for i in range(n):
+        j = (i + 1) % n
+        u = (p[j] - p[i]) / np.linalg.norm(p[j] - p[i])
+        start, end = p[i] + cut[i] * u, p[j] - cut[j] * u
+        seg = end - start
+        m = max(int(np.ceil(np.linalg.norm(seg) / spacing)), 1)
+        pieces.append(start + (np.arange(m) / m)[:, None] * seg)
+        if cut[j] > 0:
+            left = np.array([-u[1], u[0]]) * np.sign(turn[j])  # towards the arc's centre
+            centre = end + corner_radius * left
+            a0 = np.arctan2(end[1] - centre[1], end[0] - centre[0])
+            k = max(int(np.ceil(corner_radius * abs(turn[j]) / spacing)), 1)
+            a = a0 + np.arange(k) / k * turn[j]
+            pieces.append(np.stack([centre[0] + corner_radius * np.cos(a), centre[1] + corner_radius * np.sin(a)], 1))
+    return np.concatenate(pieces)
+
+
 class Road:
     """A closed polyline centre line with arc-length lookups.
 
