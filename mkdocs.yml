@@ -49,6 +49,7 @@ nav:
   - Command reference: cli.md
   - Guide:
       - Representations: representations.md
+      - Reading CSI captures: capture.md
       - Channel and scene: channel.md
       - Robot world: robot.md
       - C-JEPA: cjepa.md

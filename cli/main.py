@@ -13,6 +13,7 @@ from pathlib import Path  # noqa: E402
 import click  # noqa: E402
 
 from rfwm import __version__  # noqa: E402
+from rfwm.cli.capture import csi_info_cmd  # noqa: E402
 from rfwm.cli.carracing import collect_carracing_cmd  # noqa: E402
 from rfwm.cli.cjepa import eval_cjepa_cmd, latents_cmd, train_cjepa_cmd  # noqa: E402
 from rfwm.cli.closed_loop import closed_loop_cmd, report_cmd  # noqa: E402
@@ -91,6 +92,7 @@ def example_csi_cmd(output, force, **options):
     click.echo(f"wrote {output} csi {tuple(r['shape'])}")
 
 
+main.add_command(csi_info_cmd)
 main.add_command(spectrogram_cmd)
 main.add_command(persistence_image_cmd)
 main.add_command(scene_cmd)

@@ -20,6 +20,12 @@ def _output(csi: Path, output: Path | None, kind: str, force: bool, plot: Path |
     return output
 
 
+def _note(r: dict) -> None:
+    """How the input was sampled, on stderr, when the windows' uniform spacing does not hold."""
+    if r.get("note"):
+        click.echo(f"note: {r['note']}", err=True)
+
+
 def _summary(output: Path, r: dict) -> str:
     return (
         f"wrote {output} {tuple(r['shape'])} ({r['ms_per_window']:.3f} ms/window after a first call of "
@@ -36,6 +42,9 @@ def _summary(output: Path, r: dict) -> str:
     default=None,
     help="Output .npy of spectrogram images; none: CSI's name with .spectrogram.npy, beside it.",
 )
+@spec_option(SpectrogramSpec, "format")
+@spec_option(SpectrogramSpec, "key")
+@spec_option(SpectrogramSpec, "resample")
 @spec_option(SpectrogramSpec, "window_length")
 @spec_option(SpectrogramSpec, "segment_length")
 @spec_option(SpectrogramSpec, "hop")
@@ -48,8 +57,9 @@ def _summary(output: Path, r: dict) -> str:
 def spectrogram_cmd(csi, output, plot, force, **options):
     """Spectrogram image of every sliding window of a CSI time series.
 
-    CSI is a (T, ...) real or complex array in .npy/.npz (e.g. (T, 3, 8, 16) = AP site x
-    antenna x subcarrier, as written by `rfwm example-csi` or `rfwm channel`). Output shape:
+    CSI is a (T, ...) real or complex array in .npy/.npz/.mat/HDF5 (e.g. (T, 3, 8, 16) = AP
+    site x antenna x subcarrier, as written by `rfwm example-csi` or `rfwm channel`), or a
+    capture tool's log (Intel 5300, Atheros, Nexmon, ESP32, PicoScenes: (T, links, subcarriers)). Output shape:
     (n_windows, [channels,] n_freq, n_segments); parameters and timing go to OUTPUT.json.
 
     \b
@@ -81,6 +91,7 @@ def spectrogram_cmd(csi, output, plot, force, **options):
     finally:
         if bar is not None:
             bar.close()
+    _note(r)
     click.echo(_summary(output, r))
 
 
@@ -93,6 +104,9 @@ def spectrogram_cmd(csi, output, plot, force, **options):
     default=None,
     help="Output .npy of persistence images; none: CSI's name with .persistence-image.npy, beside it.",
 )
+@spec_option(PersistenceImageSpec, "format")
+@spec_option(PersistenceImageSpec, "key")
+@spec_option(PersistenceImageSpec, "resample")
 @spec_option(PersistenceImageSpec, "window_length")
 @spec_option(PersistenceImageSpec, "dim")
 @spec_option(PersistenceImageSpec, "delay")
@@ -123,4 +137,5 @@ def persistence_image_cmd(csi, output, plot, force, **options):
 
     output = _output(csi, output, "persistence-image", force, plot)
     r = persistence_image_file(spec_from_options(PersistenceImageSpec, options), csi, output, plot=plot)
+    _note(r)
     click.echo(_summary(output, r))

@@ -17,11 +17,13 @@ from typing import Callable
 
 import numpy as np
 
+from rfwm.capture import CsiCapture
+from rfwm.experiments.capture import CsiInputSpec
 from rfwm.experiments.common import argument_default, check_output_path, seed_param, write_sidecar
 from rfwm.experiments.spec import Spec, param
 from rfwm.infra.constants import CONTROL_STEP_S
 from rfwm.infra.errors import InputError
-from rfwm.infra.io import load_array, save_npy, save_npz
+from rfwm.infra.io import save_npy, save_npz
 from rfwm.representations import persistence_images, sliding_spectrograms, windowed_diagrams
 from rfwm.synthetic import example_csi
 
@@ -48,7 +50,7 @@ class ExampleCSISpec(Spec):
 
 
 @dataclass(frozen=True)
-class SpectrogramSpec(Spec):
+class SpectrogramSpec(CsiInputSpec):
     """Spectrogram (STFT power, segments of ``segment_length`` every ``hop`` samples, taper
     ``window``) of every window of ``window_length`` samples, ``stride`` apart."""
 
@@ -75,7 +77,7 @@ class SpectrogramSpec(Spec):
 
 
 @dataclass(frozen=True)
-class PersistenceImageSpec(Spec):
+class PersistenceImageSpec(CsiInputSpec):
     """Persistence images of the delay embedding (``dim``, ``delay``) of every window of
     ``window_length`` samples, ``stride`` apart, on one ``pixels`` x ``pixels`` grid."""
 
@@ -113,12 +115,25 @@ class PersistenceImageSpec(Spec):
 # ------------------------------------------------------------------ input
 
 
-def load_csi(path: Path) -> np.ndarray:
-    """The (T, ...) array of a .npy, or the ``csi``/``series`` array of a .npz."""
-    x = load_array(path, default_keys=("csi", "series"))
-    if x.ndim < 1:
+def load_csi(path: Path, spec: CsiInputSpec | None = None) -> CsiCapture:
+    """The CSI capture in ``path`` read as ``spec`` says (format, key, resampling; default
+    ``auto``): (T, M, K) complex64 from a capture tool's log, the (T, ...) array of a
+    .npy/.npz/.mat/HDF5 file. See :func:`rfwm.capture.load_csi`."""
+    cap = (spec or CsiInputSpec()).read(path)
+    if cap.csi.ndim < 1:
         raise InputError(f"{path}: expected a (T, ...) time series, got a scalar")
-    return x
+    return cap
+
+
+def input_record(cap: CsiCapture) -> tuple[dict, dict]:
+    """(sidecar parameters, results) describing how the input was read and sampled; the
+    results carry a ``note`` when the samples are not uniform in time."""
+    s = cap.sampling()
+    params = dict(input_format=cap.format, resampled=bool(cap.info.get("resampled_from")))
+    results = dict(input_shape=list(cap.csi.shape), sample_rate_hz=s.rate_hz, uniform_sampling=s.uniform)
+    if not s.uniform:
+        results["note"] = f"{cap.source}: {s.describe()}; windows assume uniform sampling (--resample)"
+    return params, results
 
 
 def n_windows(n_time: int, window_length: int, stride: int, path: Path) -> int:
@@ -195,7 +210,8 @@ def spectrogram_file(
     warm-up: kernels loaded on a few windows) and ``ms_per_window`` (after it)."""
     check_output_path(output, (".npy",))
     spec.validate()
-    x = load_csi(input)
+    cap = load_csi(input, spec)
+    x = cap.csi
     if x.ndim == 1 and spec.reduce == "ap":
         raise InputError(f"{input}: --reduce ap needs a (T, sites, ...) array, got shape {x.shape}")
     n_win = n_windows(x.shape[0], spec.window_length, spec.stride, input)
@@ -213,6 +229,8 @@ def spectrogram_file(
         reduce=spec.reduce,
         onesided=bool(np.isrealobj(x)),
     )
+    read_params, read_results = input_record(cap)
+    params.update(read_params)
     results = dict(
         shape=list(out.shape),
         n_windows=n_win,
@@ -220,6 +238,7 @@ def spectrogram_file(
         first_call_seconds=warmup,
         ms_per_window=1e3 * elapsed / n_win,
     )
+    results.update(read_results)
     write_sidecar(output, "spectrogram", params, results)
     if plot is not None:
         two_sided = np.iscomplexobj(x)
@@ -285,7 +304,8 @@ def persistence_image_file(spec: PersistenceImageSpec, input: Path, output: Path
     ``first_call_seconds`` (the first window alone) and ``ms_per_window`` (after it)."""
     check_output_path(output, (".npy",))
     spec.validate()
-    series = csi_series(load_csi(input), spec.series, input)
+    cap = load_csi(input, spec)
+    series = csi_series(cap.csi, spec.series, input)
     n_win = n_windows(series.shape[0], spec.window_length, spec.stride, input)
     out, grid, timing = _persistence_images(spec, series)
     save_npy(output, out)
@@ -304,6 +324,8 @@ def persistence_image_file(spec: PersistenceImageSpec, input: Path, output: Path
         pixel_size=grid["pixel_size"],
         infinite="drop",
     )
+    read_params, read_results = input_record(cap)
+    params.update(read_params)
     elapsed, warmup = timing["seconds"], timing["first_call_seconds"]
     results = dict(
         shape=list(out.shape),
@@ -313,6 +335,7 @@ def persistence_image_file(spec: PersistenceImageSpec, input: Path, output: Path
         first_call_seconds=warmup,
         ms_per_window=1e3 * elapsed / n_win,
     )
+    results.update(read_results)
     write_sidecar(output, "persistence-image", params, results)
     if plot is not None:
         plot_first_last(out, plot, "persistence image", "persistence", "birth", log=False, pi=True)
