@@ -276,6 +276,20 @@ def goals_closed_loop(doc: dict) -> list[Goal]:
     return out
 
 
+def goals_startup(doc: dict) -> list[Goal]:
+    out = []
+    for t in tables(doc):
+        exits = [number(r[2]) for r in t["rows"] if r[1] == "exit" and "empty numba cache" not in r[0]]
+        steps = [number(r[2]) for r in t["rows"] if r[1] == "first step"]
+        if exits:
+            worst = max(exits)
+            out.append(("first result of a command after set-up ≤ 3 s (slowest)", f"{worst:g} s", worst <= 3.0))
+        if steps:
+            worst = max(steps)
+            out.append(("`rfwm closed-loop` first step ≤ 2 s (slowest controller)", f"{worst:g} s", worst <= 2.0))
+    return out
+
+
 # --------------------------------------------------------------------------- sections
 
 
@@ -388,6 +402,16 @@ imagination ~0.4 (off the critical path with the overlap), half an encoder pass 
 forecast ~0.15, the rest is channel, power, reward and the loop's glue. PyBullet's solver and
 TinyRenderer are the floor on the main thread.""",
         goals_closed_loop,
+    ),
+    "startup": Section(
+        "Start-up: commands as whole processes (`benchmarks/bench_startup.py`)",
+        """\
+Each command is started as a user starts it and timed to its first result: the process's exit
+for the single-result commands, the first closed-loop step (its step bar appearing) for
+`rfwm closed-loop` on the cached E1 atlas. Medians after one untimed run, with the kernels
+compiled by `rfwm warmup` (what `make demo` and `make test` run after the set-up). The rows
+with an empty numba cache are what the first call cost without it.""",
+        goals_startup,
     ),
     "experiments_cjepa": Section("Shipped C-JEPA, DQN and CarRacing pretraining", goals=lambda doc: []),
     "experiments_wjepa": Section("W-JEPA: held-out power prediction", goals=lambda doc: []),

@@ -14,7 +14,14 @@ from rfwm.experiments.carracing import CollectCarRacingSpec
 @spec_option(CollectCarRacingSpec, "episodes")
 @spec_option(CollectCarRacingSpec, "max_steps")
 @spec_option(CollectCarRacingSpec, "epsilon")
-@click.option("-o", "--output", type=click.Path(path_type=Path), required=True, help="Output directory.")
+@click.option(
+    "-o",
+    "--output",
+    type=click.Path(path_type=Path),
+    default=Path("data/carracing"),
+    show_default=True,
+    help="Output directory (a rerun resumes it).",
+)
 @spec_option(CollectCarRacingSpec, "seed")
 @user_errors
 def collect_carracing_cmd(output, **options):

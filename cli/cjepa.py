@@ -39,9 +39,10 @@ def _train_options(fn):
             "-o",
             "--output",
             type=click.Path(path_type=Path),
-            required=True,
-            help="Trained model .pt (weights + config).",
+            default=None,
+            help="Trained model .pt (weights + config); none: cjepa_<scenario or carracing>.pt.",
         ),
+        click.option("--force", is_flag=True, help="Overwrite an existing model (not with --resume: it continues)."),
         spec_option(TrainCJEPASpec, "data", multiple=True),
     ]
     opts += [
@@ -71,7 +72,7 @@ def _train_options(fn):
 
 @click.command("train-cjepa")
 @_train_options
-def train_cjepa_cmd(output, **options):
+def train_cjepa_cmd(output, force, **options):
     """Train C-JEPA (world model + actor-critic) on replayed episodes and its own driving.
 
     The world model learns eq. (cjepa_loss) (+ the latent-prediction guard); the actor and
@@ -97,6 +98,10 @@ def train_cjepa_cmd(output, **options):
     prefill = LazyBar(
         desc=f"prefill ({'teacher' if spec.env == 'carracing' else 'pid-eps'})", unit="episode", total=spec.prefill
     )
+    from rfwm.experiments.outputs import model_output
+
+    tag = "carracing" if spec.env == "carracing" else spec.scenario.lower()
+    output = model_output(output, f"cjepa_{tag}.pt", force, spec.resume)
     bar = LazyBar(auto_close=False, total=spec.updates, desc="train-cjepa", unit="update")
 
     def on_resume(updates: int, checkpoint: Path) -> None:
@@ -139,10 +144,13 @@ def eval_cjepa_cmd(output, **options):
 @click.command("latents")
 @spec_option(LatentsSpec, "model")
 @spec_option(LatentsSpec, "data", required=True)
-@click.option("-o", "--output", type=click.Path(path_type=Path), required=True, help="Output directory.")
+@click.option(
+    "-o", "--output", type=click.Path(path_type=Path), default=None, help="Output directory; none: DATA_latents."
+)
 @spec_option(LatentsSpec, "horizon")
+@click.option("--force", is_flag=True, help="Overwrite existing latents.")
 @user_errors
-def latents_cmd(output, **options):
+def latents_cmd(output, force, **options):
     """Per-step C-JEPA latents (h_t, z_t) for every episode of a collected directory.
 
     Writes OUTPUT/episode_NNNN.npz with h (T+1, 200) and z (T+1, 1024) float32 (deterministic
@@ -154,7 +162,11 @@ def latents_cmd(output, **options):
     Example:
       rfwm latents --model models/cjepa_e1.pt --data data/ -o latents/
     """
+    from rfwm.experiments.outputs import refuse_existing
+
     spec = spec_from_options(LatentsSpec, options)
+    output = Path(spec.data).with_name(Path(spec.data).name + "_latents") if output is None else output
+    refuse_existing(output, force)
     bar = LazyBar(auto_close=False, desc="latents", unit="episode")
     try:
         info = runs.export_latents(spec, output, progress=bar.update)

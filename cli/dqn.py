@@ -14,7 +14,14 @@ from rfwm.experiments.baselines import EvalDQNSpec, TrainDQNSpec
 @click.command("train-dqn")
 @spec_option(TrainDQNSpec, "scenario")
 @spec_option(TrainDQNSpec, "data", multiple=True, required=True)
-@click.option("-o", "--output", type=click.Path(path_type=Path), required=True, help="Trained Q-network .pt.")
+@click.option(
+    "-o",
+    "--output",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="Trained Q-network .pt; none: dqn_<scenario>.pt.",
+)
+@click.option("--force", is_flag=True, help="Overwrite an existing model (not with --resume: it continues).")
 @spec_option(TrainDQNSpec, "updates")
 @spec_option(TrainDQNSpec, "collect_every")
 @spec_option(TrainDQNSpec, "checkpoint_every")
@@ -24,7 +31,7 @@ from rfwm.experiments.baselines import EvalDQNSpec, TrainDQNSpec
 @spec_option(TrainDQNSpec, "resume")
 @spec_option(TrainDQNSpec, "seed")
 @user_errors
-def train_dqn_cmd(output, **options):
+def train_dqn_cmd(output, force, **options):
     """Train the DQN baseline (DQfD-style: double-DQN TD + margin loss on the PID teacher's labels).
 
     Same observations (CarRacing-style images, 4-frame stack), actions and episodes as
@@ -35,8 +42,10 @@ def train_dqn_cmd(output, **options):
       rfwm train-dqn --scenario E1 --data data/e1_pid_eps -o models/dqn_e1.pt --updates 12000 --seed 0
     """
     from rfwm.experiments.baselines import train_dqn
+    from rfwm.experiments.outputs import model_output
 
     spec = spec_from_options(TrainDQNSpec, options)
+    output = model_output(output, f"dqn_{spec.scenario.lower()}.pt", force, spec.resume)
     bar = LazyBar(auto_close=False, total=spec.updates, desc="train-dqn", unit="update")
 
     def show(m: dict) -> None:

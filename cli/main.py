@@ -26,6 +26,7 @@ from rfwm.cli.studies import sweep_resilience_cmd, sweep_wjepa_cmd  # noqa: E402
 from rfwm.cli.sweep import sweep_cmd  # noqa: E402
 from rfwm.cli.transfer import transfer_study_cmd  # noqa: E402
 from rfwm.cli.vit import train_vit_cmd  # noqa: E402
+from rfwm.cli.warmup import warmup_cmd  # noqa: E402
 from rfwm.cli.wjepa import eval_wjepa_cmd, train_wjepa_cmd  # noqa: E402
 from rfwm.cli.world import collect_cmd, drive_cmd  # noqa: E402
 from rfwm.experiments.representations import ExampleCSISpec  # noqa: E402
@@ -115,6 +116,7 @@ main.add_command(train_vae_cmd)
 main.add_command(calibrate_detector_cmd)
 main.add_command(sweep_resilience_cmd)
 main.add_command(sweep_cmd)
+main.add_command(warmup_cmd)
 main.add_command(train_vit_cmd)
 main.add_command(transfer_study_cmd)
 

@@ -18,13 +18,16 @@ from rfwm.experiments.resilience import CalibrateDetectorSpec, TrainVAESpec
 
 @click.command("train-vae")
 @spec_option(TrainVAESpec, "data", multiple=True, required=True)
-@click.option("-o", "--output", type=click.Path(path_type=Path), required=True, help="VAE checkpoint .pt.")
+@click.option(
+    "-o", "--output", type=click.Path(path_type=Path), default=None, help="VAE checkpoint .pt; none: vae_e1.pt."
+)
+@click.option("--force", is_flag=True, help="Overwrite an existing model.")
 @spec_option(TrainVAESpec, "frames")
 @spec_option(TrainVAESpec, "epochs")
 @spec_option(TrainVAESpec, "threads")
 @spec_option(TrainVAESpec, "seed")
 @user_errors
-def train_vae_cmd(output, **options):
+def train_vae_cmd(output, force, **options):
     """Train the E8 repair VAE on nominal road masks; D_past is stored with it.
 
     Writes OUTPUT (loadable with weights_only=True), OUTPUT.json (config, data, loss,
@@ -37,9 +40,11 @@ def train_vae_cmd(output, **options):
     """
     from tqdm import tqdm
 
+    from rfwm.experiments.outputs import model_output
     from rfwm.experiments.resilience import train_vae
 
     spec = spec_from_options(TrainVAESpec, options)
+    output = model_output(output, "vae_e1.pt", force)
     with tqdm(total=spec.epochs, desc="training VAE", unit="epoch") as bar:
         meta = train_vae(spec, output, progress=bar.update)
     click.echo(

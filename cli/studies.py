@@ -48,7 +48,14 @@ _wjepa_options = option_group(
 
 @click.command("sweep-wjepa")
 @_wjepa_options
-@click.option("-o", "--output", type=click.Path(path_type=Path), required=True, help="Output directory.")
+@click.option(
+    "-o",
+    "--output",
+    type=click.Path(path_type=Path),
+    default=Path("runs/sweep-wjepa"),
+    show_default=True,
+    help="Output directory (a rerun skips finished values).",
+)
 @engine_options
 @user_errors
 def sweep_wjepa_cmd(output, **kwargs):
@@ -87,7 +94,14 @@ _resilience_options = option_group(
 
 
 @click.command("sweep-resilience")
-@click.option("-o", "--output", type=click.Path(path_type=Path), required=True, help="Sweep directory.")
+@click.option(
+    "-o",
+    "--output",
+    type=click.Path(path_type=Path),
+    default=Path("runs/resilience"),
+    show_default=True,
+    help="Sweep directory (a rerun skips finished cells).",
+)
 @_resilience_options
 @click.option("--force", is_flag=True, help="Rerun cells that already finished.")
 @engine_options

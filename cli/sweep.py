@@ -92,7 +92,11 @@ def run_study(command: str, study_spec, output: Path, engine_kwargs: dict, force
 @click.command("sweep")
 @click.argument("grid", type=click.Path(path_type=Path))
 @click.option(
-    "-o", "--output", type=click.Path(path_type=Path), required=True, help="Sweep directory (one folder per cell)."
+    "-o",
+    "--output",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="Sweep directory (one folder per cell); none: runs/<grid name>.",
 )
 @engine_options
 @spec_option(SweepSpec, "seed")
@@ -131,10 +135,12 @@ def sweep_cmd(grid, output, engine, address, workers, retries, seed):
 
     \b
     Examples:
+      rfwm sweep benchmarks/grids/e1_controllers.toml          # -> runs/e1_controllers/
       rfwm sweep benchmarks/grids/e1_controllers.toml -o runs/e1_table
       rfwm sweep grid.toml -o runs/study --workers 2 --retries 2
       rfwm sweep grid.toml -o /shared/study --engine ray --address auto
     """
+    output = Path("runs") / Path(grid).stem if output is None else output
     spec = spec_from_options(
         SweepSpec,
         {"grid": grid, "engine": engine, "address": address, "workers": workers, "retries": retries, "seed": seed},

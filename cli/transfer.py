@@ -19,7 +19,14 @@ ENGINE_KEYS = ("engine", "address", "workers", "retries", "seed")
 @click.command("transfer-study")
 @spec_option(TransferStudySpec, "data", required=True)
 @spec_option(TransferStudySpec, "pretrained")
-@click.option("-o", "--output", type=click.Path(path_type=Path), required=True, help="Output directory.")
+@click.option(
+    "-o",
+    "--output",
+    type=click.Path(path_type=Path),
+    default=Path("runs/transfer"),
+    show_default=True,
+    help="Output directory (a rerun skips finished runs).",
+)
 @spec_option(TransferStudySpec, "seeds")
 @spec_option(TransferStudySpec, "updates")
 @spec_option(TransferStudySpec, "collect_every")

@@ -12,7 +12,10 @@ from rfwm.experiments.baselines import TrainViTSpec
 
 @click.command("train-vit")
 @spec_option(TrainViTSpec, "data", multiple=True, required=True)
-@click.option("-o", "--output", type=click.Path(path_type=Path), required=True, help="Trained model .pt.")
+@click.option(
+    "-o", "--output", type=click.Path(path_type=Path), default=None, help="Trained model .pt; none: vit_e1.pt."
+)
+@click.option("--force", is_flag=True, help="Overwrite an existing model (not with --resume: it continues).")
 @spec_option(TrainViTSpec, "updates")
 @spec_option(TrainViTSpec, "batch")
 @spec_option(TrainViTSpec, "lr")
@@ -21,7 +24,7 @@ from rfwm.experiments.baselines import TrainViTSpec
 @spec_option(TrainViTSpec, "resume")
 @spec_option(TrainViTSpec, "seed")
 @user_errors
-def train_vit_cmd(output, **options):
+def train_vit_cmd(output, force, **options):
     """Train the ViT-token baseline: BC of the PID teacher on tokens and predicted tokens,
     plus next-token prediction.
 
@@ -36,8 +39,10 @@ def train_vit_cmd(output, **options):
     from tqdm import tqdm
 
     from rfwm.experiments.baselines import train_vit
+    from rfwm.experiments.outputs import model_output
 
     spec = spec_from_options(TrainViTSpec, options)
+    output = model_output(output, "vit_e1.pt", force, spec.resume)
     with tqdm(total=spec.updates, desc="train-vit", unit="update") as bar:
         meta = train_vit(
             spec,

@@ -126,7 +126,14 @@ def train_wjepa_cmd(output, force, **options):
 @spec_option(EvalWJEPASpec, "spacing")
 @spec_option(EvalWJEPASpec, "cjepa")
 @spec_option(EvalWJEPASpec, "sweeps")
-@click.option("-o", "--output", type=click.Path(path_type=Path), required=True, help="Output directory.")
+@click.option(
+    "-o",
+    "--output",
+    type=click.Path(path_type=Path),
+    default=Path("eval_wjepa"),
+    show_default=True,
+    help="Output directory (held-out laps collected there are reused).",
+)
 @spec_option(EvalWJEPASpec, "seed")
 @user_errors
 def eval_wjepa_cmd(output, **options):

@@ -47,6 +47,15 @@ def closed_loop_output(scenario: str, controller: str, seed: int, scene: Path | 
     return RUNS_DIR / folder / f"{controller}_s{seed}"
 
 
+def model_output(output: Path | None, default: str, force: bool, resume: bool = False) -> Path:
+    """``output``, or ``default`` in the working directory; an existing checkpoint (or its
+    sidecar) is refused unless ``force``, or ``resume`` (which continues from it)."""
+    output = Path(default) if output is None else Path(output)
+    if not resume:
+        refuse_existing(output, force, output.with_suffix(".json"))
+    return output
+
+
 def refuse_existing(output: Path | None, force: bool, *also: Path | None) -> None:
     """Raise :class:`InputError` when ``output`` (a file, or a non-empty folder) or any of
     ``also`` (its sidecars, plots) already exists and ``force`` is not set; ``None`` entries

@@ -101,12 +101,13 @@ class RobotWorld:
         dt: float = CONTROL_STEP_S,
         substeps: int = 7,
     ):
-        import pybullet as pb
-        from pybullet_utils import bullet_client
+        from rfwm.infra.quiet import import_pybullet, quiet_c_output
 
+        pb, bullet_client = import_pybullet()
         self.pb = pb
         self.scene, self.robot_cfg, self.camera_cfg, self.dt = scene, robot, camera, dt
-        self.client = bullet_client.BulletClient(connection_mode=pb.DIRECT)
+        with quiet_c_output():  # PyBullet prints argv[0]= from C when a client connects
+            self.client = bullet_client.BulletClient(connection_mode=pb.DIRECT)
         self._substeps = substeps
         self._setup()
         self._proj = self.client.computeProjectionMatrixFOV(camera.fov_deg, camera.width / camera.height_px, 0.02, 3.0)
