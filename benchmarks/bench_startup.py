@@ -20,6 +20,7 @@ for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import argparse
 import platform
+import resource
 import statistics
 import subprocess
 import sys
@@ -32,19 +33,26 @@ FIRST_RESULT_GOAL_S = 3.0
 FIRST_STEP_GOAL_S = 2.0
 
 
-def whole_process(args: list[str], cwd: Path, env: dict | None = None) -> float:
-    """Seconds from starting ``rfwm args`` to its exit (which must be 0)."""
-    t0 = time.perf_counter()
+def children_cpu() -> float:
+    """CPU seconds (user + system) of the finished child processes so far."""
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
+def whole_process(args: list[str], cwd: Path, env: dict | None = None) -> tuple[float, float]:
+    """(wall, CPU) seconds from starting ``rfwm args`` to its exit (which must be 0)."""
+    c0, t0 = children_cpu(), time.perf_counter()
     r = subprocess.run([RFWM, *args], cwd=cwd, env=env, capture_output=True, text=True)
     elapsed = time.perf_counter() - t0
     if r.returncode != 0:
         raise SystemExit(f"rfwm {' '.join(args)} failed: {r.stderr.strip()[-400:]}")
-    return elapsed
+    return elapsed, children_cpu() - c0
 
 
-def first_step(args: list[str], cwd: Path, marker: str = "closed loop") -> float:
-    """Seconds from starting ``rfwm closed-loop args`` to its first step (the step bar on stderr)."""
-    t0 = time.perf_counter()
+def first_step(args: list[str], cwd: Path, marker: str = "closed loop") -> tuple[float, float]:
+    """(wall, CPU) seconds from starting ``rfwm closed-loop args`` to its first step (the
+    step bar on stderr; the process is stopped there, so CPU includes up to a few ms more)."""
+    c0, t0 = children_cpu(), time.perf_counter()
     p = subprocess.Popen([RFWM, "closed-loop", *args], cwd=cwd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     seen = b""
     try:
@@ -53,15 +61,19 @@ def first_step(args: list[str], cwd: Path, marker: str = "closed loop") -> float
             if not chunk:
                 raise SystemExit(f"rfwm closed-loop {' '.join(args)} ended before its first step: {seen[-400:]!r}")
             seen += chunk
-        return time.perf_counter() - t0
+        wall = time.perf_counter() - t0
     finally:
         p.kill()
         p.wait()
+    return wall, children_cpu() - c0
 
 
-def median_of(fn, repeats: int) -> float:
-    fn()  # the first run fills the OS page cache (what a user's second command sees too)
-    return statistics.median(fn() for _ in range(repeats))
+def median_of(fn, repeats: int) -> tuple[float, float]:
+    """Median wall and CPU seconds of ``repeats`` runs after one untimed run (which fills the
+    OS page cache, as a user's second command finds it)."""
+    fn()
+    runs = [fn() for _ in range(repeats)]
+    return statistics.median(w for w, _ in runs), statistics.median(c for _, c in runs)
 
 
 def main() -> None:
@@ -103,20 +115,25 @@ def main() -> None:
                 cold = tempfile.mkdtemp(prefix="rfwm-numba-", dir=d)
                 env = os.environ | {"RFWM_NUMBA_CACHE_DIR": cold}
                 env.pop("NUMBA_CACHE_DIR", None)
-                t = whole_process([command, "csi.npz", "--force"], d, env)
-                rows.append((f"rfwm {command} csi.npz, empty numba cache", "exit", t))
+                rows.append(
+                    (
+                        f"rfwm {command} csi.npz, empty numba cache",
+                        "exit",
+                        whole_process([command, "csi.npz", "--force"], d, env),
+                    )
+                )
     print(
         f"{time.strftime('%Y-%m-%d')}, {platform.machine()}, {os.cpu_count()} vCPU, Python {platform.python_version()}; "
         f"whole processes, medians of {repeats} after one untimed run; kernels compiled by `rfwm warmup`, "
-        "the E1 atlas cached\n"
+        f"the E1 atlas cached; load average {os.getloadavg()[0]:.1f} at the end\n"
     )
     print("### Time to the first result\n")
-    print("| command | until | seconds |\n|---|---|---|")
-    for name, until, s in rows:
-        print(f"| {name} | {until} | {s:.2f} |")
+    print("| command | until | seconds | CPU seconds |\n|---|---|---|---|")
+    for name, until, (wall, cpu) in rows:
+        print(f"| {name} | {until} | {wall:.2f} | {cpu:.2f} |")
     warm = [r for r in rows if "empty numba cache" not in r[0]]
-    first_result = max(s for name, until, s in warm if until == "exit")
-    step = max(s for name, until, s in warm if until == "first step")
+    first_result = max(s for name, until, (s, _) in warm if until == "exit")
+    step = max(s for name, until, (s, _) in warm if until == "first step")
     print(
         f"\nGoal first result <= {FIRST_RESULT_GOAL_S:g} s after set-up: "
         f"{'met' if first_result <= FIRST_RESULT_GOAL_S else 'NOT met'} ({first_result:.2f} s, slowest command). "

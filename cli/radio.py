@@ -140,7 +140,8 @@ def channel_cmd(output, plot, force, **options):
     spec = spec_from_options(ChannelSpec, options)
     output = channel_output(spec.scenario, spec.scene) if output is None else output
     refuse_existing(output, force, sidecar_path(output), plot)
-    with atlas_bar(f"ray tracing {spec.scenario} atlas") as progress:
+    where = spec.scenario if spec.scene is None else f"{Path(spec.scene).stem} {spec.scenario}"
+    with atlas_bar(f"ray tracing {where} atlas") as progress:
         r = channel(spec, output, plot=plot, atlas_progress=progress)
     p = r["target_power_w"]
     click.echo(

@@ -8,6 +8,7 @@ cd "$(dirname "$0")/.."
 out="${1:-demo_out}"
 mkdir -p "$out"
 RFWM=.venv/bin/rfwm
+$RFWM warmup   # every numba kernel compiled and cached once (seconds when the cache is warm)
 $RFWM scene --scenario E1 --plot "$out/scene.png" -o "$out/scene.json"
 for c in proposed always dqn pid; do
   $RFWM closed-loop --scenario E1 --controller "$c" --seed 0 -o "$out/runs/e1/${c}_s0"
