@@ -8,12 +8,14 @@ import pytest
 from click.testing import CliRunner
 
 from rfwm.cli.main import main
-from rfwm.experiments.report import METRIC_KEYS
+from rfwm.experiments.report import LINK_METRIC_KEYS, METRIC_KEYS
 from rfwm.infra.errors import InputError
 from rfwm.infra.model_registry import shipped_model
 from rfwm.link.model import IMAGE_BITS, LATENT_BITS, VIT_TOKEN_BITS, LinkConfig, downlink_latency_s, uplink
 from rfwm.link.power import BOLTZMANN, PowerConfig
 from rfwm.link.scheduling import AlwaysTransmit, PredictiveScheduler, SchedulerConfig
+
+HANDOVER_STEPS = 900  # E3 steps of the PID lap that include the first change of serving AP
 
 
 def flat_channel(gain: float, m: int = 8, k: int = 16) -> np.ndarray:
@@ -92,6 +94,7 @@ def test_scheduler_rules():
         ("E1", "always", []),
         ("E1", "dqn", []),
         ("E1", "pid", []),
+        ("E1", "pid", ["--link", "ideal"]),
         ("E2", "proposed", []),
         ("E3", "proposed", []),
         ("E4", "proposed", ["--carrier", "2.6e9"]),
@@ -132,11 +135,21 @@ def test_short_closed_loop_runs(cache, tmp_path, scenario, controller, extra):
     assert len(trace) == 40 and int(trace["rho"].sum()) == m["uplink_rounds"]
     assert float(trace["energy_J"].sum()) == pytest.approx(m["uplink_energy_J"], rel=1e-4)
     bits = {"proposed": LATENT_BITS, "always": LATENT_BITS, "vit": VIT_TOKEN_BITS}.get(controller, IMAGE_BITS)
-    rho = trace["rho"] == 1
-    lat, slot = trace["uplink_latency_ms"][rho], 1e3 * bits / PowerConfig().target_rate_bps
-    assert np.all(lat >= slot * (1 - 1e-5)) and np.median(lat) == pytest.approx(
-        slot, rel=1e-3
-    )  # slower only if clipped
+    rho, ok = trace["rho"] == 1, trace["delivered"] == 1
+    lat = trace["uplink_latency_ms"][ok]
+    if "ideal" in extra:  # payload / rate: one frame per 0.5 ms unless p_t was clipped
+        slot = 1e3 * bits / PowerConfig().target_rate_bps
+        assert np.all(lat >= slot * (1 - 1e-5)) and np.median(lat) == pytest.approx(slot, rel=1e-3)
+        assert m["link"] == "ideal" and m["uplink_mean_mcs"] is None
+    else:  # NR: whole 0.5 ms slots within the 35 ms deadline, an MCS for every packet sent
+        assert np.all((lat >= 0.5 - 1e-6) & (lat <= 35 + 1e-6))
+        np.testing.assert_allclose(lat / 0.5, np.round(lat / 0.5), atol=1e-4)
+        assert m["link"] == "nr" and np.all(trace["ul_mcs"][rho] >= 0) and m["uplink_mean_mcs"] is not None
+    for k in LINK_METRIC_KEYS:
+        assert k in m
+    assert m["uplink_packets_delivered"] + m["uplink_packets_lost"] == m["uplink_rounds"]
+    assert m["uplink_packets_delivered"] == m["delivered_rounds"] == int(ok.sum())
+    assert m["downlink_packets_delivered"] + m["downlink_packets_lost"] == 40
     if controller in ("always", "dqn", "pid", "vit"):
         assert m["uplink_rounds"] == 40
     if scenario == "E6":
@@ -186,6 +199,14 @@ def test_report_builds_tables(tmp_path):
         "lap_completion": 1.0,
         "repr": None,
         "losses": 0,
+        "link": "nr",
+        "uplink_packets_delivered": 990,
+        "uplink_packets_lost": 10,
+        "uplink_bler": 0.05,
+        "uplink_mean_mcs": 20.0,
+        "uplink_harq_retx": 40,
+        "uplink_latency_p50_ms": 0.5,
+        "uplink_latency_p99_ms": 2.5,
     }
     cases = [
         ("E1", "proposed", "csi", 0, 50.0),
@@ -223,6 +244,7 @@ def test_report_builds_tables(tmp_path):
     md = (tmp_path / "rep" / "report.md").read_text()
     assert "E1 overall performance" in md and "51.00 ± 1.00" in md and "E3 AP handover" in md and "E6" in md
     assert "proposed (csi, adapt)" in md and "proposed (csi, no adapt)" in md and "adapt r=0.1 E=5" in md
+    assert "## Link layer" in md and "| E1 | proposed (csi) | 2 | uplink | 990.0 | 10.0 | 0.0500 | 20.0 | 40.0 |" in md
     summary = json.loads((tmp_path / "rep" / "summary.json").read_text())
     e1p = next(r for r in summary["rows"] if r["scenario"] == "E1" and r["controller"] == "proposed")
     assert e1p["runs"] == 2 and e1p["completion_time_s"] == pytest.approx(51.0)
@@ -311,3 +333,35 @@ def test_overlap_needs_two_cpus(monkeypatch):
     assert cl.LatentController(model, overlap=True).overlap is True
     assert cl.LatentController(model, overlap=False).overlap is False
     assert cl.usable_cpus() >= 1
+
+
+@pytest.mark.slow
+def test_handover_window_loses_exactly_the_packets_inside_it(cache):
+    """E3 on the NR link: after every change of serving AP, the interruption's steps lose
+    every uplink and downlink packet; outside those windows only the link's own errors do."""
+    from rfwm.experiments.controllers import HoldingController
+    from rfwm.experiments.loop import simulate
+    from rfwm.link.registry import make_link
+    from rfwm.sim_bridge.radio.atlas import GridConfig
+    from rfwm.sim_bridge.robot.env import RoadLoopEnv
+
+    env = RoadLoopEnv("E3", action_mode="continuous", grid=GridConfig(spacing=0.4), max_steps=HANDOVER_STEPS)
+    try:
+        link = make_link("nr", env)
+        out = simulate(env, HoldingController("pid", env), seed=0, max_steps=HANDOVER_STEPS, link=link)
+    finally:
+        env.close()
+    tr, m = out["trace"], out["metrics"]
+    serving = tr["serving_ap"].astype(int)
+    changes = np.flatnonzero(np.diff(serving) != 0) + 1
+    assert m["handovers"] == len(changes) >= 1
+    window = np.zeros(len(serving), bool)
+    for t in changes:
+        window[t : t + link.handover.interruption_steps] = True
+    np.testing.assert_array_equal(tr["outage"].astype(bool), window)
+    assert not tr["delivered"][window].any() and not tr["dl_delivered"][window].any()
+    assert (tr["ul_lost"][window] == tr["rho"][window]).all()  # every attempt inside is lost
+    outside = ~window & (tr["rho"] == 1)
+    assert tr["delivered"][outside].sum() == outside.sum() - tr["ul_lost"][outside].sum()
+    assert m["uplink_packets_lost"] == int(tr["ul_lost"].sum()) >= int(window.sum())
+    assert m["downlink_packets_lost"] == int(len(serving) - tr["dl_delivered"].sum())

@@ -319,7 +319,9 @@ def test_power_is_clipped_and_dead_channels_get_p_max():
 def test_serving_selection_policies():
     g = np.array([[-40, -50, -60], [-45, -43, -60], [-50, -44, -60], [-50, -48, -45], [-50, -48, -40.0]])
     np.testing.assert_array_equal(select_serving(g, "fixed", 2), [2] * 5)
-    np.testing.assert_array_equal(select_serving(g, "strongest", hysteresis_db=3), [0, 0, 1, 1, 2])
+    np.testing.assert_array_equal(select_serving(g, "strongest", hysteresis_db=3, ttt_steps=1), [0, 0, 1, 1, 2])
+    # A3 time-to-trigger of 2 steps: site 1 leads for one step only, then site 2 for two
+    np.testing.assert_array_equal(select_serving(g, "strongest", hysteresis_db=3, ttt_steps=2), [0, 0, 0, 0, 2])
     with pytest.raises(InputError, match="unknown serving policy"):
         select_serving(g, "best")
     with pytest.raises(InputError):

@@ -32,6 +32,8 @@ from rfwm.experiments.radio import scene_param
 from rfwm.experiments.scenarios import ScenarioEntry, loop_scenario
 from rfwm.experiments.spec import Spec, param
 from rfwm.infra.errors import InputError
+from rfwm.link.nr.config import POWER_CONTROL, NRLinkConfig
+from rfwm.link.registry import LINKS
 from rfwm.link.scheduling import SchedulerConfig
 from rfwm.resilience.config import MODES, DetectorConfig, ResilienceConfig
 from rfwm.wjepa.features import REPRESENTATIONS
@@ -88,6 +90,20 @@ class ClosedLoopSpec(Spec):
     dqn: Path | None = param(None, "DQN checkpoint; none: the shipped dqn_e1.")
     vit: Path | None = param(None, "ViT checkpoint; none: the shipped vit_e1.")
     spacing: float | None = param(None, "Channel atlas grid spacing in m; none: the atlas's default grid.")
+    link: str = param(
+        "nr",
+        "Link model: nr = 5G NR link layer (Sionna SYS BLER tables, link adaptation, HARQ, deadline); "
+        "ideal = payload / Shannon rate, never a packet error.",
+        choices=LINKS,
+    )
+    scs: int = param(NRLinkConfig.scs_khz, "NR link: subcarrier spacing in kHz (15, 30 or 60).")
+    mcs_table: int = param(NRLinkConfig.mcs_table, "NR link: MCS table of TS 38.214 (1: 64-QAM, 2: 256-QAM).")
+    bler_target: float = param(NRLinkConfig.bler_target, "NR link: link adaptation's TB error-rate target, in (0, 1).")
+    power_control: str = param(
+        NRLinkConfig.power_control,
+        "NR uplink power: target = rfwm's target power p_t; open-loop = 3GPP TS 38.213 open-loop rule.",
+        choices=POWER_CONTROL,
+    )
     overlap: bool = param(
         True,
         "Proposed controller: imagine the next forecast on a second CPU thread while the "
@@ -106,7 +122,15 @@ class ClosedLoopSpec(Spec):
     def validate(self) -> "ClosedLoopSpec":
         super().validate()
         loop_scenario(self.scenario)
+        if self.link == "nr":
+            self.nr_config()
         return self
+
+    def nr_config(self) -> NRLinkConfig:
+        """The NR link's settings (validated)."""
+        return NRLinkConfig(
+            scs_khz=self.scs, mcs_table=self.mcs_table, bler_target=self.bler_target, power_control=self.power_control
+        ).validate()
 
     def scenario_entry(self) -> ScenarioEntry:
         return loop_scenario(self.scenario)
@@ -256,11 +280,10 @@ def build_controller(spec: ClosedLoopSpec, setup: LoopSetup, env):
     return ctrl
 
 
-def run_config(spec: ClosedLoopSpec, setup: LoopSetup) -> dict:
+def run_config(spec: ClosedLoopSpec, setup: LoopSetup, link) -> dict:
     """The ``config.json`` record (``rfwm report`` reads ``carrier``, ``scheduler`` and
-    ``resilience``); the resolved spec under ``"spec"``."""
+    ``resilience``); the resolved spec under ``"spec"``, the link model's settings under ``"link"``."""
     from rfwm.experiments.loop import LossSchedule
-    from rfwm.link.model import LinkConfig
 
     predictive = setup.controller.predictive
     return {
@@ -277,7 +300,7 @@ def run_config(spec: ClosedLoopSpec, setup: LoopSetup) -> dict:
         "models": dict(setup.models),
         "seed": spec.seed,
         "spacing": spec.spacing,
-        "link": dataclasses.asdict(LinkConfig()),
+        "link": link.config(),
         "perturbation": setup.perturbation.to_dict(),
         "resilience": setup.resilience,
         "spec": spec.to_dict(),
@@ -363,6 +386,7 @@ def run_closed_loop(
 
     from rfwm.experiments.loop import LossSchedule, simulate
     from rfwm.infra.io import save_json
+    from rfwm.link.registry import make_link
 
     torch.set_num_threads(1)
     spec = spec.validate()
@@ -371,8 +395,9 @@ def run_closed_loop(
     env = build_env(spec, setup, atlas_progress)
     try:
         ctrl = build_controller(spec, setup, env)
+        link = make_link(spec.link, env, spec.nr_config() if spec.link == "nr" else None)
         output.mkdir(parents=True, exist_ok=True)
-        save_json(output / "config.json", run_config(spec, setup))
+        save_json(output / "config.json", run_config(spec, setup, link))
         t0 = time.perf_counter()
         out = simulate(
             env,
@@ -380,6 +405,7 @@ def run_closed_loop(
             spec.seed,
             spec.max_steps,
             LossSchedule(spec.loss_start, setup.losses),
+            link,
             on_step=None if progress is None else (lambda t: progress(1)),
         )
         m = run_metrics(spec, setup, ctrl, out, time.perf_counter() - t0)

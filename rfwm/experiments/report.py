@@ -4,7 +4,7 @@
 for ``metrics.json`` (+ ``config.json``), groups the runs by scenario, carrier, controller,
 representation, forced losses and scheduler / adaptation setting, and writes
 ``report/report.md`` (E1 overall performance; E2-E5, E7, E8 per scenario; E6 reward vs
-consecutive losses), ``summary.csv``, ``summary.json``, ``energy_time.png`` and
+consecutive losses; the link layer's packets, BLER, MCS, HARQ and latency per direction), ``summary.csv``, ``summary.json``, ``energy_time.png`` and
 ``report.json`` (the spec and the number of groups). No randomness.
 
 Example::
@@ -35,7 +35,13 @@ METRIC_KEYS = (
     "downlink_latency_ms",
     "lap_completion",
 )
-GROUP_KEYS = ("scenario", "carrier", "controller", "repr", "losses", "scheduler")
+#: the link layer's per-direction metrics (NR link; None on the ideal link where undefined)
+LINK_METRIC_KEYS = tuple(
+    f"{d}_{k}"
+    for d in ("uplink", "downlink")
+    for k in ("packets_delivered", "packets_lost", "bler", "mean_mcs", "harq_retx", "latency_p50_ms", "latency_p99_ms")
+)
+GROUP_KEYS = ("scenario", "carrier", "controller", "repr", "losses", "scheduler", "link")
 SCENARIO_TITLES = (
     ("E2", "E2 additional scatterers"),
     ("E3", "E3 AP handover"),
@@ -74,7 +80,8 @@ def _group_key(m: dict, cfg: dict) -> tuple:
         sched = "adapt" if m["adapt"] else "no adapt"
         if m["adapt"] and m["scenario"] == "E8":
             sched += f" r={res.get('ratio')} E={res.get('epochs')}"
-    return (m["scenario"], cfg.get("carrier"), m["controller"], m.get("repr"), m.get("losses", 0), sched)
+    link = m.get("link")
+    return (m["scenario"], cfg.get("carrier"), m["controller"], m.get("repr"), m.get("losses", 0), sched, link)
 
 
 def collect_runs(runs: Path) -> tuple[list[Path], dict[tuple, list[dict]]]:
@@ -92,8 +99,13 @@ def collect_runs(runs: Path) -> tuple[list[Path], dict[tuple, list[dict]]]:
             raise InputError(
                 f"{f}: unreadable run ({type(exc).__name__}); every run needs metrics.json and config.json"
             ) from None
+        if not isinstance(m, dict) or not isinstance(cfg, dict):
+            bad = type(m if not isinstance(m, dict) else cfg).__name__
+            raise InputError(f"{f}: expected JSON objects in metrics.json and config.json, got a {bad}")
         if "controller" not in m:
             continue
+        if "scenario" not in m:
+            raise InputError(f"{f}: expected closed-loop metrics with a scenario, got keys {', '.join(sorted(m))}")
         groups.setdefault(_group_key(m, cfg), []).append(m)
     if not groups:
         raise InputError(f"{runs}: no closed-loop metrics.json found")
@@ -113,7 +125,7 @@ def summary_rows(groups: dict[tuple, list[dict]]) -> list[dict]:
     rows = []
     for key, ms in sorted(groups.items(), key=lambda kv: tuple(str(x) for x in kv[0])):
         row = dict(zip(GROUP_KEYS, key)) | {"runs": len(ms)}
-        for k in METRIC_KEYS:
+        for k in METRIC_KEYS + LINK_METRIC_KEYS:
             mean, std, n = _mean_std([m.get(k) for m in ms])
             row[k], row[k + "_std"], row[k + "_n"] = mean, std, n
         rows.append(row)
@@ -131,7 +143,8 @@ def _scale(v):
 
 
 def _name(r: dict) -> str:
-    extra = ", ".join(x for x in (r["repr"], r["scheduler"]) if x)
+    link = f"{r['link']} link" if r.get("link") == "ideal" else None
+    extra = ", ".join(x for x in (r["repr"], r["scheduler"], link) if x)
     return r["controller"] + (f" ({extra})" if extra else "")
 
 
@@ -195,13 +208,37 @@ def _loss_table(rows: list[dict]) -> list[str]:
     return md + [""]
 
 
+def _link_table(rows: list[dict]) -> list[str]:
+    """Per group: packets delivered / lost, TB error rate, mean MCS, HARQ retransmissions and
+    latency p50 / p99, uplink then downlink (mean over the group's runs)."""
+    nr = [r for r in rows if r.get("uplink_packets_delivered") is not None]
+    if not nr:
+        return []
+    md = [
+        "## Link layer (per run, mean over seeds)\n\n| scenario | controller | runs | direction | delivered | lost | "
+        "BLER | mean MCS | HARQ retx | latency p50 (ms) | latency p99 (ms) |\n|---|---|---|---|---|---|---|---|---|---|---|"
+    ]
+
+    def v(x, digits):
+        return "—" if x is None else f"{x:.{digits}f}"
+
+    for r in nr:
+        for d in ("uplink", "downlink"):
+            md.append(
+                f"| {r['scenario']} | {_name(r)} | {r['runs']} | {d} | {v(r[d + '_packets_delivered'], 1)} | "
+                f"{v(r[d + '_packets_lost'], 1)} | {v(r[d + '_bler'], 4)} | {v(r[d + '_mean_mcs'], 1)} | "
+                f"{v(r[d + '_harq_retx'], 1)} | {v(r[d + '_latency_p50_ms'], 2)} | {v(r[d + '_latency_p99_ms'], 2)} |"
+            )
+    return md + [""]
+
+
 def report_markdown(rows: list[dict], n_files: int, runs: Path) -> str:
     """The tables of ``report.md``."""
     md = [
         f"# Closed-loop report\n\nFrom {n_files} run(s) under `{runs}`; mean ± std over seeds "
         "(completion time over the runs that completed the lap, n given).\n"
     ]
-    md += _e1_table(rows) + _scenario_tables(rows) + _loss_table(rows)
+    md += _e1_table(rows) + _scenario_tables(rows) + _loss_table(rows) + _link_table(rows)
     return "\n".join(md)
 
 
@@ -209,7 +246,7 @@ def _write_tables(rows: list[dict], runs: Path, output: Path) -> None:
     from rfwm.infra.io import atomic_path, save_json
 
     save_json(output / "summary.json", {"runs": str(runs), "rows": rows})
-    cols = list(GROUP_KEYS) + ["runs"] + [c for k in METRIC_KEYS for c in (k, k + "_std")]
+    cols = list(GROUP_KEYS) + ["runs"] + [c for k in METRIC_KEYS + LINK_METRIC_KEYS for c in (k, k + "_std")]
     with atomic_path(output / "summary.csv") as tmp:
         tmp.write_text(
             ",".join(cols)

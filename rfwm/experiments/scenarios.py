@@ -5,8 +5,9 @@ Each entry of :data:`SCENARIOS` fixes what a closed-loop run under that name cha
 * **E1** nominal: default scene, 2.14 GHz, serving AP fixed to ``ap_sw`` (training conditions).
 * **E2** additional scatterers: five extra metal/concrete/wood objects close to the road,
   present in the radio scene and (same description) in the visual world.
-* **E3** access-point handover: the serving AP is the strongest site with hysteresis
-  (:class:`rfwm.link.power.ServingSelector`), so it changes during the lap.
+* **E3** access-point handover: the serving AP is the strongest site under the A3 event
+  (hysteresis and time-to-trigger, :class:`rfwm.link.power.ServingSelector`), so it changes
+  during the lap; each change interrupts the link (:class:`rfwm.link.handover.HandoverConfig`).
 * **E4** carrier shift: 1.9 GHz (default) or 2.6 GHz (``carrier=2.6e9``); the AP arrays
   keep their physical (2.14 GHz half-wavelength) spacing.
 * **E5** representations in the loop, **E6** forced consecutive uplink losses (5 unless the
@@ -71,7 +72,10 @@ SCENARIOS: dict[str, ScenarioEntry] = {
             "E2", "additional scatterers near the road (radio and visual scene)", "E2", extra_scatterers=True
         ),
         ScenarioEntry(
-            "E3", "access-point handover: strongest site with 3 dB hysteresis", "E3", serving_policy="strongest"
+            "E3",
+            "access-point handover: A3 event (3 dB, 100 ms time-to-trigger), 62 ms interruption",
+            "E3",
+            serving_policy="strongest",
         ),
         ScenarioEntry(
             "E4",

@@ -24,6 +24,7 @@ import numba as nb
 import numpy as np
 
 from rfwm.infra.errors import InputError
+from rfwm.link.handover import HandoverConfig
 
 BOLTZMANN = 1.380649e-23
 
@@ -185,19 +186,31 @@ class ServingSelector:
     """Step-by-step serving-AP choice (the state a live link keeps between steps).
 
     ``fixed``: always ``fixed_site`` (training conditions). ``strongest``: start on the
-    strongest site and hand over only when another site is ``hysteresis_db`` stronger.
+    strongest site and hand over on the A3 event: another site is ``hysteresis_db`` stronger
+    than the serving one for ``ttt_steps`` consecutive steps (the time-to-trigger; defaults in
+    :class:`rfwm.link.handover.HandoverConfig`).
     """
 
-    def __init__(self, n_sites: int, policy: str = "fixed", fixed_site: int = 0, hysteresis_db: float = 3.0):
+    def __init__(
+        self,
+        n_sites: int,
+        policy: str = "fixed",
+        fixed_site: int = 0,
+        hysteresis_db: float = HandoverConfig.hysteresis_db,
+        ttt_steps: int = HandoverConfig().ttt_steps,
+    ):
         if policy not in ("fixed", "strongest"):
             raise InputError(f"unknown serving policy {policy!r}; expected 'fixed' or 'strongest'")
         if policy == "fixed" and not 0 <= fixed_site < n_sites:
             raise InputError(f"fixed_site must be in [0, {n_sites - 1}], got {fixed_site}")
         self.policy, self.fixed_site, self.hysteresis_db = policy, fixed_site, hysteresis_db
+        self.ttt_steps = max(1, int(ttt_steps))
         self.current: int | None = None
+        self._candidate: int | None = None
+        self._held = 0
 
     def reset(self) -> None:
-        self.current = None
+        self.current, self._candidate, self._held = None, None, 0
 
     def update(self, gains_db: np.ndarray) -> int:
         """Serving site for this step from the site gains ``(S,)`` [dB]."""
@@ -205,20 +218,31 @@ class ServingSelector:
             self.current = self.fixed_site
             return self.current
         best = int(np.argmax(gains_db))
-        if self.current is None or gains_db[best] > gains_db[self.current] + self.hysteresis_db:
+        if self.current is None:
             self.current = best
+        elif best != self.current and gains_db[best] > gains_db[self.current] + self.hysteresis_db:
+            self._held = self._held + 1 if best == self._candidate else 1
+            self._candidate = best
+            if self._held >= self.ttt_steps:
+                self.current, self._candidate, self._held = best, None, 0
+        else:
+            self._candidate, self._held = None, 0
         return self.current
 
 
 def select_serving(
-    gains_db: np.ndarray, policy: str = "fixed", fixed_site: int = 0, hysteresis_db: float = 3.0
+    gains_db: np.ndarray,
+    policy: str = "fixed",
+    fixed_site: int = 0,
+    hysteresis_db: float = HandoverConfig.hysteresis_db,
+    ttt_steps: int = HandoverConfig().ttt_steps,
 ) -> np.ndarray:
     """Serving AP index per step from site gains ``(T, S)`` [dB] -> ``(T,)`` int (see
     :class:`ServingSelector`)."""
     g = np.asarray(gains_db, dtype=np.float64)
     if g.ndim != 2:
         raise InputError(f"gains_db: expected (T, S), got {g.shape}")
-    selector = ServingSelector(g.shape[1], policy, fixed_site, hysteresis_db)
+    selector = ServingSelector(g.shape[1], policy, fixed_site, hysteresis_db, ttt_steps)
     return np.array([selector.update(row) for row in g], dtype=np.int64)
 
 
