@@ -145,5 +145,5 @@ def main() -> None:
 if __name__ == "__main__":
     from results import capture  # benchmarks/results.py: the tables as JSON
 
-    with capture("startup", command=".venv/bin/python benchmarks/bench_startup.py --cold"):
+    with capture("startup"):
         main()

@@ -409,8 +409,12 @@ TinyRenderer are the floor on the main thread.""",
 Each command is started as a user starts it and timed to its first result: the process's exit
 for the single-result commands, the first closed-loop step (its step bar appearing) for
 `rfwm closed-loop` on the cached E1 atlas. Medians after one untimed run, with the kernels
-compiled by `rfwm warmup` (what `make demo` and `make test` run after the set-up). The rows
-with an empty numba cache are what the first call cost without it.""",
+compiled by `rfwm warmup` (what `make demo` and `make test` run after the set-up); `--cold`
+adds the representations with an empty numba cache (what a first call cost without it: about
+35 s for `rfwm spectrogram` and 19 s for `rfwm persistence-image` on an idle host). The
+recorded run shared its 2 vCPUs with other jobs (the load average is in its first line), so
+its wall times are about twice its CPU seconds, and the CPU seconds are inflated too; rerun
+it on an idle host before reading the goals.""",
         goals_startup,
     ),
     "experiments_cjepa": Section("Shipped C-JEPA, DQN and CarRacing pretraining", goals=lambda doc: []),

@@ -157,9 +157,12 @@ def get_scenario(name: str, carrier_hz: float | None = None, scene_file=None) ->
     if e.extra_scatterers:
         scene = scene.with_extra_scatterers(e2_extra_scatterers())
     radio = base if e.carrier_hz is None else base.with_carrier(e.carrier_hz)
+    description = e.description
+    if scene_file is not None:
+        description = f"{e.description.split(':')[0]} on scene {scene.name} ({scene_file})"
     sc = Scenario(
         key,
-        e.description,
+        description,
         scene,
         radio,
         serving_policy=e.serving_policy,

@@ -11,10 +11,13 @@ own code on tiny inputs:
 * a few closed-loop steps of every controller (the proposed one with each W-JEPA
   representation, with and without the imagination thread), on a coarse-grid atlas of the
   built-in yard that is ray traced once and cached (~80 nodes);
-* the road projection and the atlas lookup (inside the loop).
+* the road projection and the atlas lookup (inside the loop);
+* the library's streaming spectrogram and persistence images, Rips diagrams of a point
+  cloud and a persistence image of a diagram (``rfwm.StreamingSpectrogram``, ...).
 
 It then counts the dispatchers of every loaded ``rfwm`` module: ``uncompiled`` lists any
-kernel no step reached. ``rfwm warmup`` runs it (``make demo`` and ``make test`` after the
+kernel no step reached (helpers only called from other kernels are compiled into their
+callers and not listed). ``rfwm warmup`` runs it (``make demo`` and ``make test`` after the
 set-up); run again after an upgrade or an edit of the sources (a new cache directory).
 
 Example::
@@ -64,6 +67,7 @@ def warmup(
         root = Path(tmp)
         for name, step in (
             ("representations", lambda: _representations(root)),
+            ("library", _library),
             ("closed loop", lambda: _closed_loops(root, say, atlas_progress)),
         ):
             say(f"warm-up: {name}")
@@ -71,7 +75,8 @@ def warmup(
             step()
             stages[name] = time.perf_counter() - t
     kernels = dispatchers()
-    uncompiled = sorted(name for name, d in kernels.items() if not d.signatures)
+    inner = called_from_kernels(kernels)
+    uncompiled = sorted(name for name, d in kernels.items() if not d.signatures and name not in inner)
     import os
 
     return {
@@ -107,6 +112,30 @@ def _representations(root: Path) -> None:
         persistence_image_file(spec, path, root / "p.npy")
 
 
+def _library() -> None:
+    """The representations' library entry points the commands do not call."""
+    import rfwm.representations as R
+
+    rng = np.random.default_rng(0)
+    for method in ("sliding", "fft"):
+        stream = R.StreamingSpectrogram((3, 8), window_length=32, segment_length=8, method=method)
+        for _ in range(40):
+            stream.push((rng.standard_normal((3, 8)) + 1j * rng.standard_normal((3, 8))).astype(np.complex64))
+        real = R.StreamingSpectrogram((2,), window_length=32, segment_length=8, complex_input=False, method=method)
+        for _ in range(40):
+            real.push(rng.standard_normal(2))
+    R.spectrogram(rng.standard_normal((2, 64)), segment_length=16)
+    diagrams = R.persistence_diagrams(rng.standard_normal((30, 3)))
+    R.persistence_image(diagrams[1], (0.0, 2.0), (0.0, 2.0), 0.1)
+    series = rng.standard_normal(120)
+    R.persistence_images(series, 40, 3, birth_range=(-3.0, 3.0), pers_range=(0.0, 3.0), pixel_size=0.3, homology=(0, 1))
+    pi = R.StreamingPersistenceImages(
+        1, 40, 3, birth_range=(-3.0, 3.0), pers_range=(0.0, 3.0), pixel_size=0.3, homology=(0, 1)
+    )
+    for v in series[:45]:
+        pi.push(np.array([v]))
+
+
 def _closed_loops(root: Path, say: Callable[[str], None], atlas_progress) -> None:
     """A few steps of every controller on the coarse warm-up atlas."""
     from rfwm.experiments.closed_loop import ClosedLoopSpec, run_closed_loop
@@ -122,6 +151,17 @@ def _closed_loops(root: Path, say: Callable[[str], None], atlas_progress) -> Non
             overlap=overlap,
         )
         run_closed_loop(spec, root / f"loop{i}", atlas_progress=atlas_progress)
+
+
+def called_from_kernels(kernels: dict) -> set[str]:
+    """Names of the dispatchers another kernel's code refers to (compiled into that caller)."""
+    inner = set()
+    for name, d in kernels.items():
+        module = name.rsplit(".", 1)[0]
+        for ref in d.py_func.__code__.co_names:
+            if f"{module}.{ref}" in kernels and f"{module}.{ref}" != name:
+                inner.add(f"{module}.{ref}")
+    return inner
 
 
 def dispatchers() -> dict:
