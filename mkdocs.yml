@@ -51,6 +51,7 @@ nav:
       - Representations: representations.md
       - Reading CSI captures: capture.md
       - Channel and scene: channel.md
+      - Your own scene: scenes.md
       - Robot world: robot.md
       - C-JEPA: cjepa.md
       - W-JEPA: wjepa.md

@@ -246,9 +246,9 @@ def _box(f: "_Fields", o, i: int, road: Road) -> Box:
     if gap < road.half_width + OBJECT_CLEARANCE_M:
         f.fail(
             key,
-            f"must keep {OBJECT_CLEARANCE_M:g} m from the road's edge ({road.half_width + OBJECT_CLEARANCE_M:g} m "
-            f"from the centre line); {box.name!r} comes to",
-            _Said(f"{gap:.2f} m"),
+            f"must keep {OBJECT_CLEARANCE_M:g} m from the road's edge "
+            f"({road.half_width + OBJECT_CLEARANCE_M:g} m from the centre line)",
+            _Said(f"{box.name!r} at {gap:.2f} m"),
         )
     return box
 
