@@ -2,9 +2,11 @@
 
 One run measures, on the default E1 scene at 2.14 GHz (depth 3, 200k samples per AP):
 * direct: one PathSolver call per robot pose (the anchor), median of several poses;
-* atlas build: the batched solve of every grid node, per node;
+* atlas build: the batched solve of every grid node plus the solves that locate the path-set
+  boundaries in the cells where a strong path appears or vanishes, per node;
 * atlas query: CSI (3, 8, 16) at one pose (median of many single queries) and batched;
-* accuracy: NMSE of atlas CSI against direct solves at random off-grid road poses.
+* accuracy: NMSE of atlas CSI against direct solves at random off-grid road poses (median, 90th
+  percentile and worst pose-site pair), with and without the boundary cells.
 
 The atlas is built fresh (in a temporary cache) so its cost is measured. Solves run Dr.Jit
 on one thread (bit-reproducible, see ``rfwm.sim_bridge.radio.ray_tracing.RayTracer``); the query is
@@ -76,6 +78,8 @@ def main():
     t = time.perf_counter()
     atlas = build_atlas(sc.scene, sc.radio, solver, grid)
     t_build = (time.perf_counter() - t) * 1e3 / atlas.n_nodes
+    t_nodes = atlas.meta["node_seconds"] * 1e3 / atlas.n_nodes
+    nearest_only = atlas.without_boundaries()
 
     atlas.csi(xy[0])  # numba compile
     qs = []
@@ -89,29 +93,46 @@ def main():
         got = atlas.csi(xy)
     t_query_batch = (time.perf_counter() - t) * 1e3 / (20 * n_poses)
 
-    err = np.sum(np.abs(got - ref) ** 2, axis=(2, 3)) / np.sum(np.abs(ref) ** 2, axis=(2, 3))
-    err_db = 10 * np.log10(err)
-    nearest = atlas.csi(atlas.node_pos[atlas.nearest_node(xy), :2])
-    raw_db = 10 * np.log10(np.sum(np.abs(nearest - ref) ** 2, axis=(2, 3)) / np.sum(np.abs(ref) ** 2, axis=(2, 3)))
+    def nmse_db(est):
+        return 10 * np.log10(np.sum(np.abs(est - ref) ** 2, axis=(2, 3)) / np.sum(np.abs(ref) ** 2, axis=(2, 3)))
+
+    err_db = nmse_db(got)
+    plain_db = nmse_db(nearest_only.csi(xy))
+    raw_db = nmse_db(atlas.csi(atlas.node_pos[atlas.nearest_node(xy), :2]))
 
     print("| case | ms per pose | ratio vs direct solve |\n|---|---|---|")
     for name, v in [
         ("direct solve, one pose per PathSolver call (anchor)", t_direct),
         (f"direct solve, {n_poses} poses, {MAX_RECEIVERS_PER_SOLVE} per call", t_batch_direct),
-        (f"atlas build, {atlas.n_nodes} nodes, {MAX_RECEIVERS_PER_SOLVE} per call", t_build),
+        (
+            f"atlas build, {atlas.n_nodes} nodes + {atlas.meta['n_boundary_solves']} boundary solves, "
+            f"{MAX_RECEIVERS_PER_SOLVE} per call",
+            t_build,
+        ),
+        ("of which the node solves", t_nodes),
         ("atlas query, one pose", t_query),
         (f"atlas query, {n_poses} poses batched", t_query_batch),
     ]:
         print(f"| {name} | {v:.4f} | {t_direct / v:.0f}x |")
     print(
-        f"\nAtlas vs direct solve at {n_poses} random off-grid road poses (x 3 AP sites): "
-        f"median NMSE {np.median(err_db):.1f} dB, 75th pct {np.percentile(err_db, 75):.1f} dB, "
-        f"90th pct {np.percentile(err_db, 90):.1f} dB; "
-        f"uncorrected nearest node: median {np.median(raw_db):.1f} dB."
+        f"\nAtlas vs direct solve at {n_poses} random off-grid road poses x 3 AP sites: "
+        f"median NMSE {np.median(err_db):.1f} dB, 90th pct {np.percentile(err_db, 90):.1f} dB, "
+        f"worst NMSE {err_db.max():.1f} dB ({atlas.n_boundary_cells} boundary cells).\n"
     )
+    print("| atlas query | median NMSE dB | 90th pct dB | worst dB | pairs worse than -10 dB |\n|---|---|---|---|---|")
+    for name, v in [
+        ("image-source correction + boundary cells", err_db),
+        ("image-source correction, nearest node only", plain_db),
+        ("uncorrected nearest node", raw_db),
+    ]:
+        print(
+            f"| {name} | {np.median(v):.1f} | {np.percentile(v, 90):.1f} | {v.max():.1f} | "
+            f"{int(np.count_nonzero(v > -10))} of {v.size} |"
+        )
     print(
-        f"Query goal <= 0.1 ms: {'met' if t_query <= 0.1 else 'NOT met'}; "
-        f"NMSE goal median <= -25 dB: {'met' if np.median(err_db) <= -25 else 'NOT met'}."
+        f"\nQuery goal <= 0.1 ms: {'met' if t_query <= 0.1 else 'NOT met'}; "
+        f"NMSE goals median <= -25 dB: {'met' if np.median(err_db) <= -25 else 'NOT met'}, "
+        f"worst <= -10 dB: {'met' if err_db.max() <= -10 else 'NOT met'}."
     )
 
 

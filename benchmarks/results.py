@@ -253,6 +253,10 @@ def goals_channel(doc: dict) -> list[Goal]:
     if m:
         db = float(m.group(1))
         out.append(("atlas vs direct solve at off-grid road poses: median NMSE ≤ −25 dB", f"{db:g} dB", db <= -25))
+    m = re.search(r"worst NMSE (-?[\d.]+) dB", text_of(doc))
+    if m:
+        db = float(m.group(1))
+        out.append(("atlas vs direct solve at off-grid road poses: worst NMSE ≤ −10 dB", f"{db:g} dB", db <= -10))
     return out
 
 
@@ -274,6 +278,14 @@ def goals_closed_loop(doc: dict) -> list[Goal]:
                 ("one E1 lap with every model in the loop ≥ 10× real time", f"{rt:g}× (fastest of 3 runs)", rt >= 10)
             )
     return out
+
+
+def goals_link(doc: dict) -> list[Goal]:
+    nr = [r for r in tables(doc)[0]["rows"] if r[0].startswith("nr link")] if tables(doc) else []
+    if not nr:
+        return []
+    worst = max(number(r[1]) for r in nr)
+    return [("NR link layer ≤ 0.2 ms per control step (worst payload)", f"{worst:g} ms", worst <= 0.2)]
 
 
 def goals_startup(doc: dict) -> list[Goal]:
@@ -344,10 +356,10 @@ The query is single-threaded numba. Times are medians (direct: 10 single-pose so
 
 Batched solving costs far more per robot position than a lone query: the cost grows with
 receivers × rays (200 000 rays per AP, because 50 000 miss paths that matter: 90th-percentile
-NMSE −28 dB against a 10⁶-ray reference, against −79 dB at 200 000). The tail of the NMSE
-distribution comes from poses where a path appears or vanishes between the node and the pose
-(a reflection point leaving a face, a shadow edge); a 0.1 m grid (3 964 nodes) gives a median
-of about −41 dB.""",
+NMSE −28 dB against a 10⁶-ray reference, against −79 dB at 200 000). Where a strong path
+appears or vanishes between nodes (a reflection point leaving a face, a shadow edge), the
+build locates the boundary line by bisection and the query keeps the path on its side only;
+without that the worst pose-site pair is above 0 dB.""",
         goals_channel,
     ),
     "env": Section(
@@ -402,6 +414,15 @@ imagination ~0.4 (off the critical path with the overlap), half an encoder pass 
 forecast ~0.15, the rest is channel, power, reward and the loop's glue. PyBullet's solver and
 TinyRenderer are the floor on the main thread.""",
         goals_closed_loop,
+    ),
+    "link": Section(
+        "Link layer per control step (`benchmarks/bench_link.py`)",
+        """\
+One uplink packet and the 64-bit downlink action per step, on the serving AP's channel along
+the start of the E1 lap; the NR link is one numba call per packet (EESM per MCS, link
+adaptation, segmentation, HARQ) on lookup tables built once from Sionna SYS / PHY and cached
+on disk. The ideal link is payload / Shannon rate.""",
+        goals_link,
     ),
     "startup": Section(
         "Start-up: commands as whole processes (`benchmarks/bench_startup.py`)",

@@ -4,7 +4,10 @@ A query takes the nearest grid node's paths and corrects each path's delay, phas
 spreading gain for the displacement from the node (image-source model; see
 :func:`rfwm.sim_bridge.radio._atlas_kernels.corrected_csi`). Plain complex interpolation of CSI
 between nodes would be wrong: at 2.14 GHz the wavelength (14 cm) is comparable to the grid
-spacing, so neighbouring nodes' CSI phases are unrelated.
+spacing, so neighbouring nodes' CSI phases are unrelated. In a cell across which a strong path
+appears or vanishes, the path's validity boundary is located by bisection at build time and the
+query keeps each path only on its side of that line
+(:mod:`rfwm.sim_bridge.radio._atlas_boundaries`).
 
 Atlases are cached on disk under ``cache_dir()`` keyed by a SHA-256 over scene, radio
 config, solver settings, grid settings, the Sionna RT version and the atlas format.
@@ -26,11 +29,13 @@ from numba import njit
 
 from rfwm.infra.errors import InputError
 from rfwm.infra.io import cache_root, save_json, save_npz
-from rfwm.sim_bridge.radio._atlas_kernels import corrected_csi_batch
+from rfwm.sim_bridge.radio import _atlas_boundaries as boundaries
+from rfwm.sim_bridge.radio._atlas_kernels import atlas_csi_batch
 from rfwm.sim_bridge.radio.config import RadioConfig, SolverConfig
 from rfwm.sim_bridge.scene.description import SceneDescription
 
-ATLAS_FORMAT = "rfwm-atlas/2"  # 2: every path found (no solver buffer overflow), bit-reproducible
+ATLAS_FORMAT = "rfwm-atlas/3"  # 2: every path found, bit-reproducible; 3: path-set boundary cells
+BOUNDARY_TABLES = ("node_map", "cell_map", "cell_ptr", "e_site", "e_idx", "e_line")
 
 
 @dataclass(frozen=True)
@@ -67,9 +72,20 @@ def atlas_key(scene: SceneDescription, radio: RadioConfig, solver: SolverConfig,
         "radio": dataclasses.asdict(radio),
         "solver": dataclasses.asdict(solver),
         "grid": dataclasses.asdict(grid),
+        "boundaries": boundary_settings(),
         "sionna_rt": sionna_version(),
     }
     return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
+
+
+def boundary_settings() -> dict:
+    """The path-set boundary settings an atlas is built with (part of its cache key)."""
+    return {
+        "power_db": boundaries.BOUNDARY_POWER_DB,
+        "bisection_steps": boundaries.BISECTION_STEPS,
+        "source_tol_m": boundaries.SOURCE_TOL_M,
+        "max_spacing_m": boundaries.BOUNDARY_MAX_SPACING_M,
+    }
 
 
 def grid_nodes(scene: SceneDescription, grid: GridConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -86,7 +102,7 @@ def grid_nodes(scene: SceneDescription, grid: GridConfig) -> tuple[np.ndarray, n
     return lo, shape, ij[keep]
 
 
-def _compact(a: np.ndarray, tau: np.ndarray, doa: np.ndarray, valid: np.ndarray):
+def _compact(a: np.ndarray, tau: np.ndarray, doa: np.ndarray, valid: np.ndarray, sig: np.ndarray):
     """Move valid paths to the front of the path axis; returns arrays trimmed to the max count."""
     order = np.argsort(~valid, axis=-1, kind="stable")  # (G, S, P)
     n_valid = valid.sum(axis=-1).astype(np.int32)
@@ -95,13 +111,31 @@ def _compact(a: np.ndarray, tau: np.ndarray, doa: np.ndarray, valid: np.ndarray)
     a = np.take_along_axis(a, order[:, :, None, :], axis=-1)
     tau = np.take_along_axis(tau, order, axis=-1)
     doa = np.take_along_axis(doa, order[..., None], axis=-2)
-    return a, tau, doa, n_valid
+    sig = np.take_along_axis(sig, order, axis=-1)
+    return a, tau, doa, n_valid, sig
+
+
+def no_boundaries(shape, node_ij) -> dict:
+    """Boundary tables with no boundary cell (every query takes its nearest node)."""
+    node_map = -np.ones(tuple(int(v) for v in shape), dtype=np.int32)
+    node_map[node_ij[:, 0], node_ij[:, 1]] = np.arange(len(node_ij))
+    return {
+        "node_map": node_map,
+        "cell_map": -np.ones_like(node_map),
+        "cell_ptr": np.zeros(1, dtype=np.int32),
+        "e_site": np.zeros(0, dtype=np.int32),
+        "e_idx": np.zeros((0, 4), dtype=np.int32),
+        "e_line": np.zeros((0, 3)),
+    }
 
 
 class ChannelAtlas:
-    """Per-node paths on a grid; ``csi(xy)`` gives CSI ``(S, M, K)`` complex64 at a position."""
+    """Per-node paths on a grid; ``csi(xy)`` gives CSI ``(S, M, K)`` complex64 at a position.
 
-    def __init__(self, *, meta: dict, origin, shape, node_ij, node_pos, a, tau, doa, n_valid):
+    ``boundary`` holds the path-set boundary cells (:data:`BOUNDARY_TABLES`, see
+    :func:`rfwm.sim_bridge.radio._atlas_boundaries.cell_entries`); None: none."""
+
+    def __init__(self, *, meta: dict, origin, shape, node_ij, node_pos, a, tau, doa, n_valid, boundary=None):
         self.meta = meta
         self.origin = np.asarray(origin, dtype=np.float64)
         self.shape = tuple(int(v) for v in shape)
@@ -119,6 +153,20 @@ class ChannelAtlas:
         self.df = float(offsets[1] - offsets[0]) if len(offsets) > 1 else 0.0
         self.n_subcarriers = len(offsets)
         self._lookup = self._nearest_lookup()
+        tables = no_boundaries(self.shape, self.node_ij) if boundary is None else boundary
+        self.boundary = {k: np.ascontiguousarray(tables[k]) for k in BOUNDARY_TABLES}
+        for k in ("node_map", "cell_map", "cell_ptr", "e_site", "e_idx"):
+            self.boundary[k] = self.boundary[k].astype(np.int32)
+        self.boundary["e_line"] = self.boundary["e_line"].astype(np.float64)
+
+    @property
+    def n_boundary_cells(self) -> int:
+        return len(self.boundary["cell_ptr"]) - 1
+
+    def without_boundaries(self) -> "ChannelAtlas":
+        """The same nodes with no boundary cell: every query moves its nearest node's paths."""
+        fields = ("origin", "shape", "node_ij", "node_pos", "a", "tau", "doa", "n_valid")
+        return ChannelAtlas(meta=self.meta, **{k: getattr(self, k) for k in fields})
 
     @property
     def n_nodes(self) -> int:
@@ -149,13 +197,14 @@ class ChannelAtlas:
         """CSI at robot positions ``(2,)`` or ``(Q, 2)`` [m] -> ``(S, M, K)`` or ``(Q, S, M, K)`` complex64."""
         xy_arr = np.asarray(xy, dtype=np.float64)
         single = xy_arr.ndim == 1
-        q = xy_arr.reshape(-1, 2)
-        queries = np.column_stack([q, np.full(len(q), self.antenna_height)])
-        nodes = self.nearest_node(q)
+        q = np.ascontiguousarray(xy_arr.reshape(-1, 2))
         out = np.empty((len(q),) + self.csi_shape, dtype=np.complex64)
-        corrected_csi_batch(
-            nodes, self.node_pos, self.a, self.tau, self.doa, self.n_valid, queries, self.f0, self.df, out
-        )
+        b = self.boundary
+        atlas_csi_batch(
+            q, self.antenna_height, float(self.origin[0]), float(self.origin[1]), self.spacing, self._lookup,
+            b["node_map"], b["cell_map"], b["cell_ptr"], b["e_site"], b["e_idx"], b["e_line"],
+            self.node_pos, self.a, self.tau, self.doa, self.n_valid, self.f0, self.df, out,
+        )  # fmt: skip
         return out[0] if single else out
 
     def save(self, path: str | Path) -> None:
@@ -170,6 +219,7 @@ class ChannelAtlas:
             tau=self.tau,
             doa=self.doa,
             n_valid=self.n_valid,
+            **self.boundary,
         )
 
     @classmethod
@@ -183,7 +233,10 @@ class ChannelAtlas:
             raise InputError(f"{p}: not a readable channel atlas ({exc})") from None
         if meta.get("format") != ATLAS_FORMAT:
             raise InputError(f"{p}: expected atlas format {ATLAS_FORMAT!r}, got {meta.get('format')!r}")
-        return cls(meta=meta, **arrays)
+        if not set(BOUNDARY_TABLES) <= set(arrays):
+            raise InputError(f"{p}: not a readable channel atlas (no path-set boundary tables)")
+        boundary = {k: arrays.pop(k) for k in BOUNDARY_TABLES}
+        return cls(meta=meta, boundary=boundary, **arrays)
 
 
 def build_atlas(
@@ -194,26 +247,36 @@ def build_atlas(
     progress: Callable[[int, int], None] | None = None,
     chunk: int = 50,
 ) -> ChannelAtlas:
-    """Ray-trace every grid node (batched) and return the atlas. ``progress(done, total)``."""
-    from rfwm.sim_bridge.radio.ray_tracing import RayTracer
-
+    """Ray-trace every grid node (batched), then, on grids of at most
+    ``BOUNDARY_MAX_SPACING_M``, locate the path-set boundaries inside the cells where a strong
+    path appears or vanishes (more solves), and return the atlas.
+    ``progress(done, total)`` counts solved positions (the total grows once the boundary cells
+    are known)."""
     origin, shape, node_ij = grid_nodes(scene, grid)
     xy = origin + node_ij * grid.spacing
     pos = np.column_stack([xy, np.full(len(xy), scene.robot_antenna_height)])
-    tracer = RayTracer(scene, radio, solver)
-    done = 0
+    tracer = boundaries.SignedTracer(scene, radio, solver)
+    done, total = 0, len(pos)
 
     def tick(n):
         nonlocal done
         done += n
         if progress is not None:
-            progress(done, len(pos))
+            progress(done, max(total, done))
 
     t0 = time.perf_counter()
     tick(0)
-    table = tracer.solve(pos, chunk=chunk, progress=tick)
+    table, sig = tracer.solve_signed(pos, chunk=chunk, progress=tick)
+    node_seconds = time.perf_counter() - t0
+    a, tau, doa, n_valid, sig = _compact(table.a, table.tau, table.doa, table.valid, sig)
+    if grid.spacing <= boundaries.BOUNDARY_MAX_SPACING_M:
+        total += len(pos)  # a first guess; bisection solves are counted as they are done
+        tables, n_boundary_solves = boundaries.boundary_tables(
+            tracer, shape, node_ij, pos, a, tau, doa, n_valid, sig, progress=tick
+        )
+    else:
+        tables, n_boundary_solves = no_boundaries(shape, node_ij), 0
     elapsed = time.perf_counter() - t0
-    a, tau, doa, n_valid = _compact(table.a, table.tau, table.doa, table.valid)
     meta = {
         "format": ATLAS_FORMAT,
         "key": atlas_key(scene, radio, solver, grid),
@@ -222,15 +285,28 @@ def build_atlas(
         "radio": dataclasses.asdict(radio),
         "solver": dataclasses.asdict(solver),
         "grid": dataclasses.asdict(grid),
+        "boundaries": boundary_settings(),
         "sionna_rt": sionna_version(),
         "antenna_height": scene.robot_antenna_height,
         "ap_names": [ap.name for ap in scene.ap_sites],
         "n_nodes": int(len(pos)),
+        "n_boundary_cells": int(len(tables["cell_ptr"]) - 1),
+        "n_boundary_solves": int(n_boundary_solves),
+        "node_seconds": node_seconds,
         "build_seconds": elapsed,
         "created_unix": time.time(),
     }
     return ChannelAtlas(
-        meta=meta, origin=origin, shape=shape, node_ij=node_ij, node_pos=pos, a=a, tau=tau, doa=doa, n_valid=n_valid
+        meta=meta,
+        origin=origin,
+        shape=shape,
+        node_ij=node_ij,
+        node_pos=pos,
+        a=a,
+        tau=tau,
+        doa=doa,
+        n_valid=n_valid,
+        boundary=tables,
     )
 
 
