@@ -57,7 +57,10 @@ def test_representation_beside_its_input(csi, command, kind):
     assert sidecar["command"] == command and "seed" not in sidecar["params"]
     again = _run(command, "csi.npz", "--window-length", "64", "--stride", "8")
     assert again.exit_code == 2
-    assert again.output.strip() == f"error: csi.{kind}.npy: already exists; pass --force to overwrite it or choose another -o"
+    assert (
+        again.output.strip()
+        == f"error: csi.{kind}.npy: already exists; pass --force to overwrite it or choose another -o"
+    )
     forced = _run(command, "csi.npz", "--window-length", "64", "--stride", "8", "--force")
     assert forced.exit_code == 0, forced.output
 
