@@ -7,7 +7,7 @@ from pathlib import Path
 
 import click
 
-from rfwm.cli.common import LazyBar, atlas_bar, option_group, spec_from_options, spec_option, user_errors
+from rfwm.cli.common import LazyBar, atlas_bar, claim_output, option_group, spec_from_options, spec_option, user_errors
 from rfwm.experiments import cjepa as runs
 from rfwm.experiments.cjepa import EvalPolicySpec, LatentsSpec, TrainCJEPASpec
 
@@ -102,6 +102,7 @@ def train_cjepa_cmd(output, force, **options):
 
     tag = "carracing" if spec.env == "carracing" else spec.scenario.lower()
     output = model_output(output, f"cjepa_{tag}.pt", force, spec.resume)
+    claim_output(output)
     bar = LazyBar(auto_close=False, total=spec.updates, desc="train-cjepa", unit="update")
 
     def on_resume(updates: int, checkpoint: Path) -> None:
@@ -166,6 +167,7 @@ def latents_cmd(output, force, **options):
 
     spec = spec_from_options(LatentsSpec, options)
     output = Path(spec.data).with_name(Path(spec.data).name + "_latents") if output is None else output
+    claim_output(output, directory=True)
     refuse_existing(output, force)
     bar = LazyBar(auto_close=False, desc="latents", unit="episode")
     try:

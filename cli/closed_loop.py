@@ -9,7 +9,7 @@ from pathlib import Path
 
 import click
 
-from rfwm.cli.common import spec_from_options, spec_option, user_errors
+from rfwm.cli.common import claim_output, spec_from_options, spec_option, user_errors
 from rfwm.experiments.closed_loop import ClosedLoopSpec, run_closed_loop, run_title
 from rfwm.experiments.report import ReportSpec, build_report
 
@@ -134,6 +134,7 @@ def closed_loop_cmd(output, force, **options):
         extra = f"; {r['detections']} detection(s), {r['adaptations']} adaptation(s)"
     click.echo(
         f"{run_title(m)}: {done}; reward {m['total_reward']:.1f}; {m['uplink_rounds']} uplinks, "
+    claim_output(output, directory=True)
         f"{1e3 * m['uplink_energy_J']:.3f} mJ; {m['realtime_factor']:.1f}x real time{extra}"
     )
     click.echo(f"wrote {output / 'metrics.json'}")
@@ -167,3 +168,4 @@ def report_cmd(runs, output, force):
     r = build_report(spec_from_options(ReportSpec, {"runs": runs}), output)
     click.echo(r["markdown"])
     click.echo(f"wrote {output / 'report.md'}")
+    claim_output(output, directory=True)

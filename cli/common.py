@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import functools
 import json
-import sys
 from pathlib import Path
 
 import click
@@ -15,6 +14,7 @@ from rfwm.infra.errors import InputError
 
 __all__ = [
     "user_errors",
+    "claim_output",
     "spec_option",
     "option_group",
     "spec_from_options",
@@ -34,17 +34,29 @@ __all__ = [
 
 
 def user_errors(fn):
-    """Turn library input errors into ``error: <one line>`` on stderr and exit status 2."""
+    """The error boundary of a command (see :func:`rfwm.cli.errors.run_command`): its outputs
+    checked before it runs and undone if it fails, bad input as ``error: <one line>`` with exit
+    status 2, an interrupt as one line with exit status 130."""
+    from rfwm.cli.errors import run_command
 
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
-        try:
-            return fn(*args, **kwargs)
-        except InputError as exc:
-            click.echo(f"error: {str(exc).splitlines()[0]}", err=True)
-            sys.exit(2)
+        return run_command(fn, args, kwargs)
 
     return wrapper
+
+
+def claim_output(path, directory: bool = False) -> Path:
+    """Register an output the command resolved itself (a default path) with the running
+    command's boundary: checked writable now, undone if the command fails. Returns ``path``.
+
+    Example::
+
+        output = claim_output(output or default_output(spec), directory=True)
+    """
+    from rfwm.cli.errors import claim
+
+    return claim(path, directory)
 
 
 def spec_option(spec_cls, name: str, *decls: str, **click_kwargs):

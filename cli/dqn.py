@@ -7,7 +7,7 @@ from pathlib import Path
 
 import click
 
-from rfwm.cli.common import LazyBar, atlas_bar, spec_from_options, spec_option, user_errors
+from rfwm.cli.common import LazyBar, atlas_bar, claim_output, spec_from_options, spec_option, user_errors
 from rfwm.experiments.baselines import EvalDQNSpec, TrainDQNSpec
 
 
@@ -46,6 +46,7 @@ def train_dqn_cmd(output, force, **options):
 
     spec = spec_from_options(TrainDQNSpec, options)
     output = model_output(output, f"dqn_{spec.scenario.lower()}.pt", force, spec.resume)
+    claim_output(output)
     bar = LazyBar(auto_close=False, total=spec.updates, desc="train-dqn", unit="update")
 
     def show(m: dict) -> None:

@@ -17,8 +17,9 @@ from rfwm.cli.capture import csi_info_cmd  # noqa: E402
 from rfwm.cli.carracing import collect_carracing_cmd  # noqa: E402
 from rfwm.cli.cjepa import eval_cjepa_cmd, latents_cmd, train_cjepa_cmd  # noqa: E402
 from rfwm.cli.closed_loop import closed_loop_cmd, report_cmd  # noqa: E402
-from rfwm.cli.common import spec_from_options, spec_option, user_errors  # noqa: E402
+from rfwm.cli.common import claim_output, spec_from_options, spec_option, user_errors  # noqa: E402
 from rfwm.cli.dqn import eval_dqn_cmd, train_dqn_cmd  # noqa: E402
+from rfwm.cli.errors import RfwmGroup  # noqa: E402
 from rfwm.cli.radio import atlas_group, channel_cmd, scene_cmd  # noqa: E402
 from rfwm.cli.representations import persistence_image_cmd, spectrogram_cmd  # noqa: E402
 from rfwm.cli.resilience import calibrate_detector_cmd, train_vae_cmd  # noqa: E402
@@ -32,9 +33,10 @@ from rfwm.cli.world import collect_cmd, drive_cmd  # noqa: E402
 from rfwm.experiments.representations import ExampleCSISpec  # noqa: E402
 
 
-@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.group(cls=RfwmGroup, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, prog_name="rfwm")
-def main():
+@click.option("--debug", is_flag=True, help="Show the traceback of an unexpected error instead of one line.")
+def main(debug):
     """rfwm: structured RF representations and wireless world models.
 
     \b
@@ -88,6 +90,7 @@ def example_csi_cmd(output, force, **options):
     from rfwm.experiments.representations import example_csi_file
 
     output = Path("csi.npz") if output is None else output
+    claim_output(output)
     refuse_existing(output, force, sidecar_path(output))
     r = example_csi_file(spec_from_options(ExampleCSISpec, options), output)
     click.echo(f"wrote {output} csi {tuple(r['shape'])}")

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from rfwm.cli.common import atlas_bar, dumps, spec_from_options, spec_option, user_errors
+from rfwm.cli.common import atlas_bar, claim_output, dumps, spec_from_options, spec_option, user_errors
 from rfwm.experiments.radio import SCENARIO_HELP, AtlasInfoSpec, AtlasSpec, ChannelSpec, SceneSpec
 
 __all__ = ["SCENARIO_HELP", "scenario_options", "scene_cmd", "channel_cmd", "atlas_group"]
@@ -84,6 +84,7 @@ def scene_cmd(plot, output, export_xml, template, example, force, **options):
         from rfwm.experiments.radio import write_scene_template
 
         output = Path("scene.toml") if output is None else output
+        claim_output(output)
         refuse_existing(output, force)
         r = write_scene_template(output, example or "yard")
         click.echo(
@@ -139,6 +140,7 @@ def channel_cmd(output, plot, force, **options):
 
     spec = spec_from_options(ChannelSpec, options)
     output = channel_output(spec.scenario, spec.scene) if output is None else output
+    claim_output(output)
     refuse_existing(output, force, sidecar_path(output), plot)
     where = spec.scenario if spec.scene is None else f"{Path(spec.scene).stem} {spec.scenario}"
     with atlas_bar(f"ray tracing {where} atlas") as progress:

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from rfwm.cli.common import spec_from_options, spec_option, user_errors
+from rfwm.cli.common import claim_output, spec_from_options, spec_option, user_errors
 from rfwm.experiments.representations import PersistenceImageSpec, SpectrogramSpec
 
 
@@ -16,6 +16,7 @@ def _output(csi: Path, output: Path | None, kind: str, force: bool, plot: Path |
     from rfwm.experiments.outputs import refuse_existing, representation_output
 
     output = representation_output(csi, kind) if output is None else output
+    claim_output(output)
     refuse_existing(output, force, sidecar_path(output), *([plot] if plot is not None else []))
     return output
 

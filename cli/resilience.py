@@ -9,6 +9,7 @@ import click
 
 from rfwm.cli.common import (
     atlas_bar,
+    claim_output,
     spec_from_options,
     spec_option,
     user_errors,
@@ -45,6 +46,7 @@ def train_vae_cmd(output, force, **options):
 
     spec = spec_from_options(TrainVAESpec, options)
     output = model_output(output, "vae_e1.pt", force)
+    claim_output(output)
     with tqdm(total=spec.epochs, desc="training VAE", unit="epoch") as bar:
         meta = train_vae(spec, output, progress=bar.update)
     click.echo(

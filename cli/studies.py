@@ -74,7 +74,7 @@ def sweep_wjepa_cmd(output, **kwargs):
       rfwm sweep-wjepa --repr pi --param m --values 3,5,10 --data data/e1 --latents data/e1_latents -o sweep/
     """
     options, engine = _split(kwargs)
-    spec = spec_from_options(WJEPAStudySpec, options)
+    spec = spec_from_options(WJEPAStudySpec, options | {"seed": kwargs["seed"]})
     summary = run_study("sweep-wjepa", spec, output, engine | {"seed": spec.seed})
     for kind, f in summary["files"].items():
         for r in f["rows"]:

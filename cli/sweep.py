@@ -9,7 +9,7 @@ from pathlib import Path
 
 import click
 
-from rfwm.cli.common import option_group, spec_from_options, spec_option, user_errors, write_sidecar
+from rfwm.cli.common import claim_output, option_group, spec_from_options, spec_option, user_errors, write_sidecar
 from rfwm.experiments.sweep.run import SweepSpec
 
 #: --engine, --address, --workers and --retries (shared by the study commands).
@@ -141,6 +141,7 @@ def sweep_cmd(grid, output, engine, address, workers, retries, seed):
       rfwm sweep grid.toml -o /shared/study --engine ray --address auto
     """
     output = Path("runs") / Path(grid).stem if output is None else output
+    claim_output(output, directory=True)
     spec = spec_from_options(
         SweepSpec,
         {"grid": grid, "engine": engine, "address": address, "workers": workers, "retries": retries, "seed": seed},

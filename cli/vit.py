@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from rfwm.cli.common import spec_from_options, spec_option, user_errors
+from rfwm.cli.common import claim_output, spec_from_options, spec_option, user_errors
 from rfwm.experiments.baselines import TrainViTSpec
 
 
@@ -43,6 +43,7 @@ def train_vit_cmd(output, force, **options):
 
     spec = spec_from_options(TrainViTSpec, options)
     output = model_output(output, "vit_e1.pt", force, spec.resume)
+    claim_output(output)
     with tqdm(total=spec.updates, desc="train-vit", unit="update") as bar:
         meta = train_vit(
             spec,

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from rfwm.cli.common import LazyBar, atlas_bar, option_group, spec_from_options, spec_option, user_errors
+from rfwm.cli.common import LazyBar, atlas_bar, claim_output, option_group, spec_from_options, spec_option, user_errors
 from rfwm.experiments import wjepa as runs
 from rfwm.experiments.wjepa import EvalWJEPASpec, TrainWJEPASpec
 
@@ -80,6 +80,7 @@ def train_wjepa_cmd(output, force, **options):
 
     spec = spec_from_options(TrainWJEPASpec, options)
     output = Path(f"wjepa_{spec.repr}.pt") if output is None else output
+    claim_output(output)
     if not spec.resume:
         refuse_existing(output, force, sidecar_path(output))
     bar = LazyBar(desc="epoch", unit="batch", leave=False)

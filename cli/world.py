@@ -7,7 +7,7 @@ from pathlib import Path
 
 import click
 
-from rfwm.cli.common import atlas_bar, spec_from_options, spec_option, user_errors
+from rfwm.cli.common import atlas_bar, claim_output, spec_from_options, spec_option, user_errors
 from rfwm.cli.radio import scenario_options
 from rfwm.experiments.data import CONTROLLER_HELP, CollectSpec, DriveSpec
 
@@ -51,6 +51,7 @@ def collect_cmd(output, **options):
 
     spec = spec_from_options(CollectSpec, options)
     output = collect_output(spec.scenario, spec.controller, spec.scene) if output is None else output
+    claim_output(output, directory=True)
     bar = None
 
     def start(i: int) -> None:

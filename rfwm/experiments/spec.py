@@ -94,7 +94,8 @@ class Spec:
         return dataclasses.replace(self, **changes)
 
     def validate(self: S) -> S:
-        """Check every field's bounds and choices; returns ``self``. Numbers must be finite."""
+        """Check every field's bounds and choices (each item of a tuple field); returns ``self``.
+        Numbers must be finite; a seed (``seed``, ``seeds``, ``*_seed``) lies in [0, 2**32 - 1]."""
         for f in dataclasses.fields(self):
             value, meta = getattr(self, f.name), f.metadata
             if value is None:
@@ -102,15 +103,27 @@ class Spec:
             name = meta.get("flag") or "--" + f.name.replace("_", "-")
             if meta.get("choices") is not None and value not in meta["choices"]:
                 raise InputError(f"{name} must be one of {', '.join(map(str, meta['choices']))}, got {value!r}")
-            if isinstance(value, (int, float)) and not isinstance(value, bool):
-                if not math.isfinite(value):
-                    raise InputError(f"{name} must be a finite number, got {value}")
-                lo, hi = meta.get("minimum"), meta.get("maximum")
-                if lo is not None and value < lo:
-                    raise InputError(f"{name} must be >= {lo:g}, got {value:g}")
-                if hi is not None and value > hi:
-                    raise InputError(f"{name} must be <= {hi:g}, got {value:g}")
+            lo, hi = meta.get("minimum"), meta.get("maximum")
+            if f.name in ("seed", "seeds") or f.name.endswith("_seed"):
+                lo, hi = max(lo or 0, 0), min(hi if hi is not None else SEED_MAX, SEED_MAX)
+            for item in value if isinstance(value, tuple) else (value,):
+                _check_number(name, item, lo, hi)
         return self
+
+
+SEED_MAX = 2**32 - 1  # numpy's and torch's seeds are unsigned 32-bit integers
+
+
+def _check_number(name: str, value, lo, hi) -> None:
+    if not isinstance(value, (int, float)) or isinstance(value, bool):
+        return
+    if not math.isfinite(value):
+        raise InputError(f"{name} must be a finite number, got {value}")
+    show = (lambda v: f"{v:g}") if isinstance(value, float) else str
+    if lo is not None and value < lo:
+        raise InputError(f"{name} must be >= {show(lo)}, got {show(value)}")
+    if hi is not None and value > hi:
+        raise InputError(f"{name} must be <= {show(hi)}, got {show(value)}")
 
 
 def _plain(value):

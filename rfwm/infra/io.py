@@ -11,6 +11,8 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import re
+import shutil
 import tempfile
 import zipfile
 from pathlib import Path
@@ -83,15 +85,40 @@ def load_array(path: str | os.PathLike, key: str | None = None, default_keys: tu
     return _check_array(np.asarray(arr), where)
 
 
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def remove_stale_temporaries(dest: Path) -> None:
+    """Remove the temporary siblings of ``dest`` (``.<name>.<pid>.*.tmp*``) left by a writer
+    that was killed (its process no longer exists); those of live writers are kept."""
+    pattern = re.compile(re.escape(f".{dest.name}.") + r"(\d+)\..*\.tmp")
+    with contextlib.suppress(OSError):
+        for entry in dest.parent.iterdir():
+            m = pattern.fullmatch(entry.name) or pattern.match(entry.name)
+            if m and not _pid_alive(int(m.group(1))):
+                with contextlib.suppress(OSError):
+                    shutil.rmtree(entry) if entry.is_dir() and not entry.is_symlink() else entry.unlink()
+
+
 @contextlib.contextmanager
 def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; on success it is renamed onto ``path``.
 
-    On any exception the temporary file is removed and ``path`` is left untouched.
+    On any exception the temporary file is removed and ``path`` is left untouched. The
+    temporary name carries the writer's pid, so one left by a killed writer is removed by
+    the next write of ``path``.
     """
     dest = Path(path)
     dest.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{dest.name}.", suffix=".tmp" + dest.suffix, dir=dest.parent)
+    remove_stale_temporaries(dest)
+    fd, tmp = tempfile.mkstemp(prefix=f".{dest.name}.{os.getpid()}.", suffix=".tmp" + dest.suffix, dir=dest.parent)
     os.close(fd)
     tmp_path = Path(tmp)
     try:
@@ -155,3 +182,99 @@ def save_figure(fig, path: str | os.PathLike, dpi: int = 120) -> None:
     dest = Path(path)
     with atomic_path(dest) as tmp:
         fig.savefig(tmp, dpi=dpi, format=dest.suffix.lstrip(".") or "png", bbox_inches="tight")
+
+
+def load_json(path: str | os.PathLike, what: str = "JSON file", kind: type = dict):
+    """The JSON value of ``path``, which must be a ``kind`` (``dict`` or ``list``); a missing,
+    unreadable or malformed file is an :class:`InputError` naming it.
+
+    Example::
+
+        index = load_json(Path("data/index.json"), "episode index")     # {"0": {...}, ...}
+    """
+    p = Path(path)
+    try:
+        text = p.read_text()
+    except FileNotFoundError:
+        raise InputError(f"{p}: expected a {what}, got no such file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(f"{p}: expected a readable {what}, got {type(exc).__name__}: {exc}") from None
+    try:
+        obj = json.loads(text)
+    except ValueError as exc:
+        raise InputError(f"{p}: expected a {what} (JSON), got malformed JSON ({str(exc).splitlines()[0]})") from None
+    if not isinstance(obj, kind):
+        raise InputError(f"{p}: expected a {what} holding a JSON {_json_kind(kind)}, got {_json_kind(type(obj))}")
+    return obj
+
+
+def _json_kind(kind: type) -> str:
+    return {dict: "object", list: "array", str: "string", int: "number", float: "number", bool: "boolean"}.get(
+        kind, "null" if kind is type(None) else kind.__name__
+    )
+
+
+def check_writable(path: str | os.PathLike, directory: bool = False) -> None:
+    """Refuse, before any work, an output that cannot be written: a file output that is a
+    folder, a folder output that is a file, a parent that is a file, or a folder this process
+    may not create files in (checked by creating and removing a probe file). Creates nothing.
+
+    Example::
+
+        check_writable(Path("out/spec.npy"))            # InputError if out is a file
+        check_writable(Path("runs/e1"), directory=True)
+    """
+    p = Path(path)
+    if p.exists() or p.is_symlink():
+        if directory and not p.is_dir():
+            raise InputError(f"{p}: expected a folder to write into, got an existing file")
+        if not directory and p.is_dir():
+            raise InputError(f"{p}: expected a file path to write, got an existing folder")
+    base = p if directory and p.is_dir() else p.parent
+    while not base.exists() and base != base.parent:
+        base = base.parent
+    if not base.is_dir():
+        raise InputError(f"{p}: expected a path under a folder, got {base} which is a file")
+    try:
+        fd, probe = tempfile.mkstemp(prefix=f".rfwm-probe.{os.getpid()}.", suffix=".tmp", dir=base)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise InputError(f"{p}: expected a writable folder, got {base} ({exc.strerror or exc})") from None
+
+
+def available_memory() -> int:
+    """Bytes of memory available to a new allocation (``MemAvailable`` of /proc/meminfo; a
+    large number where that is unknown)."""
+    try:
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemAvailable:"):
+                return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    return 1 << 62
+
+
+def check_memory(nbytes: float, what: str, options: str) -> None:
+    """Refuse, before any work, sizes whose ``what`` needs more than the memory available.
+
+    Example::
+
+        check_memory(1e9 * 384 * 8, "CSI series", "--steps")
+        # InputError: --steps: expected sizes whose CSI series fits in the 11.2 GiB available, got 2861 GiB
+    """
+    avail = available_memory()
+    if nbytes > avail:
+        raise InputError(
+            f"{options}: expected sizes whose {what} fits in the {avail / 2**30:.1f} GiB available, "
+            f"got {nbytes / 2**30:.3g} GiB"
+        )
+
+
+def check_finite(arr: np.ndarray, what: str, cause: str) -> np.ndarray:
+    """Refuse a computed ``arr`` holding NaN/Inf (``cause``: the input or option to blame)."""
+    arr = np.asarray(arr)
+    if not np.all(np.isfinite(arr)):
+        bad = int(np.count_nonzero(~np.isfinite(arr)))
+        raise InputError(f"{cause}: expected values giving a finite {what}, got {bad} NaN/Inf value(s) in it")
+    return arr
