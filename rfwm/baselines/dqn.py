@@ -186,10 +186,11 @@ class DQNPolicy:
 
 
 def load_dqn(path) -> tuple[QNetwork, DQNConfig]:
-    from rfwm.infra.checkpoints import load_checkpoint
+    from rfwm.infra.checkpoints import checkpoint_errors, load_checkpoint
 
-    st = load_checkpoint(path, DQN_FORMAT)
-    cfg = DQNConfig(**st["config"])
-    q = QNetwork(cfg)
-    q.load_state_dict(st["q"])
-    return q.eval(), cfg
+    st = load_checkpoint(path, DQN_FORMAT, keys=("config", "q"))
+    with checkpoint_errors(path, DQN_FORMAT):
+        cfg = DQNConfig(**st["config"])
+        q = QNetwork(cfg)
+        q.load_state_dict(st["q"])
+        return q.eval(), cfg

@@ -165,9 +165,10 @@ def vit_state(model: ViTBaseline, meta: dict) -> dict:
 
 
 def load_vit(path) -> tuple[ViTBaseline, dict]:
-    from rfwm.infra.checkpoints import load_checkpoint
+    from rfwm.infra.checkpoints import checkpoint_errors, load_checkpoint
 
-    ck = load_checkpoint(path, VIT_FORMAT)
-    model = ViTBaseline(ViTConfig(**ck["config"]))
-    model.load_state_dict(ck["state_dict"])
-    return model.eval(), ck["meta"]
+    ck = load_checkpoint(path, VIT_FORMAT, keys=("config", "state_dict", "meta"))
+    with checkpoint_errors(path, VIT_FORMAT):
+        model = ViTBaseline(ViTConfig(**ck["config"]))
+        model.load_state_dict(ck["state_dict"])
+        return model.eval(), ck["meta"]

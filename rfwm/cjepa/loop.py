@@ -12,7 +12,7 @@ import numpy as np
 
 from rfwm.cjepa.replay import Replay, align_episode, load_episode_file
 from rfwm.cjepa.trainer import Trainer, load_checkpoint
-from rfwm.infra.checkpoints import save_checkpoint
+from rfwm.infra.checkpoints import checkpoint_errors, save_checkpoint
 
 
 @dataclass
@@ -110,9 +110,10 @@ def first_lap(episodes: list[dict], base_steps: int) -> dict | None:
 
 def resume(trainer: Trainer, replay: Replay, checkpoint_path: Path) -> tuple[LoopState, np.random.Generator]:
     """Restore trainer, loop state, numpy RNG and the online episodes from a checkpoint."""
-    extra = trainer.load_state(load_checkpoint(checkpoint_path))
-    rng = np.random.default_rng()
-    rng.bit_generator.state = extra["numpy_rng"]
+    with checkpoint_errors(checkpoint_path, "rfwm-cjepa resume"):
+        extra = trainer.load_state(load_checkpoint(checkpoint_path))
+        rng = np.random.default_rng()
+        rng.bit_generator.state = extra["numpy_rng"]
     st = LoopState(
         history=list(extra.get("history", [])),
         episodes=list(extra.get("episodes", [])),

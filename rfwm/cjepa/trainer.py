@@ -25,6 +25,7 @@ import torch.nn.functional as F
 from rfwm.cjepa.losses import kl_balanced, lambda_returns, variance_hinge
 from rfwm.cjepa.networks import CJEPA, CJEPAConfig
 from rfwm.experiments.cjepa import TrainCJEPASpec as _Spec
+from rfwm.infra.checkpoints import checkpoint_errors
 from rfwm.infra.checkpoints import load_checkpoint as _load_checkpoint
 from rfwm.observation import normalize
 
@@ -244,8 +245,9 @@ def load_checkpoint(path: str | Path) -> dict:
 
 
 def model_from_checkpoint(path: str | Path) -> tuple[CJEPA, dict]:
-    st = load_checkpoint(path)
-    model = CJEPA(CJEPAConfig(**st["model_config"]))
-    model.load_state_dict(st["model"])
-    model.eval()
-    return model, st
+    st = _load_checkpoint(path, CHECKPOINT_FORMAT, keys=("model_config", "model"))
+    with checkpoint_errors(path, CHECKPOINT_FORMAT):
+        model = CJEPA(CJEPAConfig(**st["model_config"]))
+        model.load_state_dict(st["model"])
+        model.eval()
+        return model, st

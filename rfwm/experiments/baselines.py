@@ -126,7 +126,7 @@ def _dqn_setup(spec: TrainDQNSpec, output: Path) -> _DQNRun:
 
     from rfwm.baselines.dqn import DQN_FORMAT, DQNConfig, DQNTrainer, TransitionSampler
     from rfwm.cjepa.replay import Replay, load_episode_file
-    from rfwm.infra.checkpoints import load_checkpoint
+    from rfwm.infra.checkpoints import checkpoint_errors, load_checkpoint
 
     torch.set_num_threads(spec.threads)
     torch.manual_seed(spec.seed)
@@ -144,9 +144,10 @@ def _dqn_setup(spec: TrainDQNSpec, output: Path) -> _DQNRun:
     if spec.resume:
         if not run.ckpt.exists():
             raise InputError(f"{run.ckpt}: no checkpoint to resume from")
-        extra = trainer.load_state(load_checkpoint(run.ckpt, DQN_FORMAT))
-        run.rng.bit_generator.state = extra["numpy_rng"]
-        run.episodes, run.online = list(extra["episodes"]), list(extra["online_files"])
+        with checkpoint_errors(run.ckpt, DQN_FORMAT):
+            extra = trainer.load_state(load_checkpoint(run.ckpt, DQN_FORMAT))
+            run.rng.bit_generator.state = extra["numpy_rng"]
+            run.episodes, run.online = list(extra["episodes"]), list(extra["online_files"])
         for f in run.online:
             run.sampler.add(load_episode_file(f))
         run.resumed_at = trainer.updates
@@ -315,7 +316,7 @@ def _vit_setup(spec: TrainViTSpec, output: Path) -> _ViTRun:
     import torch
 
     from rfwm.baselines.vit import ViTBaseline, ViTConfig
-    from rfwm.infra.checkpoints import load_checkpoint
+    from rfwm.infra.checkpoints import checkpoint_errors, load_checkpoint
 
     torch.manual_seed(spec.seed)
     model = ViTBaseline(ViTConfig())
@@ -327,11 +328,12 @@ def _vit_setup(spec: TrainViTSpec, output: Path) -> _ViTRun:
     )
     if spec.resume:
         st = load_checkpoint(run.ckpt, VIT_TRAIN_FORMAT)
-        model.load_state_dict(st["model"])
-        run.opt.load_state_dict(st["optimizer"])
-        run.step, run.history, run.spent = int(st["step"]), list(st["history"]), float(st["train_s"])
-        run.rng.bit_generator.state = st["rng"]
-        torch.set_rng_state(st["torch_rng"])
+        with checkpoint_errors(run.ckpt, VIT_TRAIN_FORMAT):
+            model.load_state_dict(st["model"])
+            run.opt.load_state_dict(st["optimizer"])
+            run.step, run.history, run.spent = int(st["step"]), list(st["history"]), float(st["train_s"])
+            run.rng.bit_generator.state = st["rng"]
+            torch.set_rng_state(st["torch_rng"])
     model.train()
     return run
 

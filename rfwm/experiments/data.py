@@ -11,7 +11,6 @@ Example::
 from __future__ import annotations
 
 import dataclasses
-import json
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -24,7 +23,7 @@ from rfwm.experiments.radio import carrier_param, scenario_param, scene_param, s
 from rfwm.experiments.spec import Spec, param
 from rfwm.infra.constants import CONTROL_STEP_S
 from rfwm.infra.errors import InputError
-from rfwm.infra.io import save_json, save_npz
+from rfwm.infra.io import load_json, save_json, save_npz
 from rfwm.sim_bridge.radio.atlas import GridConfig
 from rfwm.sim_bridge.robot.env import RoadLoopEnv
 from rfwm.sim_bridge.robot.rollout import Policy, action_mode_for
@@ -139,7 +138,7 @@ def check_collect_config(output: Path, config: dict, defaults: dict | None = Non
     recorded as null stands for ``defaults[key]`` (the default it resolved to)."""
     cfg_path = output / "collect.json"
     if cfg_path.exists():
-        old = json.loads(cfg_path.read_text()).get("params", {})
+        old = load_json(cfg_path, "collection config").get("params", {})
         defaults = defaults or {}
         recorded = {k: defaults.get(k) if old.get(k) is None else old.get(k) for k in config}
         if recorded != config:
@@ -162,7 +161,7 @@ def collect_episodes(
     after each episode written. Returns ``episodes`` (now on disk), ``written``, ``steps``
     (of the episodes written), ``seconds`` and ``steps_per_s`` (None when nothing was run)."""
     index_path = output / "index.json"
-    index = json.loads(index_path.read_text()) if index_path.exists() else {}
+    index = load_json(index_path, "episode index") if index_path.exists() else {}
     t0 = time.perf_counter()
     total_steps = written = 0
     for i in range(episodes):

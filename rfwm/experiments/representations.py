@@ -23,7 +23,7 @@ from rfwm.experiments.common import argument_default, check_output_path, seed_pa
 from rfwm.experiments.spec import Spec, param
 from rfwm.infra.constants import CONTROL_STEP_S
 from rfwm.infra.errors import InputError
-from rfwm.infra.io import save_npy, save_npz
+from rfwm.infra.io import check_finite, check_memory, save_npy, save_npz
 from rfwm.representations import persistence_images, sliding_spectrograms, windowed_diagrams
 from rfwm.synthetic import example_csi
 
@@ -181,7 +181,9 @@ def example_csi_file(spec: ExampleCSISpec, output: Path) -> dict:
     (.npz: csi (T, 3, 8, 16) complex64, positions (T, 2), dt) and its sidecar. Returns ``shape``."""
     check_output_path(output, (".npz",))
     spec.validate()
+    check_memory(spec.steps * 3 * 8 * 16 * 8 * 4, "CSI series", "--steps")
     csi, pos = example_csi(n_steps=spec.steps, speed=spec.speed, seed=spec.seed)
+    check_finite(csi, "CSI series", f"--speed {spec.speed:g}")
     save_npz(output, csi=csi, positions=pos, dt=CONTROL_STEP_S)
     results = dict(shape=list(csi.shape))
     write_sidecar(
@@ -215,9 +217,13 @@ def spectrogram_file(
     if x.ndim == 1 and spec.reduce == "ap":
         raise InputError(f"{input}: --reduce ap needs a (T, sites, ...) array, got shape {x.shape}")
     n_win = n_windows(x.shape[0], spec.window_length, spec.stride, input)
+    hop = spec.hop if spec.hop is not None else max(spec.segment_length // 2, 1)
+    size = n_win * max(x[0].size, 1) * spec.segment_length * (spec.window_length // max(hop, 1) + 1) * 8
+    check_memory(size, "spectrograms", "--window-length/--segment-length/--stride")
     if on_windows is not None:
         on_windows(n_win)
     out, warmup, elapsed = _sliding_spectrograms(spec, x, n_win, progress)
+    check_finite(out, "spectrogram", str(input))
     save_npy(output, out)
     params = dict(
         input=str(input),
@@ -307,7 +313,10 @@ def persistence_image_file(spec: PersistenceImageSpec, input: Path, output: Path
     cap = load_csi(input, spec)
     series = csi_series(cap.csi, spec.series, input)
     n_win = n_windows(series.shape[0], spec.window_length, spec.stride, input)
+    size = n_win * max(series[0].size, 1) * len(spec.homology) * spec.pixels**2 * 8 * 2
+    check_memory(size, "persistence images", "--pixels/--window-length/--stride")
     out, grid, timing = _persistence_images(spec, series)
+    check_finite(out, "persistence image", str(input))
     save_npy(output, out)
     params = dict(
         input=str(input),

@@ -447,7 +447,7 @@ def _fresh_heldout(spec: EvalWJEPASpec, output: Path, loaded: dict, horizon: int
     train_seeds = set()
     for m in loaded.values():
         train_seeds.update(m.meta.get("train_reset_seeds", []))
-    clash = sorted(train_seeds & set(range(spec.seed, spec.seed + spec.episodes)))
+    clash = sorted(s for s in train_seeds if spec.seed <= s < spec.seed + spec.episodes)
     if clash:
         raise InputError(
             f"--seed {spec.seed}: held-out reset seeds {clash} were used for training; pick another --seed"

@@ -196,10 +196,11 @@ def vae_state(model: MaskVAE, past_packed: np.ndarray, meta: dict) -> dict:
 
 def load_vae(path) -> tuple[MaskVAE, np.ndarray, dict]:
     """(model, D_past masks (N, 64, 64) bool, meta) from a ``rfwm train-vae`` checkpoint."""
-    from rfwm.infra.checkpoints import load_checkpoint
+    from rfwm.infra.checkpoints import checkpoint_errors, load_checkpoint
 
-    ck = load_checkpoint(path, "rfwm-vae/1")
-    model = MaskVAE(VAEConfig(**ck["config"]))
-    model.load_state_dict(ck["state_dict"])
-    model.eval()
-    return model, unpack_masks(ck["past_masks"].numpy(), model.cfg.size), ck["meta"]
+    ck = load_checkpoint(path, "rfwm-vae/1", keys=("config", "state_dict", "past_masks", "meta"))
+    with checkpoint_errors(path, "rfwm-vae/1"):
+        model = MaskVAE(VAEConfig(**ck["config"]))
+        model.load_state_dict(ck["state_dict"])
+        model.eval()
+        return model, unpack_masks(ck["past_masks"].numpy(), model.cfg.size), ck["meta"]

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rfwm.infra.checkpoints import load_checkpoint
+from rfwm.infra.checkpoints import checkpoint_errors, load_checkpoint
 from rfwm.wjepa.features import ReprConfig, feature_shapes
 from rfwm.wjepa.networks import WJEPA, WJEPAConfig
 from rfwm.wjepa.trainer import CHECKPOINT_FORMAT
@@ -41,17 +41,18 @@ class LoadedWJEPA:
 
 def load_wjepa(path: str | Path) -> LoadedWJEPA:
     """A trained W-JEPA from ``rfwm train-wjepa`` (its best-validation weights)."""
-    st = load_checkpoint(path, CHECKPOINT_FORMAT)
-    cfg = WJEPAConfig.from_dict(st["config"])
-    model = WJEPA(cfg)
-    state = dict(st["state"])
-    if not any(k.startswith("target_encoder.") for k in state):  # shipped files omit the EMA copy
-        state.update(
-            {"target_encoder." + k[len("encoder.") :]: v for k, v in state.items() if k.startswith("encoder.")}
-        )
-    model.load_state_dict(state)
-    model.eval()
-    return LoadedWJEPA(model, ReprConfig.from_dict(st["repr"]), st["meta"])
+    st = load_checkpoint(path, CHECKPOINT_FORMAT, keys=("config", "repr", "state", "meta"))
+    with checkpoint_errors(path, CHECKPOINT_FORMAT):
+        cfg = WJEPAConfig.from_dict(st["config"])
+        model = WJEPA(cfg)
+        state = dict(st["state"])
+        if not any(k.startswith("target_encoder.") for k in state):  # shipped files omit the EMA copy
+            state.update(
+                {"target_encoder." + k[len("encoder.") :]: v for k, v in state.items() if k.startswith("encoder.")}
+            )
+        model.load_state_dict(state)
+        model.eval()
+        return LoadedWJEPA(model, ReprConfig.from_dict(st["repr"]), st["meta"])
 
 
 def model_record(model: WJEPA, repr_cfg: ReprConfig, state: dict, meta: dict) -> dict:

@@ -12,7 +12,7 @@ import numpy as np
 import torch
 
 from rfwm.experiments.wjepa import TrainWJEPASpec
-from rfwm.infra.checkpoints import load_checkpoint, save_checkpoint
+from rfwm.infra.checkpoints import checkpoint_errors, load_checkpoint, save_checkpoint
 from rfwm.infra.errors import InputError
 from rfwm.wjepa.baselines import horizon_errors, predict_last_value, predict_linear_ar, select_ar
 from rfwm.wjepa.dataset import episode_files, load_episode, load_episode_csi
@@ -96,14 +96,17 @@ def train(
     trainer = Trainer(model, train_cfg, tr_eps, val_eps)
     rng = np.random.default_rng(seed)
     seconds = 0.0
-    if resume and ckpt.exists():
-        st = load_checkpoint(ckpt, RESUME_FORMAT)
+    if resume and not ckpt.exists():
+        raise InputError(f"{ckpt}: expected a checkpoint to resume from (--resume), got no such file")
+    if resume:
+        st = load_checkpoint(ckpt, RESUME_FORMAT, keys=("run", "trainer", "numpy_rng", "torch_rng", "seconds"))
         if st["run"] != _run_key(repr_cfg, train_cfg, conditioned, horizon, val_episodes, seed, pairs):
             raise InputError(f"{ckpt}: was written by a run with other settings or data; remove it or drop --resume")
-        trainer.load_state(st["trainer"])
-        rng.bit_generator.state = st["numpy_rng"]
-        torch.set_rng_state(st["torch_rng"])
-        seconds = float(st["seconds"])
+        with checkpoint_errors(ckpt, RESUME_FORMAT):
+            trainer.load_state(st["trainer"])
+            rng.bit_generator.state = st["numpy_rng"]
+            torch.set_rng_state(st["torch_rng"])
+            seconds = float(st["seconds"])
     else:
         trainer.fit_normalization(tr_eps)
     run_key = _run_key(repr_cfg, train_cfg, conditioned, horizon, val_episodes, seed, pairs)
