@@ -11,7 +11,9 @@ run function up in :mod:`rfwm.experiments.sweep.kinds` in the worker process.
 
 from __future__ import annotations
 
+import contextlib
 import json
+import os
 import shutil
 import traceback
 from dataclasses import dataclass, field
@@ -35,18 +37,51 @@ class CellStatus:
     metrics: dict | None = field(default=None, repr=False)
 
 
+OWNER = "running.json"  # pid of the process running the cell, removed when it ends
+
+
+def _process_start(pid: int) -> str | None:
+    """The start time of process ``pid`` (``/proc/<pid>/stat`` field 22), None if it is gone."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[19]
+    except (OSError, IndexError):
+        return None
+
+
+def claim_owner(path: Path) -> None:
+    """Record this process as the owner of ``path`` (``{"pid", "start"}``, atomically)."""
+    save_json(path, {"pid": os.getpid(), "start": _process_start(os.getpid())})
+
+
+def live_owner(d: Path, name: str = OWNER) -> int | None:
+    """The pid of a live process other than this one recorded in ``d/name``, or None."""
+    try:
+        owner = json.loads((d / name).read_text())
+        pid, start = int(owner["pid"]), owner.get("start")
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    alive = _process_start(pid)
+    if pid == os.getpid() or alive is None or (start is not None and alive != start):
+        return None
+    return pid
+
+
 def run_cell(kind: str, spec, out_dir: str) -> dict:
     """One cell: the kind's run function into ``out_dir`` (or the file the kind names in
     it), then ``metrics.json`` if the run did not write it. A failure's traceback goes to
-    ``out_dir/error.log``. Returns the metrics as written."""
+    ``out_dir/error.log``. ``out_dir/running.json`` names the running process meanwhile.
+    Returns the metrics as written."""
     d = Path(out_dir)
     k = KINDS[kind]
+    claim_owner(d / OWNER)
     try:
         _, run = resolve(kind)
         metrics = run(spec, d / k.output if k.output else d)
     except BaseException:
         (d / "error.log").write_text(traceback.format_exc())
+        (d / OWNER).unlink(missing_ok=True)
         raise
+    (d / OWNER).unlink(missing_ok=True)
     if not (d / "metrics.json").exists():
         save_json(
             d / "metrics.json", {"kind": kind, **{m: v for m, v in (metrics or {}).items() if not m.startswith("_")}}
@@ -54,13 +89,21 @@ def run_cell(kind: str, spec, out_dir: str) -> dict:
     return json.loads((d / "metrics.json").read_text())
 
 
-def is_finished(cell: Cell, root: Path) -> bool:
+def finished_metrics(cell: Cell, root: Path) -> dict | None:
+    """The metrics of a finished cell (same hash in ``cell.json``, a readable ``metrics.json``
+    object); None for a cell to run (again), an unreadable result included."""
     d = cell.directory(root)
     try:
         meta = json.loads((d / "cell.json").read_text())
+        metrics = json.loads((d / "metrics.json").read_text())
     except (OSError, ValueError):
-        return False
-    return meta.get("hash") == cell.hash and (d / "metrics.json").exists()
+        return None
+    ok = isinstance(meta, dict) and meta.get("hash") == cell.hash and isinstance(metrics, dict)
+    return metrics if ok else None
+
+
+def is_finished(cell: Cell, root: Path) -> bool:
+    return finished_metrics(cell, root) is not None
 
 
 def resumable(cell: Cell, root: Path) -> bool:
@@ -79,6 +122,10 @@ def prepare_cell(cell: Cell, root: Path, spec):
     (with the kind's resume field set when an interrupted attempt can continue)."""
     d = cell.directory(root)
     k = KINDS[cell.kind]
+    owner = live_owner(d)
+    if owner is not None:
+        raise InputError(f"{d}: expected a cell no process is running, got one run by process {owner}; stop it or wait")
+    (d / OWNER).unlink(missing_ok=True)
     if resumable(cell, root) and k.resume in spec.field_names():
         return spec.replace(**{k.resume: True})
     if d.exists():
@@ -109,9 +156,10 @@ def run_grid(
     status = {c.name: CellStatus(c.name) for c, _ in tasks}
     todo = []
     for c, spec in tasks:
-        if is_finished(c, root):
+        metrics = finished_metrics(c, root)
+        if metrics is not None:
             status[c.name].state = "skipped"
-            status[c.name].metrics = json.loads((c.directory(root) / "metrics.json").read_text())
+            status[c.name].metrics = metrics
         else:
             todo.append((c, spec))
     if on_update:
@@ -145,6 +193,42 @@ def _failed(st: CellStatus, exc: BaseException, retries: int) -> bool:
     return again
 
 
+def _watch_parent(parent: int) -> None:
+    """Worker start-up: die with the sweep. SIGINT is left to the parent (which stops the
+    workers itself); the kernel kills the worker when its parent dies (Linux
+    ``PR_SET_PDEATHSIG``), and a thread checks for a new parent elsewhere."""
+    import signal
+    import threading
+    import time
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    with contextlib.suppress(OSError, AttributeError):
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    if os.getppid() != parent:
+        os._exit(1)
+
+    def watch():
+        while os.getppid() == parent:
+            time.sleep(0.5)
+        os._exit(1)
+
+    threading.Thread(target=watch, daemon=True).start()
+
+
+def _stop_pool(pool) -> None:
+    """Stop a process pool now: queued cells cancelled, running workers killed."""
+    processes = list(getattr(pool, "_processes", {}).values())
+    pool.shutdown(wait=False, cancel_futures=True)
+    for p in processes:
+        with contextlib.suppress(OSError, ValueError, AttributeError):
+            p.kill()
+    for p in processes:
+        with contextlib.suppress(OSError, ValueError, AttributeError):
+            p.join(timeout=5)
+
+
 def _run_local(todo, root, workers, address, retries, status, on_update) -> None:
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -152,7 +236,10 @@ def _run_local(todo, root, workers, address, retries, status, on_update) -> None
     ctx = multiprocessing.get_context("spawn")  # fresh interpreters: no forked PyBullet/torch state
     pending = list(todo)
     while pending:
-        with ProcessPoolExecutor(max_workers=min(workers, len(pending)), mp_context=ctx) as pool:
+        pool = ProcessPoolExecutor(
+            max_workers=min(workers, len(pending)), mp_context=ctx, initializer=_watch_parent, initargs=(os.getpid(),)
+        )
+        try:
             futures = _start(pending, root, status, lambda *a: pool.submit(run_cell, *a))
             pending = []
             if on_update:
@@ -166,6 +253,10 @@ def _run_local(todo, root, workers, address, retries, status, on_update) -> None
                         pending.append((c, spec))
                 if on_update:
                     on_update(status)
+        except BaseException:
+            _stop_pool(pool)
+            raise
+        pool.shutdown(wait=True)
 
 
 def _run_ray(todo, root, workers, address, retries, status, on_update) -> None:

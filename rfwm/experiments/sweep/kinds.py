@@ -28,7 +28,8 @@ class CellKind:
     is built once before they start). ``resume``/``checkpoint``: the spec field that continues
     an interrupted run, and the checkpoint file whose presence lets it continue. ``checks``:
     spec methods that raise InputError for values the field bounds cannot judge, called on
-    every cell before the first runs."""
+    every cell before the first runs. ``episode_dirs``: path fields naming folders of
+    ``episode_*.npz`` files (checked to hold some before the first cell runs)."""
 
     module: str
     spec: str
@@ -39,6 +40,7 @@ class CellKind:
     resume: str | None = None
     checkpoint: str | None = None
     checks: tuple = ()
+    episode_dirs: tuple = ()
 
 
 KINDS: dict[str, CellKind] = {
@@ -53,6 +55,7 @@ KINDS: dict[str, CellKind] = {
         resume="resume",
         checkpoint="wjepa.ckpt.pt",
         checks=("repr_config",),
+        episode_dirs=("data", "latents"),
     ),
     "train-cjepa": CellKind(
         "rfwm.experiments.cjepa",
@@ -62,6 +65,7 @@ KINDS: dict[str, CellKind] = {
         atlas=True,
         resume="resume",
         checkpoint="cjepa.ckpt.pt",
+        episode_dirs=("data",),
     ),
 }
 

@@ -22,12 +22,14 @@ from pathlib import Path
 from typing import Callable
 
 from rfwm.experiments.spec import Spec, param
-from rfwm.experiments.sweep.engine import ENGINES, run_grid
+from rfwm.experiments.sweep.engine import ENGINES, claim_owner, live_owner, run_grid
 from rfwm.experiments.sweep.grid import Cell, Grid, load_grid
 from rfwm.experiments.sweep.kinds import KINDS, resolve
 from rfwm.experiments.sweep.records import write_cells_csv
 from rfwm.infra.errors import InputError
 from rfwm.infra.io import save_json
+
+LOCK = "sweep.lock"  # the pid of the sweep running in a folder
 
 
 @dataclass(frozen=True)
@@ -99,6 +101,13 @@ def _named_keys(spec_cls, message: str) -> str:
     return message
 
 
+def _check_episodes(value, name: str) -> None:
+    """Each folder of ``value`` (a path or paths; None: nothing to check) holds episode files."""
+    for d in value if isinstance(value, tuple) else (value,):
+        if d is not None and not (Path(d).is_dir() and any(Path(d).glob("episode_*.npz"))):
+            raise InputError(f"{name}: expected a folder of episode_*.npz files, got {d}")
+
+
 def build_spec(spec_cls, values: dict, source: str, where: str = "", checks: tuple = ()):
     """The validated spec of one cell (or a study's options), paths made absolute; an
     invalid value raises an InputError naming ``source``, ``where`` and the key. ``checks``:
@@ -135,6 +144,12 @@ def plan_sweep(grid_file: str | Path, parallel: bool = False, text: str | None =
         study = STUDIES[grid.study]
         options = build_spec(study.options, grid.study_options, grid.source, "study_options")
         study.check(grid, tasks, options)
+    for c, spec in tasks:  # the inputs last: a value or combination error names its key first
+        for name in KINDS[grid.kind].episode_dirs:
+            try:
+                _check_episodes(getattr(spec, name, None), name)
+            except InputError as exc:
+                raise InputError(f"{grid.source}: cell {c.name}: {exc}") from None
     return Plan(grid, tasks, options)
 
 
@@ -199,12 +214,19 @@ def run_sweep(
     workers = spec.resolved_workers()
     plan = plan or plan_sweep(spec.grid, parallel=spec.engine != "local" or workers > 1)
     output.mkdir(parents=True, exist_ok=True)
-    if KINDS[plan.grid.kind].atlas:
-        prebuild_atlases([s for _, s in plan.tasks], on_message)
-    t0 = time.perf_counter()
-    status = run_grid(
-        plan.tasks, output, spec.engine, workers, spec.address, spec.retries, _progress_updates(progress, on_update)
-    )
+    owner = live_owner(output, LOCK)
+    if owner is not None:
+        raise InputError(f"{output}: expected a sweep folder no other sweep is running, got process {owner} running it")
+    claim_owner(output / LOCK)
+    try:
+        if KINDS[plan.grid.kind].atlas:
+            prebuild_atlases([s for _, s in plan.tasks], on_message)
+        t0 = time.perf_counter()
+        status = run_grid(
+            plan.tasks, output, spec.engine, workers, spec.address, spec.retries, _progress_updates(progress, on_update)
+        )
+    finally:
+        (output / LOCK).unlink(missing_ok=True)
     rows = [
         {
             "name": c.name,
