@@ -61,6 +61,7 @@ nav:
       - Baselines: baselines.md
       - Sweeps and reports: sweeps.md
   - Benchmarks: benchmarks.md
+      - Errors and interrupts: errors.md
   - Benchmark results: results.md
   - Reproducibility and caching: reproducibility.md
   - Development: development.md
