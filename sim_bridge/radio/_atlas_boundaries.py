@@ -9,7 +9,7 @@ image source and the blocking or face edge cuts the plane ``z = h`` in a line. S
 by bisecting, with Sionna solves, the two cell edges whose corners disagree, and the line through
 the two crossing points decides the path's presence at a query.
 
-A path's identity across positions is its interaction sequence (types and object ids) plus its
+A path's identity across positions is its interaction sequence (types, objects, faces) plus its
 image source ``node + c tau doa`` (the same point wherever the path exists, to float32 noise).
 
 Example::
@@ -38,14 +38,18 @@ CELL_EDGES = ((0, 1), (0, 2), (1, 3), (2, 3))  # corner pairs (see CORNERS) shar
 
 
 def path_signatures(paths, valid: np.ndarray) -> np.ndarray:
-    """One int64 per path ``(N, S, P)`` hashing its interaction types and object ids (0 where invalid)."""
+    """One int64 per path ``(N, S, P)`` hashing, per interaction, its type, object id and box
+    face (0 where invalid). A face is two consecutive triangles of a box mesh
+    (:mod:`rfwm.sim_bridge.radio.mitsuba_export`): a path refracted out of a different face of
+    the same box has another gain, so it is another path."""
     kinds = np.array(paths.interactions).astype(np.int64)
-    objects = np.array(paths.objects).astype(np.int64) & 0xFFFFFF
+    objects = np.array(paths.objects).astype(np.int64) & 0xFFFF
+    faces = (np.array(paths.primitives).astype(np.int64) // 2) & 0xFFFF
     if kinds.ndim == 6:
-        kinds, objects = kinds[:, :, 0, :, 0, :], objects[:, :, 0, :, 0, :]
+        kinds, objects, faces = (x[:, :, 0, :, 0, :] for x in (kinds, objects, faces))
     sig = np.zeros(kinds.shape[1:], dtype=np.int64)
     for d in range(kinds.shape[0]):
-        sig = sig * np.int64(1_000_003) + kinds[d] * np.int64(1 << 24) + objects[d]
+        sig = sig * np.int64(1_000_003) + (kinds[d] << 32) + (objects[d] << 16) + faces[d]
     return np.where(valid, sig, 0)
 
 

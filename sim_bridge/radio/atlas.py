@@ -85,6 +85,7 @@ def boundary_settings() -> dict:
         "bisection_steps": boundaries.BISECTION_STEPS,
         "source_tol_m": boundaries.SOURCE_TOL_M,
         "max_spacing_m": boundaries.BOUNDARY_MAX_SPACING_M,
+        "path_identity": "interaction types, objects, faces; image source",
     }
 
 
