@@ -56,12 +56,13 @@ nav:
       - C-JEPA: cjepa.md
       - W-JEPA: wjepa.md
       - Closed loop and scheduling: closed-loop.md
+      - 5G NR link layer: link.md
       - Scenarios E1-E8: scenarios.md
       - Resilience (E7, E8): resilience.md
       - Baselines: baselines.md
       - Sweeps and reports: sweeps.md
-  - Benchmarks: benchmarks.md
       - Errors and interrupts: errors.md
+  - Benchmarks: benchmarks.md
   - Benchmark results: results.md
   - Reproducibility and caching: reproducibility.md
   - Development: development.md

@@ -280,6 +280,14 @@ def goals_closed_loop(doc: dict) -> list[Goal]:
     return out
 
 
+def goals_link(doc: dict) -> list[Goal]:
+    nr = [r for r in tables(doc)[0]["rows"] if r[0].startswith("nr link")] if tables(doc) else []
+    if not nr:
+        return []
+    worst = max(number(r[1]) for r in nr)
+    return [("NR link layer ≤ 0.2 ms per control step (worst payload)", f"{worst:g} ms", worst <= 0.2)]
+
+
 def goals_startup(doc: dict) -> list[Goal]:
     out = []
     for t in tables(doc):
@@ -407,14 +415,27 @@ forecast ~0.15, the rest is channel, power, reward and the loop's glue. PyBullet
 TinyRenderer are the floor on the main thread.""",
         goals_closed_loop,
     ),
+    "link": Section(
+        "Link layer per control step (`benchmarks/bench_link.py`)",
+        """\
+One uplink packet and the 64-bit downlink action per step, on the serving AP's channel along
+the start of the E1 lap; the NR link is one numba call per packet (EESM per MCS, link
+adaptation, segmentation, HARQ) on lookup tables built once from Sionna SYS / PHY and cached
+on disk. The ideal link is payload / Shannon rate.""",
+        goals_link,
+    ),
     "startup": Section(
         "Start-up: commands as whole processes (`benchmarks/bench_startup.py`)",
         """\
 Each command is started as a user starts it and timed to its first result: the process's exit
 for the single-result commands, the first closed-loop step (its step bar appearing) for
 `rfwm closed-loop` on the cached E1 atlas. Medians after one untimed run, with the kernels
-compiled by `rfwm warmup` (what `make demo` and `make test` run after the set-up). The rows
-with an empty numba cache are what the first call cost without it.""",
+compiled by `rfwm warmup` (what `make demo` and `make test` run after the set-up); `--cold`
+adds the representations with an empty numba cache (what a first call cost without it: about
+35 s for `rfwm spectrogram` and 19 s for `rfwm persistence-image` on an idle host). The
+recorded run shared its 2 vCPUs with other jobs (the load average is in its first line), so
+its wall times are about twice its CPU seconds, and the CPU seconds are inflated too; rerun
+it on an idle host before reading the goals.""",
         goals_startup,
     ),
     "experiments_cjepa": Section("Shipped C-JEPA, DQN and CarRacing pretraining", goals=lambda doc: []),

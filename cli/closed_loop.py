@@ -83,6 +83,11 @@ def _run(spec: ClosedLoopSpec, output: Path, progress: bool = True) -> dict:
 @spec_option(S, "dqn")
 @spec_option(S, "vit")
 @spec_option(S, "spacing")
+@spec_option(S, "link")
+@spec_option(S, "scs")
+@spec_option(S, "mcs_table")
+@spec_option(S, "bler_target")
+@spec_option(S, "power_control")
 @spec_option(S, "overlap")
 @click.option(
     "-o",
@@ -97,10 +102,15 @@ def _run(spec: ClosedLoopSpec, output: Path, progress: bool = True) -> dict:
 def closed_loop_cmd(output, force, **options):
     """Run the synchronized closed loop: robot, ray-traced channel, remote controller, link.
 
+    The link is the 5G NR link layer by default (--link nr: MCS from link adaptation,
+    transport blocks over 0.5 ms slots, Sionna SYS BLER, HARQ, a 35 ms deadline; a packet can
+    be late or lost); --link ideal keeps payload / Shannon rate for comparison.
+
     Writes OUTPUT/metrics.json (completion_time_s, total_reward, uplink_rounds,
-    uplink_energy_J, uplink_latency_ms, downlink_latency_ms, lap_completion, ...; under
-    E7/E8 also the detections and adaptations), OUTPUT/trace.csv (per step: pose, rho, p,
-    p_hat, reward, action, energy, latencies, Delta_t), OUTPUT/trajectory.png (path
+    uplink_energy_J, packets delivered / lost, BLER, mean MCS, HARQ retransmissions and
+    latency p50 / p99 per direction, lap_completion, ...; under E7/E8 also the detections and
+    adaptations), OUTPUT/trace.csv (per step: pose, rho, p, p_hat, reward, action, energy,
+    latencies, MCS, BLER, retransmissions, losses, Delta_t), OUTPUT/trajectory.png (path
     coloured by rho), OUTPUT/power.png, OUTPUT/resilience.png (E7/E8: Delta_t, the
     detector statistic, detections, adaptations, reward) and OUTPUT/config.json.
 
@@ -110,6 +120,8 @@ def closed_loop_cmd(output, force, **options):
       rfwm closed-loop --scene hall.toml --controller pid   # a user scene -> runs/hall-E1/pid_s0/
       rfwm closed-loop --scenario E1 --controller proposed -o runs/e1/proposed_s0
       rfwm closed-loop --scenario E3 --controller dqn --seed 1 -o runs/e3/dqn_s1
+      rfwm closed-loop --scenario E1 --link ideal -o runs/e1/proposed_ideal
+      rfwm closed-loop --scenario E2 --power-control open-loop --mcs-table 2
       rfwm closed-loop --scenario E4 --carrier 2.6e9 --controller pid -o runs/e4_26/pid_s0
       rfwm closed-loop --scenario E6 --losses 10 -o runs/e6/proposed_k10
       rfwm closed-loop --scenario E6 --losses 10 --controller vit -o runs/e6/vit_k10
@@ -122,6 +134,7 @@ def closed_loop_cmd(output, force, **options):
     if output is None:
         output = closed_loop_output(spec.scenario, spec.controller, spec.seed, spec.scene)
     refuse_existing(output, force)
+    claim_output(output, directory=True)
     m = _run(spec, output)
     done = (
         f"lap in {m['completion_time_s']:.1f} s"
@@ -134,8 +147,8 @@ def closed_loop_cmd(output, force, **options):
         extra = f"; {r['detections']} detection(s), {r['adaptations']} adaptation(s)"
     click.echo(
         f"{run_title(m)}: {done}; reward {m['total_reward']:.1f}; {m['uplink_rounds']} uplinks, "
-    claim_output(output, directory=True)
-        f"{1e3 * m['uplink_energy_J']:.3f} mJ; {m['realtime_factor']:.1f}x real time{extra}"
+        f"{1e3 * m['uplink_energy_J']:.3f} mJ; {m['link']} link: {m['uplink_packets_lost']} uplink / "
+        f"{m['downlink_packets_lost']} downlink packets lost; {m['realtime_factor']:.1f}x real time{extra}"
     )
     click.echo(f"wrote {output / 'metrics.json'}")
 
@@ -164,8 +177,8 @@ def report_cmd(runs, output, force):
     from rfwm.experiments.outputs import refuse_existing
 
     output = Path(runs) / "report" if output is None else output
+    claim_output(output, directory=True)
     refuse_existing(output / "report.md", force)
     r = build_report(spec_from_options(ReportSpec, {"runs": runs}), output)
     click.echo(r["markdown"])
     click.echo(f"wrote {output / 'report.md'}")
-    claim_output(output, directory=True)

@@ -29,4 +29,6 @@ PIP=(.venv/bin/python -m pip install -q --disable-pip-version-check)
     || "${PIP[@]}" torch==2.13.0
 "${PIP[@]}" -r requirements.txt
 "${PIP[@]}" --no-deps --no-build-isolation -e .
+# compile and cache every numba kernel and the NR link's lookup tables (seconds when already warm)
+.venv/bin/rfwm warmup
 echo "setup: ok ($(.venv/bin/python --version))"

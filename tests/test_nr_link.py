@@ -12,7 +12,7 @@ import torch
 from rfwm.infra.errors import InputError
 from rfwm.link.handover import HandoverConfig
 from rfwm.link.nr import NRLink, NRLinkConfig, eesm_db, link_tables, open_loop_power_w
-from rfwm.link.nr._kernels import packet_kernel
+from rfwm.link.nr._kernels import packet_kernel, select_mcs
 from rfwm.link.power import PowerConfig
 
 N_PRB, RE = 51, 156
@@ -66,6 +66,7 @@ def test_eesm_equals_sionna(tables):
 
 
 def test_mcs_selection_equals_sionna_illa(tables, phy):
+    """One allocation (a packet of full-carrier TBs): the MCS equals Sionna's inner loop."""
     from sionna.sys import InnerLoopLinkAdaptation
 
     illa = InnerLoopLinkAdaptation(phy, bler_target=0.1)
@@ -73,14 +74,31 @@ def test_mcs_selection_equals_sionna_illa(tables, phy):
     for snr_db in (0.0, 6.0, 12.0, 18.0, 26.0):
         for seed in range(3):
             g = _gains_for_snr(snr_db, k=12, seed=seed)
-            link.reset(0)
-            tx = link.uplink(g, 1.0, 98_304)
+            sinr = link._per_watt * g
+            eff = eesm_db(sinr, tables.beta, tables.sinr_eff_min_db, tables.sinr_eff_max_db)
+            ours = select_mcs(
+                eff, 0.0, link._tbler[0], link._available[0], N_PRB, 0.1, tables.snr_min_db, tables.snr_step_db
+            )
             # the same SINRs (at 1 W) on every RE of the carrier: 13 data symbols x 612 subcarriers,
             # each of the 12 values on 51 of them, so both sides average with equal weights
-            sinr = link._per_watt * g
             grid = torch.tensor(np.repeat(sinr, N_PRB), dtype=torch.float32).reshape(1, -1, 1, 1).expand(13, -1, 1, 1)
             theirs = int(illa(sinr=grid, mcs_table_index=1, mcs_category=0))
-            assert tx.mcs == theirs, (snr_db, seed)
+            assert ours == theirs, (snr_db, seed)
+            link.reset(0)
+            tb_size = int(tables.tbs[0, theirs, -1])
+            assert link.uplink(g, 1.0, 2 * tb_size).mcs == theirs  # two full TBs: the same choice
+
+
+def test_small_packets_get_an_mcs_their_short_blocks_can_carry(tables):
+    """A latent or an action fills a few PRBs: its short code blocks need more SINR, so the MCS
+    is chosen for that allocation, and the first transmission meets the target."""
+    link = NRLink(PowerConfig(), 20e6, 8)
+    for snr_db in (2.0, 8.0, 14.0, 20.0):
+        g = _gains_for_snr(snr_db, seed=2)
+        for bits in (64, 4096):
+            link.reset(0)
+            tx = link.uplink(g, 1.0, bits)
+            assert tx.bler <= 0.1 or tx.mcs == int(np.flatnonzero(tables.available(0))[0]), (snr_db, bits, tx)
 
 
 def test_open_loop_power_equals_sionna():
@@ -114,11 +132,19 @@ def _reference_packet(sinr, t, category, bits, offset, cfg, draws, max_slots):
     """Plain-Python reference of ``packet_kernel``."""
     eff = eesm_db(sinr, t.beta, t.sinr_eff_min_db, t.sinr_eff_max_db)
     avail = np.flatnonzero(t.available(category))
-    ok_mcs = [m for m in avail if t.tbler[category, m, N_PRB - 1, t.snr_index(eff[m] - offset)] <= cfg.bler_target]
+
+    def allocation(m):
+        tbs = t.tbs[category, m]
+        n_full, rest = divmod(bits, int(tbs[-1]))
+        return [N_PRB] * n_full + ([int(np.argmax(tbs >= rest)) + 1] if rest else [])
+
+    def meets(m):
+        i = t.snr_index(eff[m] - offset)
+        return all(t.tbler[category, m, n - 1, i] <= cfg.bler_target for n in set(allocation(m)))
+
+    ok_mcs = [m for m in avail if meets(m)]
     mcs = int(ok_mcs[-1]) if ok_mcs else int(avail[0])
-    tbs = t.tbs[category, mcs]
-    n_full, rest = divmod(bits, int(tbs[-1]))
-    prbs = [N_PRB] * n_full + ([int(np.argmax(tbs >= rest)) + 1] if rest else [])
+    prbs = allocation(mcs)
     tbler = [float(t.tbler[category, mcs, n - 1, t.snr_index(eff[mcs])]) for n in prbs]
     d_down = cfg.olla_delta_up_db * cfg.bler_target / (1 - cfg.bler_target)
     pending, retx, tries, slot, n_tx, done, last = list(range(len(prbs))), [], [0] * len(prbs), 0, 0, 0, -1

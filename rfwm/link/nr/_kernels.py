@@ -49,6 +49,39 @@ def select_mcs(eff_db, offset_db, tbler, available, n_prb, target, snr_min, snr_
 
 
 @nb.njit(cache=True, nogil=True)
+def last_tb_prbs(tbs_m, bits):
+    """(full-carrier TBs, PRBs of the last partial TB or 0) of a ``bits`` packet at one MCS
+    (``tbs_m`` its TB sizes for 1..n_prb PRBs)."""
+    full = tbs_m[tbs_m.shape[0] - 1]
+    b = max(bits, 1)
+    n_full = b // full
+    rest = b - n_full * full
+    return n_full, (np.searchsorted(tbs_m, rest) + 1 if rest > 0 else 0)
+
+
+@nb.njit(cache=True, nogil=True)
+def select_packet_mcs(eff_db, offset_db, tbler, tbs, available, bits, target, snr_min, snr_step):
+    """Link adaptation for a whole packet: the highest available MCS at which every TB the
+    packet needs (full-carrier ones and the last, smaller one, whose short code blocks fail
+    more often) meets ``target`` at the MCS's effective SINR minus the OLLA offset; the lowest
+    available MCS if none does."""
+    n_snr, n_prb = tbler.shape[2], tbler.shape[1]
+    best = available[0]
+    for a in range(available.shape[0]):
+        m = available[a]
+        i = snr_index(eff_db[m] - offset_db, snr_min, snr_step, n_snr)
+        n_full, n_last = last_tb_prbs(tbs[m], bits)
+        ok = True
+        if n_full > 0 and tbler[m, n_prb - 1, i] > target:
+            ok = False
+        if n_last > 0 and tbler[m, n_last - 1, i] > target:
+            ok = False
+        if ok:
+            best = m
+    return best
+
+
+@nb.njit(cache=True, nogil=True)
 def packet_kernel(
     sinr, beta, tbler, tbs, available, bits, offset_db, params, draws, eff_db
 ):  # pragma: no cover - compiled
@@ -61,16 +94,13 @@ def packet_kernel(
     snr_min, snr_step = params[6], params[7]
     eesm_db_kernel(sinr, beta, params[8], params[9], eff_db)
     n_prb_full = tbs.shape[1]
-    mcs = select_mcs(eff_db, offset_db, tbler, available, n_prb_full, target, snr_min, snr_step)
+    mcs = select_packet_mcs(eff_db, offset_db, tbler, tbs, available, bits, target, snr_min, snr_step)
     idx = snr_index(eff_db[mcs], snr_min, snr_step, tbler.shape[2])
-    full = tbs[mcs, n_prb_full - 1]
-    b = max(bits, 1)
-    n_full = b // full
-    rest = b - n_full * full
-    n_tb = n_full + (1 if rest > 0 else 0)
+    n_full, n_last = last_tb_prbs(tbs[mcs], bits)
+    n_tb = n_full + (1 if n_last > 0 else 0)
     prbs = np.full(n_tb, n_prb_full, dtype=np.int64)
-    if rest > 0:
-        prbs[n_tb - 1] = np.searchsorted(tbs[mcs], rest) + 1
+    if n_last > 0:
+        prbs[n_tb - 1] = n_last
     tries = np.zeros(n_tb, dtype=np.int64)
     queue_tb = np.empty(n_tb * max_tx, dtype=np.int64)  # retransmissions, FIFO by ready slot
     queue_at = np.empty(n_tb * max_tx, dtype=np.int64)

@@ -8,9 +8,10 @@ For one packet of ``bits`` on the serving AP's channel at one control step:
    power spectral density over the whole band B);
 2. effective SINR per MCS by EESM, ``-beta_m ln(mean_k exp(-sinr_k / beta_m))``, clamped as
    ``sionna.sys.EESM`` does;
-3. MCS by link adaptation: the highest MCS whose TBLER at its own effective SINR (the sounded
-   channel; ``sionna.sys.InnerLoopLinkAdaptation`` on per-subcarrier SINRs) minus an outer-loop
-   offset meets the BLER target. The offset follows ``sionna.sys.OuterLoopLinkAdaptation``'s
+3. MCS by link adaptation: the highest MCS at which every TB the packet needs (the
+   full-carrier ones and the last, smaller one) meets the BLER target at the MCS's own
+   effective SINR (the sounded channel) minus an outer-loop offset; for one allocation this is
+   ``sionna.sys.InnerLoopLinkAdaptation`` on per-subcarrier SINRs. The offset follows ``sionna.sys.OuterLoopLinkAdaptation``'s
    rule: + ``delta_up`` after a NACK, - ``delta_up * target / (1 - target)`` after an ACK,
    within [-20, 20] dB;
 4. the packet split into transport blocks of the carrier's PRBs (the last one on the fewest
