@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -191,6 +192,10 @@ def load_detector(
             d["alpha"] = tuple(d["alpha"])
         cfg = DetectorConfig(**d)
         cfg.weights()
+        numbers = {k: v for k, v in d.items() if isinstance(v, float)} | {"alpha": max(cfg.alpha or (0.0,))}
+        bad = [k for k, v in numbers.items() if math.isnan(v) or (k != "lens_threshold" and math.isinf(v))]
+        if bad:
+            raise ValueError(f"non-finite {', '.join(sorted(bad))}")
     except (OSError, ValueError, KeyError, TypeError) as exc:
         raise InputError(f"{path}: not a detector calibration ({type(exc).__name__}: {exc})") from None
     return cfg, str(path)

@@ -251,6 +251,12 @@ def build_proposed(spec, env) -> tuple[LatentController, dict]:
     cj = _load_cjepa(spec, models)
     path = _model_path(spec.wjepa, f"wjepa_{spec.repr}")
     wj = load_wjepa(path)
+    if wj.repr_cfg.kind != spec.repr:
+        from rfwm.infra.errors import InputError
+
+        raise InputError(
+            f"--wjepa {path}: expected a W-JEPA on the --repr representation {spec.repr!r}, got one on {wj.repr_cfg.kind!r}"
+        )
     models["wjepa"] = str(path)
     return LatentController(cj, wj, PredictiveScheduler(spec.scheduler_config()), overlap=spec.overlap), models
 
