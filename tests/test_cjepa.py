@@ -319,7 +319,7 @@ def test_cli_train_resume_latents(cache, tmp_path):
     with np.load(lat / "episode_0000.npz") as z, np.load(data / "episode_0000.npz") as e:
         assert z["h"].shape == (e["obs"].shape[0], 200) and z["z"].shape == (e["obs"].shape[0], 1024)
     res = CliRunner().invoke(
-        main, ["latents", "--model", str(tmp_path / "nope.pt"), "--data", str(data), "-o", str(lat)]
+        main, ["latents", "--model", str(tmp_path / "nope.pt"), "--data", str(data), "-o", str(tmp_path / "lat2")]
     )
     assert res.exit_code == 2 and "nope.pt" in res.output
 

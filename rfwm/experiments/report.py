@@ -81,6 +81,9 @@ def _group_key(m: dict, cfg: dict) -> tuple:
         if m["adapt"] and m["scenario"] == "E8":
             sched += f" r={res.get('ratio')} E={res.get('epochs')}"
     link = m.get("link")
+    power = (cfg.get("link") or {}).get("power_control", "target") if isinstance(cfg.get("link"), dict) else "target"
+    if link == "nr" and power != "target":
+        link = f"nr {power}"  # another uplink power rule: its own row
     return (m["scenario"], cfg.get("carrier"), m["controller"], m.get("repr"), m.get("losses", 0), sched, link)
 
 
@@ -143,7 +146,7 @@ def _scale(v):
 
 
 def _name(r: dict) -> str:
-    link = f"{r['link']} link" if r.get("link") == "ideal" else None
+    link = f"{r['link']} link" if r.get("link") not in (None, "nr") else None
     extra = ", ".join(x for x in (r["repr"], r["scheduler"], link) if x)
     return r["controller"] + (f" ({extra})" if extra else "")
 

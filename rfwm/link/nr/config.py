@@ -56,8 +56,12 @@ class NRLinkConfig:
       * ``power_control``: ``target`` (default) transmits the uplink at rfwm's target power p_t
         (:mod:`rfwm.link.power`), the power every controller uses; ``open-loop`` uses the
         3GPP open-loop rule of TS 38.213 Sec. 7.1.1 as Sionna SYS implements it,
-        P = min(P0 + alpha PL + 10 log10(#PRB), P_max) [dBm] with ``p0_dbm``, ``alpha``
-        (Sionna SYS's defaults) and P_max the target rule's ``p_max_w``.
+        P = min(P0 + alpha PL + 10 log10(#PRB), P_max) [dBm] with full pathloss compensation
+        (``alpha`` = 1, Sionna SYS's default), P_max the target rule's ``p_max_w`` and
+        ``p0_dbm`` = -57 dBm per PRB: the noise per PRB of :class:`rfwm.link.power.PowerConfig`
+        (-174 dBm/Hz + 10 log10(360 kHz) + 9 dB noise figure + 32 dB link margin = -77.4 dBm)
+        plus 20 dB. (Sionna SYS's default of -90 dBm assumes no link margin: here it would leave
+        every packet at an SINR of about -13 dB.)
       * the downlink is sent at the AP's ``downlink_power_w`` over the reciprocal channel
         with the AP's 8-antenna MRT gain.
     A packet not decoded within ``deadline_s`` (the 35 ms control step) is lost.
@@ -71,7 +75,7 @@ class NRLinkConfig:
     harq_max_tx: int = 4
     harq_rtt_slots: int = 4
     power_control: str = "target"
-    p0_dbm: float = -90.0
+    p0_dbm: float = -57.0
     alpha: float = 1.0
     downlink_power_w: float = LinkConfig.downlink_power_w
     deadline_s: float = LinkConfig.deadline_s
