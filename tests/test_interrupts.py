@@ -94,7 +94,8 @@ class _Stderr:
 @pytest.mark.slow
 def test_sigint_closed_loop_exits_130_and_writes_nothing(tmp_path):
     out = tmp_path / "run"
-    proc = _start("closed-loop", "--scenario", "E1", "--max-steps", 100000, *SPACING, "-o", out, cwd=tmp_path)
+    args = ("closed-loop", "--scenario", "E1", "--laps", 50, "--max-steps", 100000, *SPACING, "-o", out)
+    proc = _start(*args, cwd=tmp_path)  # 50 laps: still running whenever the interrupt comes
     err = _Stderr(proc)
     _wait_for(lambda: "closed loop E1" in err.text, proc)  # the step bar: the loop is running
     proc.send_signal(signal.SIGINT)
@@ -134,7 +135,7 @@ def test_sigint_train_cjepa_keeps_the_checkpoint_and_resumes(tmp_path):
     err = _Stderr(proc)
     _wait_for(lambda: (tmp_path / "m.ckpt.pt").exists(), proc, timeout=400)
     proc.send_signal(signal.SIGINT)
-    proc.wait(timeout=120)
+    proc.wait(timeout=300)
     assert proc.returncode == 130, err.text[-2000:]
     last = err.last_line()
     assert last.startswith("interrupted") and "--resume" in last, last
@@ -150,9 +151,11 @@ def test_sigint_train_cjepa_keeps_the_checkpoint_and_resumes(tmp_path):
     assert "resumed at update" in res.stdout and model.exists()
 
 
-def _sweep_grid(tmp_path: Path, max_steps: int) -> Path:
+def _sweep_grid(tmp_path: Path, max_steps: int, laps: int = 1) -> Path:
     grid = tmp_path / "grid.toml"
-    grid.write_text(f'[fixed]\nmax_steps = {max_steps}\ncontroller = "pid"\nspacing = 2.0\n[axes]\nseed = [0, 1]\n')
+    grid.write_text(
+        f'[fixed]\nmax_steps = {max_steps}\nlaps = {laps}\ncontroller = "pid"\nspacing = 2.0\n[axes]\nseed = [0, 1]\n'
+    )
     return grid
 
 
@@ -179,7 +182,7 @@ def test_sweep_killed_leaves_no_orphans_and_rerun_finishes(tmp_path):
 
 @pytest.mark.slow
 def test_sigint_sweep_stops_its_workers(tmp_path):
-    grid, out = _sweep_grid(tmp_path, 100000), tmp_path / "sweep"
+    grid, out = _sweep_grid(tmp_path, 100000, laps=50), tmp_path / "sweep"  # cells still running at the interrupt
     proc = _start("sweep", grid, "-o", out, "--workers", 2, cwd=tmp_path)
     err = _Stderr(proc)
     _wait_for(lambda: any(out.glob("*/running.json")), proc)

@@ -142,5 +142,5 @@ def test_train_vit_cli_and_resume(tmp_path, rng):
     side = json.loads(out.with_suffix(".json").read_text())
     assert side["results"]["updates"] == 4 and side["results"]["transitions"] == 22
     load_vit(out)
-    res = r.invoke(main, ["train-vit", "--data", str(tmp_path / "none"), "-o", str(out)])
+    res = r.invoke(main, ["train-vit", "--data", str(tmp_path / "none"), "-o", str(tmp_path / "vit2.pt")])
     assert res.exit_code == 2 and "no episode_" in res.output

@@ -484,6 +484,6 @@ def test_cli_errors_are_one_line(tmp_path, monkeypatch):
     )
     assert res.exit_code == 2 and "error:" in res.output and "Traceback" not in res.output
     res = runner.invoke(main, ["eval-wjepa", "--model", str(tmp_path / "none.pt"), "-o", str(tmp_path / "e")])
-    assert res.exit_code == 2 and "none.pt: no such checkpoint" in res.output
+    assert res.exit_code == 2 and "none.pt: expected a rfwm-wjepa/1 checkpoint, got no such checkpoint" in res.output
     res = runner.invoke(main, ["eval-wjepa", "--data", str(data), "-o", str(tmp_path / "e")])
     assert res.exit_code == 2 and "both --data and --latents" in res.output

@@ -41,11 +41,15 @@ OWNER = "running.json"  # pid of the process running the cell, removed when it e
 
 
 def _process_start(pid: int) -> str | None:
-    """The start time of process ``pid`` (``/proc/<pid>/stat`` field 22), None if it is gone."""
+    """The start time of process ``pid`` (``/proc/<pid>/stat`` field 22), None if it is gone
+    (a killed process that is not reaped yet, a zombie, is gone too)."""
     try:
-        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[19]
-    except (OSError, IndexError):
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
         return None
+    if len(fields) < 20 or fields[0] in ("Z", "X"):
+        return None
+    return fields[19]
 
 
 def claim_owner(path: Path) -> None:
