@@ -97,10 +97,12 @@ def downlink_latency_s(
     power: PowerConfig = PowerConfig(),
     link: LinkConfig = LinkConfig(),
     gains: np.ndarray | None = None,
+    bits: int = DOWNLINK_BITS,
 ) -> float:
-    """Latency [s] of the ideal link's downlink action message (``gains`` as in :func:`uplink`)."""
+    """Latency [s] of the ideal link's downlink message of ``bits`` (the action by default;
+    ``gains`` as in :func:`uplink`)."""
     rate = float(uplink_rate(csi_serving, link.downlink_power_w, power, gains))
-    return DOWNLINK_BITS / rate if rate > 0 else float("inf")
+    return bits / rate if rate > 0 else float("inf")
 
 
 class IdealLink:
@@ -127,6 +129,5 @@ class IdealLink:
         return uplink(None, bits, self.power, self.cfg, power_w=power_w, gains=gains)
 
     def downlink(self, gains: np.ndarray, bits: int) -> Transmission:
-        rate = float(uplink_rate(None, self.cfg.downlink_power_w, self.power, gains))
-        latency = bits / rate if rate > 0 else float("inf")
-        return Transmission(self.cfg.downlink_power_w, rate, latency, 0.0, True)
+        latency = downlink_latency_s(None, self.power, self.cfg, gains, bits)
+        return Transmission(self.cfg.downlink_power_w, bits / latency, latency, 0.0, True)
