@@ -432,10 +432,12 @@ for the single-result commands, the first closed-loop step (its step bar appeari
 `rfwm closed-loop` on the cached E1 atlas. Medians after one untimed run, with the kernels
 compiled by `rfwm warmup` (what `make demo` and `make test` run after the set-up); `--cold`
 adds the representations with an empty numba cache (what a first call cost without it: about
-35 s for `rfwm spectrogram` and 19 s for `rfwm persistence-image` on an idle host). The
-recorded run shared its 2 vCPUs with other jobs (the load average is in its first line), so
-its wall times are about twice its CPU seconds, and the CPU seconds are inflated too; rerun
-it on an idle host before reading the goals.""",
+35 s for `rfwm spectrogram` and 19 s for `rfwm persistence-image` on an idle host). Each
+command imports only its own module (the command table is lazy), so `rfwm spectrogram` loads
+neither torch nor the simulators. The PID closed loop reaches its first step within the goal;
+the proposed controller's first step needs torch (its import alone costs 1.2-2.4 CPU seconds
+here), its C-JEPA and W-JEPA checkpoints and the cached machine code of their numba fast paths:
+that is its floor as long as the networks are loaded through torch.""",
         goals_startup,
     ),
     "experiments_cjepa": Section("Shipped C-JEPA, DQN and CarRacing pretraining", goals=lambda doc: []),

@@ -67,8 +67,12 @@ def _run(spec: ClosedLoopSpec, output: Path, progress: bool = True) -> dict:
 @spec_option(S, "repr")
 @spec_option(S, "laps")
 @spec_option(S, "max_steps")
+@spec_option(S, "scheduler")
+@spec_option(S, "period")
 @spec_option(S, "min_skips")
 @spec_option(S, "max_skips")
+@spec_option(S, "margin")
+@spec_option(S, "rule")
 @spec_option(S, "losses")
 @spec_option(S, "loss_start")
 @spec_option(S, "adapt")
@@ -80,6 +84,7 @@ def _run(spec: ClosedLoopSpec, output: Path, progress: bool = True) -> dict:
 @spec_option(S, "detector")
 @spec_option(S, "cjepa")
 @spec_option(S, "wjepa")
+@spec_option(S, "pid_cruise")
 @spec_option(S, "dqn")
 @spec_option(S, "vit")
 @spec_option(S, "spacing")
@@ -121,6 +126,8 @@ def closed_loop_cmd(output, force, **options):
       rfwm closed-loop --scenario E1 --controller proposed -o runs/e1/proposed_s0
       rfwm closed-loop --scenario E3 --controller dqn --seed 1 -o runs/e3/dqn_s1
       rfwm closed-loop --scenario E1 --link ideal -o runs/e1/proposed_ideal
+      rfwm closed-loop --scheduler periodic --period 3  # -> runs/E1/proposed-periodic3_s0/
+      rfwm closed-loop --scheduler oracle --max-skips 4   # the true future p_t, same rule
       rfwm closed-loop --scenario E2 --power-control open-loop --mcs-table 2
       rfwm closed-loop --scenario E4 --carrier 2.6e9 --controller pid -o runs/e4_26/pid_s0
       rfwm closed-loop --scenario E6 --losses 10 -o runs/e6/proposed_k10
@@ -132,7 +139,10 @@ def closed_loop_cmd(output, force, **options):
 
     spec = spec_from_options(ClosedLoopSpec, options)
     if output is None:
-        output = closed_loop_output(spec.scenario, spec.controller, spec.seed, spec.scene)
+        schedule = None
+        if spec.scheduler != "predictive":
+            schedule = spec.scheduler + (str(spec.period) if spec.scheduler == "periodic" else "")
+        output = closed_loop_output(spec.scenario, spec.controller, spec.seed, spec.scene, schedule)
     refuse_existing(output, force)
     claim_output(output, directory=True)
     m = _run(spec, output)

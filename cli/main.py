@@ -8,29 +8,11 @@ import os
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
-from pathlib import Path  # noqa: E402
-
 import click  # noqa: E402
 
 from rfwm import __version__  # noqa: E402
-from rfwm.cli.capture import csi_info_cmd  # noqa: E402
-from rfwm.cli.carracing import collect_carracing_cmd  # noqa: E402
-from rfwm.cli.cjepa import eval_cjepa_cmd, latents_cmd, train_cjepa_cmd  # noqa: E402
-from rfwm.cli.closed_loop import closed_loop_cmd, report_cmd  # noqa: E402
-from rfwm.cli.common import claim_output, spec_from_options, spec_option, user_errors  # noqa: E402
-from rfwm.cli.dqn import eval_dqn_cmd, train_dqn_cmd  # noqa: E402
 from rfwm.cli.errors import RfwmGroup  # noqa: E402
-from rfwm.cli.radio import atlas_group, channel_cmd, scene_cmd  # noqa: E402
-from rfwm.cli.representations import persistence_image_cmd, spectrogram_cmd  # noqa: E402
-from rfwm.cli.resilience import calibrate_detector_cmd, train_vae_cmd  # noqa: E402
-from rfwm.cli.studies import sweep_resilience_cmd, sweep_wjepa_cmd  # noqa: E402
-from rfwm.cli.sweep import sweep_cmd  # noqa: E402
-from rfwm.cli.transfer import transfer_study_cmd  # noqa: E402
-from rfwm.cli.vit import train_vit_cmd  # noqa: E402
-from rfwm.cli.warmup import warmup_cmd  # noqa: E402
-from rfwm.cli.wjepa import eval_wjepa_cmd, train_wjepa_cmd  # noqa: E402
-from rfwm.cli.world import collect_cmd, drive_cmd  # noqa: E402
-from rfwm.experiments.representations import ExampleCSISpec  # noqa: E402
+from rfwm.cli.lazy import lazy_group  # noqa: E402
 
 
 @click.group(cls=RfwmGroup, context_settings={"help_option_names": ["-h", "--help"]})
@@ -61,67 +43,37 @@ def main(debug):
     """
 
 
-@main.command("example-csi")
-@click.option(
-    "-o",
-    "--output",
-    type=click.Path(path_type=Path),
-    default=None,
-    help="Output .npz (csi, positions, dt); none: csi.npz.",
-)
-@spec_option(ExampleCSISpec, "steps")
-@spec_option(ExampleCSISpec, "speed")
-@spec_option(ExampleCSISpec, "seed")
-@click.option("--force", is_flag=True, help="Overwrite existing outputs.")
-@user_errors
-def example_csi_cmd(output, force, **options):
-    """Write a synthetic multipath CSI series (T, 3, 8, 16) for trying the representations.
-
-    A closed-form geometric model (line of sight plus point scatterers, 3 AP sites with 4x2
-    arrays, 16 subcarriers over 20 MHz at 2.14 GHz) of a receiver driving a circle; the
-    physics-based channel comes from Sionna RT instead.
-
-    \b
-    Example:
-      rfwm example-csi -o csi.npz --steps 600 --seed 1
-    """
-    from rfwm.experiments.common import sidecar_path
-    from rfwm.experiments.outputs import refuse_existing
-    from rfwm.experiments.representations import example_csi_file
-
-    output = Path("csi.npz") if output is None else output
-    claim_output(output)
-    refuse_existing(output, force, sidecar_path(output))
-    r = example_csi_file(spec_from_options(ExampleCSISpec, options), output)
-    click.echo(f"wrote {output} csi {tuple(r['shape'])}")
-
-
-main.add_command(csi_info_cmd)
-main.add_command(spectrogram_cmd)
-main.add_command(persistence_image_cmd)
-main.add_command(scene_cmd)
-main.add_command(channel_cmd)
-main.add_command(atlas_group)
-main.add_command(collect_cmd)
-main.add_command(drive_cmd)
-main.add_command(collect_carracing_cmd)
-main.add_command(train_cjepa_cmd)
-main.add_command(eval_cjepa_cmd)
-main.add_command(latents_cmd)
-main.add_command(train_dqn_cmd)
-main.add_command(eval_dqn_cmd)
-main.add_command(train_wjepa_cmd)
-main.add_command(eval_wjepa_cmd)
-main.add_command(sweep_wjepa_cmd)
-main.add_command(closed_loop_cmd)
-main.add_command(report_cmd)
-main.add_command(train_vae_cmd)
-main.add_command(calibrate_detector_cmd)
-main.add_command(sweep_resilience_cmd)
-main.add_command(sweep_cmd)
-main.add_command(warmup_cmd)
-main.add_command(train_vit_cmd)
-main.add_command(transfer_study_cmd)
+#: every command, by name: imported when it runs (rfwm.cli.lazy)
+COMMANDS = {
+    "example-csi": "rfwm.cli.representations:example_csi_cmd",
+    "csi-info": "rfwm.cli.capture:csi_info_cmd",
+    "spectrogram": "rfwm.cli.representations:spectrogram_cmd",
+    "persistence-image": "rfwm.cli.representations:persistence_image_cmd",
+    "scene": "rfwm.cli.radio:scene_cmd",
+    "channel": "rfwm.cli.radio:channel_cmd",
+    "atlas": "rfwm.cli.radio:atlas_group",
+    "collect": "rfwm.cli.world:collect_cmd",
+    "drive": "rfwm.cli.world:drive_cmd",
+    "collect-carracing": "rfwm.cli.carracing:collect_carracing_cmd",
+    "train-cjepa": "rfwm.cli.cjepa:train_cjepa_cmd",
+    "eval-cjepa": "rfwm.cli.cjepa:eval_cjepa_cmd",
+    "latents": "rfwm.cli.cjepa:latents_cmd",
+    "train-dqn": "rfwm.cli.dqn:train_dqn_cmd",
+    "eval-dqn": "rfwm.cli.dqn:eval_dqn_cmd",
+    "train-wjepa": "rfwm.cli.wjepa:train_wjepa_cmd",
+    "eval-wjepa": "rfwm.cli.wjepa:eval_wjepa_cmd",
+    "sweep-wjepa": "rfwm.cli.studies:sweep_wjepa_cmd",
+    "closed-loop": "rfwm.cli.closed_loop:closed_loop_cmd",
+    "report": "rfwm.cli.closed_loop:report_cmd",
+    "train-vae": "rfwm.cli.resilience:train_vae_cmd",
+    "calibrate-detector": "rfwm.cli.resilience:calibrate_detector_cmd",
+    "sweep-resilience": "rfwm.cli.studies:sweep_resilience_cmd",
+    "sweep": "rfwm.cli.sweep:sweep_cmd",
+    "warmup": "rfwm.cli.warmup:warmup_cmd",
+    "train-vit": "rfwm.cli.vit:train_vit_cmd",
+    "transfer-study": "rfwm.cli.transfer:transfer_study_cmd",
+}
+lazy_group(main, COMMANDS)
 
 if __name__ == "__main__":
     main()

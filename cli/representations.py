@@ -1,4 +1,5 @@
-"""``rfwm spectrogram`` and ``rfwm persistence-image``: representations of a CSI file."""
+"""``rfwm spectrogram`` and ``rfwm persistence-image``: representations of a CSI file;
+``rfwm example-csi``: a synthetic CSI file to try them on."""
 
 from __future__ import annotations
 
@@ -7,7 +8,7 @@ from pathlib import Path
 import click
 
 from rfwm.cli.common import claim_output, spec_from_options, spec_option, user_errors
-from rfwm.experiments.representations import PersistenceImageSpec, SpectrogramSpec
+from rfwm.experiments.representations import ExampleCSISpec, PersistenceImageSpec, SpectrogramSpec
 
 
 def _output(csi: Path, output: Path | None, kind: str, force: bool, plot: Path | None) -> Path:
@@ -140,3 +141,38 @@ def persistence_image_cmd(csi, output, plot, force, **options):
     r = persistence_image_file(spec_from_options(PersistenceImageSpec, options), csi, output, plot=plot)
     _note(r)
     click.echo(_summary(output, r))
+
+
+@click.command("example-csi")
+@click.option(
+    "-o",
+    "--output",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="Output .npz (csi, positions, dt); none: csi.npz.",
+)
+@spec_option(ExampleCSISpec, "steps")
+@spec_option(ExampleCSISpec, "speed")
+@spec_option(ExampleCSISpec, "seed")
+@click.option("--force", is_flag=True, help="Overwrite existing outputs.")
+@user_errors
+def example_csi_cmd(output, force, **options):
+    """Write a synthetic multipath CSI series (T, 3, 8, 16) for trying the representations.
+
+    A closed-form geometric model (line of sight plus point scatterers, 3 AP sites with 4x2
+    arrays, 16 subcarriers over 20 MHz at 2.14 GHz) of a receiver driving a circle; the
+    physics-based channel comes from Sionna RT instead.
+
+    \b
+    Example:
+      rfwm example-csi -o csi.npz --steps 600 --seed 1
+    """
+    from rfwm.experiments.common import sidecar_path
+    from rfwm.experiments.outputs import refuse_existing
+    from rfwm.experiments.representations import example_csi_file
+
+    output = Path("csi.npz") if output is None else output
+    claim_output(output)
+    refuse_existing(output, force, sidecar_path(output))
+    r = example_csi_file(spec_from_options(ExampleCSISpec, options), output)
+    click.echo(f"wrote {output} csi {tuple(r['shape'])}")

@@ -177,6 +177,8 @@ def _bad_inputs(tmp):
     inf[3, 0] = np.inf
     np.save(tmp / "inf.npy", inf)
     cases["inf"] = (tmp / "inf.npy", "NaN/Inf")
+    np.save(tmp / "huge.npy", good.astype(np.complex128) * 1e200)
+    cases["huge"] = (tmp / "huge.npy", "expected CSI magnitudes <= 1e+150")
     np.save(tmp / "short.npy", good[:20])
     cases["too_short"] = (tmp / "short.npy", "fewer than one window")
     raw = tmp / "good.npy"

@@ -56,3 +56,31 @@ def test_startup_figures_are_recorded():
     doc = json.loads((ROOT / "benchmarks" / "results" / "startup.json").read_text())
     rows = {r[0]: r for b in doc["blocks"] if b["kind"] == "table" for r in b["rows"]}
     assert any("closed-loop" in case for case in rows) and any("spectrogram" in case for case in rows)
+
+
+def test_a_command_imports_only_its_own_module():
+    """`rfwm spectrogram` loads neither torch nor the simulators; `rfwm --help` still lists
+    every command."""
+    code = (
+        "import sys\n"
+        "from rfwm.cli.main import main\n"
+        "main(['spectrogram', '--help'], standalone_mode=False)\n"
+        "print(sorted(m for m in ('torch', 'pybullet', 'sionna', 'rfwm.experiments.closed_loop') if m in sys.modules))\n"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip().splitlines()[-1] == "[]"
+    listing = CliRunner().invoke(main, ["--help"]).output
+    for name in ("spectrogram", "closed-loop", "train-wjepa", "sweep", "example-csi", "atlas"):
+        assert f"  {name} " in listing
+
+
+def test_lazy_command_table():
+    import click
+
+    from rfwm.cli.lazy import LazyCommands
+
+    table = LazyCommands({"report": "rfwm.cli.closed_loop:report_cmd"})
+    assert "report" in table and "nope" not in table and list(table) == ["report"]
+    assert isinstance(table["report"], click.Command) and table.get("nope") is None
+    assert len(table) == 1 and table.keys() == ["report"]

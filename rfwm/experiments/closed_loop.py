@@ -35,7 +35,7 @@ from rfwm.experiments.spec import Spec, param
 from rfwm.infra.errors import InputError
 from rfwm.link.nr.config import POWER_CONTROL, NRLinkConfig
 from rfwm.link.registry import LINKS
-from rfwm.link.scheduling import SchedulerConfig
+from rfwm.link.scheduling import RULES, SCHEDULERS, SchedulerConfig
 from rfwm.resilience.config import MODES, DetectorConfig, ResilienceConfig
 from rfwm.wjepa.features import REPRESENTATIONS
 
@@ -63,8 +63,27 @@ class ClosedLoopSpec(Spec):
     repr: str = param("csi", "W-JEPA representation (proposed controller).", choices=REPRESENTATIONS)
     laps: int = param(1, "Laps to drive.", minimum=1)
     max_steps: int = param(4000, "Step limit (35 ms each).", minimum=1)
+    scheduler: str = param(
+        "predictive",
+        "Proposed controller's uplink schedule: predictive = the rule on W-JEPA's forecast; "
+        "last-value / linear-ar / oracle = the same rule on p_hat = p_t, an AR fit of log p_t, "
+        "or the true future p_t; periodic = every --period-th step; always = every step.",
+        choices=SCHEDULERS,
+    )
+    period: int = param(3, "Scheduler periodic: transmit every k-th step.", minimum=1)
     min_skips: int = param(SchedulerConfig.min_skips, "Scheduler: skips after each uplink.", minimum=0)
     max_skips: int = param(SchedulerConfig.max_skips, "Scheduler: most consecutive skips.", minimum=0)
+    margin: float = param(
+        SchedulerConfig.margin,
+        "Scheduler: transmit early when p_t <= (1 + margin) x the lowest forecast power left.",
+        minimum=-0.99,
+    )
+    rule: str = param(
+        SchedulerConfig.rule,
+        "Scheduler: early-uplink test; margin = the --margin test; renewal = transmit early only if it "
+        "saves more than the extra uplinks it causes (mean power / (max skips + 1) per step early).",
+        choices=RULES,
+    )
     losses: int | None = param(
         None,
         "Consecutive uplink attempts lost from --loss-start; none: the scenario's (E6: forced losses, else 0).",
@@ -88,6 +107,13 @@ class ClosedLoopSpec(Spec):
     detector: Path | None = param(None, "Detector calibration JSON; none: the shipped detector_e1.")
     cjepa: Path | None = param(None, "C-JEPA checkpoint; none: the shipped cjepa_e1.")
     wjepa: Path | None = param(None, "W-JEPA checkpoint; none: the shipped wjepa_<repr>.")
+    pid_cruise: float = param(
+        0.5,
+        "PID controller: cruise speed in m/s, slowed in curves (0.5 = the robot's top speed, the fastest "
+        "lap on calibration seeds; 0.33 laps in about the paper's PID time).",
+        minimum=0.05,
+        maximum=0.5,
+    )
     dqn: Path | None = param(None, "DQN checkpoint; none: the shipped dqn_e1.")
     vit: Path | None = param(None, "ViT checkpoint; none: the shipped vit_e1.")
     spacing: float | None = param(None, "Channel atlas grid spacing in m; none: the atlas's default grid.")
@@ -123,6 +149,11 @@ class ClosedLoopSpec(Spec):
     def validate(self) -> "ClosedLoopSpec":
         super().validate()
         loop_scenario(self.scenario)
+        if self.scheduler != "predictive" and not CONTROLLERS[self.controller].predictive:
+            raise InputError(
+                f"--scheduler {self.scheduler} needs --controller proposed (the schedule replaces its W-JEPA), "
+                f"got --controller {self.controller}"
+            )
         if self.link == "nr":
             self.nr_config()
         return self
@@ -141,7 +172,22 @@ class ClosedLoopSpec(Spec):
 
     def scheduler_config(self) -> SchedulerConfig:
         """The predictive scheduler's config (validated)."""
-        return SchedulerConfig(min_skips=self.min_skips, max_skips=self.max_skips).validate()
+        return SchedulerConfig(
+            min_skips=self.min_skips, max_skips=self.max_skips, margin=self.margin, rule=self.rule
+        ).validate()
+
+    def uses_wjepa(self) -> bool:
+        """W-JEPA forecasts in this run (the proposed controller's predictive schedule)."""
+        return self.controller_entry().predictive and self.scheduler == "predictive"
+
+    def schedule_record(self) -> dict | None:
+        """What config.json records as the run's uplink schedule (None: every step, not a
+        choice of the run)."""
+        if not self.controller_entry().predictive:
+            return None
+        if self.scheduler in ("periodic", "always"):
+            return {"name": self.scheduler, "period": self.period if self.scheduler == "periodic" else 1}
+        return {"name": self.scheduler, **self.scheduler_config().to_dict()}
 
     def forced_losses(self) -> int:
         """Consecutive uplink attempts lost: ``losses``, or the scenario's."""
@@ -290,17 +336,16 @@ def run_config(spec: ClosedLoopSpec, setup: LoopSetup, link) -> dict:
     ``resilience``); the resolved spec under ``"spec"``, the link model's settings under ``"link"``."""
     from rfwm.experiments.loop import LossSchedule
 
-    predictive = setup.controller.predictive
     return {
         "scenario": spec.scenario,
         "env_scenario": setup.scenario.world,
         "scene": None if spec.scene is None else str(spec.scene),
         "carrier": spec.carrier,
         "controller": spec.controller,
-        "repr": spec.repr if predictive else None,
+        "repr": spec.repr if spec.uses_wjepa() else None,
         "laps": spec.laps,
         "max_steps": spec.max_steps,
-        "scheduler": setup.scheduler.to_dict() if predictive else None,
+        "scheduler": spec.schedule_record(),
         "losses": LossSchedule(spec.loss_start, setup.losses).to_dict(),
         "models": dict(setup.models),
         "seed": spec.seed,
@@ -318,21 +363,24 @@ def run_metrics(spec: ClosedLoopSpec, setup: LoopSetup, ctrl, out: dict, wall: f
     from rfwm.infra.constants import CONTROL_STEP_S
 
     predictive = setup.controller.predictive
+    rule = predictive and spec.scheduler not in ("periodic", "always")
     m = out["metrics"]
     m["wall_s"] = wall
     m["realtime_factor"] = m["steps"] * CONTROL_STEP_S / wall
-    m["overlap"] = bool(getattr(ctrl, "overlap", False) and predictive)
+    m["overlap"] = bool(getattr(ctrl, "overlap", False) and spec.uses_wjepa())
     m["power_prediction_L1_W"] = power_prediction_error(out["trace"])
     m["scenario"], m["controller"], m["repr"], m["seed"] = (
         spec.scenario,
         spec.controller,
-        spec.repr if predictive else None,
+        spec.repr if spec.uses_wjepa() else None,
         spec.seed,
     )
+    m["scheduler"] = spec.scheduler if predictive else None
+    m["period"] = spec.period if predictive and spec.scheduler == "periodic" else None
     m["losses"] = setup.losses
     m["loss_start"] = spec.loss_start if setup.losses else None
-    m["max_skips"] = setup.scheduler.max_skips if predictive else None
-    m["min_skips"] = setup.scheduler.min_skips if predictive else None
+    m["max_skips"] = setup.scheduler.max_skips if rule else None
+    m["min_skips"] = setup.scheduler.min_skips if rule else None
     if setup.perturbation.kind != "none":
         m["perturbation_onset_step"] = spec.onset
         m["adapt"] = bool(setup.resilience and setup.resilience["adapt"])
@@ -345,7 +393,10 @@ def run_metrics(spec: ClosedLoopSpec, setup: LoopSetup, ctrl, out: dict, wall: f
 def run_title(metrics: dict) -> str:
     """The run's one-line name, e.g. ``E1 proposed (csi), seed 0`` (figures, CLI summary)."""
     m = metrics
-    title = f"{m['scenario']} {m['controller']}" + (f" ({m['repr']})" if m.get("repr") else "") + f", seed {m['seed']}"
+    title = f"{m['scenario']} {m['controller']}" + (f" ({m['repr']})" if m.get("repr") else "")
+    if m.get("scheduler") not in (None, "predictive"):
+        title += f" [{m['scheduler']}" + (f" k={m['period']}" if m.get("period") else "") + "]"
+    title += f", seed {m['seed']}"
     if "adapt" in m:
         title += ", adaptation " + ("on" if m["adapt"] else "off")
     return title
@@ -387,19 +438,20 @@ def run_closed_loop(
     """Run one closed loop into ``output`` (see the module docstring) and return its metrics
     (what ``metrics.json`` holds). ``progress(1)`` after every step; ``atlas_progress(done,
     total)`` while a channel atlas is ray traced (only when it is not cached)."""
-    import torch
+    import sys
 
     from rfwm.experiments.loop import LossSchedule, simulate
     from rfwm.infra.io import save_json
     from rfwm.link.registry import make_link
 
-    torch.set_num_threads(1)
     spec = spec.validate()
     output = Path(output)
     setup = prepare(spec)
     env = build_env(spec, setup, atlas_progress)
     try:
         ctrl = build_controller(spec, setup, env)
+        if "torch" in sys.modules:  # a controller with networks: small per-step work, one thread
+            sys.modules["torch"].set_num_threads(1)
         link = make_link(spec.link, env, spec.nr_config() if spec.link == "nr" else None)
         output.mkdir(parents=True, exist_ok=True)
         save_json(output / "config.json", run_config(spec, setup, link))

@@ -26,7 +26,7 @@ from typing import Callable
 
 import numpy as np
 
-from rfwm.baselines.pid import PIDLaneFollower
+from rfwm.baselines.pid import PIDGains, PIDLaneFollower
 from rfwm.infra.cpus import usable_cpus
 from rfwm.infra.model_registry import shipped_model
 from rfwm.link.scheduling import AlwaysTransmit
@@ -38,6 +38,12 @@ class LatentController:
     """The proposed controller (C-JEPA + W-JEPA + predictive scheduler), or with
     ``scheduler=AlwaysTransmit()`` and no W-JEPA the always-transmit reference. Payload:
     C-JEPA's image embedding x_t (the robot runs the encoder).
+
+    ``forecaster`` (without ``wjepa``): one of :mod:`rfwm.link.forecasters`, which then
+    gives the scheduler its p_hat in W-JEPA's place; the oracle is handed the actions
+    C-JEPA imagines for this step and the next ones. A scheduler without a forecast (the
+    fixed period) takes neither. C-JEPA, its imagination while skipping and the surprise
+    the rule reads are the same in every case.
 
     ``overlap``: as soon as the robot has its action (:meth:`executed`), the imagination
     of the next step's forecast starts on a second thread
@@ -56,20 +62,27 @@ class LatentController:
         return self.resilience is not None
 
     def __init__(
-        self, cjepa, wjepa=None, scheduler=None, csi_shape: tuple[int, int, int] = (3, 8, 16), overlap: bool = True
+        self,
+        cjepa,
+        wjepa=None,
+        scheduler=None,
+        csi_shape: tuple[int, int, int] = (3, 8, 16),
+        overlap: bool = True,
+        forecaster=None,
     ):
         from rfwm.cjepa.agent import CJEPAAgent
 
         self.agent = CJEPAAgent(cjepa)
         self.overlap = bool(overlap) and usable_cpus() >= 2
         self.wjepa = wjepa
+        self.forecaster = forecaster
         self.scheduler = scheduler if scheduler is not None else AlwaysTransmit()
         self.rep = None
         if wjepa is not None:
             from rfwm.wjepa.features import OnlineRepresentation
 
             self.rep = OnlineRepresentation(wjepa.repr_cfg, csi_shape)
-        self.horizon = wjepa.horizon if wjepa is not None else 0
+        self.horizon = wjepa.horizon if wjepa is not None else getattr(forecaster, "horizon", 0)
         self.resilience = None
 
     def attach_resilience(self, make) -> None:
@@ -84,6 +97,8 @@ class LatentController:
     def reset(self) -> None:
         self.agent.reset()
         self.scheduler.reset()
+        if self.forecaster is not None:
+            self.forecaster.reset()
         if self.rep is not None:
             self.rep.reset()
         if self.resilience is not None:
@@ -101,6 +116,15 @@ class LatentController:
             q = self.rep.push(csi)
             h, z, _ = self.agent.imagine_ahead(self.horizon + 1, entropy=False)
             p_hat = predict_step(self.wjepa.model, q, h[1:], z[1:])
+            uncertainty = self.agent.surprise
+        elif self.forecaster is not None:
+            from rfwm.link.forecasters import OracleForecaster
+
+            if isinstance(self.forecaster, OracleForecaster):
+                # before act, the imagined actions are a_t, a_{t+1}, ..: the robot's next moves
+                p_hat = self.forecaster.forecast(self.agent.action_plan(self.horizon))
+            else:
+                p_hat = self.forecaster.forecast(p_now)
             uncertainty = self.agent.surprise
         rho, reason = self.scheduler.decide(p_now, p_hat, uncertainty)
         return rho, reason, p_hat
@@ -162,7 +186,7 @@ class HoldingController:
     holding = False  # never pauses the robot on purpose
     needs_camera = False  # looks at a frame only when it is delivered
 
-    def __init__(self, kind: str, env, dqn=None):
+    def __init__(self, kind: str, env, dqn=None, pid_gains: PIDGains = PIDGains()):
         self.kind, self.env = kind, env
         if kind == "dqn":
             from rfwm.baselines.dqn import DQNPolicy
@@ -170,7 +194,7 @@ class HoldingController:
             q, cfg = dqn
             self.policy = DQNPolicy(q, cfg.frames)
         else:
-            self.pid = PIDLaneFollower(theta=env.theta)
+            self.pid = PIDLaneFollower(pid_gains, theta=env.theta)
         self.scheduler = AlwaysTransmit()
         self.horizon = 0
 
@@ -243,12 +267,16 @@ def _load_cjepa(spec, models: dict):
 
 def build_proposed(spec, env) -> tuple[LatentController, dict]:
     """C-JEPA (``spec.cjepa``) + W-JEPA of ``spec.repr`` (``spec.wjepa``) + the predictive
-    scheduler of ``spec.scheduler_config()``; ``spec.overlap`` its background imagination."""
+    scheduler of ``spec.scheduler_config()``; ``spec.overlap`` its background imagination.
+    With another ``spec.scheduler`` the same C-JEPA runs that schedule instead
+    (:func:`build_ablation`)."""
     from rfwm.link.scheduling import PredictiveScheduler
     from rfwm.wjepa.model_io import load_wjepa
 
     models: dict = {}
     cj = _load_cjepa(spec, models)
+    if spec.scheduler != "predictive":
+        return build_ablation(spec, env, cj), models
     path = _model_path(spec.wjepa, f"wjepa_{spec.repr}")
     wj = load_wjepa(path)
     if wj.repr_cfg.kind != spec.repr:
@@ -259,6 +287,28 @@ def build_proposed(spec, env) -> tuple[LatentController, dict]:
         )
     models["wjepa"] = str(path)
     return LatentController(cj, wj, PredictiveScheduler(spec.scheduler_config()), overlap=spec.overlap), models
+
+
+def build_ablation(spec, env, cjepa) -> LatentController:
+    """C-JEPA with the schedule ``spec.scheduler`` names in place of W-JEPA's: the rule of
+    :mod:`rfwm.link.scheduling` on a last-value, linear-AR or oracle forecast (over the
+    ``max_skips`` steps the rule can look ahead), a fixed period ``spec.period``, or always."""
+    from rfwm.link.forecasters import LastValueForecaster, LinearARForecaster, OracleForecaster
+    from rfwm.link.scheduling import PeriodicScheduler, PredictiveScheduler
+
+    name = spec.scheduler
+    if name == "periodic":
+        return LatentController(cjepa, scheduler=PeriodicScheduler(spec.period), overlap=spec.overlap)
+    if name == "always":
+        return LatentController(cjepa, overlap=spec.overlap)
+    cfg = spec.scheduler_config()
+    horizon = max(cfg.max_skips, 1)
+    forecaster = {
+        "last-value": lambda: LastValueForecaster(horizon),
+        "linear-ar": lambda: LinearARForecaster(horizon),
+        "oracle": lambda: OracleForecaster(env, horizon),
+    }[name]()
+    return LatentController(cjepa, scheduler=PredictiveScheduler(cfg), overlap=spec.overlap, forecaster=forecaster)
 
 
 def build_always(spec, env) -> tuple[LatentController, dict]:
@@ -276,8 +326,9 @@ def build_dqn(spec, env) -> tuple[HoldingController, dict]:
 
 
 def build_pid(spec, env) -> tuple[HoldingController, dict]:
-    """The PID lane follower on the camera image (no model file)."""
-    return HoldingController("pid", env), {}
+    """The PID lane follower on the camera image (no model file), cruising at
+    ``spec.pid_cruise`` m/s."""
+    return HoldingController("pid", env, pid_gains=PIDGains(v_cruise=spec.pid_cruise)), {}
 
 
 def build_vit(spec, env) -> tuple[TokenController, dict]:
@@ -308,7 +359,11 @@ CONTROLLERS: dict[str, ControllerEntry] = {
     e.name: e
     for e in (
         ControllerEntry(
-            "proposed", "C-JEPA + W-JEPA + predictive scheduler", build_proposed, latent=True, predictive=True
+            "proposed",
+            "C-JEPA + W-JEPA + predictive scheduler (--scheduler: another schedule)",
+            build_proposed,
+            latent=True,
+            predictive=True,
         ),
         ControllerEntry("always", "C-JEPA sending every step", build_always, latent=True),
         ControllerEntry("dqn", "DQN on the image of every step", build_dqn),

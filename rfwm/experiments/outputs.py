@@ -40,11 +40,16 @@ def collect_output(scenario: str, controller: str, scene: Path | None = None) ->
     return Path("data") / f"{tag}_{controller}"
 
 
-def closed_loop_output(scenario: str, controller: str, seed: int, scene: Path | None = None) -> Path:
+def closed_loop_output(
+    scenario: str, controller: str, seed: int, scene: Path | None = None, schedule: str | None = None
+) -> Path:
     """``runs/<scenario>/<controller>_s<seed>`` in the working directory; with a user scene
-    file ``runs/<scene stem>-<scenario>/...`` so runs on different scenes never share a folder."""
+    file ``runs/<scene stem>-<scenario>/...`` so runs on different scenes never share a folder;
+    with another uplink ``schedule`` than the controller's own (e.g. ``periodic3``)
+    ``<controller>-<schedule>_s<seed>``."""
     folder = scenario if scene is None else f"{Path(scene).stem}-{scenario}"
-    return RUNS_DIR / folder / f"{controller}_s{seed}"
+    name = controller if not schedule else f"{controller}-{schedule}"
+    return RUNS_DIR / folder / f"{name}_s{seed}"
 
 
 def model_output(output: Path | None, default: str, force: bool, resume: bool = False) -> Path:

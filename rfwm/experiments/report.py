@@ -4,8 +4,14 @@
 for ``metrics.json`` (+ ``config.json``), groups the runs by scenario, carrier, controller,
 representation, forced losses and scheduler / adaptation setting, and writes
 ``report/report.md`` (E1 overall performance; E2-E5, E7, E8 per scenario; E6 reward vs
-consecutive losses; the link layer's packets, BLER, MCS, HARQ and latency per direction), ``summary.csv``, ``summary.json``, ``energy_time.png`` and
-``report.json`` (the spec and the number of groups). No randomness.
+consecutive losses; the link layer's packets, BLER, MCS, HARQ and latency per direction;
+with fixed-period and always-transmit runs, the uplink schedules against the fixed-period
+curve of :mod:`rfwm.experiments.schedule_study`; the paper's E1 claims of
+:mod:`rfwm.experiments.paper_claims`), ``summary.csv``, ``summary.json``,
+``energy_time.png``, with a schedule study ``schedules.json`` and ``schedules.png``, with the
+claims ``claims.json``, and
+``report.json`` (the spec and the number of groups). The intervals' resampling has a fixed
+seed, so a report is reproducible.
 
 Example::
 
@@ -71,10 +77,11 @@ def _group_key(m: dict, cfg: dict) -> tuple:
     from rfwm.link.scheduling import SchedulerConfig
 
     default = SchedulerConfig()
-    sched = None
     sc = cfg.get("scheduler") or {}
-    if sc and (sc.get("max_skips"), sc.get("min_skips")) != (default.max_skips, default.min_skips):
-        sched = f"skips {sc.get('min_skips')}-{sc.get('max_skips')}"
+    sched = schedule_label(sc, default) if sc else None
+    cruise = (cfg.get("spec") or {}).get("pid_cruise")
+    if m["controller"] == "pid" and cruise is not None and cruise != _default_pid_cruise():
+        sched = f"cruise {cruise:g} m/s"
     res = cfg.get("resilience") or {}
     if "adapt" in m:  # E7/E8: adaptation on/off (and the VAE's r, E) are separate rows
         sched = "adapt" if m["adapt"] else "no adapt"
@@ -85,6 +92,34 @@ def _group_key(m: dict, cfg: dict) -> tuple:
     if link == "nr" and power != "target":
         link = f"nr {power}"  # another uplink power rule: its own row
     return (m["scenario"], cfg.get("carrier"), m["controller"], m.get("repr"), m.get("losses", 0), sched, link)
+
+
+def _default_pid_cruise() -> float:
+    from rfwm.experiments.closed_loop import ClosedLoopSpec
+
+    return ClosedLoopSpec.field_default("pid_cruise")
+
+
+def schedule_label(sc: dict, default=None) -> str | None:
+    """The report's name of a run's uplink schedule (config.json's ``scheduler``): None for
+    the proposed controller's own (W-JEPA, default skips and margin), else e.g.
+    ``periodic k=3``, ``every step``, ``oracle``, ``last-value, skips 0-4``."""
+    from rfwm.link.scheduling import SchedulerConfig
+
+    default = default or SchedulerConfig()
+    name = sc.get("name", "predictive")
+    if name == "periodic":
+        return f"periodic k={sc.get('period')}" if sc.get("period") != 1 else "every step"
+    if name == "always":
+        return "every step"
+    parts = [] if name == "predictive" else [name]
+    if (sc.get("max_skips"), sc.get("min_skips")) != (default.max_skips, default.min_skips):
+        parts.append(f"skips {sc.get('min_skips')}-{sc.get('max_skips')}")
+    if sc.get("rule", default.rule) != default.rule:
+        parts.append(sc["rule"])
+    elif sc.get("margin", default.margin) != default.margin:
+        parts.append(f"margin {sc.get('margin'):g}")
+    return ", ".join(parts) or None
 
 
 def collect_runs(runs: Path) -> tuple[list[Path], dict[tuple, list[dict]]]:
@@ -235,13 +270,13 @@ def _link_table(rows: list[dict]) -> list[str]:
     return md + [""]
 
 
-def report_markdown(rows: list[dict], n_files: int, runs: Path) -> str:
-    """The tables of ``report.md``."""
+def report_markdown(rows: list[dict], n_files: int, runs: Path, extra: list[str] = ()) -> str:
+    """The tables of ``report.md`` (``extra``: further sections' lines, appended)."""
     md = [
         f"# Closed-loop report\n\nFrom {n_files} run(s) under `{runs}`; mean ± std over seeds "
         "(completion time over the runs that completed the lap, n given).\n"
     ]
-    md += _e1_table(rows) + _scenario_tables(rows) + _loss_table(rows) + _link_table(rows)
+    md += _e1_table(rows) + _scenario_tables(rows) + _loss_table(rows) + _link_table(rows) + list(extra)
     return "\n".join(md)
 
 
@@ -280,18 +315,34 @@ def _write_sidecar(spec: ReportSpec, output: Path, results: dict) -> None:
 def build_report(spec: ReportSpec, output: Path) -> dict:
     """Write the report of ``spec.runs`` into ``output``; returns ``{"groups": n, "files":
     runs read, "rows": summary rows, "markdown": report.md's text}``."""
+    from rfwm.experiments.paper_claims import claim_rows, claims_markdown
     from rfwm.experiments.plots import plot_report
-    from rfwm.infra.io import atomic_path
+    from rfwm.experiments.schedule_study import plot_schedules, public_rows, schedule_markdown, schedule_rows
+    from rfwm.infra.io import atomic_path, save_json
 
     spec = spec.validate()
     output = Path(output)
     files, groups = collect_runs(spec.runs)
     rows = summary_rows(groups)
+    schedules = schedule_rows(groups)
+    claims = claim_rows(groups)
     output.mkdir(parents=True, exist_ok=True)
     _write_tables(rows, spec.runs, output)
-    md = report_markdown(rows, len(files), spec.runs)
+    md = report_markdown(rows, len(files), spec.runs, schedule_markdown(schedules) + claims_markdown(claims))
+    if schedules:
+        save_json(output / "schedules.json", {"runs": str(spec.runs), "rows": public_rows(schedules)})
+        plot_schedules(schedules, output / "schedules.png")
+    if claims:
+        save_json(output / "claims.json", {"runs": str(spec.runs), "rows": claims})
     with atomic_path(output / "report.md") as tmp:
         tmp.write_text(md + "\n")
     plot_report(rows, output / "energy_time.png")
-    _write_sidecar(spec, output, {"groups": len(rows)})
-    return {"groups": len(rows), "files": len(files), "rows": rows, "markdown": md}
+    _write_sidecar(spec, output, {"groups": len(rows), "schedule_rows": len(schedules)})
+    return {
+        "groups": len(rows),
+        "files": len(files),
+        "rows": rows,
+        "schedules": public_rows(schedules),
+        "claims": claims,
+        "markdown": md,
+    }

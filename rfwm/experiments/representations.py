@@ -122,7 +122,18 @@ def load_csi(path: Path, spec: CsiInputSpec | None = None) -> CsiCapture:
     cap = (spec or CsiInputSpec()).read(path)
     if cap.csi.ndim < 1:
         raise InputError(f"{path}: expected a (T, ...) time series, got a scalar")
+    peak = float(np.max(np.abs(cap.csi))) if cap.csi.size else 0.0
+    if peak > MAX_CSI_MAGNITUDE:
+        raise InputError(
+            f"{path}: expected CSI magnitudes <= {MAX_CSI_MAGNITUDE:.0e} (their powers must fit in float64), "
+            f"got values up to {peak:.3g}"
+        )
     return cap
+
+
+#: the largest |CSI| a representation accepts: powers and squared distances of larger values
+#: overflow float64 (~1.8e308) over a window's sums
+MAX_CSI_MAGNITUDE = 1e150
 
 
 def input_record(cap: CsiCapture) -> tuple[dict, dict]:

@@ -177,6 +177,39 @@ class RoadLoopEnv(gym.Env):
             info["termination"] = reason or "max_steps"
         return obs, float(reward), bool(terminated), bool(truncated), info
 
+    def future_target_powers(self, actions) -> np.ndarray:
+        """The target power p [W] the serving AP's channel will need after each of
+        ``actions`` (run from the current state, in this env's action mode), shape
+        (len(actions),): the robot's physics and command filter are stepped ahead, the
+        channel read from the atlas, and everything is put back exactly as it was (the
+        progress tracker, the serving AP and the step count are not touched). The oracle
+        forecast of :class:`rfwm.link.forecasters.OracleForecaster`.
+
+        Example::
+
+            p_true = env.future_target_powers([3, 3, 0])     # (3,) W
+        """
+        client = self.world.client
+        state = client.saveState()
+        filter_state = (self.filter.v, self.filter.omega)
+        serving = self.serving.current if self.serving.current is not None else self.serving.fixed_site
+        out = np.empty(len(actions))
+        try:
+            for k, action in enumerate(actions):
+                if self.action_mode == "discrete":
+                    v, omega = self.filter.discrete(int(np.asarray(action).item()))
+                else:
+                    a = np.asarray(action, dtype=np.float64).reshape(2)
+                    v, omega = self.filter.continuous(float(a[0]), float(a[1]))
+                self.world.step(v, omega)
+                gains = mrc_gains(self.atlas.csi(self.world.pose()[:2]))
+                out[k] = required_power_from_gains(gains[serving], self.power_cfg)
+        finally:
+            client.restoreState(stateId=state)
+            client.removeState(state)
+            self.filter.v, self.filter.omega = filter_state
+        return out
+
     def render(self):
         if self.render_mode == "rgb_array":
             return self._last_camera.copy() if self._last_camera is not None else self.world.render()
