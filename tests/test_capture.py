@@ -65,6 +65,35 @@ def test_each_capture_format_reads_back_the_array_of_the_npy(captures, name):
     assert len(cap.antennas) == cap.csi.shape[1]
 
 
+@pytest.mark.parametrize("chip", ["nexmon-4358", "nexmon-4366c0"])
+def test_packed_float_chips_read_back_on_one_scale(tmp_path, chip):
+    """Each step's values share a power of two (2**-6 .. 2**6) that differs between steps:
+    csiread's per-packet autoscale is undone, so every packet reads back as written."""
+    from rfwm.capture.nexmon import FLOAT_LAYOUTS
+
+    scale = np.exp2(RNG.integers(-6, 7, T)).astype(np.float32)
+    x = (ints((T, 2, 64), 128) * scale[:, None, None]).astype(np.complex64)
+    x[3, 1, :5] = 0  # zero subcarriers carry no exponent
+    t = jittered()
+    path = tmp_path / "bcm.pcap"
+    synth.write_nexmon(path, x, [(0, 0), (1, 0)], t, float_layout=FLOAT_LAYOUTS[chip])
+    cap = load_csi(path, format=chip)
+    assert cap.format == chip and cap.csi.dtype == np.complex64
+    np.testing.assert_array_equal(cap.csi, x)
+    np.testing.assert_allclose(cap.timestamps_s, t, atol=1e-6)
+
+
+def test_packed_float_words_against_their_layout():
+    """One hand-built word per chip: sign bits above each mantissa, exponent at the bottom."""
+    words = synth.pack_nexmon_floats(np.array([-3 + 5j, 0.5 - 0.25j]), 9, 5)
+    # -3 + 5j with 8-bit mantissas: e = 3 - 8 = -5, m_re = 96, m_im = 160
+    assert int(words[0]) == (1 << 22) | (96 << 14) | (160 << 5) | (-5 & 0x1F)
+    # 0.5 - 0.25j: e = 0 - 8 = -8, m_re = 128, m_im = 64, imaginary sign set
+    assert int(words[1]) == (128 << 14) | (1 << 13) | (64 << 5) | (-8 & 0x1F)
+    with pytest.raises(ValueError, match="significant bits"):
+        synth.pack_nexmon_floats(np.array([-161 - 256j]), 9, 5)  # 9 bits under one exponent
+
+
 def test_layout_labels_and_subcarriers(captures):
     intel = load_csi(captures["intel"][0])
     assert intel.antennas[:3] == ("rx0-tx0", "rx0-tx1", "rx1-tx0")

@@ -11,7 +11,13 @@ with the same sequence number form one time step.
 
 The value format depends on the chip: ``nexmon`` reads int16 real and imaginary parts
 (bcm43455c0 on the Raspberry Pi, bcm4339 on the Nexus 5), ``nexmon-4358`` and
-``nexmon-4366c0`` the chips' packed floating-point words.
+``nexmon-4366c0`` the chips' packed floating-point words: one 32-bit word per subcarrier
+holding a shared two's-complement exponent e (bits 0..E-1), then the imaginary and the real
+part as M-1 mantissa bits each with a sign bit above them (bcm4358: M = 9, E = 5; bcm4366c0:
+M = 12, E = 6), the value ``(+-m_re +- j m_im) * 2**e``. csiread scales every packet by its
+own power of two (nexmon_csi's autoscale to 10 significant bits, ``2**(10 - maxbit)``);
+the reader undoes that factor, read from the same words, so that consecutive packets share
+one scale and a time series of them keeps its amplitude.
 
 Output: (T, pairs, nfft) complex64, the M axis ordered by core then stream (labels
 ``core0-ss1``), subcarriers in FFT order; time steps missing a pair are skipped.
@@ -44,6 +50,23 @@ NEXMON_HEADER = 18
 BUFFER = 4096  # csiread reads a packet's CSI into a buffer of this size
 CHIPS = {"nexmon": "43455c0", "nexmon-4358": "4358", "nexmon-4366c0": "4366c0"}
 BANDWIDTHS = {64: 20, 128: 40, 256: 80}
+#: the packed-float chips' (mantissa bits M, exponent bits E)
+FLOAT_LAYOUTS = {"nexmon-4358": (9, 5), "nexmon-4366c0": (12, 6)}
+AUTOSCALE_BITS = 10  # nexmon_csi's unpack_float normalises each packet to this many bits
+
+
+def autoscale_shift(words: np.ndarray, mantissa_bits: int, exponent_bits: int) -> np.ndarray:
+    """(packets,) the power of two nexmon_csi's float unpacking multiplies each packet of
+    ``words`` (packets, nfft) uint32 by: ``10 - maxbit``, maxbit the largest
+    ``e + floor(log2(m_re | m_im))`` over the packet's nonzero values."""
+    m, e_bits = mantissa_bits, exponent_bits
+    w = words.astype(np.int64)
+    mask = (1 << (m - 1)) - 1
+    x = ((w >> (e_bits + m)) & mask) | ((w >> e_bits) & mask)
+    e = w & ((1 << e_bits) - 1)
+    e = np.where(e >= 1 << (e_bits - 1), e - (1 << e_bits), e)
+    top = np.where(x > 0, e + np.frexp(x.astype(np.float64))[1] - 1, -(1 << (e_bits - 1)))
+    return AUTOSCALE_BITS - top.max(axis=1)
 
 
 def looks_like(head: bytes) -> bool:
@@ -57,14 +80,15 @@ def is_csi_packet(packet: bytes) -> bool:
     return packet[6:12] == SOURCE_MAC or struct.unpack_from(">H", packet, 36)[0] == PORT
 
 
-def scan(path: Path, data: bytes) -> tuple[int, int]:
-    """Walk the pcap records: (packets, CSI values per packet); refuses a short record, a
-    short CSI packet or one whose size differs, naming its byte offset."""
+def scan(path: Path, data: bytes) -> tuple[int, int, list[int]]:
+    """Walk the pcap records: (packets, CSI values per packet, byte offset of each CSI
+    packet's values); refuses a short record, a short CSI packet or one whose size
+    differs, naming its byte offset."""
     need(path, data, 0, 24, "pcap global header")
     order, _ = PCAP_MAGIC[data[:4]]
     if struct.unpack_from(order + "I", data, 20)[0] != 1:
         raise corrupt(path, 20, "pcap link type is not Ethernet (1)")
-    pos, packets, nfft = 24, 0, None
+    pos, packets, nfft, values = 24, 0, None, []
     while pos < len(data):
         need(path, data, pos, 16, "pcap record header")
         caplen = struct.unpack_from(order + "I", data, pos + 8)[0]
@@ -74,11 +98,12 @@ def scan(path: Path, data: bytes) -> tuple[int, int]:
             raise corrupt(path, pos, f"packet of {caplen} bytes, shorter than its Ethernet/IPv4/UDP headers")
         if is_csi_packet(packet):
             nfft = _check_csi(path, pos, packet, nfft)
+            values.append(pos + 16 + UDP_HEADERS + NEXMON_HEADER)
         packets += 1
         pos += 16 + caplen
     if nfft is None:
         raise corrupt(path, 24, f"no nexmon_csi packets (source MAC NEXMON, UDP port {PORT})")
-    return packets, nfft
+    return packets, nfft, values
 
 
 def _check_csi(path: Path, pos: int, packet: bytes, nfft: int | None) -> int:
@@ -114,7 +139,8 @@ def read_nexmon(path: Path, key: str | None = None, *, name: str = "nexmon") -> 
     """A nexmon_csi capture as (T, core/stream pairs, nfft) complex64 CSI with time stamps."""
     import csiread
 
-    packets, nfft = scan(path, read_bytes(path))
+    data = read_bytes(path)
+    packets, nfft, offsets = scan(path, data)
     try:
         cap = csiread.Nexmon(str(path), chip=CHIPS[name], bw=BANDWIDTHS[nfft], if_report=False, bufsize=packets)
         cap.read()
@@ -124,9 +150,13 @@ def read_nexmon(path: Path, key: str | None = None, *, name: str = "nexmon") -> 
     rows, pair_list, skipped = frames(np.asarray(cap.seq), pairs)
     if not len(rows):
         raise corrupt(path, 24, f"no sequence number has a packet for each of {len(pair_list)} core/stream pairs")
+    csi = np.asarray(cap.csi)
+    if name in FLOAT_LAYOUTS:
+        words = np.stack([np.frombuffer(data, PCAP_MAGIC[data[:4]][0] + "u4", nfft, o) for o in offsets])
+        csi = csi * np.exp2(-autoscale_shift(words, *FLOAT_LAYOUTS[name]))[:, None]
     t = np.asarray(cap.sec).astype(np.float64) + np.asarray(cap.usec) * (1e-9 if cap.nano else 1e-6)
     return CsiCapture(
-        csi=np.asarray(cap.csi)[rows].astype(np.complex64),
+        csi=csi[rows].astype(np.complex64),
         source=path,
         format=name,
         timestamps_s=t[rows[:, 0]],

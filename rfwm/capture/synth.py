@@ -92,13 +92,52 @@ def _udp(payload: bytes) -> bytes:
     return b"\xff" * 6 + nexmon.SOURCE_MAC + b"\x08\x00" + ip + udp + payload
 
 
-def write_nexmon(path: Path, csi: np.ndarray, pairs: list[tuple[int, int]], timestamps_s: np.ndarray) -> None:
-    """A nexmon_csi pcap of (T, len(pairs), nfft) CSI (int16 values), one packet per
-    (core, stream) pair and time step, sequence number = step."""
+def pack_nexmon_floats(values: np.ndarray, mantissa_bits: int, exponent_bits: int) -> np.ndarray:
+    """(n,) complex -> (n,) uint32 words of the bcm4358/bcm4366c0 packed-float layout
+    (:mod:`rfwm.capture.nexmon`): per value the smallest exponent whose mantissas fit in
+    ``mantissa_bits - 1`` bits; exact for values ``(a + jb) * 2**k`` with integer a, b that fit."""
+    m, e_bits = mantissa_bits, exponent_bits
+    re, im = values.real.astype(np.float64), values.imag.astype(np.float64)
+    big = np.maximum(np.abs(re), np.abs(im))
+    e = np.zeros(values.shape, np.int64)
+    nz = big > 0
+    e[nz] = np.frexp(big[nz])[1] - (m - 1)
+    lo = -(1 << (e_bits - 1))
+    e = np.clip(e, lo, -lo - 1)
+    mr, mi = np.rint(np.abs(re) / np.exp2(e)).astype(np.int64), np.rint(np.abs(im) / np.exp2(e)).astype(np.int64)
+    if (
+        (mr >= 1 << (m - 1)).any()
+        or (mi >= 1 << (m - 1)).any()
+        or ((mr * np.exp2(e) != np.abs(re)) | (mi * np.exp2(e) != np.abs(im))).any()
+    ):
+        raise ValueError(f"a value has more than {m - 1} significant bits: not exact in the packed-float layout")
+    words = (
+        (re < 0).astype(np.int64) << (e_bits + 2 * m - 1)
+        | mr << (e_bits + m)
+        | (im < 0).astype(np.int64) << (e_bits + m - 1)
+        | mi << e_bits
+        | (e & ((1 << e_bits) - 1))
+    )
+    return words.astype(np.uint32)
+
+
+def write_nexmon(
+    path: Path,
+    csi: np.ndarray,
+    pairs: list[tuple[int, int]],
+    timestamps_s: np.ndarray,
+    float_layout: tuple[int, int] | None = None,
+) -> None:
+    """A nexmon_csi pcap of (T, len(pairs), nfft) CSI, one packet per (core, stream) pair
+    and time step, sequence number = step: int16 values, or with ``float_layout`` (M, E)
+    the packed floats of bcm4358 (9, 5) / bcm4366c0 (12, 6)."""
     out = bytearray(struct.pack("<IHHiIII", 0xA1B2C3D4, 2, 4, 0, 0, 65535, 1))
     for seq, (row, ts) in enumerate(zip(csi, _us(timestamps_s))):
         for (core, stream), values in zip(pairs, row):
-            iq = np.stack([values.real, values.imag], axis=1).astype("<i2").tobytes()
+            if float_layout is None:
+                iq = np.stack([values.real, values.imag], axis=1).astype("<i2").tobytes()
+            else:
+                iq = pack_nexmon_floats(values, *float_layout).astype("<u4").tobytes()
             head = struct.pack(
                 "<I6sHHHH", 0x11111111, b"\x00\x11\x22\x33\x44\x55", seq, core | stream << 3, 0xE02A, 0x4345
             )
