@@ -230,6 +230,13 @@ def test_bad_parameters(args, message, csi_file, tmp_path):
     assert not out.exists()
 
 
+def test_train_cjepa_without_episodes_is_refused_before_building_anything(tmp_path):
+    out = tmp_path / "m.pt"
+    res = run("train-cjepa", "--prefill", 0, "-o", out)
+    assert res.exit_code == 2 and "--prefill: need >= 1 episode" in res.output, res.output
+    assert not list(tmp_path.iterdir())
+
+
 def test_output_suffix_checked(csi_file, tmp_path):
     res = run("spectrogram", csi_file, "-o", tmp_path / "spec.txt")
     assert res.exit_code == 2 and "must end in .npy" in res.output

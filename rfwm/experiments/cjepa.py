@@ -73,6 +73,12 @@ class TrainCJEPASpec(Spec):
     stop_at_lap: bool = param(False, "Stop after the first policy episode that completes a lap (steps-to-lap studies).")
     seed: int = seed_param()
 
+    def validate(self) -> "TrainCJEPASpec":
+        super().validate()
+        if not self.data and self.prefill == 0 and not self.resume:
+            raise InputError("--prefill: need >= 1 episode to train on when no --data is given, got 0")
+        return self
+
 
 @dataclass(frozen=True)
 class EvalPolicySpec(Spec):
