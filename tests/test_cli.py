@@ -237,6 +237,34 @@ def test_train_cjepa_without_episodes_is_refused_before_building_anything(tmp_pa
     assert not list(tmp_path.iterdir())
 
 
+@pytest.mark.parametrize(
+    "args, option",
+    [
+        (("collect", "--max-steps", 10**12), "--max-steps"),
+        (("drive", "--max-steps", 10**12), "--max-steps"),
+        (("closed-loop", "--max-steps", 10**15), "--max-steps"),
+        (("eval-cjepa", "--max-steps", 10**12), "--max-steps"),
+        (("train-cjepa", "--batch", 10**6, "--seq", 10**6), "--batch/--seq"),
+        (("train-dqn", "--data", "{data}", "--max-steps", 10**12), "--max-steps"),
+        (("train-vit", "--data", "{data}", "--batch", 10**12), "--batch"),
+        (("train-vae", "--data", "{data}", "--frames", 10**13), "--frames"),
+    ],
+)
+def test_sizes_that_cannot_fit_in_memory_are_refused_before_any_work(args, option, tmp_path):
+    """A size whose floor of memory (rfwm.experiments.memory_floors) exceeds what is available
+    is refused up front, naming the option and both figures, and nothing is written."""
+    data = tmp_path / "data"
+    data.mkdir()
+    out = tmp_path / "out"
+    suffix = {"train-cjepa": ".pt", "train-dqn": ".pt", "train-vit": ".pt", "train-vae": ".pt", "drive": ".npz"}
+    out = out.with_suffix(suffix.get(args[0], ""))
+    res = run(*[str(a).format(data=data) for a in args], "-o", out)
+    assert res.exit_code == 2, res.output
+    assert f"error: {option}: expected sizes whose" in res.output and "GiB available, got" in res.output, res.output
+    assert len(res.output.strip().splitlines()) == 1 and not out.exists()
+    assert sorted(q.name for q in tmp_path.iterdir()) == ["data"]
+
+
 def test_output_suffix_checked(csi_file, tmp_path):
     res = run("spectrogram", csi_file, "-o", tmp_path / "spec.txt")
     assert res.exit_code == 2 and "must end in .npy" in res.output

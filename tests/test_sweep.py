@@ -3,6 +3,7 @@ folders, the local engine and a local Ray instance giving identical metrics, res
 killed sweep without duplicated or lost cells, retries of a failing cell, concurrent builds of
 the same channel atlas, training cells, and the study commands that write and run a grid."""
 
+import contextlib
 import json
 import os
 import signal
@@ -290,6 +291,63 @@ def test_killed_sweep_resumes_without_duplicates_or_losses(cache, tmp_path):
         assert (out / name / "metrics.json").stat().st_mtime_ns == stamp
     for s, m in cell_metrics(out).items():
         assert m["steps"] == 120 and m["seed"] == int(s.split("=")[1])
+
+
+@pytest.mark.slow
+def test_ray_cells_die_with_a_killed_driver(cache, tmp_path):
+    """kill -9 of the sweep alone (not its process group): the Ray task running a cell, the
+    raylet and the GCS of the local instance die with it, and the cell gets no result."""
+    import psutil
+
+    grid = write_grid(
+        tmp_path / "g.toml", 'controller = "pid"\nlaps = 50\nmax_steps = 200000\nspacing = 2.0', "seed = [0]"
+    )
+    out = tmp_path / "o"
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "rfwm.cli.main",
+            "sweep",
+            str(grid),
+            "-o",
+            str(out),
+            "--engine",
+            "ray",
+            "--workers",
+            "1",
+        ],
+        start_new_session=True,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        cwd=tmp_path,
+    )
+
+    def ray_processes() -> list:
+        found = []
+        for p in psutil.Process(proc.pid).children(recursive=True):
+            with contextlib.suppress(psutil.Error):
+                line = " ".join(p.cmdline())
+                if "ray::run_cell" in line or "raylet" in line or "gcs_server" in line:
+                    found.append(p)
+        return found
+
+    deadline = time.time() + 300
+    while time.time() < deadline and not any("run_cell" in " ".join(p.cmdline()) for p in ray_processes()):
+        assert proc.poll() is None, "the sweep ended before its cell ran"
+        time.sleep(0.5)
+    time.sleep(3)  # the cell is driving its 50 laps
+    running = ray_processes()
+    names = " ".join(" ".join(p.cmdline()) for p in running)
+    assert all(n in names for n in ("run_cell", "raylet", "gcs_server")), names
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    deadline = time.time() + 30
+    while time.time() < deadline and any(p.is_running() and p.status() != psutil.STATUS_ZOMBIE for p in running):
+        time.sleep(0.5)
+    alive = [p.pid for p in running if p.is_running() and p.status() != psutil.STATUS_ZOMBIE]
+    assert not alive, f"still running 30 s after the driver was killed: {alive}"
+    assert not list(out.glob("*/metrics.json"))
 
 
 @pytest.mark.slow

@@ -23,6 +23,7 @@ import numpy as np
 
 from rfwm.experiments.cjepa import EPISODE_MAX_STEPS, SPACING_HELP, EvalPolicySpec, policy_env
 from rfwm.experiments.common import check_output_path, seed_param, write_history_csv, write_sidecar
+from rfwm.experiments.memory_floors import check_batch_memory, check_episode_memory
 from rfwm.experiments.radio import scenario_param
 from rfwm.experiments.spec import Spec, param
 from rfwm.infra.errors import InputError
@@ -57,6 +58,7 @@ class TrainDQNSpec(Spec):
     def validate(self) -> "TrainDQNSpec":
         super().validate()
         _require_data(self.data)
+        check_episode_memory(self.max_steps)
         return self
 
 
@@ -78,6 +80,7 @@ class TrainViTSpec(Spec):
         if not self.lr > 0:
             raise InputError(f"--lr must be > 0, got {self.lr:g}")
         _require_data(self.data)
+        check_batch_memory(self.batch, "--batch")
         return self
 
 

@@ -26,6 +26,7 @@ from typing import Callable
 import numpy as np
 
 from rfwm.experiments.common import check_output_path, seed_param, write_history_csv, write_sidecar
+from rfwm.experiments.memory_floors import check_batch_memory, check_episode_memory
 from rfwm.experiments.radio import scenario_param
 from rfwm.experiments.spec import Spec, param
 from rfwm.infra.errors import InputError
@@ -77,6 +78,8 @@ class TrainCJEPASpec(Spec):
         super().validate()
         if not self.data and self.prefill == 0 and not self.resume:
             raise InputError("--prefill: need >= 1 episode to train on when no --data is given, got 0")
+        check_episode_memory(self.max_steps)
+        check_batch_memory(float(self.batch) * self.seq, "--batch/--seq")
         return self
 
 
@@ -91,6 +94,11 @@ class EvalPolicySpec(Spec):
     max_steps: int = param(EPISODE_MAX_STEPS, "Step limit per episode (35 ms each).", minimum=1)
     spacing: float | None = param(None, SPACING_HELP)
     seed: int = seed_param()
+
+    def validate(self):
+        super().validate()
+        check_episode_memory(self.max_steps)
+        return self
 
 
 @dataclass(frozen=True)

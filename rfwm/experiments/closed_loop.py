@@ -29,6 +29,7 @@ from pathlib import Path
 from typing import Callable
 
 from rfwm.experiments.controllers import CONTROLLERS, ControllerEntry
+from rfwm.experiments.memory_floors import check_trace_memory
 from rfwm.experiments.radio import scene_param
 from rfwm.experiments.scenarios import ScenarioEntry, loop_scenario
 from rfwm.experiments.spec import Spec, param
@@ -149,6 +150,7 @@ class ClosedLoopSpec(Spec):
     def validate(self) -> "ClosedLoopSpec":
         super().validate()
         loop_scenario(self.scenario)
+        check_trace_memory(self.max_steps)
         if self.scheduler != "predictive" and not CONTROLLERS[self.controller].predictive:
             raise InputError(
                 f"--scheduler {self.scheduler} needs --controller proposed (the schedule replaces its W-JEPA), "

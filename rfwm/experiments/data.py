@@ -19,6 +19,7 @@ from typing import Callable
 import numpy as np
 
 from rfwm.experiments.common import argument_default, check_output_path, seed_param, write_sidecar
+from rfwm.experiments.memory_floors import check_episode_memory
 from rfwm.experiments.radio import carrier_param, scenario_param, scene_param, spacing_param
 from rfwm.experiments.spec import Spec, param
 from rfwm.infra.constants import CONTROL_STEP_S
@@ -94,6 +95,7 @@ class CollectSpec(Spec):
     def validate(self) -> "CollectSpec":
         super().validate()
         _check_world(self)
+        check_episode_memory(self.max_steps)
         return self
 
     def config(self) -> dict:
@@ -127,6 +129,7 @@ class DriveSpec(Spec):
     def validate(self) -> "DriveSpec":
         super().validate()
         _check_world(self)
+        check_episode_memory(self.max_steps)
         return self
 
 

@@ -20,6 +20,7 @@ import numpy as np
 
 from rfwm.experiments.closed_loop import ClosedLoopSpec
 from rfwm.experiments.common import check_output_path, seed_param, write_history_csv, write_sidecar
+from rfwm.experiments.memory_floors import check_mask_memory
 from rfwm.experiments.spec import Spec, param
 from rfwm.infra.errors import InputError
 from rfwm.resilience.config import DetectorConfig
@@ -46,6 +47,7 @@ class TrainVAESpec(Spec):
         super().validate()
         if not self.data:
             raise InputError("--data: at least one episode directory is required, got none")
+        check_mask_memory(self.frames)
         return self
 
 
