@@ -9,7 +9,16 @@ from pathlib import Path
 
 import click
 
-from rfwm.cli.common import claim_output, option_group, spec_from_options, spec_option, user_errors, write_sidecar
+from rfwm.cli.common import (
+    LazyBar,
+    atlas_bar,
+    claim_output,
+    option_group,
+    spec_from_options,
+    spec_option,
+    user_errors,
+    write_sidecar,
+)
 from rfwm.experiments.sweep.run import SweepSpec
 
 #: --engine, --address, --workers and --retries (shared by the study commands).
@@ -55,9 +64,23 @@ def run_sweep_command(spec: SweepSpec, output: Path, desc: str = "sweep", force:
     if force:
         forget_cells(plan, output)
     bar, update = _bar(len(plan.tasks), desc)
+    atlas_bars: dict[str, LazyBar] = {}
+
+    def atlas_progress(label: str, done: int, total: int) -> None:
+        atlas_bars.setdefault(label, atlas_bar(f"ray tracing {label} atlas")).to(done, total)
+
     try:
-        result = run_sweep(spec, output, plan=plan, on_update=update, on_message=lambda m: click.echo(m, err=True))
+        result = run_sweep(
+            spec,
+            output,
+            plan=plan,
+            on_update=update,
+            on_message=lambda m: click.echo(m, err=True),
+            atlas_progress=atlas_progress,
+        )
     finally:
+        for b in atlas_bars.values():
+            b.close()
         bar.close()
     write_sidecar(output / "sweep_config", "sweep", spec.to_dict(), {"cells": result["cells"]})
     n = result["counts"]

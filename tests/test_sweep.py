@@ -415,7 +415,7 @@ def test_parallel_cells_run_without_the_background_thread(tmp_path, monkeypatch,
     import rfwm.experiments.sweep.run as run_mod
 
     seen = []
-    monkeypatch.setattr(run_mod, "prebuild_atlases", lambda specs, on_message=None: 0)
+    monkeypatch.setattr(run_mod, "prebuild_atlases", lambda specs, on_message=None, atlas_progress=None: 0)
     monkeypatch.setattr(
         run_mod,
         "run_grid",
@@ -554,3 +554,22 @@ def test_sweep_resilience_runs_its_grid(cache, tmp_path):
         "e8/noadapt_s0",
         "e8/r0.5_E1_s0",
     ]
+
+
+def test_prebuilt_atlases_report_their_nodes_and_are_shared(tmp_path, monkeypatch):
+    """The atlases a grid needs are ray traced once up front, each followed node by node;
+    E3 (handover) is E1's scene and radio, so its atlas is E1's, found cached; a cached atlas
+    reports nothing."""
+    from rfwm.experiments.closed_loop import ClosedLoopSpec
+    from rfwm.experiments.sweep.run import prebuild_atlases
+
+    monkeypatch.setenv("RFWM_CACHE_DIR", str(tmp_path / "cache"))
+    specs = [ClosedLoopSpec(scenario=s, spacing=2.0, seed=k) for s in ("E1", "E3") for k in (0, 1)]
+    calls, messages = [], []
+    prebuild_atlases(specs, messages.append, lambda *a: calls.append(a))
+    assert {label for label, _, _ in calls} == {"E1"} and len(messages) == 1
+    done, total = calls[-1][1:]
+    assert done == total > 0 and [c[1] for c in calls] == sorted(c[1] for c in calls)
+    again = []
+    prebuild_atlases(specs, None, lambda *a: again.append(a))
+    assert again == []

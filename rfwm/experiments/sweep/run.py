@@ -159,9 +159,15 @@ def forget_cells(plan: Plan, output: Path) -> None:
         (c.directory(output) / "cell.json").unlink(missing_ok=True)
 
 
-def prebuild_atlases(specs, on_message: Callable[[str], None] | None = None) -> int:
+def prebuild_atlases(
+    specs,
+    on_message: Callable[[str], None] | None = None,
+    atlas_progress: Callable[[str, int, int], None] | None = None,
+) -> int:
     """Build each channel atlas the cells need once, before they share it (content-addressed
-    cache); returns the number of distinct atlases."""
+    cache); returns the number of (world, carrier, spacing) settings. ``atlas_progress(label, done, total)``
+    follows the nodes of each atlas being ray traced (``label``: its scenario world, e.g.
+    ``"E1"``; a cached atlas reports nothing)."""
     from rfwm.experiments.scenarios import get_scenario, loop_scenario
     from rfwm.sim_bridge.radio.atlas import GridConfig, get_atlas
 
@@ -175,7 +181,11 @@ def prebuild_atlases(specs, on_message: Callable[[str], None] | None = None) -> 
         seen.add(key)
         sc = get_scenario(key[0], key[1])
         grid = GridConfig() if key[2] is None else GridConfig(spacing=key[2])
-        _, built = get_atlas(sc.scene, sc.radio, None, grid)
+        label = key[0]
+        follow = (
+            None if atlas_progress is None else (lambda done, total, label=label: atlas_progress(label, done, total))
+        )
+        _, built = get_atlas(sc.scene, sc.radio, None, grid, progress=follow)
         if built and on_message:
             on_message(
                 f"built the {key[0]} atlas (carrier {sc.radio.carrier_hz / 1e9:g} GHz, spacing {grid.spacing} m)"
@@ -200,13 +210,20 @@ def _progress_updates(progress, on_update):
 
 
 def run_sweep(
-    spec: SweepSpec, output: Path, *, progress=None, on_update=None, on_message=None, plan: Plan | None = None
+    spec: SweepSpec,
+    output: Path,
+    *,
+    progress=None,
+    on_update=None,
+    on_message=None,
+    atlas_progress=None,
+    plan: Plan | None = None,
 ) -> dict:
     """Run every unfinished cell of ``spec.grid`` into ``output/<cell>/``; write
     ``output/sweep.json`` (every cell's state, attempts, error, values) and ``output/cells.csv``;
     then, if every cell finished, the grid's study. Returns the counts, the failed cells and
     the study's summary. ``on_update(status)`` sees every state change, ``on_message(text)``
-    the atlas builds."""
+    the atlas builds, ``atlas_progress(label, done, total)`` their nodes (:func:`prebuild_atlases`)."""
     from rfwm.experiments.sweep.records import CellResult
     from rfwm.experiments.sweep.studies import STUDIES
 
@@ -220,7 +237,7 @@ def run_sweep(
     claim_owner(output / LOCK)
     try:
         if KINDS[plan.grid.kind].atlas:
-            prebuild_atlases([s for _, s in plan.tasks], on_message)
+            prebuild_atlases([s for _, s in plan.tasks], on_message, atlas_progress)
         t0 = time.perf_counter()
         status = run_grid(
             plan.tasks, output, spec.engine, workers, spec.address, spec.retries, _progress_updates(progress, on_update)
