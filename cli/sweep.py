@@ -59,7 +59,7 @@ def run_sweep_command(spec: SweepSpec, output: Path, desc: str = "sweep", force:
     failed cells on stderr and exit status 1 if any failed. ``force``: rerun finished cells too."""
     from rfwm.experiments.sweep.run import forget_cells, plan_sweep, run_sweep
 
-    plan = plan or plan_sweep(spec.grid, parallel=_parallel(spec))
+    plan = (plan or plan_sweep(spec.grid, parallel=_parallel(spec))).only(spec.only)
     output.mkdir(parents=True, exist_ok=True)
     if force:
         forget_cells(plan, output)
@@ -122,9 +122,10 @@ def run_study(command: str, study_spec, output: Path, engine_kwargs: dict, force
     help="Sweep directory (one folder per cell); none: runs/<grid name>.",
 )
 @engine_options
+@spec_option(SweepSpec, "only", multiple=True)
 @spec_option(SweepSpec, "seed")
 @user_errors
-def sweep_cmd(grid, output, engine, address, workers, retries, seed):
+def sweep_cmd(grid, output, engine, address, workers, retries, only, seed):
     """Run every cell of a grid (closed loops, W-JEPA or C-JEPA trainings), then its study;
     re-runs skip finished cells.
 
@@ -161,13 +162,22 @@ def sweep_cmd(grid, output, engine, address, workers, retries, seed):
       rfwm sweep benchmarks/grids/e1_controllers.toml          # -> runs/e1_controllers/
       rfwm sweep benchmarks/grids/e1_controllers.toml -o runs/e1_table
       rfwm sweep grid.toml -o runs/study --workers 2 --retries 2
+      rfwm sweep benchmarks/grids/schedules.toml -o runs/schedules --only 'E3/*'
       rfwm sweep grid.toml -o /shared/study --engine ray --address auto
     """
     output = Path("runs") / Path(grid).stem if output is None else output
     claim_output(output, directory=True)
     spec = spec_from_options(
         SweepSpec,
-        {"grid": grid, "engine": engine, "address": address, "workers": workers, "retries": retries, "seed": seed},
+        {
+            "grid": grid,
+            "engine": engine,
+            "address": address,
+            "workers": workers,
+            "retries": retries,
+            "only": only,
+            "seed": seed,
+        },
     )
     result = run_sweep_command(spec, output)
     if result["study"] is not None:

@@ -243,6 +243,22 @@ def test_local_engine_then_ray_identical_and_rerun_skips(cache, tmp_path):
     assert cell_metrics(ray_out) == first  # same seeds, same metrics
 
 
+def test_only_runs_the_matching_cells_and_the_rest_resume_later(cache, tmp_path):
+    grid = write_grid(tmp_path / "g.toml", 'max_steps = 10\nspacing = 0.4\ncontroller = "pid"', "seed = [0, 1, 2]")
+    out = tmp_path / "o"
+    res = sweep(grid, "-o", out, "--workers", "1", "--only", "seed=1")
+    assert res.exit_code == 0, res.output
+    assert "1 cells: 1 run, 0 already finished" in res.output
+    assert sorted(cell_metrics(out)) == ["seed=1"]
+    res = sweep(grid, "-o", out, "--workers", "1", "--only", "seed=[02]")
+    assert res.exit_code == 0 and "2 cells: 2 run" in res.output, res.output
+    res = sweep(grid, "-o", out, "--workers", "1")
+    assert res.exit_code == 0 and "3 cells: 0 run, 3 already finished" in res.output, res.output
+    bad = sweep(grid, "-o", tmp_path / "o2", "--only", "seed=9")
+    assert bad.exit_code == 2 and "--only: expected a pattern matching cells" in bad.output
+    assert "got 'seed=9' matching none" in bad.output and not (tmp_path / "o2").exists()
+
+
 @pytest.mark.slow
 def test_failing_cell_is_retried_then_reported(cache, tmp_path):
     grid = write_grid(

@@ -46,6 +46,11 @@ class SweepSpec(Spec):
     workers: int | None = param(None, "Parallel cells; none: the CPUs this process may use (its affinity set).")
     retries: int = param(1, "Extra attempts for a failed cell.")
     seed: int = param(0, "Recorded in sweep_config.json; each cell's seed is its own value.")
+    only: tuple[str, ...] = param(
+        (),
+        "Run only the cells whose folder name matches one of these shell patterns (repeatable, e.g. 'E3/*'); "
+        "the grid's study then waits for a run of every cell.",
+    )
 
     def resolved_workers(self) -> int:
         from rfwm.infra import cpus
@@ -64,15 +69,38 @@ class SweepSpec(Spec):
 
 @dataclass(frozen=True)
 class Plan:
-    """A validated grid: its cells with their specs, and the study's options."""
+    """A validated grid: its cells with their specs, and the study's options. ``selected``:
+    False when :meth:`only` kept a part of the grid."""
 
     grid: Grid
     tasks: list
     study_options: Spec | None = None
+    selected: bool = False
 
     @property
     def cells(self) -> list[Cell]:
         return [c for c, _ in self.tasks]
+
+    def only(self, patterns: tuple[str, ...]) -> "Plan":
+        """The plan of the cells whose name matches one of the shell ``patterns``
+        (:func:`fnmatch.fnmatchcase`); every pattern must match a cell.
+
+        Example::
+
+            plan_sweep("benchmarks/grids/schedules.toml").only(("E3/*",))   # the E3 cells
+        """
+        from fnmatch import fnmatchcase
+
+        if not patterns:
+            return self
+        for pat in patterns:
+            if not any(fnmatchcase(c.name, pat) for c in self.cells):
+                raise InputError(
+                    f"--only: expected a pattern matching cells of {self.grid.source} "
+                    f"(e.g. {self.cells[0].name!r}), got {pat!r} matching none"
+                )
+        tasks = [(c, s) for c, s in self.tasks if any(fnmatchcase(c.name, pat) for pat in patterns)]
+        return dataclasses.replace(self, tasks=tasks, selected=self.selected or len(tasks) < len(self.tasks))
 
 
 def absolute_paths(spec: Spec, base: Path | None = None) -> Spec:
@@ -229,7 +257,7 @@ def run_sweep(
 
     output = Path(output)
     workers = spec.resolved_workers()
-    plan = plan or plan_sweep(spec.grid, parallel=spec.engine != "local" or workers > 1)
+    plan = (plan or plan_sweep(spec.grid, parallel=spec.engine != "local" or workers > 1)).only(spec.only)
     output.mkdir(parents=True, exist_ok=True)
     owner = live_owner(output, LOCK)
     if owner is not None:
@@ -282,7 +310,7 @@ def run_sweep(
         "failed": [r for r in rows if r["state"] == "failed"],
         "study": None,
     }
-    if g.study is not None and not counts["failed"]:
+    if g.study is not None and not counts["failed"] and not plan.selected:
         results = [CellResult(c.name, s, c.directory(output), status[c.name].metrics) for c, s in plan.tasks]
         result["study"] = STUDIES[g.study].post(output, g, results, plan.study_options)
     return result
