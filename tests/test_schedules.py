@@ -147,6 +147,8 @@ def test_schedule_study_marks_the_goal_from_the_intervals():
     pred = rows["predictive (csi)"]
     assert pred["saving_vs_periodic"] == pytest.approx(0.3) and pred["goal"] == "held"
     assert pred["saving_lo"] >= GOAL_SAVING
+    # the cheapest period completing every lap, however slow: k = 4 here
+    assert pred["cheapest_periodic"] == "periodic k=4" and pred["saving_vs_cheapest"] == pytest.approx(1 - 1.4 / 1.5)
     assert rows["last-value"]["goal"] == "refuted" and rows["oracle"]["goal"] == "refuted"
     assert rows["linear-ar"]["saving_lo"] < GOAL_SAVING < rows["linear-ar"]["saving_hi"]
     assert rows["linear-ar"]["goal"] == "inconclusive"
@@ -163,6 +165,7 @@ def test_schedule_study_marks_the_goal_from_the_intervals():
     rows = {r["schedule"]: r for r in schedule_rows(groups)}
     assert rows["predictive (csi)"]["best_periodic"] == "always"
     assert rows["predictive (csi)"]["saving_vs_periodic"] == pytest.approx(1 - 1.4 / 6.0)
+    assert rows["predictive (csi)"]["saving_vs_cheapest"] == pytest.approx(1 - 1.4 / 1.0)  # slower but cheaper
     # W-JEPA's rule with other skips keeps its name, and meets its own last-value variant
     groups[key("proposed", "skips 0-4")] = _runs(seeds, 52.9 + jitter, 1.0 + 0.1 * jitter)
     groups[key("proposed", "last-value, skips 0-4")] = _runs(seeds, 52.9 + jitter, 2.0 + 0.1 * jitter)

@@ -10,8 +10,10 @@ always-transmit runs, :func:`schedule_rows` gives per schedule, over the seeds i
 * ``within_time``: every lap completed and mean time within :data:`TIME_TOLERANCE` of
   always-transmit's;
 * the energy saved against the best fixed period that is itself within time (the
-  cheapest such k; always-transmit is k = 1), and against the last-value forecast with the
-  same rule settings, each paired over the seeds both ran, with its interval;
+  cheapest such k; always-transmit is k = 1), against the cheapest fixed period that
+  completes every lap whatever its time (how much of the saving the time tolerance decides),
+  and against the last-value forecast with the same rule settings, each paired over the
+  seeds both ran, with its interval;
 * ``goal``: ``held`` when the schedule is within time and the interval's low end of that
   saving is >= :data:`GOAL_SAVING`, ``refuted`` when the high end is below it (or the
   schedule misses the time), else ``inconclusive``.
@@ -93,9 +95,11 @@ def schedule_rows(groups: dict[tuple, list[dict]]) -> list[dict]:
         # the curve's points within time; always-transmit is its k = 1
         eligible = [r for r in block if r["period"] is not None and r["within_time"]]
         best = min(eligible, key=lambda r: r["energy_mJ"]) if eligible else None
+        completing = [r for r in block if r["period"] is not None and r["laps_completed"] == 1.0]
+        cheapest = min(completing, key=lambda r: r["energy_mJ"]) if completing else None
         last_value = {_variant(r["schedule"]): r for r in block if r["schedule"].split(",")[0] == "last-value"}
         for r in block:
-            _compare(r, best, last_value.get(_variant(r["schedule"])))
+            _compare(r, best, last_value.get(_variant(r["schedule"])), cheapest)
         rows += sorted(block, key=_order)
     return rows
 
@@ -146,17 +150,22 @@ def _paired(r: dict, other: dict) -> tuple:
     return paired_saving([_energy_mj(mine[i]) for i in seeds], [_energy_mj(theirs[i]) for i in seeds])
 
 
-def _compare(r: dict, best: dict | None, last_value: dict | None) -> None:
-    """The paired savings against the best fixed period within time and against the
-    last-value forecast with the same rule settings, and the goal mark."""
+def _compare(r: dict, best: dict | None, last_value: dict | None, cheapest: dict | None = None) -> None:
+    """The paired savings against the best fixed period within time, against the cheapest
+    fixed period that completes every lap and against the last-value forecast with the same
+    rule settings, and the goal mark."""
     r["best_periodic"] = None if best is None else best["schedule"]
+    r["cheapest_periodic"] = None if cheapest is None else cheapest["schedule"]
     r["saving_vs_periodic"] = r["saving_lo"] = r["saving_hi"] = None
+    r["saving_vs_cheapest"] = r["saving_ch_lo"] = r["saving_ch_hi"] = None
     r["saving_vs_last_value"] = r["saving_lv_lo"] = r["saving_lv_hi"] = None
     r["goal"] = None
     if r["period"] is not None or r["schedule"] == "always":
         return
     if last_value is not None and last_value is not r:
         r["saving_vs_last_value"], r["saving_lv_lo"], r["saving_lv_hi"] = _paired(r, last_value)
+    if cheapest is not None:
+        r["saving_vs_cheapest"], r["saving_ch_lo"], r["saving_ch_hi"] = _paired(r, cheapest)
     if best is None:
         return
     s, lo, hi = _paired(r, best)
@@ -201,13 +210,14 @@ def schedule_markdown(rows: list[dict]) -> list[str]:
             worlds.append(w)
     for w in worlds:
         sel = [r for r in rows if (r["scenario"], r["carrier"], r["link"]) == w]
-        best = sel[0]["best_periodic"]
+        best, cheapest = sel[0]["best_periodic"], sel[0]["cheapest_periodic"]
         title = f"### {w[0]}" + (f" at {w[1]:g} Hz" if w[1] else "") + f", {w[2]} link"
         md += [
-            title + f" (best fixed period within time: {best or 'none'})\n",
+            title + f" (best fixed period within time: {best or 'none'}; "
+            f"cheapest completing every lap: {cheapest or 'none'})\n",
             "| schedule | runs | laps | completion time (s) | vs always | uplink energy (mJ) | uplinks | "
-            "saving vs best period | saving vs last-value | goal |",
-            "|---|---|---|---|---|---|---|---|---|---|",
+            "saving vs best period | saving vs cheapest completing period | saving vs last-value | goal |",
+            "|---|---|---|---|---|---|---|---|---|---|---|",
         ]
         for r in sel:
             tv = "—" if r["time_vs_always"] is None else f"{100 * r['time_vs_always']:+.1f} %"
@@ -216,6 +226,7 @@ def schedule_markdown(rows: list[dict]) -> list[str]:
                 f"{_ci(r['completion_time_s'], r['completion_time_lo'], r['completion_time_hi'], 2)} | {tv} | "
                 f"{_ci(r['energy_mJ'], r['energy_lo'], r['energy_hi'], 3)} | {r['uplink_rounds']:.0f} | "
                 f"{_pct(r['saving_vs_periodic'], r['saving_lo'], r['saving_hi'])} | "
+                f"{_pct(r['saving_vs_cheapest'], r['saving_ch_lo'], r['saving_ch_hi'])} | "
                 f"{_pct(r['saving_vs_last_value'], r['saving_lv_lo'], r['saving_lv_hi'])} | {r['goal'] or '—'} |"
             )
         md.append("")
