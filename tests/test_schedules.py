@@ -299,5 +299,18 @@ def test_paper_claims_are_marked_from_the_intervals():
     assert "| E1: the proposed controller spends the least uplink energy | 4.74 / 9.21 / 11.19 |" in "\n".join(
         claims_markdown(claim_rows(groups))
     )
+    # E3: every controller completes every lap; the paper's claimed difference does not exist
+    for c, repr_ in (("proposed", "csi"), ("dqn", None), ("pid", None)):
+        groups[("E3", None, c, repr_, 0, None, "nr")] = [
+            m | {"lap_completion": 1.0} for m in runs(53 + j, 830 + j, 2.7 + j, 0.5 + 0 * j)
+        ]
+    e3 = {r["metric"]: r for r in claim_rows(groups) if r["scenario"] == "E3"}
+    assert e3["lap_completion"]["mark"] == "refuted" and e3["lap_completion"]["paper"]["dqn"] == 56.48
+    assert e3["uplink_energy_J"]["mark"] == "inconclusive"  # identical runs overlap
+    md = "\n".join(claims_markdown(claim_rows(groups)))
+    assert "| E3 (handover): the proposed controller completes more of the lap | 100 / 56.48 / 58.99 |" in md
+    assert "| E3 (handover): the proposed controller spends the least uplink energy | — |" in md
     del groups[("E1", None, "pid", None, 0, None, "nr")]
+    assert {r["scenario"] for r in claim_rows(groups)} == {"E3"}
+    del groups[("E3", None, "pid", None, 0, None, "nr")]
     assert claim_rows(groups) == []

@@ -6,7 +6,7 @@ representation, forced losses and scheduler / adaptation setting, and writes
 ``report/report.md`` (E1 overall performance; E2-E5, E7, E8 per scenario; E6 reward vs
 consecutive losses; the link layer's packets, BLER, MCS, HARQ and latency per direction;
 with fixed-period and always-transmit runs, the uplink schedules against the fixed-period
-curve of :mod:`rfwm.experiments.schedule_study`; the paper's E1 claims of
+curve of :mod:`rfwm.experiments.schedule_study`; the paper's claims (E1-E4) of
 :mod:`rfwm.experiments.paper_claims`), ``summary.csv``, ``summary.json``,
 ``energy_time.png``, with a schedule study ``schedules.json`` and ``schedules.png``, with the
 claims ``claims.json``, and
