@@ -194,6 +194,8 @@ class LazyBar:
 
     def to(self, done: int, total: int) -> None:
         bar = self._open(total)
+        if total != bar.total:  # a total that grows as the work is found (atlas boundary solves)
+            bar.total = total
         bar.update(done - bar.n)
         self._maybe_close()
 
@@ -211,14 +213,15 @@ class LazyBar:
 
 def atlas_bar(desc: str = "ray tracing atlas") -> LazyBar:
     """The bar of a channel atlas being ray traced: opened by the first ``(done, total)``
-    call, so a cached atlas shows none.
+    call, so a cached atlas shows none. It stays open until closed (the total grows while
+    the path-set boundaries are bisected, so reaching it does not mean the end).
 
     Example::
 
         with atlas_bar("ray tracing E1 atlas") as progress:
             channel(spec, output, atlas_progress=progress)
     """
-    return LazyBar(desc=desc, unit="node")
+    return LazyBar(auto_close=False, desc=desc, unit="node")
 
 
 def check_collect_config(output: Path, config: dict) -> None:

@@ -67,6 +67,9 @@ def run_sweep_command(spec: SweepSpec, output: Path, desc: str = "sweep", force:
     atlas_bars: dict[str, LazyBar] = {}
 
     def atlas_progress(label: str, done: int, total: int) -> None:
+        if label not in atlas_bars:  # the atlases are built one after the other
+            for b in atlas_bars.values():
+                b.close()
         atlas_bars.setdefault(label, atlas_bar(f"ray tracing {label} atlas")).to(done, total)
 
     try:

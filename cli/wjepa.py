@@ -85,6 +85,7 @@ def train_wjepa_cmd(output, force, **options):
         refuse_existing(output, force, sidecar_path(output))
     bar = LazyBar(desc="epoch", unit="batch", leave=False)
     laps = LazyBar(auto_close=False, desc="collecting the default data set", unit="step", leave=False)
+    atlas = atlas_bar()
 
     def on_epoch(row: dict) -> None:
         bar.close()
@@ -101,10 +102,11 @@ def train_wjepa_cmd(output, force, **options):
             on_batch=bar.to,
             on_epoch=on_epoch,
             on_status=lambda s: (laps.close(), click.echo(s, err=True)),
-            data_progress=laps.update,
-            atlas_progress=atlas_bar().to,
+            data_progress=lambda n: (atlas.close(), laps.update(n)),
+            atlas_progress=atlas.to,
         )
     finally:
+        atlas.close()
         laps.close()
         bar.close()
     if "val_L_P" in result:
@@ -157,6 +159,7 @@ def eval_wjepa_cmd(output, **options):
     spec = spec_from_options(EvalWJEPASpec, options)
     laps = LazyBar(auto_close=False, desc="held-out laps", unit="step", leave=False)
     models = LazyBar(auto_close=False, desc="evaluating", unit="model")
+    atlas = atlas_bar()
 
     def model_done(n: int) -> None:
         laps.close()
@@ -164,9 +167,14 @@ def eval_wjepa_cmd(output, **options):
 
     try:
         metrics = runs.evaluate_wjepa(
-            spec, output, progress=model_done, lap_progress=laps.update, atlas_progress=atlas_bar().to
+            spec,
+            output,
+            progress=model_done,
+            lap_progress=lambda n: (atlas.close(), laps.update(n)),
+            atlas_progress=atlas.to,
         )
     finally:
+        atlas.close()
         laps.close()
         models.close()
     H, summary = metrics["horizon"], metrics["summary"]

@@ -379,3 +379,20 @@ def test_run_functions_write_what_the_commands_write(csi_file, tmp_path):
         SpectrogramSpec(window_length=64, segment_length=80).validate()
     with pytest.raises(rfwm.InputError, match="--sigma must be > 0"):
         PersistenceImageSpec(sigma=0.0).validate()
+
+
+def test_atlas_bar_follows_a_growing_total_in_one_bar():
+    """An atlas's node count grows while its path-set boundaries are bisected: the bar keeps
+    one line, takes the new total and closes only when told."""
+    from rfwm.cli.common import atlas_bar
+
+    bar = atlas_bar("ray tracing E1 atlas")
+    bar.to(0, 100)
+    first = bar.bar
+    for done in range(10, 101, 10):
+        bar.to(done, 100)
+    for done in range(110, 200, 10):
+        bar.to(done, done)
+    assert bar.bar is first and (bar.bar.n, bar.bar.total) == (190, 190)
+    bar.close()
+    assert bar.bar is None
