@@ -56,6 +56,7 @@ nav:
       - C-JEPA: cjepa.md
       - W-JEPA: wjepa.md
       - Closed loop and scheduling: closed-loop.md
+      - What the wireless side buys: schedule-study.md
       - 5G NR link layer: link.md
       - Scenarios E1-E8: scenarios.md
       - Resilience (E7, E8): resilience.md
