@@ -182,6 +182,13 @@ def test_scheduler_option_needs_the_proposed_controller(tmp_path):
     )
     assert res.exit_code == 2 and "--scheduler periodic needs --controller proposed" in res.output
     assert not (tmp_path / "r").exists()
+    for args, message in (
+        (["--period", "5"], "--period is for --scheduler periodic, got --scheduler predictive"),
+        (["--scheduler", "periodic", "--period", "100", "--max-steps", "50"], "--period: expected at most"),
+    ):
+        res = CliRunner().invoke(main, ["closed-loop", *args, "-o", str(tmp_path / "r")])
+        assert res.exit_code == 2 and message in res.output, res.output
+        assert not (tmp_path / "r").exists()
 
 
 @pytest.mark.slow

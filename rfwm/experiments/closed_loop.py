@@ -156,6 +156,10 @@ class ClosedLoopSpec(Spec):
                 f"--scheduler {self.scheduler} needs --controller proposed (the schedule replaces its W-JEPA), "
                 f"got --controller {self.controller}"
             )
+        if self.scheduler != "periodic" and self.period != type(self).field_default("period"):
+            raise InputError(f"--period is for --scheduler periodic, got --scheduler {self.scheduler}")
+        if self.scheduler == "periodic" and self.period > self.max_steps:
+            raise InputError(f"--period: expected at most --max-steps ({self.max_steps}) steps, got {self.period}")
         if self.link == "nr":
             self.nr_config()
         return self
