@@ -43,6 +43,7 @@ def test_quiet_c_output_discards_c_writes_and_restores_them():
 def test_warmup_finds_the_kernels():
     import rfwm.representations.persistence_image  # noqa: F401
     import rfwm.representations.sliding_spectrogram  # noqa: F401
+    import rfwm.sim_bridge.scene.road  # noqa: F401  (dispatchers() lists the loaded modules' kernels)
     from rfwm.infra.warmup import dispatchers
 
     names = dispatchers()
