@@ -29,8 +29,8 @@ from rfwm.experiments.intervals import mean_interval
 @dataclass(frozen=True)
 class Claim:
     """One claim: in ``scenario``, the proposed controller is better (``better``: "low" or
-    "high") than DQN and PID on ``metric``; ``paper``: the paper's means per controller
-    (None where the paper gives only a figure)."""
+    "high") than DQN and PID on ``metric``; ``paper``: the paper's means per controller,
+    in the report's units (None where the paper gives only a figure)."""
 
     scenario: str
     metric: str
