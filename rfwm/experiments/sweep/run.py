@@ -100,7 +100,7 @@ class Plan:
                     f"(e.g. {self.cells[0].name!r}), got {pat!r} matching none"
                 )
         tasks = [(c, s) for c, s in self.tasks if any(fnmatchcase(c.name, pat) for pat in patterns)]
-        return dataclasses.replace(self, tasks=tasks, selected=self.selected or len(tasks) < len(self.tasks))
+        return dataclasses.replace(self, tasks=tasks, selected=len(tasks) < len(self.tasks))
 
 
 def absolute_paths(spec: Spec, base: Path | None = None) -> Spec:
@@ -251,13 +251,16 @@ def run_sweep(
     ``output/sweep.json`` (every cell's state, attempts, error, values) and ``output/cells.csv``;
     then, if every cell finished, the grid's study. Returns the counts, the failed cells and
     the study's summary. ``on_update(status)`` sees every state change, ``on_message(text)``
-    the atlas builds, ``atlas_progress(label, done, total)`` their nodes (:func:`prebuild_atlases`)."""
+    the atlas builds, ``atlas_progress(label, done, total)`` their nodes (:func:`prebuild_atlases`).
+    ``plan``: the caller's plan of the grid, already narrowed to ``spec.only``; without it the
+    grid is planned and narrowed here."""
     from rfwm.experiments.sweep.records import CellResult
     from rfwm.experiments.sweep.studies import STUDIES
 
     output = Path(output)
     workers = spec.resolved_workers()
-    plan = (plan or plan_sweep(spec.grid, parallel=spec.engine != "local" or workers > 1)).only(spec.only)
+    if plan is None:
+        plan = plan_sweep(spec.grid, parallel=spec.engine != "local" or workers > 1).only(spec.only)
     output.mkdir(parents=True, exist_ok=True)
     owner = live_owner(output, LOCK)
     if owner is not None:
